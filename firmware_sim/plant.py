@@ -1,0 +1,116 @@
+"""Four-wheel longitudinal vehicle plant (pure numpy, no I/O, no clock).
+
+Each wheel is the paper's one-wheel model; the four share one vehicle speed (a rigid body of four
+quarter-car masses), so a split-mu or single-wheel event is felt by the whole car:
+
+    J w_i'  = T_drive_i - T_brake_i - fw w_i - r F_i        (eq. 1, brake opposes rotation)
+    M v'    = sum_i F_i - Cx v^2,  M = 4 m, Cx = 4 cx        (eq. 2, summed over the quarter cars)
+    sigma s_i' = (r w_i - v) - max(|v|, |r w_i|, v_low) s_i  (eq. 5, transient slip)
+    F_i     = Fz_i * mu_i(s_i)                               (Magic Formula)
+
+Slip and force are signed with the slip velocity vs = r*w - v: braking is negative.
+The relaxation term is integrated implicitly, so the step stays stable at any speed; v_low keeps the
+slip denominator away from zero (standstill relaxes the force to zero instead of dividing by 0).
+A brake is friction: it can stop the wheel but never turn it backwards (w >= 0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from firmware_sim.tire import magic_formula
+
+N_WHEELS = 4
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Physical truth of the emulated car (Table I of the paper for one quarter car)."""
+
+    quarter_mass: float = 400.0  # m, kg
+    inertia: float = 1.3  # J, kg m^2
+    radius: float = 0.3  # r, m
+    drag: float = 0.3  # cx per quarter car, N s^2/m^2
+    viscous: float = 0.0  # fw, N m s
+    normal_load: float = 4000.0  # Fz per wheel, N
+    relaxation_length: float = 0.09  # sigma, m
+    low_speed: float = 0.5  # v_low, m/s: slip-denominator floor
+
+
+@dataclass
+class PlantState:
+    """Mutable state of the plant; arrays hold one entry per wheel (FL, FR, RL, RR)."""
+
+    t: float
+    v: float
+    omega: np.ndarray
+    slip: np.ndarray  # transient slip state s_i of eq. 5
+    angle: np.ndarray = field(default_factory=lambda: np.zeros(N_WHEELS))  # wheel angle, rad
+
+    def copy(self) -> PlantState:
+        return PlantState(self.t, self.v, self.omega.copy(), self.slip.copy(), self.angle.copy())
+
+
+class Plant:
+    """Fixed-step integrator of the four-wheel model.
+
+    ``advance`` integrates one sample period in ``substeps`` equal steps with the inputs held, the
+    way a zero-order-hold ECU output drives the real car.
+    """
+
+    def __init__(self, params: VehicleParams, state: PlantState) -> None:
+        self.p = params
+        self.state = state
+        self.force = np.zeros(N_WHEELS)
+
+    def update_force(self, tire: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]) -> None:
+        """Tire force of the current slip state on the given surface (sets ``self.force``)."""
+        self.force = self.p.normal_load * magic_formula(self.state.slip, *tire)
+
+    def advance(
+        self,
+        h: float,
+        substeps: int,
+        brake_torque: np.ndarray,
+        drive_torque: np.ndarray,
+        tire: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+        on_substep: object | None = None,
+    ) -> None:
+        """Integrate ``substeps`` steps of ``h`` seconds with the given per-wheel inputs.
+
+        ``brake_torque`` is the brake's torque magnitude (>= 0), ``tire`` the per-wheel Magic
+        Formula coefficient arrays. ``on_substep(t0, angle0, state)`` is called after each step
+        (used by the tone-wheel sensor to time tooth edges).
+        """
+        p, st = self.p, self.state
+        B, C, D, E = tire
+        mass = N_WHEELS * p.quarter_mass
+        drag = N_WHEELS * p.drag
+        inv_sigma = 1.0 / p.relaxation_length
+        for _ in range(substeps):
+            rw = p.radius * st.omega
+            vs = rw - st.v
+            denom = np.maximum(np.maximum(abs(st.v), np.abs(rw)), p.low_speed)
+            # sigma s' = vs - denom s, implicit in the stiff decay term       (eq. 5)
+            st.slip = (st.slip + h * inv_sigma * vs) / (1.0 + h * inv_sigma * denom)
+            self.force = p.normal_load * magic_formula(st.slip, B, C, D, E)
+            # J w' = T_drive - T_brake - fw w - r F, the brake stops but never reverses the wheel
+            net = drive_torque - brake_torque - p.viscous * st.omega - p.radius * self.force
+            omega_new = np.maximum(st.omega + h * net / p.inertia, 0.0)
+            angle0 = st.angle.copy() if on_substep is not None else st.angle
+            st.angle = st.angle + 0.5 * h * (st.omega + omega_new)
+            st.omega = omega_new
+            # M v' = sum F - Cx v^2; the car does not reverse under braking             (eq. 2)
+            st.v = max(st.v + h * (float(self.force.sum()) - drag * st.v * abs(st.v)) / mass, 0.0)
+            t0 = st.t
+            st.t = t0 + h
+            if on_substep is not None:
+                on_substep(t0, angle0, st)  # type: ignore[operator]
+
+    def kinematic_slip(self) -> np.ndarray:
+        """Slip ratio (r w - v)/max(|v|, |r w|, v_low) of the current state."""
+        rw = self.p.radius * self.state.omega
+        denom = np.maximum(np.maximum(abs(self.state.v), np.abs(rw)), self.p.low_speed)
+        return (rw - self.state.v) / denom

@@ -1,0 +1,223 @@
+"""Driving scenarios: a frozen description of a run, parsed and validated from a YAML file.
+
+A scenario names the car (``vehicle``), the road (surface changes in time, per wheel or all),
+the driver's inputs (brake pressure and drive torque as piecewise-linear profiles), an optional
+ABS pressure modulator, and the sensors. Shipped scenarios live in ``firmware_sim/scenarios/``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from firmware_sim.plant import VehicleParams
+from firmware_sim.sensors import WheelSpeedSensorConfig
+from firmware_sim.tire import SURFACES
+
+WHEELS = ("fl", "fr", "rl", "rr")
+SCENARIO_DIR = Path(__file__).parent / "scenarios"
+
+
+class ScenarioError(ValueError):
+    """A scenario file that cannot be used; the message names the offending key."""
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Piecewise-linear signal through (t, value) points, held constant outside them."""
+
+    t: tuple[float, ...]
+    value: tuple[float, ...]
+
+    def __call__(self, t: float) -> float:
+        return float(np.interp(t, self.t, self.value))
+
+
+@dataclass(frozen=True)
+class RoadChange:
+    t: float
+    surface: str
+    wheels: tuple[str, ...] = WHEELS
+
+
+@dataclass(frozen=True)
+class AbsConfig:
+    """Rule-based ABS pressure modulator acting on the true slip (the bench ECU's job)."""
+
+    release_slip: float = -0.12  # dump pressure below this slip
+    reapply_slip: float = -0.05  # build pressure back above this slip
+    dump_rate: float = 600.0  # bar/s
+    build_rate: float = 250.0  # bar/s
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    duration: float
+    brake_pressure: dict[str, Profile]
+    drive_torque: dict[str, Profile]
+    description: str = ""
+    sample_period: float = 0.001
+    substeps: int = 10
+    seed: int = 1
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    brake_gain: float = 25.0  # N m per bar
+    initial_speed: float = 20.0
+    initial_omega: tuple[float, ...] | None = None  # None: free rolling, v/r
+    initial_force: float = 0.0
+    road: tuple[RoadChange, ...] = (RoadChange(0.0, "dry"),)
+    abs: AbsConfig | None = None
+    wheel_speed_sensor: WheelSpeedSensorConfig = field(default_factory=WheelSpeedSensorConfig)
+    pressure_noise: float = 0.0  # bar
+    drive_torque_signal: bool = True
+    torque_noise: float = 0.0  # N m
+
+    def surfaces_at(self, t: float) -> list[str]:
+        current = ["dry"] * len(WHEELS)
+        for change in self.road:
+            if change.t <= t:
+                for w in change.wheels:
+                    current[WHEELS.index(w)] = change.surface
+        return current
+
+
+def _number(value: Any, key: str, lo: float | None = None, hi: float | None = None) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(f"{key}: expected a number, got {value!r}")
+    x = float(value)
+    if not np.isfinite(x) or (lo is not None and x < lo) or (hi is not None and x > hi):
+        raise ScenarioError(f"{key}: {x} is outside [{lo}, {hi}]")
+    return x
+
+
+def _mapping(value: Any, key: str, allowed: set[str]) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise ScenarioError(f"{key}: expected a mapping, got {type(value).__name__}")
+    unknown = set(value) - allowed
+    if unknown:
+        raise ScenarioError(f"{key}.{sorted(unknown)[0]}: unknown key")
+    return value
+
+
+def _profile(points: Any, key: str) -> Profile:
+    if not isinstance(points, list) or not points:
+        raise ScenarioError(f"{key}: expected a list of [t, value] points")
+    ts, vs = [], []
+    for i, pt in enumerate(points):
+        if not isinstance(pt, list) or len(pt) != 2:
+            raise ScenarioError(f"{key}[{i}]: expected [t, value]")
+        ts.append(_number(pt[0], f"{key}[{i}].t", 0.0))
+        vs.append(_number(pt[1], f"{key}[{i}].value"))
+    if any(b < a for a, b in zip(ts, ts[1:])):
+        raise ScenarioError(f"{key}: times must not decrease")
+    return Profile(tuple(ts), tuple(vs))
+
+
+def _per_wheel(raw: Any, key: str, default: float) -> dict[str, Profile]:
+    raw = _mapping(raw if raw is not None else {}, key, {"all", *WHEELS})
+    base = _profile(raw["all"], f"{key}.all") if "all" in raw else Profile((0.0,), (default,))
+    return {w: _profile(raw[w], f"{key}.{w}") if w in raw else base for w in WHEELS}
+
+
+def _dataclass(cls: type, raw: Any, key: str) -> Any:
+    names = {f.name: f for f in fields(cls)}
+    raw = _mapping(raw if raw is not None else {}, key, set(names))
+    kwargs = {}
+    for name, value in raw.items():
+        default = getattr(cls(), name)
+        if isinstance(default, str):
+            if not isinstance(value, str):
+                raise ScenarioError(f"{key}.{name}: expected a string")
+            kwargs[name] = value
+        elif isinstance(default, int) and not isinstance(default, bool):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ScenarioError(f"{key}.{name}: expected a positive integer")
+            kwargs[name] = value
+        else:
+            kwargs[name] = _number(value, f"{key}.{name}")
+    return cls(**kwargs)
+
+
+def parse_scenario(raw: Any, name: str = "scenario") -> Scenario:
+    """Validate a scenario mapping (as read from YAML) into a :class:`Scenario`."""
+    top = {f.name for f in fields(Scenario)} - {"wheel_speed_sensor", "pressure_noise",
+                                                "drive_torque_signal", "torque_noise",
+                                                "initial_speed", "initial_omega", "initial_force"}
+    raw = _mapping(raw, "scenario", top | {"initial", "sensors"})
+    if "duration" not in raw:
+        raise ScenarioError("duration: required")
+    vehicle = _dataclass(VehicleParams, raw.get("vehicle"), "vehicle")
+    for f in fields(VehicleParams):
+        if getattr(vehicle, f.name) <= 0.0 and f.name != "viscous":
+            raise ScenarioError(f"vehicle.{f.name}: must be positive")
+    init = _mapping(raw.get("initial", {}), "initial", {"speed", "omega", "force"})
+    omega0 = init.get("omega")
+    if omega0 is not None:
+        if isinstance(omega0, list):
+            if len(omega0) != len(WHEELS):
+                raise ScenarioError("initial.omega: expected one value or four")
+            omega0 = tuple(_number(w, "initial.omega", 0.0) for w in omega0)
+        else:
+            omega0 = (_number(omega0, "initial.omega", 0.0),) * len(WHEELS)
+    road = []
+    for i, ch in enumerate(raw.get("road", [{"t": 0.0, "surface": "dry"}])):
+        ch = _mapping(ch, f"road[{i}]", {"t", "surface", "wheels"})
+        surface = ch.get("surface")
+        if surface not in SURFACES:
+            raise ScenarioError(f"road[{i}].surface: {surface!r} is not one of {sorted(SURFACES)}")
+        wheels = tuple(ch.get("wheels", WHEELS))
+        if not set(wheels) <= set(WHEELS):
+            raise ScenarioError(f"road[{i}].wheels: expected names from {WHEELS}")
+        road.append(RoadChange(_number(ch.get("t", 0.0), f"road[{i}].t", 0.0), surface, wheels))
+    sensors = _mapping(raw.get("sensors", {}), "sensors",
+                       {"wheel_speed", "pressure_noise", "drive_torque"})
+    wss = _dataclass(WheelSpeedSensorConfig, sensors.get("wheel_speed"), "sensors.wheel_speed")
+    if wss.model not in ("ideal", "tone_wheel"):
+        raise ScenarioError("sensors.wheel_speed.model: expected 'ideal' or 'tone_wheel'")
+    if not 0.0 <= wss.dropout < 1.0 or wss.noise_std < 0.0:
+        raise ScenarioError("sensors.wheel_speed: dropout in [0, 1) and noise_std >= 0 expected")
+    dts = _mapping(sensors.get("drive_torque", {}), "sensors.drive_torque", {"available", "noise"})
+    abs_raw = raw.get("abs")
+    return Scenario(
+        name=str(raw.get("name", name)),
+        description=str(raw.get("description", "")),
+        duration=_number(raw["duration"], "duration", 0.001, 3600.0),
+        sample_period=_number(raw.get("sample_period", 0.001), "sample_period", 1e-4, 0.1),
+        substeps=int(_number(raw.get("substeps", 10), "substeps", 1, 1000)),
+        seed=int(_number(raw.get("seed", 1), "seed", 0)),
+        vehicle=vehicle,
+        brake_gain=_number(raw.get("brake_gain", 25.0), "brake_gain", 0.1),
+        initial_speed=_number(init.get("speed", 20.0), "initial.speed", 0.0, 100.0),
+        initial_omega=omega0,
+        initial_force=_number(init.get("force", 0.0), "initial.force"),
+        road=tuple(road),
+        abs=None if abs_raw is None else _dataclass(AbsConfig, abs_raw, "abs"),
+        brake_pressure=_per_wheel(raw.get("brake_pressure"), "brake_pressure", 0.0),
+        drive_torque=_per_wheel(raw.get("drive_torque"), "drive_torque", 0.0),
+        wheel_speed_sensor=wss,
+        pressure_noise=_number(sensors.get("pressure_noise", 0.0), "sensors.pressure_noise", 0.0),
+        drive_torque_signal=bool(dts.get("available", True)),
+        torque_noise=_number(dts.get("noise", 0.0), "sensors.drive_torque.noise", 0.0),
+    )
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Load a scenario from a path, or by name from the shipped scenarios."""
+    p = Path(path)
+    if not p.exists() and (SCENARIO_DIR / f"{path}.yaml").exists():
+        p = SCENARIO_DIR / f"{path}.yaml"
+    try:
+        raw = yaml.safe_load(p.read_text())
+    except OSError as err:
+        raise ScenarioError(f"{path}: cannot read scenario ({err.strerror})") from err
+    except yaml.YAMLError as err:
+        raise ScenarioError(f"{path}: not valid YAML ({err})") from err
+    return parse_scenario(raw, p.stem)
+
+
+def shipped_scenarios() -> list[Path]:
+    return sorted(SCENARIO_DIR.glob("*.yaml"))
