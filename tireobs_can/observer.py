@@ -56,7 +56,8 @@ class ObserverParams:
     theta2_min: float = 14.2  # 1/m: kappa / (30 Fz), the stiffest plausible tire (docs)
     theta2_max: float = 600.0  # kappa / (0.7 Fz): an icy road
     low_speed: float = 0.5  # m/s, slip denominator floor (as the plant's)
-    lock_hold_time: float = 0.03  # s: low-pass time constant of the force held at lock
+    free_roll_force: float = 120.0  # N: below this (and torque below r times it) slip is ~0
+    lock_hold_time: float = 0.1  # s: low-pass time constant of the force held at lock
     deep_slip: float = 0.25  # |slip| beyond which the speed is dead-reckoned (past the peak)
     lock_speed: float = 0.3  # m/s: r*y below this while the car moves is a locked wheel
     standstill_speed: float = 0.3  # m/s: v^ and r*y below this is standstill
@@ -221,6 +222,11 @@ class SlidingModeObserver:
         # F^/m and stop adapting the tire parameters until the wheel is back in the linear range.
         rw = g.r * self.w
         self.deep = abs(rw - v) > p.deep_slip * max(v, rw, p.low_speed)
+        if self.deep and abs(self.f) < p.free_roll_force and abs(T) < g.r * p.free_roll_force:
+            # A wheel with almost no torque and force rolls freely; deep slip is then impossible
+            # and means v^ is wrong (e.g. after a lock): re-anchor the speed on the wheel.
+            self.v = v = rw
+            self.deep = False
         lam2 = 0.0 if self.deep else g.l2[0] + v * (g.l2[1] + v * g.l2[2])
         lam3 = g.l3[0] + v * g.l3[1]
         # x2^' = -cx/m x2^^2 + x3^/m + lambda2 s                           (eq. 19, row 2)

@@ -1,0 +1,96 @@
+"""Four wheel observers and the fused vehicle speed (pure, no I/O).
+
+Data path of one tick:
+
+    wheel speeds, brake pressures, drive torques -> wheel torque -> 4 x observer.step
+        -> fused vehicle speed (outlier rejection) -> speed handed back to wheels that lost it
+
+Torque sign convention: drive torque positive, brake torque negative; the brake's torque is
+``brake_gain * pressure`` opposing the (forward) wheel rotation, so the wheel torque is
+``T = drive_torque - brake_gain * brake_pressure``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from tireobs_can.estimator import Health, WheelEstimate
+from tireobs_can.observer import ObserverParams, SlidingModeObserver
+
+WHEELS = ("fl", "fr", "rl", "rr")
+
+
+@dataclass(frozen=True)
+class FusionParams:
+    outlier_abs: float = 0.5  # m/s: a wheel further than this ...
+    outlier_rel: float = 0.03  # ... or this fraction of the speed from the median is rejected
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleEstimate:
+    v: float  # fused vehicle speed, m/s
+    v_valid: bool  # at least one wheel's own speed estimate was trusted and fresh
+    wheels_used: int  # wheels that entered the fused speed
+    wheels: tuple[WheelEstimate, ...]
+
+
+def wheel_torque(drive_torque: float, brake_pressure: float, brake_gain: float) -> float:
+    """Wheel torque in N m from the measured drive torque and brake pressure (bar)."""
+    return drive_torque - brake_gain * max(brake_pressure, 0.0)
+
+
+def fuse_speed(speeds: Sequence[float], trusted: Sequence[bool], p: FusionParams) -> tuple[float, int]:
+    """Median-gated mean of the trusted wheels' speeds; all wheels when none is trusted."""
+    pool = [v for v, ok in zip(speeds, trusted) if ok] or list(speeds)
+    ordered = sorted(pool)
+    n = len(ordered)
+    median = ordered[n // 2] if n % 2 else 0.5 * (ordered[n // 2 - 1] + ordered[n // 2])
+    gate = max(p.outlier_abs, p.outlier_rel * median)
+    kept = [v for v in pool if abs(v - median) <= gate]
+    if not kept:  # two wheels that disagree: neither can be told to be the outlier
+        return median, 0
+    return sum(kept) / len(kept), len(kept)
+
+
+class VehicleEstimator:
+    """The four wheel estimators of the car and their fused speed."""
+
+    def __init__(
+        self,
+        params: ObserverParams | None = None,
+        brake_gain: float = 25.0,
+        fusion: FusionParams | None = None,
+        factory: Callable[[ObserverParams], SlidingModeObserver] = SlidingModeObserver,
+    ) -> None:
+        self.params = params or ObserverParams()
+        self.brake_gain = brake_gain
+        self.fusion = fusion or FusionParams()
+        self.observers = [factory(self.params) for _ in WHEELS]
+        self._speeds = [0.0] * len(WHEELS)
+        self._trusted = [False] * len(WHEELS)
+
+    def step(
+        self,
+        dt: float,
+        wheel_speed: Sequence[float | None],
+        brake_pressure: Sequence[float],
+        drive_torque: Sequence[float],
+    ) -> VehicleEstimate:
+        est = []
+        for i, obs in enumerate(self.observers):
+            p = brake_pressure[i]
+            torque = wheel_torque(drive_torque[i], p if math.isfinite(p) else 0.0,
+                                  self.brake_gain)
+            e = obs.step(dt, wheel_speed[i], torque)
+            est.append(e)
+            self._speeds[i] = e.v
+            self._trusted[i] = obs.speed_trusted and bool(e.health & Health.VALID)
+        v, used = fuse_speed(self._speeds, self._trusted, self.fusion)
+        v_valid = any(self._trusted)
+        if v_valid:
+            for i, obs in enumerate(self.observers):
+                if not self._trusted[i]:
+                    obs.align_speed(v)  # a locked/spinning wheel takes the car's speed
+        return VehicleEstimate(v, v_valid, used, tuple(est))
