@@ -178,6 +178,11 @@ class SlidingModeObserver:
             self.reset(y if y is not None else self.w, self.v, self.f)
             self.reset_for = p.reset_hold
             dt = 0.0
+        if dt == 0.0:  # nothing to integrate (first sample, repeated time stamp)
+            self.torque = torque
+            if y is not None:
+                self.since_meas = 0.0
+            return self.estimate()
         n = max(1, math.ceil(dt / p.max_step - 1e-9))
         h = dt / n
         for i in range(n - 1):  # prediction through the gap, measurement only at its end
