@@ -120,6 +120,9 @@ class Gains:
         )
 
 
+MAX_SPEED = 150.0  # m/s: bound of every speed estimate
+
+
 def _clip(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
@@ -141,8 +144,8 @@ class SlidingModeObserver:
         self.initialised = omega is not None and math.isfinite(omega)
         self.v_init = v
         omega = omega if self.initialised else 0.0
-        self.w = omega if math.isfinite(omega) else 0.0
-        self.v = _clip(p.radius * self.w if v is None or not math.isfinite(v) else v, 0.0, 150.0)
+        self.w = _clip(omega, 0.0, MAX_SPEED / p.radius) if math.isfinite(omega) else 0.0
+        self.v = _clip(p.radius * self.w if v is None or not math.isfinite(v) else v, 0.0, MAX_SPEED)
         self.f = _clip(force if math.isfinite(force) else 0.0, -self.g.f_max, self.g.f_max)
         self.f_held = self.f
         self.th1 = p.theta1_init
@@ -164,13 +167,14 @@ class SlidingModeObserver:
                 self.torque = torque if math.isfinite(torque) else 0.0
                 self.since_meas += dt if dt > 0.0 and math.isfinite(dt) else 0.0
                 return self.estimate()
-            self.reset(max(wheel_speed, 0.0), self.v_init, self.f)
+            self.reset(_clip(wheel_speed, 0.0, MAX_SPEED / p.radius), self.v_init, self.f)
             dt = 0.0
-        if not math.isfinite(torque):
-            torque = self.torque
+        torque = _clip(torque, -1e5, 1e5) if math.isfinite(torque) else self.torque
         y = wheel_speed if wheel_speed is not None and math.isfinite(wheel_speed) else None
-        if y is not None and y < 0.0:
-            y = 0.0  # wheels turn forward in this model (a brake cannot reverse them)
+        if y is not None:
+            # wheels turn forward in this model (a brake cannot reverse them), and no faster
+            # than the speed bound: an absurd reading cannot push the state to overflow
+            y = _clip(y, 0.0, MAX_SPEED / p.radius)
         if not (dt > 0.0) or not math.isfinite(dt):
             dt = 0.0
         if dt > p.max_gap:
@@ -220,7 +224,7 @@ class SlidingModeObserver:
             # the speed with it.
             self.f = self.f_held
             dv = _clip(self.f * g.inv_m - g.cx_over_m * v * v, -g.a_max, g.a_max)
-            self.v = _clip(v + h * dv, 0.0, 150.0)
+            self.v = _clip(v + h * dv, 0.0, MAX_SPEED)
             return
         # Deep slip (past the friction peak): the tire curve is flat, so slip carries no
         # speed information. Keep the force channel (wheel equation) but dead-reckon v^ with
@@ -253,7 +257,7 @@ class SlidingModeObserver:
         th1 = self.th1 + h * g.q1 * v * e3
         th2 = self.th2 - h * g.q2 * v * self.f * e3
         self.th2 = th2 = _clip(th2, p.theta2_min, p.theta2_max)
-        self.v = _clip(v_new, 0.0, 150.0)
+        self.v = _clip(v_new, 0.0, MAX_SPEED)
         self.f = f = _clip(f_new, -g.f_max, g.f_max)
         # Projection: F0 = th1/th2 is the intercept of the force-slip tangent, which for a tire
         # curve lies between 0 and F; outside that th1 would trade for a vehicle-speed offset.
@@ -284,7 +288,7 @@ class SlidingModeObserver:
     def align_speed(self, v: float) -> None:
         """Take the vehicle speed from outside (the fused reference) when this wheel has lost it."""
         if math.isfinite(v):
-            self.v = _clip(v, 0.0, 150.0)
+            self.v = _clip(v, 0.0, MAX_SPEED)
 
     @property
     def speed_trusted(self) -> bool:

@@ -22,7 +22,7 @@ import math
 from dataclasses import dataclass
 
 from tireobs_can.estimator import Health, WheelEstimate
-from tireobs_can.observer import ObserverParams
+from tireobs_can.observer import MAX_SPEED, ObserverParams
 
 I32_MAX = 2**31 - 1
 I32_MIN = -(2**31)
@@ -50,7 +50,9 @@ def clip(x: int, lo: int, hi: int) -> int:
 
 def q(x: float, frac: int) -> int:
     """Float to saturated fixed point (used only when building gains and at the boundary)."""
-    return sat32(round(x * (1 << frac))) if math.isfinite(x) else 0
+    if not math.isfinite(x):
+        return 0
+    return sat32(round(max(min(x * (1 << frac), 2.0**31), -(2.0**31))))
 
 
 @dataclass(frozen=True)
@@ -84,6 +86,7 @@ class FixedGains:
     deep_q16: int
     free_f: int  # Q4
     free_t: int  # r * free_roll_force, Q4
+    w_max: int  # Q16: MAX_SPEED / r
     stale_steps: int
     divergence_steps: int
     reset_steps: int
@@ -125,6 +128,7 @@ class FixedGains:
             deep_q16=q(p.deep_slip, 16),
             free_f=q(p.free_roll_force, 4),
             free_t=q(p.radius * p.free_roll_force, 4),
+            w_max=q(MAX_SPEED / p.radius, 16),
             stale_steps=round(p.stale_after / h),
             divergence_steps=round(p.divergence_time / h),
             reset_steps=round(p.reset_hold / h),
@@ -166,7 +170,7 @@ class FixedPointObserver:
         """Boundary: floats in, integers through the kernel, floats out."""
         y = q(wheel_speed, 16) if wheel_speed is not None and math.isfinite(wheel_speed) else None
         n = round(dt / self.p.max_step) if dt > 0.0 and math.isfinite(dt) else 0
-        t_q = q(torque, 4) if math.isfinite(torque) else self.torque
+        t_q = q(max(min(torque, 1e5), -1e5), 4) if math.isfinite(torque) else self.torque
         if not self.initialised:
             if y is None:
                 self.torque = t_q
@@ -174,7 +178,7 @@ class FixedPointObserver:
                 return self.estimate()
             self.initialised = True
             v0 = self.v_init
-            w = max(y, 0)
+            w = clip(y, 0, self.g.w_max)
             self._reset_q(w, q(v0, 16) if v0 is not None else mul(w, self.g.r_q16, 16), self.f)
             n = 0
         self.step_q(n, y, t_q)
@@ -183,8 +187,8 @@ class FixedPointObserver:
     def step_q(self, n: int, y: int | None, torque_q4: int) -> None:
         """Integer kernel: ``n`` nominal steps (prediction), the measurement at the last one."""
         g = self.g
-        if y is not None and y < 0:
-            y = 0
+        if y is not None:
+            y = clip(y, 0, g.w_max)
         if n > g.max_gap_steps:
             self._reset_q(y if y is not None else self.w, self.v, self.f)
             self.reset_for = g.reset_steps

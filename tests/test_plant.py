@@ -1,0 +1,51 @@
+"""Plant physics: Magic Formula presets, lock, drag-free coasting, tone-wheel sensor."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from firmware_sim.scenario import parse_scenario
+from firmware_sim.simulate import run
+from firmware_sim.tire import SURFACES, peak_slip
+
+
+def test_magic_formula_presets_are_ordered_and_signed():
+    peaks = {k: float(np.max(np.abs(m.mu(np.linspace(-1, 0, 2001))))) for k, m in SURFACES.items()}
+    assert peaks["dry"] > peaks["wet"] > peaks["snow"] > peaks["ice"]
+    assert abs(peaks["dry"] - 1.0) < 1e-3
+    assert SURFACES["dry"].mu(-0.05) < 0 < SURFACES["dry"].mu(0.05)
+    assert -0.25 < peak_slip(SURFACES["dry"]) < -0.1
+
+
+def test_brake_stops_but_never_reverses_the_wheel():
+    cols = run(parse_scenario({"duration": 1.5, "initial": {"speed": 10.0},
+                               "road": [{"surface": "snow"}],
+                               "brake_pressure": {"all": [[0, 0], [0.1, 100]]}}))
+    for w in ("fl", "fr", "rl", "rr"):
+        assert np.all(cols[f"omega_true_{w}"] >= 0.0)
+        assert cols[f"omega_true_{w}"][-1] == 0.0  # locked
+        # locked on snow: sliding friction, below the snow peak
+        assert -0.3 * 4000 <= cols[f"F_true_{w}"][-1] < -0.15 * 4000
+    # the car decelerates at the sliding friction (about 0.25 g on snow)
+    decel = (cols["v_true"][500] - cols["v_true"][1400]) / 0.9
+    assert 1.8 < decel < 3.0
+
+
+def test_tone_wheel_reads_speed_and_zero_at_lock():
+    cols = run(parse_scenario({"duration": 1.0, "initial": {"speed": 20.0},
+                               "brake_pressure": {"all": [[0, 0], [0.3, 0], [0.4, 150]]},
+                               "sensors": {"wheel_speed": {"model": "tone_wheel"}}}))
+    early = slice(50, 250)
+    err = cols["omega_fl"][early] - cols["omega_true_fl"][early]
+    assert np.max(np.abs(err)) < 0.5  # rad/s, quantised edge timing at 66 rad/s
+    assert cols["omega_true_fl"][-1] == 0.0 and cols["omega_fl"][-1] < 1.0
+
+
+def test_dropouts_and_noise_are_seeded():
+    raw = {"duration": 0.5, "seed": 3, "sensors": {"wheel_speed": {"noise_std": 0.2,
+                                                                    "dropout": 0.1}}}
+    a, b = run(parse_scenario(raw)), run(parse_scenario(raw))
+    np.testing.assert_array_equal(a["omega_fl"], b["omega_fl"])
+    lost = np.isnan(a["omega_fl"]).mean()
+    assert 0.05 < lost < 0.15
+    assert 0.15 < np.nanstd(a["omega_fl"] - a["omega_true_fl"]) < 0.25
