@@ -36,7 +36,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plots", help="folder for PNG plots of the paper's scenario")
     args = ap.parse_args()
-    print("| case | observer | F RMSE (N) | F max (N) | v RMSE (m/s) | v max (m/s) | 10 % band from (s) |")
+    print("| case | observer | F RMSE (N) | F max (N) | v RMSE (m/s) | v max (m/s) "
+          "| 10 % band from (s) |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for label, name, params in CASES:
         sc = load_scenario(name)

@@ -7,6 +7,7 @@ ABS pressure modulator, and the sensors. Shipped scenarios live in ``firmware_si
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -112,7 +113,7 @@ def _profile(points: Any, key: str) -> Profile:
             raise ScenarioError(f"{key}[{i}]: expected [t, value]")
         ts.append(_number(pt[0], f"{key}[{i}].t", 0.0))
         vs.append(_number(pt[1], f"{key}[{i}].value"))
-    if any(b < a for a, b in zip(ts, ts[1:])):
+    if any(b < a for a, b in itertools.pairwise(ts)):
         raise ScenarioError(f"{key}: times must not decrease")
     return Profile(tuple(ts), tuple(vs))
 

@@ -44,7 +44,8 @@ def test_fixed_close_to_float_through_lock_and_spin(scenario_run, name):
 def test_step_kernel_uses_no_float():
     src = inspect.getsource(observer_fixed.FixedPointObserver._substep)
     tree = ast.parse(src.strip())
-    floats = [n for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, float)]
+    floats = [n for n in ast.walk(tree)
+              if isinstance(n, ast.Constant) and isinstance(n.value, float)]
     divs = [n for n in ast.walk(tree) if isinstance(n, ast.BinOp) and isinstance(n.op, ast.Div)]
     assert not floats and not divs
 

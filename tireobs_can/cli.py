@@ -79,8 +79,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     cols = simulate_run(sc)
     est = _estimate(cols, cfg, args.fixed)
     for t in np.arange(0.0, sc.duration + 1e-9, 0.5):
-        k = int(round(t / sc.sample_period))
-        print(f"t={cols['t'][k]:4.1f} s  v {cols['v_true'][k]:5.2f} m/s (est {est['v_hat'][k]:5.2f})"
+        k = round(t / sc.sample_period)
+        print(f"t={cols['t'][k]:4.1f} s  v {cols['v_true'][k]:5.2f} m/s"
+              f" (est {est['v_hat'][k]:5.2f})"
               f"  F_fl {cols['F_true_fl'][k]:7.0f} N (est {est['F_hat_fl'][k]:7.0f})"
               f"  slip_fl {cols['slip_true_fl'][k]:+.3f} (est {est['slip_hat_fl'][k]:+.3f})")
     print(_summary(est, cols))

@@ -4,7 +4,9 @@ State x = (x1, x2, x3) = (omega, v, F), model (eq. 14, vs = r*omega - v, braking
 
     x1' = -fw/J x1 - r/J x3 + T/J
     x2' = -cx/m x2^2 + x3/m
-    x3' = kappa r x1 - kappa x2 + th1 x2 - th2 x2 x3      kappa = 2 kx l, th1 = F0/sigma, th2 = 1/sigma
+    x3' = kappa r x1 - kappa x2 + th1 x2 - th2 x2 x3
+
+with kappa = 2 kx l, th1 = F0/sigma, th2 = 1/sigma.
 
 Observer (eq. 19) with the measured y = x1 and the injection s = sign(y - x1^):
 
@@ -145,7 +147,8 @@ class SlidingModeObserver:
         self.v_init = v
         omega = omega if self.initialised else 0.0
         self.w = _clip(omega, 0.0, MAX_SPEED / p.radius) if math.isfinite(omega) else 0.0
-        self.v = _clip(p.radius * self.w if v is None or not math.isfinite(v) else v, 0.0, MAX_SPEED)
+        v = p.radius * self.w if v is None or not math.isfinite(v) else v
+        self.v = _clip(v, 0.0, MAX_SPEED)
         self.f = _clip(force if math.isfinite(force) else 0.0, -self.g.f_max, self.g.f_max)
         self.f_held = self.f
         self.th1 = p.theta1_init
@@ -189,7 +192,7 @@ class SlidingModeObserver:
             return self.estimate()
         n = max(1, math.ceil(dt / p.max_step - 1e-9))
         h = dt / n
-        for i in range(n - 1):  # prediction through the gap, measurement only at its end
+        for _ in range(n - 1):  # prediction through the gap, measurement only at its end
             self._substep(h, None)
         self._substep(h, y)
         self.torque = torque

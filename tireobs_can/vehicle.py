@@ -41,7 +41,9 @@ def wheel_torque(drive_torque: float, brake_pressure: float, brake_gain: float) 
     return drive_torque - brake_gain * max(brake_pressure, 0.0)
 
 
-def fuse_speed(speeds: Sequence[float], trusted: Sequence[bool], p: FusionParams) -> tuple[float, int]:
+def fuse_speed(
+    speeds: Sequence[float], trusted: Sequence[bool], p: FusionParams
+) -> tuple[float, int]:
     """Median-gated mean of the trusted wheels' speeds; all wheels when none is trusted."""
     pool = [v for v, ok in zip(speeds, trusted) if ok] or list(speeds)
     ordered = sorted(pool)
