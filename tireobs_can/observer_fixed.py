@@ -22,7 +22,7 @@ import math
 from dataclasses import dataclass
 
 from tireobs_can.estimator import Health, WheelEstimate
-from tireobs_can.observer import MAX_SPEED, ObserverParams
+from tireobs_can.observer import MAX_SPEED, Gains, ObserverParams
 
 I32_MAX = 2**31 - 1
 I32_MIN = -(2**31)
@@ -96,8 +96,7 @@ class FixedGains:
     def from_params(cls, p: ObserverParams) -> FixedGains:
         h = p.max_step
         k = p.kappa
-        base2 = p.inertia * p.lambda1 / (p.radius * p.mass**2 * k)
-        base3 = p.inertia * p.lambda1 / (p.radius * p.mass)
+        fg = Gains.from_params(p)  # the float gains, quantised below
         return cls(
             h_q24=q(h, 24),
             k_tj=q(h / p.inertia * 2**12, 24),
@@ -108,17 +107,15 @@ class FixedGains:
             r_q16=q(p.radius, 16),
             k_fm=q(2**12 / p.mass, 16),
             k_cx=q(p.drag / p.mass, 24),
-            l2=(q(base2 * (p.mass**2 * p.p1 * p.p2 - p.mass * k), 16),
-                q(base2 * (-2.0 * p.mass * p.drag * (p.p1 + p.p2)), 24),
-                q(base2 * 4.0 * p.drag**2, 40)),
-            l3=(round(base3 * (-p.mass * (p.p1 + p.p2))), q(base3 * 2.0 * p.drag, 16)),
+            l2=(q(fg.l2[0], 16), q(fg.l2[1], 24), q(fg.l2[2], 40)),
+            l3=(round(fg.l3[0]), q(fg.l3[1], 16)),
             k_kappa=q(k * h * 2.0**-12, 16),
-            k_e3=q(p.inertia * p.lambda1 / p.radius, 4),
+            k_e3=q(fg.e3_gain, 4),
             k_q1=q(p.q1 * h, 24),
             k_q2=q(p.q2 * h * 2**16, 24),
             k_hold=q(h / p.lock_hold_time, 16),
-            a_max=q(p.mu_max * p.normal_load / p.mass, 16),
-            f_max=q(p.mu_max * p.normal_load, 4),
+            a_max=q(fg.a_max, 16),
+            f_max=q(fg.f_max, 4),
             th1_lim=q(p.theta1_limit, 4),
             th2_min=q(p.theta2_min, 16),
             th2_max=q(p.theta2_max, 16),
