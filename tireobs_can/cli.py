@@ -1,30 +1,38 @@
 """``tireobs-can``: the estimator's command line (adapter; logging configured only here).
 
-Exit codes: 0 success, 2 bad command line, 3 bad configuration, scenario or input file,
-4 unexpected internal error (``--debug`` shows the traceback).
+Exit codes: 0 success, 2 bad command line, 3 bad configuration, scenario, DBC or input file,
+4 unexpected internal error (``--debug`` shows the traceback), 5 the CAN bus cannot be opened.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
+import signal
 import sys
+import threading
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from firmware_sim.scenario import ScenarioError, load_scenario
 from firmware_sim.simulate import run as simulate_run
+from tireobs_can.buslog import LogError, input_columns, read_log, rejected_summary
 from tireobs_can.config import Config, ConfigError, load_config
 from tireobs_can.csvio import CsvError, read_columns, write_columns
+from tireobs_can.network import DbcError, Network, load_database
 from tireobs_can.observer_fixed import FixedPointObserver
 from tireobs_can.replay import InputError, estimate_columns
 from tireobs_can.scoring import score
+from tireobs_can.service import BusError, EstimatorService, open_bus, request_realtime
 
 log = logging.getLogger("tireobs_can")
-EXIT_USAGE, EXIT_INPUT, EXIT_INTERNAL = 2, 3, 4
+EXIT_USAGE, EXIT_INPUT, EXIT_INTERNAL, EXIT_BUS = 2, 3, 4, 5
+LOG_SUFFIXES = (".log", ".asc", ".blf", ".trc", ".mf4", ".db")
 
 
 def _estimate(cols: dict[str, np.ndarray], cfg: Config, fixed: bool) -> dict[str, np.ndarray]:
@@ -51,9 +59,23 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _read_input(path: str, dbc: str | None) -> dict[str, np.ndarray]:
+    if Path(path).suffix.lower() not in LOG_SUFFIXES:
+        return read_columns(path)
+    cols, inputs = input_columns(read_log(path), Network(load_database(dbc)))
+    print(f"{path}: {len(cols['t'])} WheelSpeeds frames decoded, rejected frames: "
+          f"{rejected_summary(inputs)}")
+    return cols
+
+
 def cmd_replay(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
-    cols = read_columns(args.input)
+    cols = _read_input(args.input, args.dbc or cfg.service.dbc)
+    if args.truth:
+        truth = read_columns(args.truth)
+        if "t_bus" in cols and "t_bus" in truth:  # a bus log: align the truth on bus time
+            cols.update({k: np.interp(cols["t_bus"], truth["t_bus"], v)
+                         for k, v in truth.items() if "_true" in k})
     t0 = time.perf_counter()
     est = _estimate(cols, cfg, args.fixed)
     elapsed = time.perf_counter() - t0
@@ -73,18 +95,86 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    from tireobs_can.demo import run_demo
+
     cfg = load_config(args.config)
+    if args.fixed:
+        cfg = replace(cfg, fixed_point=True)
     sc = load_scenario(args.scenario)
-    print(f"scenario {sc.name}: {sc.description.strip()}")
-    cols = simulate_run(sc)
-    est = _estimate(cols, cfg, args.fixed)
-    for t in np.arange(0.0, sc.duration + 1e-9, 0.5):
-        k = round(t / sc.sample_period)
-        print(f"t={cols['t'][k]:4.1f} s  v {cols['v_true'][k]:5.2f} m/s"
-              f" (est {est['v_hat'][k]:5.2f})"
-              f"  F_fl {cols['F_true_fl'][k]:7.0f} N (est {est['F_hat_fl'][k]:7.0f})"
-              f"  slip_fl {cols['slip_true_fl'][k]:+.3f} (est {est['slip_hat_fl'][k]:+.3f})")
-    print(_summary(est, cols))
+    log_path = Path(args.log or f"tireobs-demo-{time.strftime('%Y%m%d-%H%M%S')}.log")
+    print(f"scenario {sc.name}: {' '.join(sc.description.split())}")
+    print(f"plant and estimator on an in-process virtual bus, 1 kHz, "
+          f"{args.duration or sc.duration:g} s in real time")
+    res = run_demo(sc, cfg, log_path, args.duration)
+    a, s = res.accuracy, res.stats
+    print(f"estimator: {s.ticks} ticks, {s.missed} deadline misses, tick lateness us "
+          f"[{s.lateness.summary()}], frame-to-estimate latency us [{s.latency.summary()}]")
+    print(f"inputs accepted {sum(s.accepted.values())}, rejected "
+          f"{sum(s.rejected.values())}, lost {s.lost}; estimate frames sent {sum(s.sent.values())}")
+    print(f"accuracy of the estimate frames after 0.5 s: F RMSE {a.f_rmse:.1f} N "
+          f"(max {a.f_max:.0f} N), v RMSE {a.v_rmse:.3f} m/s (max {a.v_max:.2f} m/s), "
+          f"{100 * res.valid_fraction:.1f} % of frames valid")
+    print(f"bus log ({res.frames_logged} frames, candump -L format): {log_path}")
+    print(f"  decode it: cantools decode {_dbc_hint()} < {log_path}")
+    if args.truth:
+        write_columns(args.truth, res.truth)
+        print(f"plant truth: {args.truth}")
+    return 0
+
+
+def _dbc_hint() -> str:
+    local = Path("dbc/tireobs.dbc")
+    if local.is_file():
+        return str(local)
+    from tireobs_can.network import default_dbc
+
+    return str(default_dbc())
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config)
+    over = {k: v for k, v in (("interface", args.interface), ("channel", args.channel),
+                              ("dbc", args.dbc)) if v is not None}
+    cfg = replace(cfg, service=replace(cfg.service, **over),
+                  fixed_point=cfg.fixed_point or args.fixed)
+    scfg = cfg.service
+    net = Network(load_database(scfg.dbc))
+    bus = open_bus(scfg.interface, scfg.channel, net)
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    if args.duration:
+        timer = threading.Timer(args.duration, stop.set)
+        timer.daemon = True
+        timer.start()
+    try:
+        svc = EstimatorService(cfg, bus, net)
+        rt = request_realtime(scfg.rt_priority, scfg.lock_memory)
+        log.info("estimating on %s %s at %g Hz (%s observer); %s", scfg.interface,
+                 scfg.channel, scfg.tick_rate, "fixed-point" if cfg.fixed_point else "float", rt)
+        svc.run(stop)
+    finally:
+        bus.shutdown()
+    log.info("stopped: %s", svc.summary())
+    if args.stats:
+        s = svc.stats()
+        Path(args.stats).write_text(json.dumps({
+            "ticks": s.ticks, "deadline_misses": s.missed, "rejected": s.rejected,
+            "accepted": s.accepted, "lost": s.lost, "superseded": s.superseded,
+            "sent": s.sent, "tx_errors": s.tx_errors, "cpu_load_percent": s.cpu_load,
+            "tick_lateness_us": {"p50": s.lateness.percentile(50) * 1e6,
+                                 "p99": s.lateness.percentile(99) * 1e6,
+                                 "max": s.lateness.max * 1e6},
+            "latency_us": {"p50": s.latency.percentile(50) * 1e6,
+                           "p99": s.latency.percentile(99) * 1e6, "max": s.latency.max * 1e6},
+        }, indent=1))
+    return 0
+
+
+def cmd_busload(args: argparse.Namespace) -> int:
+    from tireobs_can.busload import bus_load_table
+
+    print(bus_load_table(load_database(args.dbc)))
     return 0
 
 
@@ -96,18 +186,37 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="scenario YAML file, or the name of a shipped scenario")
     p.add_argument("-o", "--output", required=True, help="CSV to write")
     p.set_defaults(func=cmd_simulate)
-    p = sub.add_parser("replay", help="run the estimator over a recorded CSV")
-    p.add_argument("input", help="CSV with t, omega[_w], torque[_w] or brake_pressure[_w]")
+    p = sub.add_parser("replay", help="run the estimator over a recorded CSV or bus log")
+    p.add_argument("input", help="CSV with t, omega[_w], torque[_w] or brake_pressure[_w], "
+                   "or a bus log: candump -L .log, .asc, .blf (any python-can format)")
     p.add_argument("-o", "--output", required=True, help="estimates CSV to write")
     p.add_argument("--config", help="YAML overriding observer parameters")
     p.add_argument("--fixed", action="store_true", help="use the fixed-point observer")
+    p.add_argument("--dbc", help="DBC to decode a bus log with (default: the shipped one)")
+    p.add_argument("--truth", help="plant truth CSV to score a bus log against (t_bus column)")
     p.add_argument("--plot", help="PNG of estimates against the truth (needs matplotlib)")
     p.set_defaults(func=cmd_replay)
-    p = sub.add_parser("demo", help="the paper's braking run, simulated and estimated offline")
-    p.add_argument("--scenario", default="paper_braking")
+    p = sub.add_parser("demo", help="plant and estimator on an in-process virtual bus, "
+                       "with a candump log and the accuracy summary")
+    p.add_argument("--scenario", default="paper_braking", help="YAML file or shipped name")
+    p.add_argument("--duration", type=float, help="s of the scenario to run (default: all)")
+    p.add_argument("--log", help="candump -L log to write (default: ./tireobs-demo-<time>.log)")
+    p.add_argument("--truth", help="also write the plant's truth to this CSV")
     p.add_argument("--config")
-    p.add_argument("--fixed", action="store_true")
+    p.add_argument("--fixed", action="store_true", help="use the fixed-point observer")
     p.set_defaults(func=cmd_demo)
+    p = sub.add_parser("run", help="the estimator daemon on a CAN bus (SocketCAN by default)")
+    p.add_argument("--channel", help="CAN channel (default from config: vcan0)")
+    p.add_argument("--interface", help="python-can interface (default socketcan)")
+    p.add_argument("--config", help="YAML: observer parameters and the service: section")
+    p.add_argument("--dbc", help="DBC overriding the shipped one")
+    p.add_argument("--fixed", action="store_true", help="use the fixed-point observer")
+    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--stats", help="write the run's counters and timing to this JSON at exit")
+    p.set_defaults(func=cmd_run)
+    p = sub.add_parser("busload", help="worst-case bus load of the DBC's cyclic messages")
+    p.add_argument("--dbc", help="DBC (default: the shipped one)")
+    p.set_defaults(func=cmd_busload)
     return ap
 
 
@@ -117,11 +226,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                         format="%(levelname)s %(name)s: %(message)s")
     try:
         return int(args.func(args))
-    except (ConfigError, ScenarioError, CsvError, InputError) as err:
+    except (ConfigError, ScenarioError, CsvError, InputError, DbcError, LogError) as err:
         if args.debug:
             raise
         print(f"tireobs-can: error: {err}", file=sys.stderr)
         return EXIT_INPUT
+    except BusError as err:
+        if args.debug:
+            raise
+        print(f"tireobs-can: error: {err}", file=sys.stderr)
+        return EXIT_BUS
     except ImportError as err:
         if args.debug:
             raise

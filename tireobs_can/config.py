@@ -1,8 +1,9 @@
 """Estimator configuration: ``load_config(path) -> Config``, validated once (adapter: reads YAML).
 
 The file holds any of the :class:`ObserverParams` fields at the top level or under ``observer:``,
-plus ``brake_gain`` (N m/bar) and ``fixed_point`` (bool). Unknown keys, wrong types and
-impossible values are errors that name the key.
+plus ``brake_gain`` (N m/bar), ``fixed_point`` (bool) and the daemon's settings under
+``service:`` (:class:`ServiceConfig`). Unknown keys, wrong types and impossible values are errors
+that name the key.
 """
 
 from __future__ import annotations
@@ -22,10 +23,54 @@ class ConfigError(ValueError):
 
 
 @dataclass(frozen=True)
+class ServiceConfig:
+    """The estimator daemon: its bus, its tick and its real-time requests."""
+
+    interface: str = "socketcan"  # any python-can interface ("virtual" for in-process use)
+    channel: str = "vcan0"
+    dbc: str | None = None  # None: the DBC shipped with the package
+    tick_rate: float = 1000.0  # Hz
+    rt_priority: int = 50  # SCHED_FIFO priority asked for (0: do not ask)
+    lock_memory: bool = True  # mlockall when permitted
+    spin: float = 0.0  # s busy-waited before each deadline (trades CPU for jitter)
+    stale_cycles: float = 10.0  # an input is stale after this many of its DBC cycles (>= 50 ms)
+    log_interval: float = 10.0  # s between statistics lines in the log
+
+
+@dataclass(frozen=True)
 class Config:
     observer: ObserverParams = field(default_factory=ObserverParams)
     brake_gain: float = 25.0
     fixed_point: bool = False
+    service: ServiceConfig = field(default_factory=ServiceConfig)
+
+
+def _parse_service(raw: Any, source: str) -> ServiceConfig:
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{source}: service: expected a mapping")
+    kinds = {f.name: f.type for f in fields(ServiceConfig)}
+    values: dict[str, Any] = {}
+    for key, value in raw.items():
+        kind = kinds.get(key)
+        where = f"{source}: service.{key}"
+        if kind is None:
+            raise ConfigError(f"{where}: unknown key")
+        if kind == "bool":
+            if not isinstance(value, bool):
+                raise ConfigError(f"{where}: expected true or false, got {value!r}")
+        elif kind in ("str", "str | None"):
+            if not (isinstance(value, str) and value) and not (value is None and "None" in kind):
+                raise ConfigError(f"{where}: expected a name, got {value!r}")
+        elif kind == "int":
+            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 99:
+                raise ConfigError(f"{where}: expected an integer 0..99, got {value!r}")
+        else:
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                    math.isfinite(value) and (value > 0 or (key == "spin" and value == 0))):
+                raise ConfigError(f"{where}: expected a positive number, got {value!r}")
+            value = float(value)
+        values[key] = value
+    return ServiceConfig(**values)
 
 
 # Fields that may be zero or negative; every other number must be positive.
@@ -39,6 +84,7 @@ def parse_config(raw: Any, source: str = "config") -> Config:
         raise ConfigError(f"{source}: expected a mapping of settings")
     raw = dict(raw)
     obs_raw = raw.pop("observer", {}) or {}
+    service = _parse_service(raw.pop("service", {}) or {}, source)
     if not isinstance(obs_raw, dict):
         raise ConfigError(f"{source}: observer: expected a mapping")
     names = {f.name for f in fields(ObserverParams)}
@@ -66,7 +112,7 @@ def parse_config(raw: Any, source: str = "config") -> Config:
     fixed = top.get("fixed_point", False)
     if not isinstance(fixed, bool):
         raise ConfigError(f"{source}: fixed_point: expected true or false, got {fixed!r}")
-    return Config(params, float(gain), fixed)
+    return Config(params, float(gain), fixed, service)
 
 
 def load_config(path: str | Path | None) -> Config:

@@ -48,5 +48,10 @@ def write_columns(path: str | Path, cols: dict[str, np.ndarray]) -> None:
         arrays = [np.asarray(cols[k]) for k in names]
         for i in range(n):
             w.writerow(["" if isinstance(x, float) and math.isnan(x) else
-                        (repr(int(x)) if a.dtype.kind in "iu" else f"{x:.6g}")
+                        (repr(int(x)) if a.dtype.kind in "iu" else _number(x))
                         for a, x in ((a, a[i].item()) for a in arrays)])
+
+
+def _number(x: float) -> str:
+    # 6 significant digits, but epoch timestamps (bus times) keep their microseconds
+    return f"{x:.6f}" if abs(x) >= 1e5 else f"{x:.6g}"

@@ -201,6 +201,10 @@ class SlidingModeObserver:
     def _substep(self, h: float, y: float | None) -> None:
         p, g = self.p, self.g
         T = self.torque
+        # Between measurements the injection is held (zero-order hold of s) for at most the
+        # boundary layer's time constant: a step split by a late sample, or inputs slower than
+        # the tick, keep the injection's average instead of losing it (docs/observer.md, D12).
+        held = y is None and self.since_meas + h <= p.boundary_layer
         self.since_meas = 0.0 if y is not None else self.since_meas + h
         v = self.v
         # Lock: the wheel stands while the car moves. The brake torque is then static friction,
@@ -211,9 +215,12 @@ class SlidingModeObserver:
             return
         # x1^' = -fw/J y - r/J x3^ + T/J + lambda1 s                       (eq. 19, row 1)
         w_pred = self.w + h * g.inv_j * (T - g.fw * self.w - g.r * self.f)
-        if y is None or self.locked:
+        if self.locked:
             s = 0.0
             self.w = y if y is not None else w_pred
+        elif y is None:
+            s = self.s if held else 0.0
+            self.w = w_pred + h * g.lambda1 * s
         else:
             # Boundary layer s = sat((y - x1^)/phi), phi = lambda1 tau, taken implicitly: the x1
             # channel is a first-order lag of time constant tau, stable for every h (deadbeat at

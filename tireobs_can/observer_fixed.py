@@ -88,6 +88,7 @@ class FixedGains:
     free_t: int  # r * free_roll_force, Q4
     w_max: int  # Q16: MAX_SPEED / r
     stale_steps: int
+    hold_steps: int  # boundary_layer / h: how long s is held between samples
     divergence_steps: int
     reset_steps: int
     max_gap_steps: int
@@ -127,6 +128,7 @@ class FixedGains:
             free_t=q(p.radius * p.free_roll_force, 4),
             w_max=q(MAX_SPEED / p.radius, 16),
             stale_steps=round(p.stale_after / h),
+            hold_steps=round(p.boundary_layer / h),
             divergence_steps=round(p.divergence_time / h),
             reset_steps=round(p.reset_hold / h),
             max_gap_steps=round(p.max_gap / h),
@@ -201,6 +203,7 @@ class FixedPointObserver:
     def _substep(self, y: int | None) -> None:
         g = self.g
         T = self.torque
+        held = y is None and self.since_meas < g.hold_steps  # s held between samples (D12)
         self.since_meas = 0 if y is not None else self.since_meas + 1
         v = self.v
         slow = y is not None and y < g.lock_w
@@ -212,9 +215,12 @@ class FixedPointObserver:
         # x1^' = -fw/J y - r/J x3^ + T/J + lambda1 s
         w_pred = sat32(self.w + mul(T, g.k_tj, 24) - mul(self.f, g.k_fj, 24)
                        - mul(self.w, g.k_fw, 24))
-        if y is None or self.locked:
+        if self.locked:
             s = 0
             self.w = y if y is not None else w_pred
+        elif y is None:
+            s = self.s if held else 0
+            self.w = sat32(w_pred + mul(s, g.k_w, 16))
         else:
             s = clip(mul(y - w_pred, g.k_s, 16), -ONE_S, ONE_S)
             self.w = sat32(w_pred + mul(s, g.k_w, 16))

@@ -1,0 +1,146 @@
+"""The plant emulator on a CAN bus: the sensor nodes of the car, in real time (adapter).
+
+Every sample period (the scenario's, 1 ms by default) on absolute deadlines: read the sensors,
+advance the plant, and send the frames that are due at their cycle times (``WheelSpeeds``,
+``BrakePressures`` 1 ms; ``DriveTorque`` and the test-only truth ``VehicleSpeedRef`` 10 ms),
+encoded with the network's DBC and E2E protected, optionally through the fault injector. The
+truth of each sample is kept with the bus time of its frames, to score the estimator later.
+
+The plant is open loop (nothing on the bus acts back on it), so a lap can also be computed before
+the real-time part starts (``precompute``): the loop then only encodes and sends, which is what an
+in-process demo needs when plant and estimator share one interpreter lock.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import math
+import threading
+import time
+from collections.abc import Iterator, Mapping
+
+import can
+import numpy as np
+
+from firmware_sim.faults import FaultInjector
+from firmware_sim.scenario import WHEELS, Scenario
+from firmware_sim.simulate import Sample, Simulation
+from tireobs_can.network import TRUTH_MESSAGE, WHEEL_SUFFIXES, Network
+from tireobs_can.timing import Pacer
+
+log = logging.getLogger("firmware_sim.bus")
+
+PLANT_MESSAGES = ("WheelSpeeds", "BrakePressures", "DriveTorque", TRUTH_MESSAGE)
+
+
+class PlantNode:
+    """Runs a scenario in real time and broadcasts its frames."""
+
+    def __init__(self, bus: can.BusABC, scenario: Scenario, network: Network | None = None,
+                 faults: FaultInjector | None = None, periods: Mapping[str, float] | None = None,
+                 loop: bool = False, truth: bool = True, precompute: bool = False) -> None:
+        self.bus = bus
+        self.sc = scenario
+        self.net = network or Network()
+        self.faults = faults
+        self.loop = loop
+        self.precompute = precompute
+        self._lap: list[Sample] | None = None
+        self.messages = PLANT_MESSAGES if truth else PLANT_MESSAGES[:-1]
+        h = scenario.sample_period
+        periods = dict(periods or {})
+        unknown = set(periods) - set(self.messages)
+        if unknown:
+            raise ValueError(f"no plant message named {', '.join(sorted(unknown))}")
+        # Send every n-th sample: the message's cycle time, never faster than the plant samples.
+        self.every = {n: max(1, round(periods.get(n, self.net[n].cycle_time) / h))
+                      for n in self.messages}
+        self.sent = dict.fromkeys(self.messages, 0)
+        self.frames_on_bus = dict.fromkeys(self.messages, 0)  # including duplicates and bursts
+        self.tx_errors = 0
+        self.rows: list[tuple[float, ...]] = []  # truth and measurements of every sample
+        self.t_offset = 0.0
+        self.latest = None  # the last Sample, for live displays
+        self._msgs = {n: can.Message(arbitration_id=self.net[n].frame_id, is_extended_id=False)
+                      for n in self.messages}
+
+    def prepare(self) -> None:
+        """Compute the precomputed lap now (else the first ``run`` step does)."""
+        if self.precompute and self._lap is None:
+            self._lap = list(Simulation(self.sc))
+
+    def _samples(self) -> Iterator[tuple[int, Sample]]:
+        """(sample index in the lap, sample), lap after lap when looping."""
+        self.prepare()
+        lap = self._lap
+        while True:
+            yield from enumerate(lap) if lap is not None else enumerate(Simulation(self.sc))
+            if not self.loop:
+                return
+            self.t_offset += self.sc.duration + self.sc.sample_period
+
+    def run(self, stop: threading.Event, duration: float | None = None) -> None:
+        """Run until the scenario ends (or ``duration`` s with ``loop``), or ``stop`` is set."""
+        samples = self._samples()
+        first = next(samples)  # a precomputed lap is ready before the clock starts
+        pacer = Pacer(self.sc.sample_period, catch_up=True)  # sim time locked to the wall
+        end = duration if duration is not None else (math.inf if self.loop else self.sc.duration)
+        for k, sample in itertools.chain([first], samples):
+            t = self.t_offset + sample.t
+            if stop.is_set() or t > end + 1e-9:
+                break
+            pacer.wait()
+            self.latest = sample
+            t_bus = time.time()
+            for name in self.messages:
+                if k % self.every[name] == 0:
+                    self._send(name, self._values(name, sample))
+            self.rows.append((t, t_bus, sample.v, *sample.omega, *sample.force, *sample.slip,
+                              *sample.mu, *sample.wheel_speed, *sample.brake_pressure,
+                              *sample.drive_torque))
+        self.missed = pacer.missed
+        self.lateness = pacer.lateness
+
+    def _values(self, name: str, sample: Sample) -> dict[str, float | None]:
+        if name == "WheelSpeeds":
+            vals = sample.wheel_speed
+            return {f"WheelSpeed_{w}": _na(x) for w, x in zip(WHEEL_SUFFIXES, vals)}
+        if name == "BrakePressures":
+            vals = sample.brake_pressure
+            return {f"BrakePressure_{w}": _na(max(x, 0.0)) for w, x in zip(WHEEL_SUFFIXES, vals)}
+        if name == "DriveTorque":
+            vals = sample.drive_torque
+            return {f"DriveTorque_{w}": _na(x) for w, x in zip(WHEEL_SUFFIXES, vals)}
+        return {"VehicleSpeedTrue": sample.v}
+
+    def _send(self, name: str, values: dict[str, float | None]) -> None:
+        codec = self.net[name]
+        frame = bytes(codec.encode(values))
+        self.sent[name] += 1
+        frames = self.faults.process(name, frame, codec.data_ids) if self.faults else [frame]
+        msg = self._msgs[name]
+        for data in frames:
+            msg.data = bytearray(data)
+            msg.dlc = len(data)
+            try:
+                self.bus.send(msg, timeout=0.001)
+                self.frames_on_bus[name] += 1
+            except can.CanError as err:
+                self.tx_errors += 1
+                if self.tx_errors <= 3:
+                    log.warning("plant: transmit of %s failed: %s", name, err)
+
+    def truth_columns(self) -> dict[str, np.ndarray]:
+        """Columns of every sample: ``t``, ``t_bus`` (epoch s, as bus timestamps), truth with
+        ``_true`` and the measurements as sent (a CSV the offline replay also reads)."""
+        names = ["t", "t_bus", "v_true"]
+        for q in ("omega_true", "F_true", "slip_true", "mu_true", "omega", "brake_pressure",
+                  "drive_torque"):
+            names += [f"{q}_{w}" for w in WHEELS]
+        data = np.array(self.rows, dtype=float).reshape(-1, len(names))
+        return {n: data[:, i] for i, n in enumerate(names)}
+
+
+def _na(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None

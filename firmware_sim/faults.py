@@ -1,0 +1,146 @@
+"""Fault injection on the plant emulator's frames, for tests of the estimator's checks (pure).
+
+Each fault hits one frame of a chosen message with a probability per frame, from a seeded
+generator, and at most once every ``spacing`` frames of that message, so that every fault can be
+accounted for on its own (two losses in a row would look like one longer gap). What the receiver
+must see for each kind, with the E2E profile 2 counter check of ``tireobs_can.e2e``:
+
+    drop       the frame is not sent                      -> 1 frame lost (counter gap)
+    delay      sent after the next ``delay_frames``        -> 1 rejected (counter), 1 lost
+    duplicate  sent twice                                  -> 1 rejected (counter, repeated)
+    crc        CRC byte corrupted                          -> 1 rejected (CRC), 1 lost
+    counter    alive counter +5, CRC recomputed            -> 1 rejected (counter), 1 lost
+    dlc        sent with 7 data bytes                      -> 1 rejected (length), 1 lost
+    burst      held with the next ``burst_frames - 1``, then sent back to back -> none lost
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from enum import Enum
+
+from tireobs_can import e2e
+
+
+class FaultKind(Enum):
+    DROP = "drop"
+    DELAY = "delay"
+    DUPLICATE = "duplicate"
+    CRC = "crc"
+    COUNTER = "counter"
+    DLC = "dlc"
+    BURST = "burst"
+
+
+DEFAULT_TARGETS = ("WheelSpeeds", "BrakePressures")
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    kind: FaultKind
+    rate: float  # probability per frame
+    messages: tuple[str, ...] = DEFAULT_TARGETS
+
+
+def parse_fault(text: str) -> FaultSpec:
+    """``KIND:RATE[:MSG1,MSG2]``, e.g. ``crc:0.01`` or ``drop:0.02:WheelSpeeds``."""
+    parts = text.split(":")
+    if len(parts) not in (2, 3):
+        raise ValueError(f"fault {text!r}: expected KIND:RATE[:MESSAGES]")
+    try:
+        kind = FaultKind(parts[0].lower())
+    except ValueError:
+        kinds = ", ".join(k.value for k in FaultKind)
+        raise ValueError(f"fault {text!r}: unknown kind (one of {kinds})") from None
+    try:
+        rate = float(parts[1])
+    except ValueError:
+        raise ValueError(f"fault {text!r}: rate must be a number") from None
+    if not 0.0 <= rate <= 1.0:
+        raise ValueError(f"fault {text!r}: rate must be within 0..1")
+    msgs = tuple(m for m in parts[2].split(",") if m) if len(parts) == 3 else DEFAULT_TARGETS
+    return FaultSpec(kind, rate, msgs)
+
+
+@dataclass
+class _Lane:
+    """Fault state of one message."""
+
+    cooldown: int = 0
+    held: list[tuple[int, bytes]] = field(default_factory=list)  # (release after n frames, frame)
+    burst: list[bytes] = field(default_factory=list)
+    burst_left: int = 0
+
+
+class FaultInjector:
+    def __init__(self, specs: Sequence[FaultSpec], seed: int = 1, spacing: int = 8,
+                 delay_frames: int = 3, burst_frames: int = 10) -> None:
+        self.specs = tuple(specs)
+        self.rng = random.Random(seed)
+        self.spacing = max(spacing, delay_frames + 2, burst_frames + 1)
+        self.delay_frames = delay_frames
+        self.burst_frames = burst_frames
+        self.lanes: dict[str, _Lane] = {}
+        self.injected: dict[str, dict[str, int]] = {}  # message -> kind -> count
+
+    def process(self, name: str, frame: bytes, data_ids: Sequence[int]) -> list[bytes]:
+        """The frames to put on the bus now for one frame the plant wants to send."""
+        lane = self.lanes.setdefault(name, _Lane())
+        out = self._decide(name, lane, frame, data_ids)
+        released = []
+        for i, (left, held) in enumerate(lane.held):
+            lane.held[i] = (left - 1, held)
+            if left - 1 <= 0:
+                released.append(held)
+        lane.held = [h for h in lane.held if h[0] > 0]
+        return out + released
+
+    def _decide(self, name: str, lane: _Lane, frame: bytes, data_ids: Sequence[int]
+                ) -> list[bytes]:
+        if lane.burst_left:
+            lane.burst.append(frame)
+            lane.burst_left -= 1
+            if lane.burst_left:
+                return []
+            out, lane.burst = lane.burst, []
+            return out
+        if lane.cooldown:
+            lane.cooldown -= 1
+            return [frame]
+        for spec in self.specs:
+            if name in spec.messages and spec.rate and self.rng.random() < spec.rate:
+                lane.cooldown = self.spacing
+                counts = self.injected.setdefault(name, {})
+                counts[spec.kind.value] = counts.get(spec.kind.value, 0) + 1
+                return self._apply(spec.kind, lane, frame, data_ids)
+        return [frame]
+
+    def _apply(self, kind: FaultKind, lane: _Lane, frame: bytes, data_ids: Sequence[int]
+               ) -> list[bytes]:
+        if kind is FaultKind.DROP:
+            return []
+        if kind is FaultKind.DELAY:
+            lane.held.append((self.delay_frames + 1, frame))
+            return []
+        if kind is FaultKind.DUPLICATE:
+            return [frame, frame]
+        if kind is FaultKind.CRC:
+            return [bytes([frame[0] ^ 0x5A]) + frame[1:]]
+        if kind is FaultKind.COUNTER:
+            bad = bytearray(frame)
+            e2e.protect(bad, (frame[1] + 5) & e2e.COUNTER_MASK, data_ids)
+            return [bytes(bad)]
+        if kind is FaultKind.DLC:
+            return [frame[:-1]]
+        lane.burst = [frame]
+        lane.burst_left = self.burst_frames - 1
+        return []
+
+    def totals(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for counts in self.injected.values():
+            for kind, n in counts.items():
+                out[kind] = out.get(kind, 0) + n
+        return out

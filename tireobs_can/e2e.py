@@ -1,0 +1,102 @@
+"""AUTOSAR E2E profile 2 protection of a frame, and the receiver's alive-counter check.
+
+Layout (every frame of ``dbc/tireobs.dbc``): byte 0 is the CRC-8H2F (polynomial 0x2F) over bytes
+1..n-1 followed by the Data ID; the low nibble of byte 1 is the alive counter 0..15, and the Data
+ID is taken from the message's 16-entry ``E2EDataIDList`` by that counter (profile 2's defence
+against masquerading frames). The CRC is cantools' profile 2 helper, so the project carries no
+CRC code of its own.
+
+The counter check (pure: time is an argument) follows the profile 2 receiver with one change
+that production stacks make too: a single frame with a wild counter is rejected alone, without
+re-synchronising on it, so one bad frame costs one frame. The receiver only re-synchronises on a
+new sequence after ``sync_frames`` consecutive frames continue it, or after a timeout.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from enum import IntEnum
+
+from cantools.autosar import compute_profile2_crc
+
+COUNTER_MASK = 0x0F
+
+
+def parse_data_ids(text: str) -> tuple[int, ...]:
+    """The 16 Data IDs of a message from its ``E2EDataIDList`` attribute ("0x10 0x11 ...")."""
+    ids = tuple(int(tok, 0) for tok in text.replace(",", " ").split())
+    if len(ids) != 16 or not all(0 <= i <= 0xFF for i in ids):
+        raise ValueError(f"E2EDataIDList needs 16 byte values, got {text!r}")
+    return ids
+
+
+def crc(data: bytes | bytearray, data_ids: Sequence[int]) -> int:
+    """Profile 2 CRC of a frame (byte 0 is not covered)."""
+    value = compute_profile2_crc(bytes(data), data_ids[data[1] & COUNTER_MASK])
+    assert value is not None  # frames are 8 bytes: always long enough for profile 2
+    return value
+
+
+def protect(frame: bytearray, counter: int, data_ids: Sequence[int]) -> None:
+    """Write the alive counter and then the CRC into an encoded frame, in place."""
+    frame[1] = (frame[1] & 0xF0) | (counter & COUNTER_MASK)
+    frame[0] = crc(frame, data_ids)
+
+
+def crc_ok(data: bytes | bytearray, data_ids: Sequence[int]) -> bool:
+    return len(data) >= 2 and data[0] == crc(data, data_ids)
+
+
+class CounterStatus(IntEnum):
+    INITIAL = 0  # first frame, or first after a timeout: accepted, sequence starts here
+    OK = 1
+    OK_SOME_LOST = 2  # accepted; 1..max_delta-1 frames were lost before it
+    REPEATED = 3  # same counter as the last accepted frame: rejected
+    WRONG_SEQUENCE = 4  # jump beyond max_delta (or backwards): rejected
+
+
+class CounterMonitor:
+    """Alive-counter check of one received message."""
+
+    def __init__(self, max_delta: int = 3, sync_frames: int = 2, timeout: float = 0.1) -> None:
+        self.max_delta = max_delta
+        self.sync_frames = sync_frames
+        self.timeout = timeout
+        self.last: int | None = None  # counter of the last accepted frame
+        self.last_time = 0.0
+        self.candidate: int | None = None  # a rejected sequence that may be the sender's new one
+        self.candidate_run = 0
+        self.lost = 0  # frames missing inside accepted gaps
+        self.interval = 0.0  # smoothed time between accepted frames (the sender's real rate)
+
+    def check(self, counter: int, t: float) -> CounterStatus:
+        counter &= COUNTER_MASK
+        # After a silence longer than a few of the sender's periods the counter may have
+        # wrapped: the next frame starts a new sequence.
+        if self.last is None or t - self.last_time > max(self.timeout, 6.0 * self.interval):
+            return self._accept(counter, t, CounterStatus.INITIAL)
+        delta = (counter - self.last) & COUNTER_MASK
+        if delta == 0:
+            return CounterStatus.REPEATED
+        if delta <= self.max_delta:
+            self.lost += delta - 1
+            return self._accept(counter, t, CounterStatus.OK if delta == 1
+                                else CounterStatus.OK_SOME_LOST)
+        # Out of sequence: reject, but follow it as a candidate new sequence (a restarted
+        # sender); only after sync_frames frames continuing it does the receiver switch over.
+        if self.candidate is not None and (counter - self.candidate) & COUNTER_MASK == 1:
+            self.candidate_run += 1
+        else:
+            self.candidate_run = 1
+        self.candidate = counter
+        if self.candidate_run > self.sync_frames:
+            return self._accept(counter, t, CounterStatus.INITIAL)
+        return CounterStatus.WRONG_SEQUENCE
+
+    def _accept(self, counter: int, t: float, status: CounterStatus) -> CounterStatus:
+        gap = t - self.last_time
+        if self.last is not None and 0.0 <= gap < 1.0:
+            self.interval += 0.05 * (gap - self.interval)
+        self.last, self.last_time = counter, t
+        self.candidate, self.candidate_run = None, 0
+        return status

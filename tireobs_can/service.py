@@ -1,0 +1,326 @@
+"""The estimator daemon's loop: frames in, 1 kHz observer ticks, estimate frames out (adapter).
+
+One thread does everything, in this order every tick:
+
+    wait for the deadline, receiving frames meanwhile  (Inputs: checks, freshest values)
+    -> VehicleEstimator.step(dt, wheel speeds or None, pressures, torques)
+    -> TireForces, VehicleSpeedEst frames; EstimatorStatus every 10 ms, EstimatorDiag every 100 ms
+
+Deadlines are absolute on the monotonic clock (:class:`~tireobs_can.timing.Pacer`). A tick sees
+a wheel speed only if a new frame arrived since the previous tick; otherwise the observers predict
+(inputs slower than 1 kHz are fine). The loop's own timing (tick lateness, deadline misses,
+frame-to-estimate latency, CPU use) goes into the diag frames and the log.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import gc
+import logging
+import math
+import os
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+
+from tireobs_can.config import Config
+from tireobs_can.estimator import Health
+from tireobs_can.inputs import Inputs, Reject
+from tireobs_can.network import WHEEL_SUFFIXES, Network
+from tireobs_can.observer_fixed import FixedPointObserver
+from tireobs_can.timing import Histogram, Pacer
+from tireobs_can.vehicle import VehicleEstimate, VehicleEstimator
+
+log = logging.getLogger("tireobs_can.service")
+
+
+class Mode:
+    """Values of EstimatorStatus.Mode (the DBC's value table)."""
+
+    STARTING, RUNNING, DEGRADED, STOPPING = 0, 1, 2, 3
+
+
+class RateLimitedLog:
+    """At most one warning per ``interval`` seconds per key; the suppressed ones are counted."""
+
+    def __init__(self, interval: float = 5.0) -> None:
+        self.interval = interval
+        self.last: dict[str, float] = {}
+        self.suppressed: dict[str, int] = {}
+
+    def warning(self, key: str, msg: str, now: float) -> None:
+        if now - self.last.get(key, -math.inf) >= self.interval:
+            n = self.suppressed.pop(key, 0)
+            log.warning("%s%s", msg, f" (+{n} more since last report)" if n else "")
+            self.last[key] = now
+        else:
+            self.suppressed[key] = self.suppressed.get(key, 0) + 1
+
+
+def request_realtime(priority: int, lock_memory: bool) -> str:
+    """Ask for SCHED_FIFO and locked memory; returns what was granted, for the log."""
+    granted = []
+    if priority > 0 and hasattr(os, "sched_setscheduler"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            granted.append(f"SCHED_FIFO priority {priority}")
+        except OSError as err:
+            granted.append(f"normal scheduling (SCHED_FIFO {priority} refused: {err.strerror})")
+    else:
+        granted.append("normal scheduling (real-time not requested)")
+    if lock_memory:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or None, use_errno=True)
+        if libc.mlockall(3) == 0:  # MCL_CURRENT | MCL_FUTURE
+            granted.append("memory locked")
+        else:
+            granted.append(f"memory not locked ({os.strerror(ctypes.get_errno())})")
+    return ", ".join(granted)
+
+
+@dataclass
+class TickStats:
+    """Figures of a run, for the log, the diag frames and the tests."""
+
+    ticks: int
+    missed: int
+    lateness: Histogram
+    latency: Histogram
+    rejected: dict[str, int]
+    accepted: dict[str, int]
+    lost: int
+    superseded: int
+    sent: dict[str, int]
+    tx_errors: int
+    cpu_load: float  # percent of one core over the whole run
+
+
+class EstimatorService:
+    """The estimator node on a python-can bus."""
+
+    def __init__(self, cfg: Config, bus: can.BusABC, network: Network | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.cfg = cfg
+        self.bus = bus
+        self.net = network or Network()
+        self.clock = clock
+        self.period = 1.0 / cfg.service.tick_rate
+        factory = {"factory": FixedPointObserver} if cfg.fixed_point else {}
+        self.vehicle = VehicleEstimator(cfg.observer, cfg.brake_gain, **factory)
+        self.inputs = Inputs(self.net, cfg.service.stale_cycles)
+        self.estimate: VehicleEstimate | None = None
+        self.mode = Mode.STARTING
+        self.latency = Histogram(bin_width=10e-6, span=0.1)
+        self.window_late = 0.0  # largest tick lateness since the last status frame
+        self.tx_errors = 0
+        self.sent = {}
+        self.warn = RateLimitedLog()
+        # Transmit schedule: (codec, message object reused every send, period in ticks, phase)
+        self.schedule = []
+        for i, name in enumerate(("TireForces", "VehicleSpeedEst", "EstimatorStatus",
+                                  "EstimatorDiag")):
+            codec = self.net[name]
+            every = max(1, round(codec.cycle_time / self.period)) if codec.cycle_time else 1
+            msg = can.Message(arbitration_id=codec.frame_id, is_extended_id=False,
+                              data=bytearray(codec.length))
+            self.schedule.append((codec, msg, every, (i * 3) % every))
+            self.sent[name] = 0
+        self.diag_page = 0
+        self.pacer: Pacer | None = None
+        self._cpu0 = time.process_time()
+        self._wall0 = clock()
+        self._diag_cpu = (self._cpu0, self._wall0)
+        self.cpu_load_window = math.nan
+
+    # -- receive -------------------------------------------------------------------------------
+
+    def on_frame(self, msg: can.Message, now: float) -> None:
+        reason = self.inputs.receive(msg.arbitration_id, msg.data, now,
+                                     is_remote=msg.is_remote_frame, is_error=msg.is_error_frame,
+                                     is_fd=msg.is_fd)
+        if reason is not None:
+            self.warn.warning(f"reject-{reason.name}",
+                              f"rejected input frame ({self.inputs.last_error})", now)
+
+    def idle(self, timeout: float) -> None:
+        """Receive frames for at most ``timeout`` seconds (the Pacer's wait)."""
+        try:
+            msg = self.bus.recv(timeout)
+            for _ in range(64):  # bounded: a flood cannot starve the tick
+                if msg is None:
+                    return
+                self.on_frame(msg, self.clock())
+                msg = self.bus.recv(0.0)
+        except can.CanError as err:
+            self.warn.warning("rx", f"receive failed: {err}", self.clock())
+            time.sleep(min(timeout, 0.001))
+
+    # -- tick ----------------------------------------------------------------------------------
+
+    def tick(self, now: float, dt: float) -> None:
+        inp = self.inputs
+        got_wheel_speed = inp.new_wheel_speed
+        arrival = inp.wheel_speed_time
+        speeds = inp.take_wheel_speed()
+        est = self.vehicle.step(dt, speeds if speeds is not None else (None,) * 4,
+                                inp.brake_pressure, inp.drive_torque)
+        self.estimate = est
+        torque_ok = inp.fresh("BrakePressures", now) and inp.fresh("DriveTorque", now)
+        health = [self._health(e.health, i, torque_ok) for i, e in enumerate(est.wheels)]
+        valid = [bool(h & Health.VALID) for h in health]
+        if not inp.started():
+            self.mode = Mode.STARTING
+        elif self.mode != Mode.STOPPING:
+            self.mode = Mode.RUNNING if all(valid) else Mode.DEGRADED
+        k = self.pacer.ticks if self.pacer else 0
+        for codec, msg, every, phase in self.schedule:
+            if k % every != phase:
+                continue
+            values = self._values(codec.name, est, health, valid, torque_ok)
+            if values is None:
+                continue
+            msg.data = codec.encode(values)
+            self._send(codec.name, msg, now)
+            if codec.name == "TireForces" and got_wheel_speed:
+                self.latency.add(self.clock() - arrival)
+
+    def _health(self, h: Health, i: int, torque_ok: bool) -> int:
+        p, d = self.inputs.brake_pressure[i], self.inputs.drive_torque[i]
+        if not (torque_ok and math.isfinite(p) and math.isfinite(d)):
+            h = (h & ~Health.VALID) | Health.STALE  # an unknown torque makes the force unknown
+        return int(h)
+
+    def _values(self, name: str, est: VehicleEstimate, health: list[int], valid: list[bool],
+                torque_ok: bool) -> dict[str, float | None] | None:
+        if name == "TireForces":
+            return {f"TireForce_{w}": (e.force if ok else None)
+                    for w, e, ok in zip(WHEEL_SUFFIXES, est.wheels, valid)}
+        if name == "VehicleSpeedEst":
+            v_ok = est.v_valid and self.inputs.fresh("WheelSpeeds", self.clock())
+            out: dict[str, float | None] = {"VehicleSpeed": est.v if v_ok else None}
+            for w, e, ok in zip(WHEEL_SUFFIXES, est.wheels, valid):
+                out[f"Slip_{w}"] = e.slip if ok else None
+            return out
+        pacer = self.pacer
+        missed = pacer.missed if pacer else 0
+        if name == "EstimatorStatus":
+            out = {f"Health_{w}": float(h) for w, h in zip(WHEEL_SUFFIXES, health)}
+            out.update(SpeedValid=float(est.v_valid), Mode=float(self.mode),
+                       DeadlineMisses=float(missed % 256),
+                       RejectedFrames=float(self.inputs.rejected_total % 256),
+                       TickJitterMax=min(self.window_late * 1e6, 2540.0))
+            self.window_late = 0.0
+            return out
+        return self._diag_page()
+
+    def _diag_page(self) -> dict[str, float | None]:
+        page, self.diag_page = self.diag_page, (self.diag_page + 1) % 4
+
+        def us(x: float) -> float | None:
+            return min(x * 1e6, 65534.0) if math.isfinite(x) else None
+
+        rej = self.inputs.rejected
+        if page == 0:
+            lat = self.latency
+            return {"DiagPage": 0.0, "LatencyP50": us(lat.percentile(50)),
+                    "LatencyP99": us(lat.percentile(99)),
+                    "LatencyMax": us(lat.max) if lat.count else None}
+        if page == 1:
+            late = self.pacer.lateness if self.pacer else Histogram()
+            cpu, wall = time.process_time(), self.clock()
+            c0, w0 = self._diag_cpu
+            self._diag_cpu = (cpu, wall)
+            self.cpu_load_window = 100.0 * (cpu - c0) / max(wall - w0, 1e-9)
+            return {"DiagPage": 1.0, "TickJitterP99": us(late.percentile(99)),
+                    "TickJitterMaxLong": us(late.max) if late.count else None,
+                    "CpuLoad": min(self.cpu_load_window, 6553.4)}
+        if page == 2:
+            return {"DiagPage": 2.0, "RejectedCrc": float(rej[Reject.CRC] % 65536),
+                    "RejectedCounter": float(rej[Reject.COUNTER] % 65536),
+                    "RejectedLength": float(rej[Reject.LENGTH] % 65536)}
+        return {"DiagPage": 3.0, "RejectedRange": float(rej[Reject.RANGE] % 65536),
+                "RejectedOther": float(rej[Reject.OTHER] % 65536),
+                "InputFramesLost": float(self.inputs.lost % 65536)}
+
+    def _send(self, name: str, msg: can.Message, now: float) -> None:
+        try:
+            self.bus.send(msg, timeout=0.0005)
+            self.sent[name] += 1
+        except can.CanError as err:  # ENOBUFS, interface down: count, report, go on
+            self.tx_errors += 1
+            self.warn.warning("tx", f"transmit of {name} failed: {err}", now)
+
+    # -- loop ----------------------------------------------------------------------------------
+
+    def run(self, stop: threading.Event, on_tick: Callable[[EstimatorService], None] | None = None
+            ) -> TickStats:
+        """Tick until ``stop`` is set; then send a last status frame (Mode Stopping)."""
+        scfg = self.cfg.service
+        self.pacer = pacer = Pacer(self.period, self.idle, scfg.spin, self.clock)
+        next_log = self.clock() + scfg.log_interval
+        gc.collect()
+        gc.freeze()  # everything built so far is permanent: the collector skips it
+        while not stop.is_set():
+            now, dt = pacer.wait()
+            late = now - (pacer.last_tick)
+            if late > self.window_late:
+                self.window_late = late
+            self.idle(0.0)
+            self.tick(now, dt)
+            if on_tick is not None:
+                on_tick(self)
+            if now >= next_log:
+                log.info("%s", self.summary())
+                next_log += scfg.log_interval
+        self.mode = Mode.STOPPING
+        if self.estimate is not None:
+            for codec, msg, _every, _phase in self.schedule:
+                if codec.name == "EstimatorStatus":
+                    values = self._values(codec.name, self.estimate, [0] * 4, [False] * 4, False)
+                    assert values is not None
+                    msg.data = codec.encode(values)
+                    self._send(codec.name, msg, self.clock())
+        return self.stats()
+
+    def stats(self) -> TickStats:
+        pacer = self.pacer
+        wall = self.clock() - self._wall0
+        return TickStats(
+            ticks=pacer.ticks if pacer else 0,
+            missed=pacer.missed if pacer else 0,
+            lateness=pacer.lateness if pacer else Histogram(),
+            latency=self.latency,
+            rejected={r.name: self.inputs.rejected[r] for r in Reject},
+            accepted=dict(self.inputs.accepted),
+            lost=self.inputs.lost,
+            superseded=self.inputs.superseded,
+            sent=dict(self.sent),
+            tx_errors=self.tx_errors,
+            cpu_load=100.0 * (time.process_time() - self._cpu0) / max(wall, 1e-9),
+        )
+
+    def summary(self) -> str:
+        s = self.stats()
+        rej = ", ".join(f"{k.lower()} {v}" for k, v in s.rejected.items() if v) or "none"
+        return (f"ticks {s.ticks}, deadline misses {s.missed}, tick lateness us "
+                f"[{s.lateness.summary()}], frame-to-estimate latency us [{s.latency.summary()}], "
+                f"inputs accepted {sum(s.accepted.values())}, rejected: {rej}, lost {s.lost}, "
+                f"sent {sum(s.sent.values())}, tx errors {s.tx_errors}, "
+                f"CPU {s.cpu_load:.0f} %")
+
+
+class BusError(RuntimeError):
+    """The CAN interface cannot be opened (missing channel, no permission, no driver)."""
+
+
+def open_bus(interface: str, channel: str, network: Network) -> can.BusABC:
+    """The estimator's bus with receive filters for its input IDs (in the kernel for
+    socketcan, so other traffic never wakes the daemon)."""
+    filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in network.input_ids()]
+    try:
+        return can.Bus(interface=interface, channel=channel, can_filters=filters)
+    except (can.CanError, OSError, ValueError, ImportError) as err:
+        raise BusError(f"cannot open {interface} channel {channel!r}: {err}") from err
