@@ -1,40 +1,136 @@
-"""``tireobs-plant``: the plant emulator's command line (offline run to CSV for now).
+"""``tireobs-plant``: the plant emulator's command line (offline to CSV, or live on a CAN bus).
 
-Exit codes: 0 success, 2 bad command line, 3 bad scenario.
+    tireobs-plant --scenario S -o run.csv                     offline: measurements + truth
+    tireobs-plant --channel vcan0 --scenario S --truth t.csv  real time on the bus
+
+Exit codes: 0 success, 2 bad command line, 3 bad scenario or option, 5 the bus cannot be opened.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import logging
+import signal
 import sys
+import threading
 from collections.abc import Sequence
+from pathlib import Path
 
+import can
+
+from firmware_sim.bus_node import PlantNode
+from firmware_sim.faults import FaultInjector, parse_fault
 from firmware_sim.scenario import ScenarioError, load_scenario, shipped_scenarios
 from firmware_sim.simulate import run
 from tireobs_can.csvio import write_columns
+from tireobs_can.network import DbcError, Network, load_database
+
+log = logging.getLogger("firmware_sim")
+
+
+def _periods(args: argparse.Namespace) -> dict[str, float]:
+    out: dict[str, float] = {}
+    if args.input_period:
+        out.update(WheelSpeeds=args.input_period / 1e3, BrakePressures=args.input_period / 1e3)
+    for item in args.period:
+        name, _, ms = item.partition("=")
+        try:
+            out[name] = float(ms) / 1e3
+        except ValueError:
+            raise ValueError(f"--period {item!r}: expected NAME=MS") from None
+    return out
+
+
+def run_on_bus(args: argparse.Namespace) -> int:
+    sc = load_scenario(args.scenario)
+    net = Network(load_database(args.dbc))
+    faults = FaultInjector([parse_fault(f) for f in args.fault], seed=args.seed)
+    try:
+        bus = can.Bus(interface=args.interface, channel=args.channel)
+    except (can.CanError, OSError, ValueError, ImportError) as err:
+        print(f"tireobs-plant: error: cannot open {args.interface} channel {args.channel!r}: "
+              f"{err}", file=sys.stderr)
+        return 5
+    node = PlantNode(bus, sc, net, faults if args.fault else None, _periods(args),
+                     loop=args.loop, truth=not args.no_truth_frame, precompute=args.precompute)
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    log.info("plant %s on %s %s, sample period %g ms%s", sc.name, args.interface, args.channel,
+             sc.sample_period * 1e3, ", looping" if args.loop else "")
+    try:
+        node.run(stop, args.duration)
+    finally:
+        bus.shutdown()
+    if args.truth:
+        write_columns(args.truth, node.truth_columns())
+    report = {"scenario": sc.name, "samples": len(node.rows), "sent": node.sent,
+              "frames_on_bus": node.frames_on_bus, "faults": faults.injected,
+              "deadline_misses": node.missed, "tx_errors": node.tx_errors,
+              "lateness_us": {"p50": node.lateness.percentile(50) * 1e6,
+                              "p99": node.lateness.percentile(99) * 1e6,
+                              "max": node.lateness.max * 1e6}}
+    if args.report:
+        Path(args.report).write_text(json.dumps(report, indent=1))
+    log.info("plant stopped: %d samples, frames sent %s, faults %s, late ticks %d, "
+             "lateness us [%s]", len(node.rows), node.sent, faults.totals() or "none",
+             node.missed, node.lateness.summary())
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="tireobs-plant", description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="paper_braking", help="YAML file or shipped name")
+    ap.add_argument("-o", "--output", help="offline: CSV for measurements and truth")
+    ap.add_argument("--list", action="store_true", help="list the shipped scenarios")
+    bus = ap.add_argument_group("on a CAN bus")
+    bus.add_argument("--channel", help="run in real time on this CAN channel (e.g. vcan0)")
+    bus.add_argument("--interface", default="socketcan", help="python-can interface")
+    bus.add_argument("--dbc", help="DBC overriding the shipped one")
+    bus.add_argument("--loop", action="store_true", help="repeat the scenario until stopped")
+    bus.add_argument("--duration", type=float, help="stop after this many seconds of plant time")
+    bus.add_argument("--truth", help="CSV of the truth, with each sample's bus time t_bus")
+    bus.add_argument("--report", help="JSON of frames sent and faults injected, at exit")
+    bus.add_argument("--fault", action="append", default=[], metavar="KIND:RATE[:MSGS]",
+                     help="inject faults: drop, delay, duplicate, crc, counter, dlc, burst; "
+                     "RATE per frame; MSGS default WheelSpeeds,BrakePressures (repeatable)")
+    bus.add_argument("--seed", type=int, default=1, help="seed of the fault injector")
+    bus.add_argument("--period", action="append", default=[], metavar="NAME=MS",
+                     help="send message NAME every MS ms instead of its DBC cycle time")
+    bus.add_argument("--input-period", type=float, metavar="MS",
+                     help="WheelSpeeds and BrakePressures every MS ms (production: 10-20)")
+    bus.add_argument("--no-truth-frame", action="store_true",
+                     help="do not send the test-only VehicleSpeedRef frame")
+    bus.add_argument("--precompute", action="store_true",
+                     help="compute the scenario before starting the clock (less CPU per tick)")
+    ap.add_argument("--debug", action="store_true", help="show tracebacks")
+    return ap
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="tireobs-plant", description=__doc__.splitlines()[0])
-    ap.add_argument("--scenario", default="paper_braking", help="YAML file or shipped name")
-    ap.add_argument("-o", "--output", help="CSV for measurements and truth")
-    ap.add_argument("--list", action="store_true", help="list the shipped scenarios")
-    args = ap.parse_args(argv)
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.debug else logging.INFO,
+                        format="%(levelname)s %(name)s: %(message)s")
     if args.list:
         for p in shipped_scenarios():
             print(p.stem)
         return 0
     try:
+        if args.channel:
+            return run_on_bus(args)
         sc = load_scenario(args.scenario)
-    except ScenarioError as err:
+        cols = run(sc)
+        if args.output:
+            write_columns(args.output, cols)
+        print(f"{sc.name}: {len(cols['t'])} samples, final speed {cols['v_true'][-1]:.2f} m/s"
+              + (f" -> {args.output}" if args.output else ""))
+        return 0
+    except (ScenarioError, DbcError, ValueError, OSError) as err:
+        if args.debug:
+            raise
         print(f"tireobs-plant: error: {err}", file=sys.stderr)
         return 3
-    cols = run(sc)
-    if args.output:
-        write_columns(args.output, cols)
-    print(f"{sc.name}: {len(cols['t'])} samples, final speed {cols['v_true'][-1]:.2f} m/s"
-          + (f" -> {args.output}" if args.output else ""))
-    return 0
 
 
 if __name__ == "__main__":

@@ -44,6 +44,11 @@ def test_single_wheel_replay_with_gaps(tmp_path, scenario_run):
     ("observer: {p9: 1}", "p9"),
     ("brake_gain: 0", "brake_gain"),
     ("fixed_point: 2", "fixed_point"),
+    ("service: {tick_rate: -1}", "service.tick_rate"),
+    ("service: {rt_priority: 200}", "service.rt_priority"),
+    ("service: {lock_memory: 1}", "service.lock_memory"),
+    ("service: {chanel: vcan0}", "service.chanel"),
+    ("service: 3", "service"),
 ])
 def test_bad_config_is_one_line_naming_the_key(tmp_path, capsys, text, key):
     cfg = tmp_path / "c.yaml"
@@ -99,3 +104,71 @@ def test_plot_is_written(tmp_path, scenario_run):
     assert main(["replay", str(tmp_path / "r.csv"), "-o", str(tmp_path / "e.csv"),
                  "--plot", str(tmp_path / "p.png")]) == 0
     assert (tmp_path / "p.png").stat().st_size > 10_000
+
+
+def test_service_config_is_parsed():
+    cfg = parse_config({"service": {"channel": "can1", "interface": "virtual", "tick_rate": 500,
+                                    "rt_priority": 0, "spin": 0, "dbc": None}})
+    s = cfg.service
+    assert (s.channel, s.interface, s.tick_rate, s.rt_priority, s.dbc) == (
+        "can1", "virtual", 500.0, 0, None)
+
+
+def test_daemon_runs_against_the_plant_and_its_counters_agree(tmp_path):
+    """``tireobs-can run`` in the main thread (it owns the signal handlers), the plant node in a
+    thread, on one in-process virtual channel."""
+    import json
+    import threading
+
+    import can
+
+    from firmware_sim.bus_node import PlantNode
+    from firmware_sim.scenario import load_scenario
+
+    cfg = tmp_path / "svc.yaml"
+    cfg.write_text("service: {rt_priority: 0, lock_memory: false, log_interval: 0.5}\n")
+    bus = can.Bus(interface="virtual", channel="cli-run")
+    plant = PlantNode(bus, load_scenario("paper_braking"), precompute=True)
+    plant.prepare()
+    th = threading.Timer(0.3, plant.run, args=(threading.Event(), 1.0))  # once the daemon is up
+    th.start()
+    stats = tmp_path / "stats.json"
+    try:
+        rc = main(["run", "--interface", "virtual", "--channel", "cli-run", "--config", str(cfg),
+                   "--duration", "1.6", "--stats", str(stats)])
+    finally:
+        th.join()
+        bus.shutdown()
+    assert rc == 0
+    s = json.loads(stats.read_text())
+    assert s["accepted"]["WheelSpeeds"] == plant.sent["WheelSpeeds"] > 900
+    assert s["lost"] == 0 and sum(s["rejected"].values()) == 0
+    assert 1400 < s["ticks"] + s["deadline_misses"] < 1700
+    assert s["sent"]["TireForces"] == s["ticks"]
+
+
+def test_daemon_bus_errors_exit_5_with_one_line(capsys):
+    rc = main(["run", "--interface", "no_such_interface", "--channel", "x", "--duration", "0.1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 5 and len(err) == 1 and "cannot open" in err[0]
+    rc = main(["run", "--channel", "nosuchcan0", "--duration", "0.1"])  # socketcan
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 5 and len(err) == 1 and "nosuchcan0" in err[0]
+
+
+def test_plant_cli_on_a_bus_reports_frames_and_faults(tmp_path):
+    import json
+
+    from firmware_sim.cli import main as plant_main
+
+    report, truth = tmp_path / "r.json", tmp_path / "t.csv"
+    rc = plant_main(["--interface", "virtual", "--channel", "plant-cli", "--duration", "0.5",
+                     "--fault", "drop:0.2", "--report", str(report), "--truth", str(truth)])
+    assert rc == 0
+    r = json.loads(report.read_text())
+    assert r["sent"]["WheelSpeeds"] == 501 and r["sent"]["DriveTorque"] == 51
+    dropped = r["faults"]["WheelSpeeds"]["drop"]
+    assert r["frames_on_bus"]["WheelSpeeds"] == 501 - dropped and dropped > 10
+    cols = read_columns(truth)
+    assert len(cols["t"]) == 501 and np.all(np.diff(cols["t_bus"]) > 0)
+    assert plant_main(["--interface", "virtual", "--channel", "x", "--fault", "lava:1"]) == 3

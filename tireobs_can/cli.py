@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware_sim.faults import FaultInjector, parse_fault
 from firmware_sim.scenario import ScenarioError, load_scenario
 from firmware_sim.simulate import run as simulate_run
 from tireobs_can.buslog import LogError, input_columns, read_log, rejected_summary
@@ -105,8 +106,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(f"scenario {sc.name}: {' '.join(sc.description.split())}")
     print(f"plant and estimator on an in-process virtual bus, 1 kHz, "
           f"{args.duration or sc.duration:g} s in real time")
-    res = run_demo(sc, cfg, log_path, args.duration)
+    faults = FaultInjector([parse_fault(f) for f in args.fault]) if args.fault else None
+    periods = ({"WheelSpeeds": args.input_period / 1e3, "BrakePressures": args.input_period / 1e3}
+               if args.input_period else None)
+    res = run_demo(sc, cfg, log_path, args.duration, faults=faults, periods=periods)
     a, s = res.accuracy, res.stats
+    if faults:
+        print(f"faults injected: {faults.totals()}; rejected by the estimator: "
+              f"{ {k.lower(): v for k, v in s.rejected.items() if v} }")
     print(f"estimator: {s.ticks} ticks, {s.missed} deadline misses, tick lateness us "
           f"[{s.lateness.summary()}], frame-to-estimate latency us [{s.latency.summary()}]")
     print(f"inputs accepted {sum(s.accepted.values())}, rejected "
@@ -202,6 +209,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, help="s of the scenario to run (default: all)")
     p.add_argument("--log", help="candump -L log to write (default: ./tireobs-demo-<time>.log)")
     p.add_argument("--truth", help="also write the plant's truth to this CSV")
+    p.add_argument("--fault", action="append", default=[], metavar="KIND:RATE[:MSGS]",
+                   help="plant fault injection, as tireobs-plant --fault (repeatable)")
+    p.add_argument("--input-period", type=float, metavar="MS",
+                   help="send WheelSpeeds and BrakePressures every MS ms (default: DBC, 1 ms)")
     p.add_argument("--config")
     p.add_argument("--fixed", action="store_true", help="use the fixed-point observer")
     p.set_defaults(func=cmd_demo)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,6 +20,7 @@ import can
 import numpy as np
 
 from firmware_sim.bus_node import PlantNode
+from firmware_sim.faults import FaultInjector
 from firmware_sim.scenario import Scenario
 from tireobs_can.buslog import estimate_frames, read_log, score_frames
 from tireobs_can.config import Config
@@ -37,20 +38,31 @@ class DemoResult:
     frames_logged: int
     truth: dict[str, np.ndarray]
     plant_sent: dict[str, int]
+    frames: dict[str, dict[str, np.ndarray]]  # the log, decoded by message
 
 
 def run_demo(sc: Scenario, cfg: Config, log_path: Path, duration: float | None = None,
              live: Callable[[str], None] | None = print, channel: str = "vcan0",
-             live_every: float = 0.5) -> DemoResult:
+             live_every: float = 0.5, faults: FaultInjector | None = None,
+             periods: Mapping[str, float] | None = None) -> DemoResult:
+    """Run the scenario (or its first ``duration`` s); ``faults`` and ``periods`` (s, by message
+    name) go to the plant node."""
     net = Network()
     stop = threading.Event()
     plant_bus = can.Bus(interface="virtual", channel=channel)
     est_bus = open_bus("virtual", channel, net)
     rec_bus = can.Bus(interface="virtual", channel=channel)
     writer = can.Logger(str(log_path))
-    notifier = can.Notifier(rec_bus, [writer])
+    recording = threading.Event()
+    recording.set()
+
+    def record() -> None:  # until told to stop, then until the queue is empty: nothing is lost
+        while (msg := rec_bus.recv(0.05)) is not None or recording.is_set():
+            if msg is not None:
+                writer.on_message_received(msg)
+
     svc = EstimatorService(cfg, est_bus, net)
-    plant = PlantNode(plant_bus, sc, net, precompute=True)
+    plant = PlantNode(plant_bus, sc, net, faults, periods, precompute=True)
     plant.prepare()  # the lap is computed before any clock starts
     # Three threads share the GIL: hand it over often, or a waiting tick is late by the
     # interpreter's default 5 ms switch interval.
@@ -59,6 +71,8 @@ def run_demo(sc: Scenario, cfg: Config, log_path: Path, duration: float | None =
     threads = [threading.Thread(target=svc.run, args=(stop,), name="estimator"),
                threading.Thread(target=plant.run, args=(threading.Event(), duration),
                                 name="plant")]
+    recorder = threading.Thread(target=record, name="recorder")
+    recorder.start()
     try:
         for th in threads:
             th.start()
@@ -76,7 +90,8 @@ def run_demo(sc: Scenario, cfg: Config, log_path: Path, duration: float | None =
         for th in threads:
             th.join()
         sys.setswitchinterval(switch)
-        notifier.stop()
+        recording.clear()
+        recorder.join()
         writer.stop()
         for bus in (plant_bus, est_bus, rec_bus):
             bus.shutdown()
@@ -84,7 +99,7 @@ def run_demo(sc: Scenario, cfg: Config, log_path: Path, duration: float | None =
     frames = estimate_frames(read_log(log_path), net)
     acc, frac = score_frames(frames, truth)
     n = sum(len(f.get("t_bus", ())) for f in frames.values())
-    return DemoResult(acc, frac, svc.stats(), log_path, n, truth, dict(plant.sent))
+    return DemoResult(acc, frac, svc.stats(), log_path, n, truth, dict(plant.sent), frames)
 
 
 def _live_line(plant: PlantNode, svc: EstimatorService) -> str | None:

@@ -96,7 +96,7 @@ class CounterMonitor:
     def _accept(self, counter: int, t: float, status: CounterStatus) -> CounterStatus:
         gap = t - self.last_time
         if self.last is not None and 0.0 <= gap < 1.0:
-            self.interval += 0.05 * (gap - self.interval)
+            self.interval += (0.05 if self.interval else 1.0) * (gap - self.interval)
         self.last, self.last_time = counter, t
         self.candidate, self.candidate_run = None, 0
         return status

@@ -179,11 +179,10 @@ class EstimatorService:
         for codec, msg, every, phase in self.schedule:
             if k % every != phase:
                 continue
-            values = self._values(codec.name, est, health, valid, torque_ok)
-            if values is None:
-                continue
-            msg.data = codec.encode(values)
-            self._send(codec.name, msg, now)
+            for _ in range(4 if codec.name == "EstimatorDiag" else 1):  # all pages each cycle
+                values = self._values(codec.name, est, health, valid, torque_ok)
+                msg.data = codec.encode(values)
+                self._send(codec.name, msg, now)
             if codec.name == "TireForces" and got_wheel_speed:
                 self.latency.add(self.clock() - arrival)
 
@@ -194,7 +193,7 @@ class EstimatorService:
         return int(h)
 
     def _values(self, name: str, est: VehicleEstimate, health: list[int], valid: list[bool],
-                torque_ok: bool) -> dict[str, float | None] | None:
+                torque_ok: bool) -> dict[str, float | None]:
         if name == "TireForces":
             return {f"TireForce_{w}": (e.force if ok else None)
                     for w, e, ok in zip(WHEEL_SUFFIXES, est.wheels, valid)}
@@ -276,11 +275,12 @@ class EstimatorService:
                 log.info("%s", self.summary())
                 next_log += scfg.log_interval
         self.mode = Mode.STOPPING
-        if self.estimate is not None:
+        if self.estimate is not None:  # last word: status Stopping and the final diag counts
             for codec, msg, _every, _phase in self.schedule:
-                if codec.name == "EstimatorStatus":
+                pages = {"EstimatorStatus": 1, "EstimatorDiag": 4}.get(codec.name, 0)
+                self.diag_page = 0
+                for _ in range(pages):
                     values = self._values(codec.name, self.estimate, [0] * 4, [False] * 4, False)
-                    assert values is not None
                     msg.data = codec.encode(values)
                     self._send(codec.name, msg, self.clock())
         return self.stats()
