@@ -49,6 +49,33 @@ class NullBus(can.BusABC):
         return None, False
 
 
+def _tick_costs(net: Network, fixed: bool, repeat: int) -> tuple[float, float]:
+    """(receive and check one WheelSpeeds frame, one whole tick including that receive)."""
+    ws = net["WheelSpeeds"]
+    svc = EstimatorService(Config(fixed_point=fixed), NullBus(), net)
+    inp = svc.inputs
+    frames = [ws.encode({f"WheelSpeed_{w}": 88.8 for w in W}, counter=c) for c in range(16)]
+    inp.receive(net["BrakePressures"].frame_id,
+                net["BrakePressures"].encode({f"BrakePressure_{w}": 10.0 for w in W}), 0.0)
+    inp.receive(net["DriveTorque"].frame_id,
+                net["DriveTorque"].encode({f"DriveTorque_{w}": 0.0 for w in W}), 0.0)
+    state = {"k": 0, "t": 0.0}
+
+    def receive() -> None:
+        state["k"] += 1
+        state["t"] += 1e-3
+        inp.receive(ws.frame_id, frames[state["k"] & 15], state["t"])
+
+    def tick() -> None:
+        receive()
+        svc.tick(state["t"], 1e-3)
+
+    rx = per_call(receive, 20000, repeat)
+    whole = per_call(tick, 3000, repeat)
+    svc.bus.shutdown()
+    return rx, whole
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=7)
@@ -69,31 +96,11 @@ def main() -> None:
         lambda: e2e.crc(frame, ws.data_ids), n, args.repeat)
     fig["codec encode + E2E (frame)"] = per_call(lambda: ws.encode(values), n, args.repeat)
 
+    fig["receive + check (input frame)"] = _tick_costs(net, False, args.repeat)[0]
     for fixed in (False, True):
-        svc = EstimatorService(Config(fixed_point=fixed), NullBus(), net)
-        inp = svc.inputs
-        frames = [ws.encode(values, counter=c) for c in range(16)]
-        bp = net["BrakePressures"].encode({f"BrakePressure_{w}": 10.0 for w in W})
-        dt = net["DriveTorque"].encode({f"DriveTorque_{w}": 0.0 for w in W})
-        inp.receive(net["BrakePressures"].frame_id, bp, 0.0)
-        inp.receive(net["DriveTorque"].frame_id, dt, 0.0)
-        state = {"k": 0, "t": 0.0}
-
-        def receive() -> None:
-            state["k"] += 1
-            state["t"] += 1e-3
-            inp.receive(ws.frame_id, frames[state["k"] & 15], state["t"])
-
-        def tick() -> None:
-            receive()
-            svc.tick(state["t"], 1e-3)
-
         label = "fixed" if fixed else "float"
-        if not fixed:
-            fig["receive + check (input frame)"] = per_call(receive, n, args.repeat)
-        fig[f"tick, {label} observers (rx frame + 4 wheels + 2 tx frames)"] = per_call(
-            tick, 3000, args.repeat)
-        svc.bus.shutdown()
+        fig[f"tick, {label} observers (rx frame + 4 wheels + 2 tx frames)"] = _tick_costs(
+            net, fixed, args.repeat)[1]
     print("| step | us |\n|---|---|")
     for k, v in fig.items():
         print(f"| {k} | {v * 1e6:.1f} |")

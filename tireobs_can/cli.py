@@ -181,7 +181,14 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_busload(args: argparse.Namespace) -> int:
     from tireobs_can.busload import bus_load_table
 
-    print(bus_load_table(load_database(args.dbc)))
+    periods = {}
+    for item in args.period:
+        name, _, ms = item.partition("=")
+        try:
+            periods[name] = float(ms)
+        except ValueError:
+            raise InputError(f"--period {item!r}: expected NAME=MS") from None
+    print(bus_load_table(load_database(args.dbc), periods))
     return 0
 
 
@@ -227,6 +234,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("busload", help="worst-case bus load of the DBC's cyclic messages")
     p.add_argument("--dbc", help="DBC (default: the shipped one)")
+    p.add_argument("--period", action="append", default=[], metavar="NAME=MS",
+                   help="cycle time override for one message (repeatable)")
     p.set_defaults(func=cmd_busload)
     return ap
 
