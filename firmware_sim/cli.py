@@ -15,6 +15,7 @@ import signal
 import sys
 import threading
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import can
@@ -44,6 +45,10 @@ def _periods(args: argparse.Namespace) -> dict[str, float]:
 
 def run_on_bus(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
+    if args.sample_period:  # a slower plant for slow machines: same physics step
+        h = sc.sample_period / sc.substeps
+        period = args.sample_period / 1e3
+        sc = replace(sc, sample_period=period, substeps=max(1, round(period / h)))
     net = Network(load_database(args.dbc))
     faults = FaultInjector([parse_fault(f) for f in args.fault], seed=args.seed)
     try:
@@ -102,6 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="WheelSpeeds and BrakePressures every MS ms (production: 10-20)")
     bus.add_argument("--no-truth-frame", action="store_true",
                      help="do not send the test-only VehicleSpeedRef frame")
+    bus.add_argument("--sample-period", type=float, metavar="MS",
+                     help="plant sample period instead of the scenario's (frames at most this "
+                     "often; for machines that cannot hold 1 kHz)")
     bus.add_argument("--precompute", action="store_true",
                      help="compute the scenario before starting the clock (less CPU per tick)")
     ap.add_argument("--debug", action="store_true", help="show tracebacks")

@@ -41,14 +41,33 @@ def test_restarted_sender_is_followed_after_the_sync_frames():
 
 def test_a_silence_restarts_the_sequence():
     mon = CounterMonitor(timeout=0.004)
-    assert mon.check(0, 0.0) == S.INITIAL
+    feed(mon, [0, 1, 2])
     assert mon.check(9, 0.050) == S.INITIAL  # 50 ms later the counter has wrapped: no verdict
+
+
+def test_a_frame_lost_right_after_the_first_is_counted():
+    mon = CounterMonitor(timeout=0.004)
+    assert [mon.check(0, 0.0), mon.check(2, 0.020)] == [S.INITIAL, S.OK_SOME_LOST]
+    assert mon.lost == 1
 
 
 def test_counter_check_follows_a_slower_sender():
     mon = CounterMonitor(timeout=0.004)
     got = feed(mon, [0, 1, 2, 3, 4, 4, 9, 5], dt=0.010)  # 10 ms frames, above the timeout
     assert got[5] == S.REPEATED and got[6] == S.WRONG_SEQUENCE and got[7] == S.OK
+
+
+def test_a_burst_does_not_hide_the_next_lost_frame():
+    mon = CounterMonitor(timeout=0.004)
+    t, c = 0.0, 0
+    for _ in range(20):  # 10 ms sender
+        mon.check(c, t)
+        t, c = t + 0.010, (c + 1) & 15
+    for _ in range(10):  # ten queued frames at once
+        mon.check(c, t)
+        t, c = t + 1e-5, (c + 1) & 15
+    assert mon.check((c + 1) & 15, t + 0.020) == S.OK_SOME_LOST  # one frame lost
+    assert mon.lost == 1
 
 
 def frame(name, counter=None, **values):

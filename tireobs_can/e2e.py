@@ -58,10 +58,12 @@ class CounterStatus(IntEnum):
 class CounterMonitor:
     """Alive-counter check of one received message."""
 
-    def __init__(self, max_delta: int = 3, sync_frames: int = 2, timeout: float = 0.1) -> None:
+    def __init__(self, max_delta: int = 3, sync_frames: int = 2, timeout: float = 0.1,
+                 first_gap: float = 0.1) -> None:
         self.max_delta = max_delta
         self.sync_frames = sync_frames
         self.timeout = timeout
+        self.first_gap = first_gap
         self.last: int | None = None  # counter of the last accepted frame
         self.last_time = 0.0
         self.candidate: int | None = None  # a rejected sequence that may be the sender's new one
@@ -71,9 +73,11 @@ class CounterMonitor:
 
     def check(self, counter: int, t: float) -> CounterStatus:
         counter &= COUNTER_MASK
-        # After a silence longer than a few of the sender's periods the counter may have
-        # wrapped: the next frame starts a new sequence.
-        if self.last is None or t - self.last_time > max(self.timeout, 6.0 * self.interval):
+        # After a silence of more than ten of the sender's periods the counter may have
+        # wrapped (16 frames): the next frame starts a new sequence.
+        # Before the period is known (one frame seen), any gap up to the timeout counts.
+        limit = max(self.timeout, 10.0 * self.interval) if self.interval else self.first_gap
+        if self.last is None or t - self.last_time > limit:
             return self._accept(counter, t, CounterStatus.INITIAL)
         delta = (counter - self.last) & COUNTER_MASK
         if delta == 0:
@@ -95,8 +99,11 @@ class CounterMonitor:
 
     def _accept(self, counter: int, t: float, status: CounterStatus) -> CounterStatus:
         gap = t - self.last_time
-        if self.last is not None and 0.0 <= gap < 1.0:
-            self.interval += (0.05 if self.interval else 1.0) * (gap - self.interval)
+        if self.last is not None and status is not CounterStatus.OK_SOME_LOST and 0 <= gap < 1:
+            # The sender's period, from consecutive frames: quick to rise, slow to fall, so
+            # that a burst of queued frames does not shrink the timeout below the real rate.
+            rate = 1.0 if not self.interval else 0.2 if gap > self.interval else 0.02
+            self.interval += rate * (gap - self.interval)
         self.last, self.last_time = counter, t
         self.candidate, self.candidate_run = None, 0
         return status

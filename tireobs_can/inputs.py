@@ -66,8 +66,14 @@ class Inputs:
         return sum(m.lost for m in self.monitors.values())
 
     def receive(self, frame_id: int, data: bytes | bytearray, t: float, *, is_remote: bool = False,
-                is_error: bool = False, is_fd: bool = False) -> Reject | None:
-        """Check one received frame and take its values; the reason when it is rejected."""
+                is_error: bool = False, is_fd: bool = False, stamp: float | None = None
+                ) -> Reject | None:
+        """Check one received frame and take its values; the reason when it is rejected.
+
+        ``t`` is the receiver's monotonic time (staleness); ``stamp`` the frame's arrival time
+        as the bus driver stamped it, if any: the counter check times gaps with it, so that a
+        receiver that read a backlog late still sees the gaps as they were on the bus.
+        """
         codec = self.codecs.get(frame_id)
         if codec is None or is_remote or is_error or is_fd:
             self.last_error = f"frame 0x{frame_id:03X}: unknown, remote, error or FD frame"
@@ -77,7 +83,8 @@ class Inputs:
         except FrameError as err:
             self.last_error = str(err)
             return self._reject(Reject[err.reason])
-        status = self.monitors[frame_id].check(codec.counter_of(data), t)
+        status = self.monitors[frame_id].check(codec.counter_of(data),
+                                               t if stamp is None else stamp)
         if status in (CounterStatus.REPEATED, CounterStatus.WRONG_SEQUENCE):
             self.last_error = f"counter: {codec.name}: {status.name.lower()}"
             return self._reject(Reject.COUNTER)

@@ -20,6 +20,7 @@ import gc
 import logging
 import math
 import os
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -140,7 +141,7 @@ class EstimatorService:
     def on_frame(self, msg: can.Message, now: float) -> None:
         reason = self.inputs.receive(msg.arbitration_id, msg.data, now,
                                      is_remote=msg.is_remote_frame, is_error=msg.is_error_frame,
-                                     is_fd=msg.is_fd)
+                                     is_fd=msg.is_fd, stamp=msg.timestamp or None)
         if reason is not None:
             self.warn.warning(f"reject-{reason.name}",
                               f"rejected input frame ({self.inputs.last_error})", now)
@@ -321,6 +322,27 @@ def open_bus(interface: str, channel: str, network: Network) -> can.BusABC:
     socketcan, so other traffic never wakes the daemon)."""
     filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in network.input_ids()]
     try:
-        return can.Bus(interface=interface, channel=channel, can_filters=filters)
+        bus = can.Bus(interface=interface, channel=channel, can_filters=filters)
     except (can.CanError, OSError, ValueError, ImportError) as err:
         raise BusError(f"cannot open {interface} channel {channel!r}: {err}") from err
+    _grow_receive_buffer(bus)
+    return bus
+
+
+RECEIVE_BUFFER = 1 << 20  # bytes: a few thousand frames, so a stalled tick loses none
+
+
+def _grow_receive_buffer(bus: can.BusABC) -> None:
+    """The kernel's default socket buffer holds about 200 frames; a sender catching up after a
+    stall can burst more than that at once."""
+    sock = getattr(bus, "socket", None)
+    if sock is None:
+        return
+    for opt in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):  # force: as root
+        if opt is None:
+            continue
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, opt, RECEIVE_BUFFER)
+            return
+        except OSError:
+            continue

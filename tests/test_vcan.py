@@ -1,0 +1,222 @@
+"""End to end on a real SocketCAN vcan0: plant emulator, estimator daemon and ``candump -L`` as
+separate processes through their installed entry points, checked from the candump log.
+
+Where this kernel has CAN (Ubuntu runners, vehicle computers) the tests run here, on vcan0
+(created if missing, which needs root). Where it has none, ``test_vcan_in_vm`` boots a small
+QEMU VM with a Debian kernel that has CAN, on this machine's own filesystem, and runs these same
+tests inside it (``tests/vcan_vm.py``). ``TIREOBS_SKIP_VCAN=1`` opts out (CI never sets it).
+In the VM, where Python runs about 12 times slower, the plant and the daemon run at
+``TIREOBS_VCAN_RATE`` Hz (100 by default there, 1000 natively): counts, continuity, CRCs and
+accuracy are asserted there, timing figures come from native runs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tireobs_can.buslog import estimate_frames, read_log, score_frames
+from tireobs_can.csvio import read_columns
+from tireobs_can.estimator import Health
+from tireobs_can.network import Network
+
+sys.path.insert(0, str(Path(__file__).parent))
+import vcan_vm
+
+IN_VM = os.environ.get("TIREOBS_IN_VM") == "1"
+SKIP = os.environ.get("TIREOBS_SKIP_VCAN") == "1"
+CHANNEL = os.environ.get("TIREOBS_VCAN", "vcan0")
+RATE = float(os.environ.get("TIREOBS_VCAN_RATE", "100" if IN_VM else "1000"))
+NATIVE, WHY_NOT_NATIVE = (False, "opted out") if SKIP else vcan_vm.native_vcan(CHANNEL)
+NET = Network()
+FAULTS = ("crc", "counter", "duplicate", "dlc", "drop", "delay")
+
+
+@pytest.fixture(scope="module")
+def vcan() -> str:
+    if SKIP:
+        pytest.skip("TIREOBS_SKIP_VCAN=1: the vcan tests were opted out")
+    if not NATIVE:
+        if IN_VM:
+            pytest.fail(f"inside the VM and still no vcan: {WHY_NOT_NATIVE}")
+        pytest.skip(f"{WHY_NOT_NATIVE}: these tests run inside the VM (test_vcan_in_vm)")
+    return CHANNEL
+
+
+def entry_point(name: str) -> str:
+    """The installed console script (next to this interpreter first, as in a venv)."""
+    local = Path(sys.executable).parent / name
+    found = str(local) if local.exists() else shutil.which(name)
+    assert found, f"{name} is not installed (pip install -e .)"
+    return found
+
+
+class Run:
+    """candump, the daemon and the plant on the bus, stopped the way a user stops them."""
+
+    def __init__(self, tmp: Path, channel: str, duration: float, faults: tuple[str, ...] = ()):
+        self.tmp, self.channel = tmp, channel
+        self.log, self.truth = tmp / "candump.log", tmp / "truth.csv"
+        self.stats, self.report = tmp / "stats.json", tmp / "report.json"
+        period_ms = 1e3 / RATE
+        cfg = tmp / "estimator.yaml"
+        # Below 1 kHz the slow-input poles (docs/can.md); in the VM, whose guest stalls for up
+        # to 100 ms at times, staleness budgets of 200 ms instead of 50 ms.
+        obs = "{p1: 200, p2: 120" + (", stale_after: 0.2}" if IN_VM else "}")
+        svc = f"{{tick_rate: {RATE}, log_interval: 2.0{', stale_cycles: 200' if IN_VM else ''}}}"
+        cfg.write_text((f"observer: {obs}\n" if RATE < 1000 else "") + f"service: {svc}\n")
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        daemon_log = tmp / "daemon.log"
+        with open(self.log, "w") as dump, open(daemon_log, "w") as daemon_err:
+            self.candump = subprocess.Popen(["candump", "-L", channel], stdout=dump)
+            self.daemon = subprocess.Popen(
+                [entry_point("tireobs-can"), "run", "--channel", channel, "--config", str(cfg),
+                 "--stats", str(self.stats)], stderr=daemon_err, env=env)
+            self._wait_for(daemon_log, "estimating on", 120.0)
+            plant = [entry_point("tireobs-plant"), "--channel", channel, "--scenario",
+                     "paper_braking", "--duration", str(duration), "--truth", str(self.truth),
+                     "--report", str(self.report), "--seed", "5"]
+            if RATE < 1000:
+                plant += ["--sample-period", f"{period_ms:g}", "--precompute"]
+            for f in faults:
+                plant += ["--fault", f"{f}:0.02"]
+            self.plant = subprocess.run(plant, capture_output=True, text=True,
+                                        timeout=duration * 20 + 120, env=env)
+            time.sleep(0.5 if not IN_VM else 2.0)  # the estimates of the last frames
+            self.daemon.send_signal(signal.SIGTERM)
+            self.daemon_rc = self.daemon.wait(timeout=60)
+            time.sleep(0.3)
+            self.candump.send_signal(signal.SIGTERM)
+            self.candump.wait(timeout=10)
+        self.daemon_log = daemon_log.read_text()
+
+    def _wait_for(self, path: Path, text: str, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if text in path.read_text():
+                return
+            if self.daemon.poll() is not None:
+                break
+            time.sleep(0.05)
+        pytest.fail(f"the daemon did not start: {path.read_text()[-2000:]}")
+
+    def frames(self):
+        return estimate_frames(read_log(self.log), NET)
+
+
+@pytest.fixture(scope="module")
+def nominal(vcan, tmp_path_factory) -> Run:
+    return Run(tmp_path_factory.mktemp("vcan"), vcan, 4.0)
+
+
+@pytest.fixture(scope="module")
+def faulty(vcan, tmp_path_factory) -> Run:
+    return Run(tmp_path_factory.mktemp("vcan-faults"), vcan, 3.0, FAULTS)
+
+
+def test_vcan_processes_ran_and_stopped_cleanly(nominal):
+    assert nominal.plant.returncode == 0, nominal.plant.stderr
+    assert nominal.daemon_rc == 0, nominal.daemon_log
+    assert "stopped:" in nominal.daemon_log
+
+
+def test_vcan_every_message_at_its_cycle_time_with_valid_e2e(nominal):
+    frames = nominal.frames()
+    stats = json.loads(nominal.stats.read_text())
+    tick = 1.0 / RATE
+    # The daemon skips the deadlines it missed (and counts them): its frames come that much
+    # less often; the plant catches up, so its frames keep their rate exactly.
+    stretch = (stats["ticks"] + stats["deadline_misses"]) / stats["ticks"]
+    expect = {"WheelSpeeds": tick, "BrakePressures": tick, "DriveTorque": 0.01,
+              "VehicleSpeedRef": 0.01, "TireForces": tick * stretch,
+              "VehicleSpeedEst": tick * stretch, "EstimatorStatus": 0.01 * stretch}
+    for name, period in expect.items():
+        f = frames[name]
+        period = max(period, NET[name].cycle_time)
+        t = f["t_bus"]
+        assert len(t) > 2.0 / period, name
+        steady = t[(t > t[0] + 0.2) & (t < t[-1] - 0.2)]
+        assert np.mean(np.diff(steady)) == pytest.approx(period, rel=0.03), name
+        assert np.all(f["crc_ok"] == 1), f"{name}: CRC"
+        assert np.all(np.diff(f["counter"]) % 16 == 1), f"{name}: alive counter"
+    diag = frames["EstimatorDiag"]
+    assert set(diag["DiagPage"].astype(int)) == {0, 1, 2, 3}
+
+
+def test_vcan_estimates_match_the_plant_and_no_frame_is_lost(nominal):
+    frames = nominal.frames()
+    acc, valid = score_frames(frames, read_columns(nominal.truth))
+    stats = json.loads(nominal.stats.read_text())
+    print(f"\nvcan at {RATE:g} Hz{' in the VM' if IN_VM else ''}: F RMSE {acc.f_rmse:.1f} N, "
+          f"v RMSE {acc.v_rmse:.3f} m/s, {stats['ticks']} ticks, {stats['deadline_misses']} "
+          f"deadline misses, tick lateness us {stats['tick_lateness_us']}, "
+          f"latency us {stats['latency_us']}")
+    assert acc.f_rmse < 60.0 and acc.v_rmse < 0.3, acc
+    assert valid > 0.98
+    report = json.loads(nominal.report.read_text())
+    for name in ("WheelSpeeds", "BrakePressures", "DriveTorque"):
+        on_bus = len(frames[name]["t_bus"])
+        assert report["sent"][name] == on_bus == stats["accepted"][name], name
+    assert stats["lost"] == 0 and sum(stats["rejected"].values()) == 0
+    assert stats["sent"]["TireForces"] == len(frames["TireForces"]["t_bus"])
+    status = frames["EstimatorStatus"]
+    running = status["t_bus"] > frames["WheelSpeeds"]["t_bus"][0] + 0.5
+    running &= status["t_bus"] < frames["WheelSpeeds"]["t_bus"][-1]
+    assert np.all(status["Mode"][running] == 1)
+    for w in ("FL", "FR", "RL", "RR"):
+        assert np.all(status[f"Health_{w}"][running].astype(int) & Health.VALID)
+    assert status["Mode"][-1] == 3
+
+
+def test_vcan_injected_faults_are_rejected_and_reported_exactly(faulty):
+    assert faulty.plant.returncode == 0 and faulty.daemon_rc == 0
+    report = json.loads(faulty.report.read_text())
+    stats = json.loads(faulty.stats.read_text())
+    got = {k: 0 for k in FAULTS}
+    for counts in report["faults"].values():
+        for k, n in counts.items():
+            got[k] += n
+    assert all(got[k] > 0 for k in FAULTS), got
+    rej = stats["rejected"]
+    assert rej["CRC"] == got["crc"] and rej["LENGTH"] == got["dlc"]
+    assert rej["COUNTER"] == got["counter"] + got["duplicate"] + got["delay"]
+    assert rej["RANGE"] == 0 and rej["OTHER"] == 0
+    assert stats["lost"] == got["drop"] + got["crc"] + got["counter"] + got["dlc"] + got["delay"]
+    frames = faulty.frames()
+    # what candump saw: the corrupted frames themselves
+    inputs = [frames[n] for n in ("WheelSpeeds", "BrakePressures")]
+    assert sum(int(np.sum(f["crc_ok"] == 0)) for f in inputs) == got["crc"]
+    assert sum(len(f["t_bus"]) for f in inputs) == sum(
+        report["frames_on_bus"][n] for n in ("WheelSpeeds", "BrakePressures"))
+    diag = frames["EstimatorDiag"]
+    last = {p: np.flatnonzero(diag["DiagPage"] == p)[-1] for p in (2, 3)}
+    assert diag["RejectedCrc"][last[2]] == rej["CRC"]
+    assert diag["RejectedCounter"][last[2]] == rej["COUNTER"]
+    assert diag["RejectedLength"][last[2]] == rej["LENGTH"]
+    assert diag["InputFramesLost"][last[3]] == stats["lost"]
+    acc, valid = score_frames(frames, read_columns(faulty.truth))
+    assert acc.f_rmse < 60.0 and valid > 0.98
+
+
+def test_vcan_in_vm():
+    """Where the kernel has no CAN: the tests above, inside a VM that has it."""
+    if SKIP:
+        pytest.skip("TIREOBS_SKIP_VCAN=1: the vcan tests were opted out")
+    if NATIVE or IN_VM:
+        pytest.skip("this kernel has CAN: the vcan tests ran natively")
+    try:
+        result = vcan_vm.run_tests([str(Path(__file__).resolve())], timeout=900)
+    except (RuntimeError, OSError) as err:
+        pytest.fail(f"{WHY_NOT_NATIVE}, and the VM could not be set up: {err}")
+    sys.stdout.write(result.output)
+    assert result.returncode == 0, f"vcan tests failed inside the VM:\n{result.output[-6000:]}"
+    assert " passed" in result.output and " failed" not in result.output
