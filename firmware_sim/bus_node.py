@@ -39,13 +39,16 @@ class PlantNode:
 
     def __init__(self, bus: can.BusABC, scenario: Scenario, network: Network | None = None,
                  faults: FaultInjector | None = None, periods: Mapping[str, float] | None = None,
-                 loop: bool = False, truth: bool = True, precompute: bool = False) -> None:
+                 loop: bool = False, truth: bool = True, precompute: bool = False,
+                 record: bool = True) -> None:
         self.bus = bus
         self.sc = scenario
         self.net = network or Network()
         self.faults = faults
         self.loop = loop
         self.precompute = precompute
+        self.record = record  # keep every sample's truth (off for endless runs without --truth)
+        self.samples = 0
         self._lap: list[Sample] | None = None
         self.messages = PLANT_MESSAGES if truth else PLANT_MESSAGES[:-1]
         h = scenario.sample_period
@@ -96,9 +99,11 @@ class PlantNode:
             for name in self.messages:
                 if k % self.every[name] == 0:
                     self._send(name, self._values(name, sample))
-            self.rows.append((t, t_bus, sample.v, *sample.omega, *sample.force, *sample.slip,
-                              *sample.mu, *sample.wheel_speed, *sample.brake_pressure,
-                              *sample.drive_torque))
+            self.samples += 1
+            if self.record:
+                self.rows.append((t, t_bus, sample.v, *sample.omega, *sample.force,
+                                  *sample.slip, *sample.mu, *sample.wheel_speed,
+                                  *sample.brake_pressure, *sample.drive_torque))
         self.missed = pacer.missed
         self.lateness = pacer.lateness
 

@@ -58,7 +58,8 @@ def run_on_bus(args: argparse.Namespace) -> int:
               f"{err}", file=sys.stderr)
         return 5
     node = PlantNode(bus, sc, net, faults if args.fault else None, _periods(args),
-                     loop=args.loop, truth=not args.no_truth_frame, precompute=args.precompute)
+                     loop=args.loop, truth=not args.no_truth_frame, precompute=args.precompute,
+                     record=bool(args.truth))
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
@@ -70,7 +71,7 @@ def run_on_bus(args: argparse.Namespace) -> int:
         bus.shutdown()
     if args.truth:
         write_columns(args.truth, node.truth_columns())
-    report = {"scenario": sc.name, "samples": len(node.rows), "sent": node.sent,
+    report = {"scenario": sc.name, "samples": node.samples, "sent": node.sent,
               "frames_on_bus": node.frames_on_bus, "faults": faults.injected,
               "deadline_misses": node.missed, "tx_errors": node.tx_errors,
               "lateness_us": {"p50": node.lateness.percentile(50) * 1e6,
@@ -79,7 +80,7 @@ def run_on_bus(args: argparse.Namespace) -> int:
     if args.report:
         Path(args.report).write_text(json.dumps(report, indent=1))
     log.info("plant stopped: %d samples, frames sent %s, faults %s, late ticks %d, "
-             "lateness us [%s]", len(node.rows), node.sent, faults.totals() or "none",
+             "lateness us [%s]", node.samples, node.sent, faults.totals() or "none",
              node.missed, node.lateness.summary())
     return 0
 
