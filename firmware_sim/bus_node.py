@@ -32,6 +32,7 @@ from tireobs_can.timing import Pacer
 log = logging.getLogger("firmware_sim.bus")
 
 PLANT_MESSAGES = ("WheelSpeeds", "BrakePressures", "DriveTorque", TRUTH_MESSAGE)
+QUIET_END = 0.2  # s before the end of a run without new faults (a burst of 10 at 10 ms ends)
 
 
 class PlantNode:
@@ -96,9 +97,10 @@ class PlantNode:
             pacer.wait()
             self.latest = sample
             t_bus = time.time()
+            quiet = end - t < QUIET_END  # no new fault in the last frames of a run
             for name in self.messages:
                 if k % self.every[name] == 0:
-                    self._send(name, self._values(name, sample))
+                    self._send(name, self._values(name, sample), quiet)
             self.samples += 1
             if self.record:
                 self.rows.append((t, t_bus, sample.v, *sample.omega, *sample.force,
@@ -119,11 +121,12 @@ class PlantNode:
             return {f"DriveTorque_{w}": _na(x) for w, x in zip(WHEEL_SUFFIXES, vals)}
         return {"VehicleSpeedTrue": sample.v}
 
-    def _send(self, name: str, values: dict[str, float | None]) -> None:
+    def _send(self, name: str, values: dict[str, float | None], quiet: bool = False) -> None:
         codec = self.net[name]
         frame = bytes(codec.encode(values))
         self.sent[name] += 1
-        frames = self.faults.process(name, frame, codec.data_ids) if self.faults else [frame]
+        frames = (self.faults.process(name, frame, codec.data_ids, quiet) if self.faults
+                  else [frame])
         msg = self._msgs[name]
         for data in frames:
             msg.data = bytearray(data)

@@ -85,9 +85,17 @@ class FaultInjector:
         self.lanes: dict[str, _Lane] = {}
         self.injected: dict[str, dict[str, int]] = {}  # message -> kind -> count
 
-    def process(self, name: str, frame: bytes, data_ids: Sequence[int]) -> list[bytes]:
-        """The frames to put on the bus now for one frame the plant wants to send."""
-        lane = self.lanes.setdefault(name, _Lane())
+    def process(self, name: str, frame: bytes, data_ids: Sequence[int], quiet: bool = False
+                ) -> list[bytes]:
+        """The frames to put on the bus now for one frame the plant wants to send.
+
+        No fault hits the first ``spacing`` frames of a message (the receiver needs a sequence
+        to judge the next one by) nor any frame while ``quiet`` (the end of a run, where a lost
+        frame could not be told from the end of the traffic).
+        """
+        lane = self.lanes.setdefault(name, _Lane(cooldown=self.spacing))
+        if quiet and not lane.burst_left:
+            lane.cooldown = max(lane.cooldown, 1)
         out = self._decide(name, lane, frame, data_ids)
         released = []
         for i, (left, held) in enumerate(lane.held):
