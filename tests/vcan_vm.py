@@ -118,8 +118,9 @@ def _virtme() -> Path:
 
 
 def _test_venv() -> Path:
-    """A venv with the project (editable) and the test's packages, keyed on what defines it."""
-    key = hashlib.sha256((sys.version + (REPO / "pyproject.toml").read_text()
+    """A venv with this checkout (editable) and the test's packages, keyed on what defines it:
+    the interpreter, the checkout's path and its dependencies."""
+    key = hashlib.sha256((sys.version + str(REPO) + (REPO / "pyproject.toml").read_text()
                           + " ".join(VENV_PACKAGES)).encode()).hexdigest()[:12]
     venv = CACHE / f"py-{key}"
     if not (venv / ".complete").exists():
