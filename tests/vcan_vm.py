@@ -124,7 +124,11 @@ def _test_venv() -> Path:
                           + " ".join(VENV_PACKAGES)).encode()).hexdigest()[:12]
     venv = CACHE / f"py-{key}"
     if not (venv / ".complete").exists():
-        shutil.rmtree(venv, ignore_errors=True)
+        for old in CACHE.glob("py-*"):  # venvs and images of other keys: about 300 MB each
+            if old.is_dir():
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                old.unlink()
         _run([sys.executable, "-m", "venv", str(venv)])
         pip = str(venv / "bin" / "pip")
         _run([pip, "install", "-q", *VENV_PACKAGES])
