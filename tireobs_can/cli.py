@@ -29,6 +29,7 @@ from tireobs_can.network import DbcError, Network, load_database
 from tireobs_can.observer_fixed import FixedPointObserver
 from tireobs_can.replay import InputError, estimate_columns
 from tireobs_can.scoring import score
+from tireobs_can.sdnotify import SystemdNotifier
 from tireobs_can.service import BusError, EstimatorService, open_bus, request_realtime
 
 log = logging.getLogger("tireobs_can")
@@ -154,14 +155,18 @@ def cmd_run(args: argparse.Namespace) -> int:
         timer = threading.Timer(args.duration, stop.set)
         timer.daemon = True
         timer.start()
+    notifier = SystemdNotifier()
     try:
         svc = EstimatorService(cfg, bus, net)
         rt = request_realtime(scfg.rt_priority, scfg.lock_memory)
-        log.info("estimating on %s %s at %g Hz (%s observer); %s", scfg.interface,
-                 scfg.channel, scfg.tick_rate, "fixed-point" if cfg.fixed_point else "float", rt)
-        svc.run(stop)
+        log.info("estimating on %s %s at %g Hz (%s observer); %s%s", scfg.interface,
+                 scfg.channel, scfg.tick_rate, "fixed-point" if cfg.fixed_point else "float", rt,
+                 f"; systemd watchdog every {notifier.watchdog_interval:g} s"
+                 if notifier.watchdog_interval else "")
+        svc.run(stop, notifier=notifier)
     finally:
         bus.shutdown()
+        notifier.close()
     log.info("stopped: %s", svc.summary())
     if args.stats:
         s = svc.stats()

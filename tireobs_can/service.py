@@ -33,10 +33,12 @@ from tireobs_can.estimator import Health
 from tireobs_can.inputs import Inputs, Reject
 from tireobs_can.network import WHEEL_SUFFIXES, Network
 from tireobs_can.observer_fixed import FixedPointObserver
+from tireobs_can.sdnotify import SystemdNotifier
 from tireobs_can.timing import Histogram, Pacer
 from tireobs_can.vehicle import VehicleEstimate, VehicleEstimator
 
 log = logging.getLogger("tireobs_can.service")
+STATUS_INTERVAL = 2.0  # s between STATUS= updates to systemd
 
 
 class Mode:
@@ -135,6 +137,7 @@ class EstimatorService:
         self._wall0 = clock()
         self._diag_cpu = (self._cpu0, self._wall0)
         self.cpu_load_window = math.nan
+        self._status_mark = (clock(), 0)  # (time, ticks) of the last status line
 
     # -- receive -------------------------------------------------------------------------------
 
@@ -255,26 +258,42 @@ class EstimatorService:
 
     # -- loop ----------------------------------------------------------------------------------
 
-    def run(self, stop: threading.Event, on_tick: Callable[[EstimatorService], None] | None = None
+    def run(self, stop: threading.Event, on_tick: Callable[[EstimatorService], None] | None = None,
+            notifier: SystemdNotifier | None = None, status_interval: float = STATUS_INTERVAL
             ) -> TickStats:
-        """Tick until ``stop`` is set; then send a last status frame (Mode Stopping)."""
+        """Tick until ``stop`` is set; then send a last status frame (Mode Stopping).
+
+        With a ``notifier`` (systemd): READY=1 after the first tick, WATCHDOG=1 from the loop,
+        STATUS= with live figures every ``status_interval`` s, STOPPING=1 at the end.
+        """
         scfg = self.cfg.service
-        self.pacer = pacer = Pacer(self.period, self.idle, scfg.spin, self.clock)
-        next_log = self.clock() + scfg.log_interval
         gc.collect()
         gc.freeze()  # everything built so far is permanent: the collector skips it
+        self.pacer = pacer = Pacer(self.period, self.idle, scfg.spin, self.clock)
+        next_log = self.clock() + scfg.log_interval
+        next_status = 0.0
         while not stop.is_set():
             now, dt = pacer.wait()
-            late = now - (pacer.last_tick)
+            late = now - pacer.last_tick
             if late > self.window_late:
                 self.window_late = late
             self.idle(0.0)
             self.tick(now, dt)
             if on_tick is not None:
                 on_tick(self)
+            if notifier is not None:
+                if now >= next_status:  # READY=1 with the first tick, then live figures
+                    if not next_status:
+                        notifier.ready(self.status_line())
+                    else:
+                        notifier.status(self.status_line())
+                    next_status = now + status_interval
+                notifier.watchdog_due()  # from the loop: a stalled loop stops pinging
             if now >= next_log:
                 log.info("%s", self.summary())
                 next_log += scfg.log_interval
+        if notifier is not None:
+            notifier.stopping()
         self.mode = Mode.STOPPING
         if self.estimate is not None:  # last word: status Stopping and the final diag counts
             for codec, msg, _every, _phase in self.schedule:
@@ -302,6 +321,21 @@ class EstimatorService:
             tx_errors=self.tx_errors,
             cpu_load=100.0 * (time.process_time() - self._cpu0) / max(wall, 1e-9),
         )
+
+    def status_line(self) -> str:
+        """One line for ``systemctl status``: rate, misses, rejections, latency."""
+        pacer = self.pacer
+        ticks, now = (pacer.ticks if pacer else 0), self.clock()
+        t0, n0 = self._status_mark
+        self._status_mark = (now, ticks)
+        rate = (ticks - n0) / (now - t0) if now > t0 else 0.0
+        return (f"{self.mode_name()}; {rate:.0f} ticks/s, "
+                f"{pacer.missed if pacer else 0} deadline misses, "
+                f"{self.inputs.rejected_total} frames rejected, {self.inputs.lost} lost, "
+                f"latency p99 {self.latency.percentile(99) * 1e6:.0f} us")
+
+    def mode_name(self) -> str:
+        return ("starting", "running", "degraded", "stopping")[self.mode]
 
     def summary(self) -> str:
         s = self.stats()

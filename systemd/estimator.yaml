@@ -1,0 +1,12 @@
+# /etc/tireobs/estimator.yaml: the estimator daemon's configuration (tireobs-can run --config).
+# Any observer parameter (tireobs_can/observer.py: ObserverParams) may be set here too.
+brake_gain: 25.0        # N m per bar of brake pressure
+fixed_point: false      # true: the integer observer
+service:
+  interface: socketcan
+  channel: vcan0        # can0 on a vehicle
+  # dbc: /etc/tireobs/tireobs.dbc   # default: the DBC shipped with the package
+  tick_rate: 1000.0     # Hz
+  rt_priority: 50       # SCHED_FIFO priority, granted with the realtime.conf drop-in
+  lock_memory: true
+  log_interval: 60.0    # s between statistics lines in the journal
