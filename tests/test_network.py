@@ -42,6 +42,18 @@ def test_repo_dbc_is_the_shipped_one_and_loads_strictly():
     assert len(ids) == len(set(ids)), "Data IDs must tell every message apart"
 
 
+def test_every_signal_documents_its_invalid_value_or_that_it_has_none():
+    for codec in NET.codecs.values():
+        for sig in codec.message.signals:
+            spec = codec.specs.get(sig.name)
+            assert sig.comment, sig.name
+            if spec is not None and spec.invalid is not None:
+                assert "Invalid / not available: raw" in sig.comment, sig.name
+                assert not spec.minimum <= spec.invalid <= spec.maximum, sig.name
+            else:
+                assert "No invalid value" in sig.comment, sig.name
+
+
 def test_crc_is_autosar_crc8h2f_over_payload_and_data_id():
     assert crc8h2f(b"123456789") == 0xDF  # the standard check value
     codec = NET["WheelSpeeds"]

@@ -83,14 +83,18 @@ class Run:
                  "--stats", str(self.stats)], stderr=daemon_err, env=env)
             self._wait_for(daemon_log, "estimating on", 120.0)
             plant = [entry_point("tireobs-plant"), "--channel", channel, "--scenario",
-                     "paper_braking", "--duration", str(duration), "--truth", str(self.truth),
-                     "--report", str(self.report), "--seed", "5"]
+                     "paper_braking", "--truth", str(self.truth), "--report", str(self.report),
+                     "--seed", "5"]
             if RATE < 1000:
                 plant += ["--sample-period", f"{period_ms:g}", "--precompute"]
             for f in faults:
                 plant += ["--fault", f"{f}:0.02"]
-            self.plant = subprocess.run(plant, capture_output=True, text=True,
-                                        timeout=duration * 20 + 120, env=env)
+            if faults:  # a fixed length: no fault in the last frames, so each one is observable
+                self.plant = subprocess.run([*plant, "--duration", str(duration)],
+                                            capture_output=True, text=True,
+                                            timeout=duration * 20 + 120, env=env)
+            else:  # looping, stopped by SIGTERM once it has run for `duration` s
+                self.plant = self._run_until_stopped([*plant, "--loop"], duration, env)
             time.sleep(0.5 if not IN_VM else 2.0)  # the estimates of the last frames
             self.daemon.send_signal(signal.SIGTERM)
             self.daemon_rc = self.daemon.wait(timeout=60)
@@ -98,6 +102,20 @@ class Run:
             self.candump.send_signal(signal.SIGTERM)
             self.candump.wait(timeout=10)
         self.daemon_log = daemon_log.read_text()
+
+    def _run_until_stopped(self, cmd: list[str], duration: float, env: dict
+                           ) -> subprocess.CompletedProcess:
+        with open(self.tmp / "plant.log", "w+") as err:
+            proc = subprocess.Popen(cmd, stderr=err, env=env)
+            end = time.monotonic() + 180.0
+            while " 0A0#" not in self.log.read_text():  # its first frame on the bus
+                assert proc.poll() is None and time.monotonic() < end, "the plant did not start"
+                time.sleep(0.05)
+            time.sleep(duration)
+            proc.send_signal(signal.SIGTERM)
+            rc = proc.wait(timeout=60)
+            err.seek(0)
+            return subprocess.CompletedProcess(cmd, rc, "", err.read())
 
     def _wait_for(self, path: Path, text: str, timeout: float) -> None:
         end = time.monotonic() + timeout

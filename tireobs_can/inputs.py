@@ -77,17 +77,17 @@ class Inputs:
         codec = self.codecs.get(frame_id)
         if codec is None or is_remote or is_error or is_fd:
             self.last_error = f"frame 0x{frame_id:03X}: unknown, remote, error or FD frame"
-            return self._reject(Reject.OTHER)
+            return self.reject(Reject.OTHER)
         try:
             values = codec.decode(data)
         except FrameError as err:
             self.last_error = str(err)
-            return self._reject(Reject[err.reason])
+            return self.reject(Reject[err.reason])
         status = self.monitors[frame_id].check(codec.counter_of(data),
                                                t if stamp is None else stamp)
         if status in (CounterStatus.REPEATED, CounterStatus.WRONG_SEQUENCE):
             self.last_error = f"counter: {codec.name}: {status.name.lower()}"
-            return self._reject(Reject.COUNTER)
+            return self.reject(Reject.COUNTER)
         target = self._targets[codec.name]
         for i, key in enumerate(self._names[codec.name]):
             target[i] = values[key]
@@ -100,7 +100,7 @@ class Inputs:
             self.wheel_speed_time = t
         return None
 
-    def _reject(self, reason: Reject) -> Reject:
+    def reject(self, reason: Reject) -> Reject:
         self.rejected[reason] += 1
         return reason
 

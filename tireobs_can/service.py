@@ -142,9 +142,14 @@ class EstimatorService:
     # -- receive -------------------------------------------------------------------------------
 
     def on_frame(self, msg: can.Message, now: float) -> None:
-        reason = self.inputs.receive(msg.arbitration_id, msg.data, now,
-                                     is_remote=msg.is_remote_frame, is_error=msg.is_error_frame,
-                                     is_fd=msg.is_fd, stamp=msg.timestamp or None)
+        try:
+            reason = self.inputs.receive(msg.arbitration_id, msg.data, now,
+                                         is_remote=msg.is_remote_frame,
+                                         is_error=msg.is_error_frame, is_fd=msg.is_fd,
+                                         stamp=msg.timestamp or None)
+        except Exception as err:  # a frame must never stop the loop: count it, say it
+            self.inputs.last_error = f"frame 0x{msg.arbitration_id:03X}: {err!r}"
+            reason = self.inputs.reject(Reject.OTHER)
         if reason is not None:
             self.warn.warning(f"reject-{reason.name}",
                               f"rejected input frame ({self.inputs.last_error})", now)
