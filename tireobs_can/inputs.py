@@ -33,7 +33,8 @@ class Inputs:
     A NaN value is a signal its sender marked not available.
     """
 
-    def __init__(self, network: Network, stale_cycles: float = 10.0) -> None:
+    def __init__(self, network: Network, stale_cycles: float = 10.0,
+                 min_budget: float = MIN_STALE_BUDGET) -> None:
         self.network = network
         self.codecs = {network[n].frame_id: network[n] for n in INPUT_MESSAGES}
         self.wheel_speed = [math.nan] * 4
@@ -42,7 +43,7 @@ class Inputs:
         self.new_wheel_speed = False  # a WheelSpeeds frame arrived since take_wheel_speed()
         self.wheel_speed_time = -math.inf  # arrival of the freshest accepted WheelSpeeds
         self.received_at = {n: -math.inf for n in INPUT_MESSAGES}
-        self.budget = {n: max(stale_cycles * network[n].cycle_time, MIN_STALE_BUDGET)
+        self.budget = {n: max(stale_cycles * network[n].cycle_time, min_budget)
                        for n in INPUT_MESSAGES}
         # A gap of more than a few cycles makes counter arithmetic meaningless: start over.
         self.monitors = {c.frame_id: CounterMonitor(timeout=4 * max(c.cycle_time, 1e-3))

@@ -180,8 +180,9 @@ class SlidingModeObserver:
             y = _clip(y, 0.0, MAX_SPEED / p.radius)
         if not (dt > 0.0) or not math.isfinite(dt):
             dt = 0.0
-        if dt > p.max_gap:
-            # A gap this long cannot be bridged by prediction: start over from the measurement.
+        if dt > p.max_gap or (y is not None and self.since_meas + dt > p.max_gap):
+            # A gap this long (one long step, or many steps without a measurement) cannot be
+            # bridged by prediction: start over from the measurement.
             self.reset(y if y is not None else self.w, self.v, self.f)
             self.reset_for = p.reset_hold
             dt = 0.0
@@ -214,19 +215,21 @@ class SlidingModeObserver:
             self._standstill(h, y)
             return
         # x1^' = -fw/J y - r/J x3^ + T/J + lambda1 s                       (eq. 19, row 1)
-        w_pred = self.w + h * g.inv_j * (T - g.fw * self.w - g.r * self.f)
+        # and, as in the plant, a brake stops the wheel but never turns it backwards
+        w_pred = _clip(self.w + h * g.inv_j * (T - g.fw * self.w - g.r * self.f),
+                       0.0, MAX_SPEED / p.radius)
         if self.locked:
             s = 0.0
             self.w = y if y is not None else w_pred
         elif y is None:
             s = self.s if held else 0.0
-            self.w = w_pred + h * g.lambda1 * s
+            self.w = max(w_pred + h * g.lambda1 * s, 0.0)
         else:
             # Boundary layer s = sat((y - x1^)/phi), phi = lambda1 tau, taken implicitly: the x1
             # channel is a first-order lag of time constant tau, stable for every h (deadbeat at
             # tau = 0, the discrete equivalent control).
             s = _clip((y - w_pred) / (g.lambda1 * (p.boundary_layer + h)), -1.0, 1.0)
-            self.w = w_pred + h * g.lambda1 * s
+            self.w = max(w_pred + h * g.lambda1 * s, 0.0)
         self.s = s
         if self.locked:
             # Hold the force from just before lock (sliding friction is close to it; the

@@ -188,7 +188,7 @@ class FixedPointObserver:
         g = self.g
         if y is not None:
             y = clip(y, 0, g.w_max)
-        if n > g.max_gap_steps:
+        if n > g.max_gap_steps or (y is not None and self.since_meas + n > g.max_gap_steps):
             self._reset_q(y if y is not None else self.w, self.v, self.f)
             self.reset_for = g.reset_steps
             n = 0
@@ -213,17 +213,17 @@ class FixedPointObserver:
             self.w, self.v, self.f, self.s = y, mul(y, g.r_q16, 16), 0, 0  # type: ignore[arg-type]
             return
         # x1^' = -fw/J y - r/J x3^ + T/J + lambda1 s
-        w_pred = sat32(self.w + mul(T, g.k_tj, 24) - mul(self.f, g.k_fj, 24)
-                       - mul(self.w, g.k_fw, 24))
+        w_pred = clip(self.w + mul(T, g.k_tj, 24) - mul(self.f, g.k_fj, 24)
+                      - mul(self.w, g.k_fw, 24), 0, g.w_max)  # never backwards
         if self.locked:
             s = 0
             self.w = y if y is not None else w_pred
         elif y is None:
             s = self.s if held else 0
-            self.w = sat32(w_pred + mul(s, g.k_w, 16))
+            self.w = clip(w_pred + mul(s, g.k_w, 16), 0, g.w_max)
         else:
             s = clip(mul(y - w_pred, g.k_s, 16), -ONE_S, ONE_S)
-            self.w = sat32(w_pred + mul(s, g.k_w, 16))
+            self.w = clip(w_pred + mul(s, g.k_w, 16), 0, g.w_max)
         self.s = s
         if self.locked:
             self.f = self.f_held
@@ -281,7 +281,8 @@ class FixedPointObserver:
 
     def estimate(self) -> WheelEstimate:
         g = self.g
-        w, v, f = self.w / 65536.0, self.v / 65536.0, self.f / 16.0
+        # Q16 rounding of r*w may put v a few LSB above the bound; the output keeps the bound.
+        w, v, f = self.w / 65536.0, min(self.v / 65536.0, MAX_SPEED), self.f / 16.0
         rw = self.p.radius * w
         health = Health(0)
         if self.v <= g.standstill_v and self.w < g.lock_w:

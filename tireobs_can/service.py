@@ -24,7 +24,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import can
 
@@ -112,8 +112,11 @@ class EstimatorService:
         self.clock = clock
         self.period = 1.0 / cfg.service.tick_rate
         factory = {"factory": FixedPointObserver} if cfg.fixed_point else {}
-        self.vehicle = VehicleEstimator(cfg.observer, cfg.brake_gain, **factory)
-        self.inputs = Inputs(self.net, cfg.service.stale_cycles)
+        self.inputs = Inputs(self.net, cfg.service.stale_cycles, cfg.observer.stale_after)
+        # The observers flag a wheel stale on the same budget as the receiver: derived from the
+        # WheelSpeeds cycle time (service.stale_cycles of them), never below stale_after.
+        params = replace(cfg.observer, stale_after=self.inputs.budget["WheelSpeeds"])
+        self.vehicle = VehicleEstimator(params, cfg.brake_gain, **factory)
         self.estimate: VehicleEstimate | None = None
         self.mode = Mode.STARTING
         self.latency = Histogram(bin_width=10e-6, span=0.1)
