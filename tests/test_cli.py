@@ -172,3 +172,14 @@ def test_plant_cli_on_a_bus_reports_frames_and_faults(tmp_path):
     cols = read_columns(truth)
     assert len(cols["t"]) == 501 and np.all(np.diff(cols["t_bus"]) > 0)
     assert plant_main(["--interface", "virtual", "--channel", "x", "--fault", "lava:1"]) == 3
+
+
+@pytest.mark.parametrize("text", ["this is not a DBC", "", 'VERSION ""\n\nBU_: X\n'])
+def test_broken_or_foreign_dbc_is_one_clear_error(tmp_path, capsys, text):
+    dbc = tmp_path / "bad.dbc"
+    dbc.write_text(text)
+    rc = main(["run", "--interface", "virtual", "--channel", "x", "--dbc", str(dbc)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 3 and len(err) == 1 and "DBC" in err[0] and "Traceback" not in err[0], err
+    assert main(["run", "--dbc", str(tmp_path / "missing.dbc")]) == 3
+    assert "cannot read DBC" in capsys.readouterr().err

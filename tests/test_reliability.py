@@ -9,6 +9,8 @@ frames of that sample received first, so the figures (recovery times) are exact 
 from __future__ import annotations
 
 import math
+import threading
+import time
 import types
 from collections.abc import Callable
 
@@ -24,7 +26,7 @@ from tireobs_can.inputs import Inputs
 from tireobs_can.network import Network
 from tireobs_can.observer import MAX_SPEED, SlidingModeObserver
 from tireobs_can.observer_fixed import FixedPointObserver
-from tireobs_can.service import EstimatorService
+from tireobs_can.service import BusError, EstimatorService
 from tireobs_can.timing import Histogram
 
 NET = Network()
@@ -199,3 +201,60 @@ def test_divergence_is_detected_reset_and_reported():
     for k in range(200):  # a wheel speed the model cannot follow: +1000 rad/s^2, no torque
         seen |= obs.step(0.001, 90.0 + 1.0 * k, 0.0).health
     assert seen & Health.RESET
+
+
+# -- bus faults ------------------------------------------------------------------------------
+
+class DeadBus(can.BusABC):
+    """A bus whose interface went away: every receive and send fails, as SocketCAN's do."""
+
+    def __init__(self) -> None:
+        super().__init__(channel="dead")
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        raise can.CanOperationError("Failed to transmit: [Errno 100] Network is down")
+
+    def _recv_internal(self, timeout: float | None):
+        raise can.CanOperationError("Error receiving: [Errno 19] No such device")
+
+
+def _svc(opener, give_up: float = 60.0) -> EstimatorService:
+    cfg = Config(service=ServiceConfig(interface="virtual", rt_priority=0, lock_memory=False,
+                                       bus_give_up=give_up))
+    return EstimatorService(cfg, DeadBus(), NET, opener=opener)
+
+
+def test_bus_fault_is_reported_retried_with_backoff_and_resumed():
+    attempts: list[float] = []
+    good = can.Bus(interface="virtual", channel="reopen-test")
+    listener = can.Bus(interface="virtual", channel="reopen-test")
+
+    def opener() -> can.BusABC:
+        attempts.append(time.monotonic())
+        if len(attempts) < 4:
+            raise OSError(19, "No such device")  # the interface is not back yet
+        return good
+
+    svc = _svc(opener)
+    stop = threading.Event()
+    threading.Timer(1.5, stop.set).start()
+    stats = svc.run(stop)
+    frames = []
+    while (m := listener.recv(0.0)) is not None:
+        frames.append(m)
+    good.shutdown()
+    listener.shutdown()
+    assert stats.bus_errors >= 1 and stats.reopens == 1 and len(attempts) == 4
+    waits = np.diff(attempts)
+    assert np.all(waits[1:] > 1.5 * waits[:-1])  # the waits double
+    assert stats.ticks > 1000  # the loop kept ticking while the bus was down
+    assert any(m.arbitration_id == NET["TireForces"].frame_id for m in frames)  # resumed
+
+
+def test_a_bus_that_never_returns_ends_the_daemon_for_systemd_to_restart():
+    def opener() -> can.BusABC:
+        raise OSError(19, "No such device")
+
+    svc = _svc(opener, give_up=0.3)
+    with pytest.raises(BusError, match="giving up"):
+        svc.run(threading.Event())

@@ -156,8 +156,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         timer.daemon = True
         timer.start()
     notifier = SystemdNotifier()
+    svc = EstimatorService(cfg, bus, net,
+                           opener=lambda: open_bus(scfg.interface, scfg.channel, net))
     try:
-        svc = EstimatorService(cfg, bus, net)
         rt = request_realtime(scfg.rt_priority, scfg.lock_memory)
         log.info("estimating on %s %s at %g Hz (%s observer); %s%s", scfg.interface,
                  scfg.channel, scfg.tick_rate, "fixed-point" if cfg.fixed_point else "float", rt,
@@ -165,7 +166,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                  if notifier.watchdog_interval else "")
         svc.run(stop, notifier=notifier)
     finally:
-        bus.shutdown()
+        svc.bus.shutdown()  # the bus in use: it may have been reopened
         notifier.close()
     log.info("stopped: %s", svc.summary())
     if args.stats:
@@ -173,7 +174,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         Path(args.stats).write_text(json.dumps({
             "ticks": s.ticks, "deadline_misses": s.missed, "rejected": s.rejected,
             "accepted": s.accepted, "lost": s.lost, "superseded": s.superseded,
-            "sent": s.sent, "tx_errors": s.tx_errors, "cpu_load_percent": s.cpu_load,
+            "sent": s.sent, "tx_errors": s.tx_errors, "bus_errors": s.bus_errors,
+            "reopens": s.reopens, "cpu_load_percent": s.cpu_load,
             "tick_lateness_us": {"p50": s.lateness.percentile(50) * 1e6,
                                  "p99": s.lateness.percentile(99) * 1e6,
                                  "max": s.lateness.max * 1e6},

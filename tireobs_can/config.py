@@ -35,6 +35,7 @@ class ServiceConfig:
     spin: float = 0.0  # s busy-waited before each deadline (trades CPU for jitter)
     stale_cycles: float = 10.0  # an input is stale after this many of its DBC cycles (>= 50 ms)
     log_interval: float = 10.0  # s between statistics lines in the log
+    bus_give_up: float = 60.0  # s without a usable bus before the daemon exits (code 5)
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ frame-to-estimate latency, CPU use) goes into the diag frames and the log.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import gc
@@ -39,6 +40,7 @@ from tireobs_can.vehicle import VehicleEstimate, VehicleEstimator
 
 log = logging.getLogger("tireobs_can.service")
 STATUS_INTERVAL = 2.0  # s between STATUS= updates to systemd
+REOPEN_BACKOFF = (0.05, 2.0)  # s: first and longest wait between attempts to reopen the bus
 
 
 class Mode:
@@ -98,6 +100,8 @@ class TickStats:
     superseded: int
     sent: dict[str, int]
     tx_errors: int
+    bus_errors: int
+    reopens: int
     cpu_load: float  # percent of one core over the whole run
 
 
@@ -105,9 +109,16 @@ class EstimatorService:
     """The estimator node on a python-can bus."""
 
     def __init__(self, cfg: Config, bus: can.BusABC, network: Network | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 opener: Callable[[], can.BusABC] | None = None) -> None:
         self.cfg = cfg
         self.bus = bus
+        self.opener = opener  # opens the bus again after a bus fault (None: never reopen)
+        self.bus_down_since: float | None = None
+        self.next_reopen = 0.0
+        self.backoff = REOPEN_BACKOFF[0]
+        self.bus_errors = 0
+        self.reopens = 0
         self.net = network or Network()
         self.clock = clock
         self.period = 1.0 / cfg.service.tick_rate
@@ -159,6 +170,9 @@ class EstimatorService:
 
     def idle(self, timeout: float) -> None:
         """Receive frames for at most ``timeout`` seconds (the Pacer's wait)."""
+        if self.bus_down_since is not None:  # no bus until the next reopen attempt
+            time.sleep(max(timeout, 0.0))
+            return
         try:
             msg = self.bus.recv(timeout)
             for _ in range(64):  # bounded: a flood cannot starve the tick
@@ -166,9 +180,43 @@ class EstimatorService:
                     return
                 self.on_frame(msg, self.clock())
                 msg = self.bus.recv(0.0)
-        except can.CanError as err:
-            self.warn.warning("rx", f"receive failed: {err}", self.clock())
-            time.sleep(min(timeout, 0.001))
+        except (can.CanError, OSError) as err:  # link down, interface gone, driver error
+            self._bus_failed(err)
+
+    # -- bus faults: report, retry with backoff, resume; give up only after bus_give_up s ------
+
+    def _bus_failed(self, err: Exception) -> None:
+        now = self.clock()
+        self.bus_errors += 1
+        self.warn.warning("bus", f"bus error on {self.cfg.service.channel}: {err}", now)
+        if self.opener is None:
+            time.sleep(0.001)  # nothing to reopen with: keep trying to receive
+            return
+        with contextlib.suppress(Exception):  # a broken bus may fail to close: dropped anyway
+            self.bus.shutdown()
+        if self.bus_down_since is None:
+            self.bus_down_since = now
+            self.backoff = REOPEN_BACKOFF[0]
+        self.next_reopen = now + self.backoff
+
+    def _try_reopen(self, now: float) -> None:
+        if self.bus_down_since is None or now < self.next_reopen or self.opener is None:
+            return
+        try:
+            self.bus = self.opener()
+        except Exception as err:
+            if now - self.bus_down_since > self.cfg.service.bus_give_up:
+                raise BusError(f"{self.cfg.service.channel}: no bus for "
+                               f"{now - self.bus_down_since:.0f} s ({err}); giving up") from err
+            self.backoff = min(self.backoff * 2.0, REOPEN_BACKOFF[1])
+            self.next_reopen = now + self.backoff
+            self.warn.warning("reopen", f"reopening {self.cfg.service.channel} failed: {err}; "
+                              f"next try in {self.backoff:.2f} s", now)
+            return
+        log.warning("bus %s reopened after %.2f s down", self.cfg.service.channel,
+                    now - self.bus_down_since)
+        self.reopens += 1
+        self.bus_down_since = None
 
     # -- tick ----------------------------------------------------------------------------------
 
@@ -257,10 +305,13 @@ class EstimatorService:
                 "InputFramesLost": float(self.inputs.lost % 65536)}
 
     def _send(self, name: str, msg: can.Message, now: float) -> None:
+        if self.bus_down_since is not None:
+            self.tx_errors += 1
+            return
         try:
             self.bus.send(msg, timeout=0.0005)
             self.sent[name] += 1
-        except can.CanError as err:  # ENOBUFS, interface down: count, report, go on
+        except (can.CanError, OSError) as err:  # ENOBUFS, interface down: count, report, go on
             self.tx_errors += 1
             self.warn.warning("tx", f"transmit of {name} failed: {err}", now)
 
@@ -285,6 +336,7 @@ class EstimatorService:
             late = now - pacer.last_tick
             if late > self.window_late:
                 self.window_late = late
+            self._try_reopen(now)
             self.idle(0.0)
             self.tick(now, dt)
             if on_tick is not None:
@@ -327,6 +379,8 @@ class EstimatorService:
             superseded=self.inputs.superseded,
             sent=dict(self.sent),
             tx_errors=self.tx_errors,
+            bus_errors=self.bus_errors,
+            reopens=self.reopens,
             cpu_load=100.0 * (time.process_time() - self._cpu0) / max(wall, 1e-9),
         )
 
@@ -351,7 +405,8 @@ class EstimatorService:
         return (f"ticks {s.ticks}, deadline misses {s.missed}, tick lateness us "
                 f"[{s.lateness.summary()}], frame-to-estimate latency us [{s.latency.summary()}], "
                 f"inputs accepted {sum(s.accepted.values())}, rejected: {rej}, lost {s.lost}, "
-                f"sent {sum(s.sent.values())}, tx errors {s.tx_errors}, "
+                f"sent {sum(s.sent.values())}, tx errors {s.tx_errors}, bus errors {s.bus_errors} "
+                f"(reopened {s.reopens}), "
                 f"CPU {s.cpu_load:.0f} %")
 
 
