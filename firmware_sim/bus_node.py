@@ -125,8 +125,8 @@ class PlantNode:
         codec = self.net[name]
         frame = bytes(codec.encode(values))
         self.sent[name] += 1
-        frames = (self.faults.process(name, frame, codec.data_ids, quiet) if self.faults
-                  else [frame])
+        frames = (self.faults.process(name, frame, codec.data_ids, quiet, time.time())
+                  if self.faults else [frame])
         msg = self._msgs[name]
         for data in frames:
             msg.data = bytearray(data)

@@ -12,6 +12,8 @@ must see for each kind, with the E2E profile 2 counter check of ``tireobs_can.e2
     counter    alive counter +5, CRC recomputed            -> 1 rejected (counter), 1 lost
     dlc        sent with 7 data bytes                      -> 1 rejected (length), 1 lost
     burst      held with the next ``burst_frames - 1``, then sent back to back -> none lost
+    outage     this and the next ``outage_frames - 1`` frames are not sent -> the input goes
+               stale, the estimates invalid, until the frames return (a new counter sequence)
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ class FaultKind(Enum):
     COUNTER = "counter"
     DLC = "dlc"
     BURST = "burst"
+    OUTAGE = "outage"
 
 
 DEFAULT_TARGETS = ("WheelSpeeds", "BrakePressures")
@@ -72,21 +75,25 @@ class _Lane:
     held: list[tuple[int, bytes]] = field(default_factory=list)  # (release after n frames, frame)
     burst: list[bytes] = field(default_factory=list)
     burst_left: int = 0
+    outage_left: int = 0
 
 
 class FaultInjector:
     def __init__(self, specs: Sequence[FaultSpec], seed: int = 1, spacing: int = 8,
-                 delay_frames: int = 3, burst_frames: int = 10) -> None:
+                 delay_frames: int = 3, burst_frames: int = 10, outage_frames: int = 100) -> None:
         self.specs = tuple(specs)
         self.rng = random.Random(seed)
         self.spacing = max(spacing, delay_frames + 2, burst_frames + 1)
         self.delay_frames = delay_frames
         self.burst_frames = burst_frames
+        self.outage_frames = outage_frames
+        self.events: list[tuple[float, str, str]] = []  # (time given to process, message, kind)
+        self._now = 0.0
         self.lanes: dict[str, _Lane] = {}
         self.injected: dict[str, dict[str, int]] = {}  # message -> kind -> count
 
-    def process(self, name: str, frame: bytes, data_ids: Sequence[int], quiet: bool = False
-                ) -> list[bytes]:
+    def process(self, name: str, frame: bytes, data_ids: Sequence[int], quiet: bool = False,
+                t: float = 0.0) -> list[bytes]:
         """The frames to put on the bus now for one frame the plant wants to send.
 
         No fault hits the first ``spacing`` frames of a message (the receiver needs a sequence
@@ -96,6 +103,7 @@ class FaultInjector:
         lane = self.lanes.setdefault(name, _Lane(cooldown=self.spacing))
         if quiet and not lane.burst_left:
             lane.cooldown = max(lane.cooldown, 1)
+        self._now = t
         out = self._decide(name, lane, frame, data_ids)
         released = []
         for i, (left, held) in enumerate(lane.held):
@@ -107,6 +115,9 @@ class FaultInjector:
 
     def _decide(self, name: str, lane: _Lane, frame: bytes, data_ids: Sequence[int]
                 ) -> list[bytes]:
+        if lane.outage_left:
+            lane.outage_left -= 1
+            return []
         if lane.burst_left:
             lane.burst.append(frame)
             lane.burst_left -= 1
@@ -122,6 +133,7 @@ class FaultInjector:
                 lane.cooldown = self.spacing
                 counts = self.injected.setdefault(name, {})
                 counts[spec.kind.value] = counts.get(spec.kind.value, 0) + 1
+                self.events.append((self._now, name, spec.kind.value))
                 return self._apply(spec.kind, lane, frame, data_ids)
         return [frame]
 
@@ -142,6 +154,9 @@ class FaultInjector:
             return [bytes(bad)]
         if kind is FaultKind.DLC:
             return [frame[:-1]]
+        if kind is FaultKind.OUTAGE:
+            lane.outage_left = self.outage_frames - 1
+            return []
         lane.burst = [frame]
         lane.burst_left = self.burst_frames - 1
         return []
