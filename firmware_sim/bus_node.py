@@ -13,12 +13,13 @@ in-process demo needs when plant and estimator share one interpreter lock.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import logging
 import math
 import threading
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 
 import can
 import numpy as np
@@ -41,8 +42,11 @@ class PlantNode:
     def __init__(self, bus: can.BusABC, scenario: Scenario, network: Network | None = None,
                  faults: FaultInjector | None = None, periods: Mapping[str, float] | None = None,
                  loop: bool = False, truth: bool = True, precompute: bool = False,
-                 record: bool = True) -> None:
+                 record: bool = True, opener: Callable[[], can.BusABC] | None = None) -> None:
         self.bus = bus
+        self.opener = opener  # reopens the bus when sending fails (interface deleted and back)
+        self.next_reopen = 0.0
+        self.reopens = 0
         self.sc = scenario
         self.net = network or Network()
         self.faults = faults
@@ -134,10 +138,29 @@ class PlantNode:
             try:
                 self.bus.send(msg, timeout=0.001)
                 self.frames_on_bus[name] += 1
-            except can.CanError as err:
+            except (can.CanError, OSError) as err:
                 self.tx_errors += 1
-                if self.tx_errors <= 3:
-                    log.warning("plant: transmit of %s failed: %s", name, err)
+                if self.tx_errors <= 3 or self.tx_errors % 1000 == 0:
+                    log.warning("plant: transmit of %s failed (%d so far): %s", name,
+                                self.tx_errors, err)
+                self._reopen()
+                return
+
+    def _reopen(self) -> None:
+        """A socket bound to a deleted interface never sends again: open a new one, at most
+        every 0.2 s (a link that is only down comes back on the same socket)."""
+        now = time.monotonic()
+        if self.opener is None or now < self.next_reopen:
+            return
+        self.next_reopen = now + 0.2
+        try:
+            bus = self.opener()
+        except (can.CanError, OSError, ValueError):
+            return
+        with contextlib.suppress(Exception):
+            self.bus.shutdown()
+        self.bus = bus
+        self.reopens += 1
 
     def truth_columns(self) -> dict[str, np.ndarray]:
         """Columns of every sample: ``t``, ``t_bus`` (epoch s, as bus timestamps), truth with

@@ -59,7 +59,8 @@ def run_on_bus(args: argparse.Namespace) -> int:
         return 5
     node = PlantNode(bus, sc, net, faults if args.fault else None, _periods(args),
                      loop=args.loop, truth=not args.no_truth_frame, precompute=args.precompute,
-                     record=bool(args.truth))
+                     record=bool(args.truth),
+                     opener=lambda: can.Bus(interface=args.interface, channel=args.channel))
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
@@ -68,10 +69,11 @@ def run_on_bus(args: argparse.Namespace) -> int:
     try:
         node.run(stop, args.duration)
     finally:
-        bus.shutdown()
+        node.bus.shutdown()  # the bus in use: it may have been reopened
     if args.truth:
         write_columns(args.truth, node.truth_columns())
     report = {"scenario": sc.name, "samples": node.samples, "sent": node.sent,
+              "reopens": node.reopens,
               "frames_on_bus": node.frames_on_bus, "faults": faults.injected,
               "deadline_misses": node.missed, "tx_errors": node.tx_errors,
               "lateness_us": {"p50": node.lateness.percentile(50) * 1e6,

@@ -60,6 +60,16 @@ def entry_point(name: str) -> str:
     return found
 
 
+def estimator_config(tmp: Path) -> Path:
+    """Below 1 kHz the slow-input poles (docs/can.md); in the VM, whose guest stalls for up to
+    100 ms at times, staleness budgets of 200 ms instead of 50 ms."""
+    cfg = tmp / "estimator.yaml"
+    obs = "{p1: 200, p2: 120" + (", stale_after: 0.2}" if IN_VM else "}")
+    svc = f"{{tick_rate: {RATE}, log_interval: 2.0{', stale_cycles: 200' if IN_VM else ''}}}"
+    cfg.write_text((f"observer: {obs}\n" if RATE < 1000 else "") + f"service: {svc}\n")
+    return cfg
+
+
 class Run:
     """candump, the daemon and the plant on the bus, stopped the way a user stops them."""
 
@@ -68,12 +78,7 @@ class Run:
         self.log, self.truth = tmp / "candump.log", tmp / "truth.csv"
         self.stats, self.report = tmp / "stats.json", tmp / "report.json"
         period_ms = 1e3 / RATE
-        cfg = tmp / "estimator.yaml"
-        # Below 1 kHz the slow-input poles (docs/can.md); in the VM, whose guest stalls for up
-        # to 100 ms at times, staleness budgets of 200 ms instead of 50 ms.
-        obs = "{p1: 200, p2: 120" + (", stale_after: 0.2}" if IN_VM else "}")
-        svc = f"{{tick_rate: {RATE}, log_interval: 2.0{', stale_cycles: 200' if IN_VM else ''}}}"
-        cfg.write_text((f"observer: {obs}\n" if RATE < 1000 else "") + f"service: {svc}\n")
+        cfg = estimator_config(tmp)
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         daemon_log = tmp / "daemon.log"
         with open(self.log, "w") as dump, open(daemon_log, "w") as daemon_err:
@@ -238,3 +243,68 @@ def test_vcan_in_vm():
     sys.stdout.write(result.output)
     assert result.returncode == 0, f"vcan tests failed inside the VM:\n{result.output[-6000:]}"
     assert " passed" in result.output and " failed" not in result.output
+
+
+def _ip(*args: str) -> None:
+    r = subprocess.run(vcan_vm._root_cmd(["ip", "link", *args]), capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+
+
+def test_vcan_bus_faults_and_a_stalled_daemon_are_survived(vcan, tmp_path):
+    """Link down and up, interface deleted and created again, the daemon stopped (SIGSTOP) and
+    continued: it reports, retries and resumes by itself, without a restart."""
+    cfg = estimator_config(tmp_path)
+    plant_cmd = [entry_point("tireobs-plant"), "--channel", vcan, "--scenario", "abs_cycling",
+                 "--loop"]
+    if RATE < 1000:
+        plant_cmd += ["--sample-period", f"{1e3 / RATE:g}", "--precompute"]
+    stats = tmp_path / "stats.json"
+    pause = 2.0 if IN_VM else 0.5
+    with open(tmp_path / "daemon.log", "w") as d_err, open(tmp_path / "plant.log", "w") as p_err:
+        daemon = subprocess.Popen([entry_point("tireobs-can"), "run", "--channel", vcan,
+                                   "--config", str(cfg), "--stats", str(stats)], stderr=d_err)
+        plant = subprocess.Popen(plant_cmd, stderr=p_err)
+        try:
+            time.sleep(20.0 if IN_VM else 3.0)  # both up and running
+            _ip("set", vcan, "down")
+            time.sleep(pause)
+            _ip("set", vcan, "up")
+            time.sleep(pause)
+            _ip("delete", vcan)
+            time.sleep(pause)
+            _ip("add", "dev", vcan, "type", "vcan")
+            _ip("set", vcan, "txqueuelen", "1000", "up")
+            time.sleep(2 * pause)
+            daemon.send_signal(signal.SIGSTOP)
+            time.sleep(pause)
+            daemon.send_signal(signal.SIGCONT)
+            time.sleep(2 * pause)
+            assert daemon.poll() is None, "the daemon exited on a bus fault"
+            log = tmp_path / "after.log"
+            with open(log, "w") as out:  # what is on the bus now
+                dump = subprocess.Popen(["candump", "-L", vcan], stdout=out)
+                time.sleep(2 * pause)
+                dump.send_signal(signal.SIGTERM)
+                dump.wait(timeout=10)
+        finally:
+            plant.send_signal(signal.SIGTERM)
+            plant.wait(timeout=60)
+            daemon.send_signal(signal.SIGTERM)
+            rc = daemon.wait(timeout=60)
+    text = (tmp_path / "daemon.log").read_text()
+    assert rc == 0, text[-3000:]
+    s = json.loads(stats.read_text())
+    print(f"\nbus faults on {vcan}: bus errors {s['bus_errors']}, reopens {s['reopens']}, "
+          f"tx errors {s['tx_errors']}, deadline misses {s['deadline_misses']} of {s['ticks']}")
+    assert s["bus_errors"] >= 1 and s["reopens"] >= 1, s
+    assert "reopened" in text
+    frames = estimate_frames(read_log(log), NET)
+    forces = frames["TireForces"]
+    assert len(forces["t_bus"]) > 0.5 * RATE * 2 * pause, "no estimates after the faults"
+    assert np.all(forces["crc_ok"] == 1)
+    valid = np.all([np.isfinite(forces[f"TireForce_{w}"]) for w in ("FL", "FR", "RL", "RR")],
+                   axis=0)
+    late = valid[-len(valid) // 2:]
+    print(f"valid estimate frames after the faults: {100 * late.mean():.1f} %")
+    assert late.mean() > 0.9, "the estimates did not become valid again"
+    assert len(frames["WheelSpeeds"]["t_bus"]) > 0  # the plant is back too

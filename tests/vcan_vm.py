@@ -232,6 +232,9 @@ def run_tests(pytest_args: list[str], timeout: float = 900.0, cpus: int = 2) -> 
 
 
 if __name__ == "__main__":
-    res = run_tests(sys.argv[1:] or [str(REPO / "tests" / "test_vcan.py")])
+    args = sys.argv[1:]
+    if not any(a.endswith(".py") or "::" in a for a in args):
+        args = [str(REPO / "tests" / "test_vcan.py"), *args]
+    res = run_tests(args)
     print(res.output)
     sys.exit(res.returncode)
