@@ -258,3 +258,34 @@ def test_a_bus_that_never_returns_ends_the_daemon_for_systemd_to_restart():
     svc = _svc(opener, give_up=0.3)
     with pytest.raises(BusError, match="giving up"):
         svc.run(threading.Event())
+
+
+class FullQueueBus(CaptureBus):
+    """Every other transmit fails as SocketCAN's does when the queue is full (ENOBUFS)."""
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if len(self.sent) % 2:
+            self.sent.append((-1, b""))
+            raise can.CanOperationError("Failed to transmit: [Errno 105] No buffer space")
+        super().send(msg, timeout)
+
+
+def test_a_full_transmit_queue_is_counted_and_the_loop_goes_on():
+    cfg = Config(service=ServiceConfig(interface="virtual", rt_priority=0, lock_memory=False))
+    svc = EstimatorService(cfg, FullQueueBus(), NET)
+    stop = threading.Event()
+    threading.Timer(0.3, stop.set).start()
+    stats = svc.run(stop)
+    assert stats.ticks > 200 and stats.tx_errors > 100
+    assert stats.sent["TireForces"] + stats.sent["VehicleSpeedEst"] > 100
+
+
+def test_wall_clock_jumps_in_frame_stamps_change_nothing_but_one_gap():
+    inp = Inputs(NET)
+    codec = NET["WheelSpeeds"]
+    stamps = [0.0, 0.001, 0.002, -3600.0, -3599.999, 7200.0, 7200.001]  # jumps back and forward
+    for k, stamp in enumerate(stamps):
+        data = codec.encode({f"WheelSpeed_{w}": 20.0 for w in W})
+        assert inp.receive(codec.frame_id, data, k * 0.001, stamp=stamp) is None
+    assert sum(inp.rejected) == 0 and inp.lost == 0
+    assert inp.fresh("WheelSpeeds", 0.007)  # staleness is on the monotonic clock
