@@ -280,12 +280,17 @@ def test_vcan_bus_faults_and_a_stalled_daemon_are_survived(vcan, tmp_path):
             daemon.send_signal(signal.SIGCONT)
             time.sleep(2 * pause)
             assert daemon.poll() is None, "the daemon exited on a bus fault"
-            log = tmp_path / "after.log"
-            with open(log, "w") as out:  # what is on the bus now
-                dump = subprocess.Popen(["candump", "-L", vcan], stdout=out)
-                time.sleep(2 * pause)
-                dump.send_signal(signal.SIGTERM)
-                dump.wait(timeout=10)
+            # What is on the bus now, in windows, until the estimates are valid again (one
+            # window natively; the VM's guest is slow and its stalls vary, so up to five).
+            for attempt in range(5 if IN_VM else 1):
+                log = tmp_path / f"after-{attempt}.log"
+                with open(log, "w") as out:
+                    dump = subprocess.Popen(["candump", "-L", vcan], stdout=out)
+                    time.sleep(2 * pause)
+                    dump.send_signal(signal.SIGTERM)
+                    dump.wait(timeout=10)
+                if _valid_fraction(log) > 0.9:
+                    break
         finally:
             plant.send_signal(signal.SIGTERM)
             plant.wait(timeout=60)
@@ -302,9 +307,17 @@ def test_vcan_bus_faults_and_a_stalled_daemon_are_survived(vcan, tmp_path):
     forces = frames["TireForces"]
     assert len(forces["t_bus"]) > 0.5 * RATE * 2 * pause, "no estimates after the faults"
     assert np.all(forces["crc_ok"] == 1)
+    valid = _valid_fraction(log)
+    print(f"valid estimate frames after the faults: {100 * valid:.1f} % "
+          f"(window {attempt + 1})")
+    assert valid > 0.9, "the estimates did not become valid again"
+    assert len(frames["WheelSpeeds"]["t_bus"]) > 0  # the plant is back too
+
+
+def _valid_fraction(log: Path) -> float:
+    forces = estimate_frames(read_log(log), NET)["TireForces"]
+    if not len(forces.get("t_bus", ())):
+        return 0.0
     valid = np.all([np.isfinite(forces[f"TireForce_{w}"]) for w in ("FL", "FR", "RL", "RR")],
                    axis=0)
-    late = valid[-len(valid) // 2:]
-    print(f"valid estimate frames after the faults: {100 * late.mean():.1f} %")
-    assert late.mean() > 0.9, "the estimates did not become valid again"
-    assert len(frames["WheelSpeeds"]["t_bus"]) > 0  # the plant is back too
+    return float(valid.mean())

@@ -175,6 +175,8 @@ class EstimatorService:
             return
         try:
             msg = self.bus.recv(timeout)
+            if msg is not None:
+                self.backoff = REOPEN_BACKOFF[0]  # the bus works: the next fault starts over
             for _ in range(64):  # bounded: a flood cannot starve the tick
                 if msg is None:
                     return
@@ -196,7 +198,6 @@ class EstimatorService:
             self.bus.shutdown()
         if self.bus_down_since is None:
             self.bus_down_since = now
-            self.backoff = REOPEN_BACKOFF[0]
         self.next_reopen = now + self.backoff
 
     def _try_reopen(self, now: float) -> None:
@@ -217,6 +218,9 @@ class EstimatorService:
                     now - self.bus_down_since)
         self.reopens += 1
         self.bus_down_since = None
+        # Longer waits until a frame arrives again: a link that is still down makes the new
+        # socket fail at once, and must not be reopened every 50 ms.
+        self.backoff = min(self.backoff * 2.0, REOPEN_BACKOFF[1])
 
     # -- tick ----------------------------------------------------------------------------------
 
