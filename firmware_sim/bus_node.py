@@ -19,7 +19,7 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 
 import can
 import numpy as np
@@ -27,13 +27,29 @@ import numpy as np
 from firmware_sim.faults import FaultInjector
 from firmware_sim.scenario import WHEELS, Scenario
 from firmware_sim.simulate import Sample, Simulation
-from tireobs_can.network import TRUTH_MESSAGE, WHEEL_SUFFIXES, Network
+from tireobs_can.network import TRUTH_MESSAGE, Network, wheel_signals
 from tireobs_can.timing import Pacer
 
 log = logging.getLogger("firmware_sim.bus")
 
 PLANT_MESSAGES = ("WheelSpeeds", "BrakePressures", "DriveTorque", TRUTH_MESSAGE)
 QUIET_END = 0.2  # s before the end of a run without new faults (a burst of 10 at 10 ms ends)
+
+
+def parse_periods(items: Sequence[str], input_period_ms: float | None = None
+                  ) -> dict[str, float]:
+    """Cycle time overrides in s from ``NAME=MS`` options; ``input_period_ms`` sets both inputs
+    of the 1 kHz path (WheelSpeeds, BrakePressures)."""
+    out: dict[str, float] = {}
+    if input_period_ms:
+        out.update(WheelSpeeds=input_period_ms / 1e3, BrakePressures=input_period_ms / 1e3)
+    for item in items:
+        name, _, ms = item.partition("=")
+        try:
+            out[name] = float(ms) / 1e3
+        except ValueError:
+            raise ValueError(f"--period {item!r}: expected NAME=MS") from None
+    return out
 
 
 class PlantNode:
@@ -114,16 +130,11 @@ class PlantNode:
         self.lateness = pacer.lateness
 
     def _values(self, name: str, sample: Sample) -> dict[str, float | None]:
-        if name == "WheelSpeeds":
-            vals = sample.wheel_speed
-            return {f"WheelSpeed_{w}": _na(x) for w, x in zip(WHEEL_SUFFIXES, vals)}
-        if name == "BrakePressures":
-            vals = sample.brake_pressure
-            return {f"BrakePressure_{w}": _na(max(x, 0.0)) for w, x in zip(WHEEL_SUFFIXES, vals)}
-        if name == "DriveTorque":
-            vals = sample.drive_torque
-            return {f"DriveTorque_{w}": _na(x) for w, x in zip(WHEEL_SUFFIXES, vals)}
-        return {"VehicleSpeedTrue": sample.v}
+        if name == TRUTH_MESSAGE:
+            return {"VehicleSpeedTrue": sample.v}
+        vals = {"WheelSpeeds": sample.wheel_speed, "BrakePressures": sample.brake_pressure,
+                "DriveTorque": sample.drive_torque}[name]
+        return {sig: _na(x) for sig, x in zip(wheel_signals(name), vals)}
 
     def _send(self, name: str, values: dict[str, float | None], quiet: bool = False) -> None:
         codec = self.net[name]

@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 from tireobs_can.config import Config, ServiceConfig
 from tireobs_can.estimator import Health
 from tireobs_can.inputs import Inputs
-from tireobs_can.network import Network
+from tireobs_can.network import Network, wheel_signals
 from tireobs_can.observer import MAX_SPEED, SlidingModeObserver
 from tireobs_can.observer_fixed import FixedPointObserver
 from tireobs_can.service import BusError, EstimatorService
@@ -64,11 +64,9 @@ def drive(cols: dict[str, np.ndarray], drop: Drop, fixed: bool = False,
     out_t, out_f = [], []
     for k, t in enumerate(cols["t"]):
         now["t"] = t
-        values = {"WheelSpeeds": {f"WheelSpeed_{w}": cols[f"omega_{x}"][k] for w, x in zip(W, WL)},
-                  "BrakePressures": {f"BrakePressure_{w}": cols[f"brake_pressure_{x}"][k]
-                                     for w, x in zip(W, WL)},
-                  "DriveTorque": {f"DriveTorque_{w}": cols[f"drive_torque_{x}"][k]
-                                  for w, x in zip(W, WL)}}
+        values = {name: {sig: cols[f"{col}_{x}"][k] for sig, x in zip(wheel_signals(name), WL)}
+                  for name, col in (("WheelSpeeds", "omega"), ("BrakePressures", "brake_pressure"),
+                                    ("DriveTorque", "drive_torque"))}
         na = na_wheel(t)
         if na is not None:
             values["WheelSpeeds"][f"WheelSpeed_{W[na]}"] = None

@@ -16,7 +16,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from cantools.database.can import Database, Message
+from cantools.database.can import Database
+
+from tireobs_can.network import mux_pages
 
 
 def frame_bits(data_bytes: int, extended: bool = False) -> int:
@@ -38,14 +40,6 @@ class LoadRow:
         return self.frames_per_cycle * self.bits / (self.cycle_ms * 1e-3) / bitrate
 
 
-def _pages(msg: Message) -> int:
-    mux = [s for s in msg.signals if s.is_multiplexer]
-    if not mux:
-        return 1
-    ids = {i for s in msg.signals for i in (s.multiplexer_ids or ())}
-    return max(len(ids), 1)
-
-
 def bus_load(db: Database, periods_ms: Mapping[str, float] | None = None) -> list[LoadRow]:
     """One row per cyclic message; ``periods_ms`` overrides cycle times by message name."""
     periods_ms = periods_ms or {}
@@ -54,7 +48,7 @@ def bus_load(db: Database, periods_ms: Mapping[str, float] | None = None) -> lis
         cycle = periods_ms.get(m.name, m.cycle_time)
         if not cycle:
             continue
-        rows.append(LoadRow(m.name, m.frame_id, m.length, float(cycle), _pages(m),
+        rows.append(LoadRow(m.name, m.frame_id, m.length, float(cycle), len(mux_pages(m)),
                             frame_bits(m.length, m.is_extended_frame)))
     return rows
 

@@ -90,7 +90,7 @@ def estimate_frames(messages: Iterable[can.Message], network: Network | None = N
         codec = ids.get(msg.arbitration_id)
         if codec is None or msg.is_extended_id:
             continue
-        row = {"t_bus": float(msg.timestamp), "counter": float(msg.data[1] & 0xF)
+        row = {"t_bus": float(msg.timestamp), "counter": float(codec.counter_of(msg.data))
                if len(msg.data) > 1 else math.nan, "crc_ok": 1.0}
         try:
             row.update(codec.decode(msg.data))

@@ -11,7 +11,7 @@ import math
 from enum import IntEnum
 
 from tireobs_can.e2e import CounterMonitor, CounterStatus
-from tireobs_can.network import INPUT_MESSAGES, WHEEL_SUFFIXES, FrameError, Network
+from tireobs_can.network import INPUT_MESSAGES, FrameError, Network, wheel_signals
 
 
 class Reject(IntEnum):
@@ -52,8 +52,7 @@ class Inputs:
         self.accepted = dict.fromkeys(INPUT_MESSAGES, 0)
         self.superseded = 0  # wheel-speed frames replaced by a newer one before a tick used them
         self.last_error = ""
-        self._names = {n: [f"{sig}_{w}" for w in WHEEL_SUFFIXES] for n, sig in
-                       zip(INPUT_MESSAGES, ("WheelSpeed", "BrakePressure", "DriveTorque"))}
+        self._names = {n: wheel_signals(n) for n in INPUT_MESSAGES}
         self._targets = dict(zip(INPUT_MESSAGES,
                                  (self.wheel_speed, self.brake_pressure, self.drive_torque)))
 

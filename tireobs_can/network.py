@@ -29,6 +29,21 @@ WHEEL_SUFFIXES = ("FL", "FR", "RL", "RR")
 INPUT_MESSAGES = ("WheelSpeeds", "BrakePressures", "DriveTorque")
 OUTPUT_MESSAGES = ("TireForces", "VehicleSpeedEst", "EstimatorStatus", "EstimatorDiag")
 TRUTH_MESSAGE = "VehicleSpeedRef"
+# Messages with one signal per wheel, and that signal's name before the wheel suffix.
+WHEEL_SIGNAL = {"WheelSpeeds": "WheelSpeed", "BrakePressures": "BrakePressure",
+                "DriveTorque": "DriveTorque", "TireForces": "TireForce",
+                "VehicleSpeedEst": "Slip", "EstimatorStatus": "Health"}
+
+
+def wheel_signals(message: str) -> tuple[str, ...]:
+    """The per-wheel signal names of a message, FL FR RL RR."""
+    return tuple(f"{WHEEL_SIGNAL[message]}_{w}" for w in WHEEL_SUFFIXES)
+
+
+def mux_pages(message: Message) -> tuple[int | None, ...]:
+    """The multiplexer values of a message, one frame each; ``(None,)`` if it has none."""
+    ids = sorted({i for s in message.signals for i in (s.multiplexer_ids or ())})
+    return tuple(ids) or (None,)
 
 
 class DbcError(ValueError):
@@ -99,6 +114,7 @@ class MessageCodec:
         self.specs = {s.name: _signal_spec(s) for s in message.signals
                       if s.name not in (self.crc_signal, self.counter_signal)}
         self.mux = next((s.name for s in message.signals if s.is_multiplexer), None)
+        self.pages = mux_pages(message)
         self.counter = 0  # transmit side: the next alive counter
 
     def encode(self, values: Mapping[str, float | None], counter: int | None = None) -> bytearray:
@@ -154,12 +170,10 @@ class Network:
             raise DbcError(f"DBC lacks message(s) {', '.join(missing)}")
         self.codecs = {m.name: MessageCodec(m) for m in self.db.messages}
         self.by_id = {c.frame_id: c for c in self.codecs.values()}
-        for name in ("WheelSpeed", "BrakePressure", "DriveTorque", "TireForce", "Slip"):
-            msg = {"WheelSpeed": "WheelSpeeds", "BrakePressure": "BrakePressures",
-                   "TireForce": "TireForces", "Slip": "VehicleSpeedEst"}.get(name, name)
-            for w in WHEEL_SUFFIXES:
-                if f"{name}_{w}" not in self.codecs[msg].specs:
-                    raise DbcError(f"DBC message {msg} lacks signal {name}_{w}")
+        for msg in WHEEL_SIGNAL:
+            for sig in wheel_signals(msg):
+                if sig not in self.codecs[msg].specs:
+                    raise DbcError(f"DBC message {msg} lacks signal {sig}")
 
     def __getitem__(self, name: str) -> MessageCodec:
         return self.codecs[name]

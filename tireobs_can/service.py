@@ -26,13 +26,14 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from enum import IntEnum
 
 import can
 
 from tireobs_can.config import Config
 from tireobs_can.estimator import Health
 from tireobs_can.inputs import Inputs, Reject
-from tireobs_can.network import WHEEL_SUFFIXES, Network
+from tireobs_can.network import MessageCodec, Network, wheel_signals
 from tireobs_can.observer_fixed import FixedPointObserver
 from tireobs_can.sdnotify import SystemdNotifier
 from tireobs_can.timing import Histogram, Pacer
@@ -43,10 +44,13 @@ STATUS_INTERVAL = 2.0  # s between STATUS= updates to systemd
 REOPEN_BACKOFF = (0.05, 2.0)  # s: first and longest wait between attempts to reopen the bus
 
 
-class Mode:
+class Mode(IntEnum):
     """Values of EstimatorStatus.Mode (the DBC's value table)."""
 
-    STARTING, RUNNING, DEGRADED, STOPPING = 0, 1, 2, 3
+    STARTING = 0
+    RUNNING = 1
+    DEGRADED = 2
+    STOPPING = 3
 
 
 class RateLimitedLog:
@@ -145,7 +149,6 @@ class EstimatorService:
                               data=bytearray(codec.length))
             self.schedule.append((codec, msg, every, (i * 3) % every))
             self.sent[name] = 0
-        self.diag_page = 0
         self.pacer: Pacer | None = None
         self._cpu0 = time.process_time()
         self._wall0 = clock()
@@ -243,12 +246,16 @@ class EstimatorService:
         for codec, msg, every, phase in self.schedule:
             if k % every != phase:
                 continue
-            for _ in range(4 if codec.name == "EstimatorDiag" else 1):  # all pages each cycle
-                values = self._values(codec.name, est, health, valid, torque_ok)
-                msg.data = codec.encode(values)
-                self._send(codec.name, msg, now)
+            self._emit(codec, msg, est, health, valid, now)
             if codec.name == "TireForces" and got_wheel_speed:
                 self.latency.add(self.clock() - arrival)
+
+    def _emit(self, codec: MessageCodec, msg: can.Message, est: VehicleEstimate,
+              health: list[int], valid: list[bool], now: float) -> None:
+        """Encode and send a message: every page of a multiplexed one (one frame each)."""
+        for page in codec.pages:
+            msg.data = codec.encode(self._values(codec.name, est, health, valid, now, page))
+            self._send(codec.name, msg, now)
 
     def _health(self, h: Health, i: int, torque_ok: bool) -> int:
         p, d = self.inputs.brake_pressure[i], self.inputs.drive_torque[i]
@@ -257,31 +264,29 @@ class EstimatorService:
         return int(h)
 
     def _values(self, name: str, est: VehicleEstimate, health: list[int], valid: list[bool],
-                torque_ok: bool) -> dict[str, float | None]:
+                now: float, page: int | None = None) -> dict[str, float | None]:
         if name == "TireForces":
-            return {f"TireForce_{w}": (e.force if ok else None)
-                    for w, e, ok in zip(WHEEL_SUFFIXES, est.wheels, valid)}
+            return {sig: (e.force if ok else None)
+                    for sig, e, ok in zip(wheel_signals(name), est.wheels, valid)}
         if name == "VehicleSpeedEst":
-            v_ok = est.v_valid and self.inputs.fresh("WheelSpeeds", self.clock())
+            v_ok = est.v_valid and self.inputs.fresh("WheelSpeeds", now)
             out: dict[str, float | None] = {"VehicleSpeed": est.v if v_ok else None}
-            for w, e, ok in zip(WHEEL_SUFFIXES, est.wheels, valid):
-                out[f"Slip_{w}"] = e.slip if ok else None
+            for sig, e, ok in zip(wheel_signals(name), est.wheels, valid):
+                out[sig] = e.slip if ok else None
             return out
         pacer = self.pacer
         missed = pacer.missed if pacer else 0
         if name == "EstimatorStatus":
-            out = {f"Health_{w}": float(h) for w, h in zip(WHEEL_SUFFIXES, health)}
+            out = {sig: float(h) for sig, h in zip(wheel_signals(name), health)}
             out.update(SpeedValid=float(est.v_valid), Mode=float(self.mode),
                        DeadlineMisses=float(missed % 256),
                        RejectedFrames=float(self.inputs.rejected_total % 256),
                        TickJitterMax=min(self.window_late * 1e6, 2540.0))
             self.window_late = 0.0
             return out
-        return self._diag_page()
+        return self._diag_page(page)
 
-    def _diag_page(self) -> dict[str, float | None]:
-        page, self.diag_page = self.diag_page, (self.diag_page + 1) % 4
-
+    def _diag_page(self, page: int | None) -> dict[str, float | None]:
         def us(x: float) -> float | None:
             return min(x * 1e6, 65534.0) if math.isfinite(x) else None
 
@@ -361,12 +366,8 @@ class EstimatorService:
         self.mode = Mode.STOPPING
         if self.estimate is not None:  # last word: status Stopping and the final diag counts
             for codec, msg, _every, _phase in self.schedule:
-                pages = {"EstimatorStatus": 1, "EstimatorDiag": 4}.get(codec.name, 0)
-                self.diag_page = 0
-                for _ in range(pages):
-                    values = self._values(codec.name, self.estimate, [0] * 4, [False] * 4, False)
-                    msg.data = codec.encode(values)
-                    self._send(codec.name, msg, self.clock())
+                if codec.name in ("EstimatorStatus", "EstimatorDiag"):
+                    self._emit(codec, msg, self.estimate, [0] * 4, [False] * 4, self.clock())
         return self.stats()
 
     def stats(self) -> TickStats:
@@ -401,7 +402,7 @@ class EstimatorService:
                 f"latency p99 {self.latency.percentile(99) * 1e6:.0f} us")
 
     def mode_name(self) -> str:
-        return ("starting", "running", "degraded", "stopping")[self.mode]
+        return self.mode.name.lower()
 
     def summary(self) -> str:
         s = self.stats()
