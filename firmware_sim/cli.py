@@ -20,7 +20,7 @@ from pathlib import Path
 
 import can
 
-from firmware_sim.bus_node import PlantNode
+from firmware_sim.bus_node import PlantNode, parse_periods
 from firmware_sim.faults import FaultInjector, parse_fault
 from firmware_sim.scenario import ScenarioError, load_scenario, shipped_scenarios
 from firmware_sim.simulate import run
@@ -28,19 +28,6 @@ from tireobs_can.csvio import write_columns
 from tireobs_can.network import DbcError, Network, load_database
 
 log = logging.getLogger("firmware_sim")
-
-
-def _periods(args: argparse.Namespace) -> dict[str, float]:
-    out: dict[str, float] = {}
-    if args.input_period:
-        out.update(WheelSpeeds=args.input_period / 1e3, BrakePressures=args.input_period / 1e3)
-    for item in args.period:
-        name, _, ms = item.partition("=")
-        try:
-            out[name] = float(ms) / 1e3
-        except ValueError:
-            raise ValueError(f"--period {item!r}: expected NAME=MS") from None
-    return out
 
 
 def run_on_bus(args: argparse.Namespace) -> int:
@@ -57,7 +44,8 @@ def run_on_bus(args: argparse.Namespace) -> int:
         print(f"tireobs-plant: error: cannot open {args.interface} channel {args.channel!r}: "
               f"{err}", file=sys.stderr)
         return 5
-    node = PlantNode(bus, sc, net, faults if args.fault else None, _periods(args),
+    node = PlantNode(bus, sc, net, faults if args.fault else None,
+                     parse_periods(args.period, args.input_period),
                      loop=args.loop, truth=not args.no_truth_frame, precompute=args.precompute,
                      record=bool(args.truth),
                      opener=lambda: can.Bus(interface=args.interface, channel=args.channel))

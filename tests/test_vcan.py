@@ -70,6 +70,19 @@ def estimator_config(tmp: Path) -> Path:
     return cfg
 
 
+def plant_command(channel: str, scenario: str) -> list[str]:
+    """The plant emulator at this run's rate (a slower, precomputed plant below 1 kHz)."""
+    cmd = [entry_point("tireobs-plant"), "--channel", channel, "--scenario", scenario]
+    if RATE < 1000:
+        cmd += ["--sample-period", f"{1e3 / RATE:g}", "--precompute"]
+    return cmd
+
+
+def daemon_command(channel: str, cfg: Path, stats: Path) -> list[str]:
+    return [entry_point("tireobs-can"), "run", "--channel", channel, "--config", str(cfg),
+            "--stats", str(stats)]
+
+
 class Run:
     """candump, the daemon and the plant on the bus, stopped the way a user stops them."""
 
@@ -77,21 +90,16 @@ class Run:
         self.tmp, self.channel = tmp, channel
         self.log, self.truth = tmp / "candump.log", tmp / "truth.csv"
         self.stats, self.report = tmp / "stats.json", tmp / "report.json"
-        period_ms = 1e3 / RATE
         cfg = estimator_config(tmp)
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         daemon_log = tmp / "daemon.log"
         with open(self.log, "w") as dump, open(daemon_log, "w") as daemon_err:
             self.candump = subprocess.Popen(["candump", "-L", channel], stdout=dump)
-            self.daemon = subprocess.Popen(
-                [entry_point("tireobs-can"), "run", "--channel", channel, "--config", str(cfg),
-                 "--stats", str(self.stats)], stderr=daemon_err, env=env)
+            self.daemon = subprocess.Popen(daemon_command(channel, cfg, self.stats),
+                                           stderr=daemon_err, env=env)
             self._wait_for(daemon_log, "estimating on", 120.0)
-            plant = [entry_point("tireobs-plant"), "--channel", channel, "--scenario",
-                     "paper_braking", "--truth", str(self.truth), "--report", str(self.report),
-                     "--seed", "5"]
-            if RATE < 1000:
-                plant += ["--sample-period", f"{period_ms:g}", "--precompute"]
+            plant = [*plant_command(channel, "paper_braking"), "--truth", str(self.truth),
+                     "--report", str(self.report), "--seed", "5"]
             for f in faults:
                 plant += ["--fault", f"{f}:0.02"]
             if faults:  # a fixed length: no fault in the last frames, so each one is observable
@@ -254,15 +262,11 @@ def test_vcan_bus_faults_and_a_stalled_daemon_are_survived(vcan, tmp_path):
     """Link down and up, interface deleted and created again, the daemon stopped (SIGSTOP) and
     continued: it reports, retries and resumes by itself, without a restart."""
     cfg = estimator_config(tmp_path)
-    plant_cmd = [entry_point("tireobs-plant"), "--channel", vcan, "--scenario", "abs_cycling",
-                 "--loop"]
-    if RATE < 1000:
-        plant_cmd += ["--sample-period", f"{1e3 / RATE:g}", "--precompute"]
+    plant_cmd = [*plant_command(vcan, "abs_cycling"), "--loop"]
     stats = tmp_path / "stats.json"
     pause = 2.0 if IN_VM else 0.5
     with open(tmp_path / "daemon.log", "w") as d_err, open(tmp_path / "plant.log", "w") as p_err:
-        daemon = subprocess.Popen([entry_point("tireobs-can"), "run", "--channel", vcan,
-                                   "--config", str(cfg), "--stats", str(stats)], stderr=d_err)
+        daemon = subprocess.Popen(daemon_command(vcan, cfg, stats), stderr=d_err)
         plant = subprocess.Popen(plant_cmd, stderr=p_err)
         try:
             time.sleep(20.0 if IN_VM else 3.0)  # both up and running

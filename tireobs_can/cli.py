@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware_sim.bus_node import parse_periods
 from firmware_sim.faults import FaultInjector, parse_fault
 from firmware_sim.scenario import ScenarioError, load_scenario
 from firmware_sim.simulate import run as simulate_run
@@ -108,9 +109,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(f"plant and estimator on an in-process virtual bus, 1 kHz, "
           f"{args.duration or sc.duration:g} s in real time")
     faults = FaultInjector([parse_fault(f) for f in args.fault]) if args.fault else None
-    periods = ({"WheelSpeeds": args.input_period / 1e3, "BrakePressures": args.input_period / 1e3}
-               if args.input_period else None)
-    res = run_demo(sc, cfg, log_path, args.duration, faults=faults, periods=periods)
+    res = run_demo(sc, cfg, log_path, args.duration, faults=faults,
+                   periods=parse_periods([], args.input_period))
     a, s = res.accuracy, res.stats
     if faults:
         print(f"faults injected: {faults.totals()}; rejected by the estimator: "
@@ -188,14 +188,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_busload(args: argparse.Namespace) -> int:
     from tireobs_can.busload import bus_load_table
 
-    periods = {}
-    for item in args.period:
-        name, _, ms = item.partition("=")
-        try:
-            periods[name] = float(ms)
-        except ValueError:
-            raise InputError(f"--period {item!r}: expected NAME=MS") from None
-    print(bus_load_table(load_database(args.dbc), periods))
+    try:
+        periods = parse_periods(args.period)
+    except ValueError as err:
+        raise InputError(str(err)) from None
+    print(bus_load_table(load_database(args.dbc), {k: s * 1e3 for k, s in periods.items()}))
     return 0
 
 
