@@ -53,7 +53,10 @@ def fuse_speed(
     kept = [v for v in pool if abs(v - median) <= gate]
     if not kept:  # two wheels that disagree: neither can be told to be the outlier
         return median, 0
-    return sum(kept) / len(kept), len(kept)
+    total = 0.0
+    for v in kept:  # left to right, as the C kernel adds (sum() compensates on Python 3.12+)
+        total += v
+    return total / len(kept), len(kept)
 
 
 class VehicleEstimator:

@@ -1,0 +1,474 @@
+/* Compiled sliding-mode observer: observer.py and observer_fixed.py line by line, in C.
+ *
+ * The Python classes are the reference; this file is their twin for the 1 kHz tick and the
+ * offline replay (loaded with ctypes by kernel.py; no Python API, no allocation, no globals).
+ * Float: the same IEEE double operations in the same order (compiled without FMA contraction),
+ * so the results are bit for bit those of SlidingModeObserver. Fixed: the same int32 Q formats
+ * with int64 products, so the results are bit for bit those of FixedPointObserver.
+ * Every comment on the physics is in the Python files; this one only says where C differs.
+ */
+#include <math.h>
+#include <stdint.h>
+
+#define MAX_SPEED 150.0
+#define I32_MAX 2147483647LL
+#define I32_MIN (-2147483647LL - 1)
+#define ONE_S (1LL << 15)
+
+enum { VALID = 1, STALE = 2, LOCKED = 4, STANDSTILL = 8, RESET = 16, SATURATED = 32 };
+
+/* ---- float observer ---------------------------------------------------------------------- */
+
+typedef struct { /* ObserverParams fields used in the loop, then Gains */
+    double radius, boundary_layer, low_speed, free_roll_force, deep_slip, lock_speed;
+    double standstill_speed, max_step, stale_after, max_gap, divergence_time, reset_hold;
+    double theta1_init, theta2_init, theta2_min, theta2_max;
+    double inv_j, fw, r, kappa, lambda1, e3_gain, l2[3], l3[2], q1, q2, f_max, a_max;
+    double inv_m, cx_over_m, inv_hold;
+} smo_params;
+
+typedef struct {
+    double w, v, f, f_held, th1, th2, s, torque, since_meas, saturated_for, reset_for, v_init;
+    int32_t initialised, locked, deep, pad;
+} smo_state;
+
+/* Outputs are all doubles (health too), so Python reads a tick's result in one tolist(). */
+typedef struct { double omega, v, force, slip, theta1, theta2, health; } wheel_out;
+
+static double clipf(double x, double lo, double hi) { return x < lo ? lo : x > hi ? hi : x; }
+static double maxf(double a, double b) { return b > a ? b : a; } /* Python's max(a, b) */
+static double minf(double a, double b) { return b < a ? b : a; }
+
+static void smo_reset(const smo_params *p, smo_state *o, double omega, double v, double force)
+{ /* reset(omega, v, force); omega NaN is None (waiting), v NaN is None */
+    o->initialised = isfinite(omega);
+    o->v_init = v;
+    if (!o->initialised) omega = 0.0;
+    o->w = clipf(omega, 0.0, MAX_SPEED / p->radius);
+    v = isfinite(v) ? v : p->radius * o->w;
+    o->v = clipf(v, 0.0, MAX_SPEED);
+    o->f = clipf(isfinite(force) ? force : 0.0, -p->f_max, p->f_max);
+    o->f_held = o->f;
+    o->th1 = p->theta1_init;
+    o->th2 = p->theta2_init;
+    o->s = o->torque = o->since_meas = o->saturated_for = o->reset_for = 0.0;
+    o->locked = o->deep = 0;
+}
+
+void smo_init(const smo_params *p, smo_state *o) { smo_reset(p, o, NAN, NAN, 0.0); }
+
+static void smo_substep(const smo_params *p, smo_state *o, double h, double y)
+{ /* y NaN: no measurement at this sub-step */
+    int has_y = !isnan(y);
+    double T = o->torque, v = o->v, s;
+    int held = !has_y && o->since_meas + h <= p->boundary_layer;
+    o->since_meas = has_y ? 0.0 : o->since_meas + h;
+    o->locked = has_y && p->radius * y < p->lock_speed && v > p->standstill_speed;
+    if (has_y && p->radius * y < p->lock_speed && v <= p->standstill_speed) {
+        o->w = y; o->v = p->radius * y; o->f = 0.0; o->s = 0.0; o->locked = 0;
+        return;
+    }
+    double w_pred = clipf(o->w + h * p->inv_j * (T - p->fw * o->w - p->r * o->f),
+                          0.0, MAX_SPEED / p->radius);
+    if (o->locked) {
+        s = 0.0;
+        o->w = has_y ? y : w_pred;
+    } else if (!has_y) {
+        s = held ? o->s : 0.0;
+        o->w = maxf(w_pred + h * p->lambda1 * s, 0.0);
+    } else {
+        s = clipf((y - w_pred) / (p->lambda1 * (p->boundary_layer + h)), -1.0, 1.0);
+        o->w = maxf(w_pred + h * p->lambda1 * s, 0.0);
+    }
+    o->s = s;
+    if (o->locked) {
+        o->f = o->f_held;
+        double dv = clipf(o->f * p->inv_m - p->cx_over_m * v * v, -p->a_max, p->a_max);
+        o->v = clipf(v + h * dv, 0.0, MAX_SPEED);
+        return;
+    }
+    double rw = p->r * o->w;
+    o->deep = fabs(rw - v) > p->deep_slip * maxf(maxf(v, rw), p->low_speed);
+    if (o->deep && fabs(o->f) < p->free_roll_force && fabs(T) < p->r * p->free_roll_force) {
+        o->v = v = rw;
+        o->deep = 0;
+    }
+    double lam2 = o->deep ? 0.0 : p->l2[0] + v * (p->l2[1] + v * p->l2[2]);
+    double lam3 = p->l3[0] + v * p->l3[1];
+    double dv = clipf(o->f * p->inv_m - p->cx_over_m * v * v + lam2 * s, -p->a_max, p->a_max);
+    double v_new = v + h * dv, f_new;
+    if (o->deep)
+        f_new = o->f + h * lam3 * s;
+    else
+        f_new = (o->f + h * (p->kappa * (p->r * o->w - v) + o->th1 * v + lam3 * s))
+                / (1.0 + h * o->th2 * v);
+    double e3 = o->deep ? 0.0 : -p->e3_gain * s;
+    double th1 = o->th1 + h * p->q1 * v * e3;
+    double th2 = o->th2 - h * p->q2 * v * o->f * e3;
+    o->th2 = th2 = clipf(th2, p->theta2_min, p->theta2_max);
+    o->v = clipf(v_new, 0.0, MAX_SPEED);
+    double f = o->f = clipf(f_new, -p->f_max, p->f_max);
+    o->th1 = clipf(th1, th2 * minf(f, 0.0), th2 * maxf(f, 0.0));
+    if (!o->deep) o->f_held += h * p->inv_hold * (o->f - o->f_held);
+    /* _watch_divergence */
+    o->saturated_for = fabs(s) >= 1.0 ? o->saturated_for + h : 0.0;
+    o->reset_for = maxf(o->reset_for - h, 0.0);
+    if (o->saturated_for > p->divergence_time && has_y) {
+        smo_reset(p, o, y, o->v, o->f_held);
+        o->reset_for = p->reset_hold;
+    }
+}
+
+static void smo_estimate(const smo_params *p, const smo_state *o, wheel_out *e)
+{
+    double rw = p->radius * o->w, v = o->v;
+    int h = 0;
+    if (v <= p->standstill_speed && rw < p->lock_speed) h |= STANDSTILL;
+    if (o->locked) h |= LOCKED;
+    if (o->since_meas > p->stale_after) h |= STALE;
+    if (o->reset_for > 0.0) h |= RESET;
+    if (fabs(o->f) >= p->f_max) h |= SATURATED;
+    if (o->initialised && !(h & (STALE | RESET))) h |= VALID;
+    e->omega = o->w; e->v = v; e->force = o->f;
+    e->slip = (rw - v) / maxf(maxf(v, rw), p->low_speed);
+    e->theta1 = o->th1; e->theta2 = o->th2; e->health = h;
+}
+
+static int smo_trusted(const smo_params *p, const smo_state *o)
+{
+    return !(o->deep || o->locked || o->since_meas > p->stale_after || o->reset_for > 0.0);
+}
+
+void smo_step(const smo_params *p, smo_state *o, double dt, double y, double torque,
+              wheel_out *e)
+{ /* SlidingModeObserver.step; y NaN or inf is a missing sample */
+    if (!o->initialised) {
+        if (!isfinite(y)) {
+            o->torque = isfinite(torque) ? torque : 0.0;
+            o->since_meas += dt > 0.0 && isfinite(dt) ? dt : 0.0;
+            smo_estimate(p, o, e);
+            return;
+        }
+        smo_reset(p, o, clipf(y, 0.0, MAX_SPEED / p->radius), o->v_init, o->f);
+        dt = 0.0;
+    }
+    torque = isfinite(torque) ? clipf(torque, -1e5, 1e5) : o->torque;
+    int has_y = isfinite(y);
+    y = has_y ? clipf(y, 0.0, MAX_SPEED / p->radius) : NAN;
+    if (!(dt > 0.0) || !isfinite(dt)) dt = 0.0;
+    if (dt > p->max_gap || (has_y && o->since_meas + dt > p->max_gap)) {
+        smo_reset(p, o, has_y ? y : o->w, o->v, o->f);
+        o->reset_for = p->reset_hold;
+        dt = 0.0;
+    }
+    if (dt == 0.0) {
+        o->torque = torque;
+        if (has_y) o->since_meas = 0.0;
+        smo_estimate(p, o, e);
+        return;
+    }
+    double n = ceil(dt / p->max_step - 1e-9);
+    if (n < 1.0) n = 1.0;
+    double h = dt / n;
+    for (double k = 1.0; k < n; k += 1.0) smo_substep(p, o, h, NAN);
+    smo_substep(p, o, h, y);
+    o->torque = torque;
+    smo_estimate(p, o, e);
+}
+
+static void smo_align(smo_state *o, double v)
+{
+    if (isfinite(v)) o->v = clipf(v, 0.0, MAX_SPEED);
+}
+
+/* ---- fixed-point observer ---------------------------------------------------------------- */
+
+typedef struct { /* FixedGains, then the float parameters the boundary needs */
+    int64_t h_q24, k_tj, k_fj, k_fw, k_s, k_w, r_q16, k_fm, k_cx, l2[3], l3[2], k_kappa, k_e3;
+    int64_t k_q1, k_q2, k_hold, a_max, f_max, th1_lim, th2_min, th2_max, lock_w, standstill_v;
+    int64_t low_v, deep_q16, free_f, free_t, w_max, stale_steps, hold_steps, divergence_steps;
+    int64_t reset_steps, max_gap_steps, th1_init, th2_init;
+    double radius, low_speed, max_step;
+} fxp_params;
+
+typedef struct {
+    int64_t w, v, f, f_held, th1, th2, s, torque, since_meas, saturated_for, reset_for;
+    int64_t initialised, locked, deep;
+    double v_init;
+} fxp_state;
+
+static int64_t sat32(int64_t x) { return x < I32_MIN ? I32_MIN : x > I32_MAX ? I32_MAX : x; }
+static int64_t clipi(int64_t x, int64_t lo, int64_t hi) { return x < lo ? lo : x > hi ? hi : x; }
+static int64_t maxi(int64_t a, int64_t b) { return b > a ? b : a; }
+static int64_t mini(int64_t a, int64_t b) { return b < a ? b : a; }
+static int64_t absi(int64_t a) { return a < 0 ? -a : a; }
+
+static int64_t mul(int64_t a, int64_t b, int shift)
+{ /* (a * b) >> shift with rounding (arithmetic shift, as Python's), saturated */
+    return sat32((a * b + (1LL << (shift - 1))) >> shift);
+}
+
+static int64_t qf(double x, int frac)
+{ /* observer_fixed.q: rint is Python's round (ties to even) */
+    if (!isfinite(x)) return 0;
+    x = x * (double)(1LL << frac);
+    x = x < 2147483648.0 ? x : 2147483648.0;
+    x = x > -2147483648.0 ? x : -2147483648.0;
+    return sat32((int64_t)rint(x));
+}
+
+static void fxp_reset_q(const fxp_params *g, fxp_state *o, int64_t w, int64_t v, int64_t f)
+{
+    o->w = w;
+    o->v = clipi(v, 0, I32_MAX);
+    o->f = o->f_held = clipi(f, -g->f_max, g->f_max);
+    o->th1 = g->th1_init;
+    o->th2 = g->th2_init;
+    o->s = o->saturated_for = o->reset_for = 0;
+    o->locked = o->deep = 0;
+}
+
+void fxp_init(const fxp_params *g, fxp_state *o)
+{ /* FixedPointObserver.reset(None) */
+    o->initialised = 0;
+    o->v_init = NAN;
+    fxp_reset_q(g, o, 0, 0, 0);
+    o->torque = o->since_meas = 0;
+}
+
+static void fxp_substep(const fxp_params *g, fxp_state *o, int has_y, int64_t y)
+{
+    int64_t T = o->torque, v = o->v, s;
+    int held = !has_y && o->since_meas < g->hold_steps;
+    o->since_meas = has_y ? 0 : o->since_meas + 1;
+    int slow = has_y && y < g->lock_w;
+    o->locked = slow && v > g->standstill_v;
+    if (slow && !o->locked) {
+        o->w = y; o->v = mul(y, g->r_q16, 16); o->f = 0; o->s = 0;
+        return;
+    }
+    int64_t w_pred = clipi(o->w + mul(T, g->k_tj, 24) - mul(o->f, g->k_fj, 24)
+                           - mul(o->w, g->k_fw, 24), 0, g->w_max);
+    if (o->locked) {
+        s = 0;
+        o->w = has_y ? y : w_pred;
+    } else if (!has_y) {
+        s = held ? o->s : 0;
+        o->w = clipi(w_pred + mul(s, g->k_w, 16), 0, g->w_max);
+    } else {
+        s = clipi(mul(y - w_pred, g->k_s, 16), -ONE_S, ONE_S);
+        o->w = clipi(w_pred + mul(s, g->k_w, 16), 0, g->w_max);
+    }
+    o->s = s;
+    if (o->locked) {
+        o->f = o->f_held;
+        int64_t acc = mul(o->f, g->k_fm, 16) - mul(mul(v, v, 16), g->k_cx, 24);
+        o->v = clipi(v + mul(clipi(acc, -g->a_max, g->a_max), g->h_q24, 24), 0, I32_MAX);
+        return;
+    }
+    int64_t rw = mul(g->r_q16, o->w, 16), vs = rw - v;
+    o->deep = absi(vs) > mul(g->deep_q16, maxi(maxi(v, rw), g->low_v), 16);
+    if (o->deep && absi(o->f) < g->free_f && absi(T) < g->free_t) {
+        o->v = v = rw;
+        vs = 0;
+        o->deep = 0;
+    }
+    int64_t lam2 = o->deep ? 0
+        : sat32(g->l2[0] + mul(v, g->l2[1], 24) + mul(mul(v, v, 16), g->l2[2], 40));
+    int64_t lam3 = g->l3[0] + mul(v, g->l3[1], 32);
+    int64_t acc = mul(o->f, g->k_fm, 16) - mul(mul(v, v, 16), g->k_cx, 24) + mul(lam2, s, 15);
+    int64_t v_new = clipi(v + mul(clipi(acc, -g->a_max, g->a_max), g->h_q24, 24), 0, I32_MAX);
+    int64_t inj = mul(lam3 * s, g->h_q24, 35), f_new;
+    if (o->deep) {
+        f_new = o->f + inj;
+    } else {
+        int64_t num = o->f + mul(vs, g->k_kappa, 16) + mul(mul(o->th1, v, 16), g->h_q24, 24)
+                      + inj;
+        int64_t den = (1LL << 16) + mul(mul(o->th2, v, 20), g->h_q24, 20);
+        f_new = (num * 65536) / den; /* C division truncates toward zero: div_trunc */
+    }
+    int64_t e3 = o->deep ? 0 : -mul(g->k_e3, s, 15);
+    int64_t th1 = o->th1 + mul(mul(v, e3, 16), g->k_q1, 24);
+    int64_t th2 = o->th2 - mul(mul(mul(v, o->f, 16), e3, 8), g->k_q2, 24);
+    o->th2 = th2 = clipi(th2, g->th2_min, g->th2_max);
+    o->v = v_new;
+    int64_t f = o->f = clipi(sat32(f_new), -g->f_max, g->f_max);
+    o->th1 = clipi(th1, mul(th2, mini(f, 0), 16), mul(th2, maxi(f, 0), 16));
+    if (!o->deep) o->f_held = sat32(o->f_held + mul(o->f - o->f_held, g->k_hold, 16));
+    o->saturated_for = absi(s) >= ONE_S ? o->saturated_for + 1 : 0;
+    o->reset_for = maxi(o->reset_for - 1, 0);
+    if (o->saturated_for > g->divergence_steps && has_y) {
+        fxp_reset_q(g, o, y, o->v, o->f_held);
+        o->reset_for = g->reset_steps;
+    }
+}
+
+static void fxp_step_q(const fxp_params *g, fxp_state *o, int64_t n, int has_y, int64_t y,
+                       int64_t torque_q4)
+{
+    if (has_y) y = clipi(y, 0, g->w_max);
+    if (n > g->max_gap_steps || (has_y && o->since_meas + n > g->max_gap_steps)) {
+        fxp_reset_q(g, o, has_y ? y : o->w, o->v, o->f);
+        o->reset_for = g->reset_steps;
+        n = 0;
+    }
+    for (int64_t k = 1; k < n; k++) fxp_substep(g, o, 0, 0);
+    if (n > 0) fxp_substep(g, o, has_y, y);
+    else if (has_y) o->since_meas = 0;
+    o->torque = torque_q4;
+}
+
+static void fxp_estimate(const fxp_params *g, const fxp_state *o, wheel_out *e)
+{
+    double w = o->w / 65536.0, v = minf(o->v / 65536.0, MAX_SPEED), rw = g->radius * w;
+    int h = 0;
+    if (o->v <= g->standstill_v && o->w < g->lock_w) h |= STANDSTILL;
+    if (o->locked) h |= LOCKED;
+    if (o->since_meas > g->stale_steps) h |= STALE;
+    if (o->reset_for > 0) h |= RESET;
+    if (absi(o->f) >= g->f_max) h |= SATURATED;
+    if (o->initialised && !(h & (STALE | RESET))) h |= VALID;
+    e->omega = w; e->v = v; e->force = o->f / 16.0;
+    e->slip = (rw - v) / maxf(maxf(v, rw), g->low_speed);
+    e->theta1 = o->th1 / 16.0; e->theta2 = o->th2 / 65536.0; e->health = h;
+}
+
+static int fxp_trusted(const fxp_params *g, const fxp_state *o)
+{
+    return !(o->deep || o->locked || o->since_meas > g->stale_steps || o->reset_for > 0);
+}
+
+void fxp_step(const fxp_params *g, fxp_state *o, double dt, double wheel_speed, double torque,
+              wheel_out *e)
+{ /* FixedPointObserver.step: floats at the boundary, integers through the kernel */
+    int has_y = isfinite(wheel_speed);
+    int64_t y = has_y ? qf(wheel_speed, 16) : 0;
+    /* round(dt / max_step); bounded first (any n beyond max_gap_steps resets the same way) */
+    double nd = dt > 0.0 && isfinite(dt) ? rint(minf(dt / g->max_step, 1e15)) : 0.0;
+    int64_t n = (int64_t)nd;
+    int64_t t_q = isfinite(torque) ? qf(maxf(minf(torque, 1e5), -1e5), 4) : o->torque;
+    if (!o->initialised) {
+        if (!has_y) {
+            o->torque = t_q;
+            o->since_meas += n;
+            fxp_estimate(g, o, e);
+            return;
+        }
+        o->initialised = 1;
+        int64_t w = clipi(y, 0, g->w_max);
+        fxp_reset_q(g, o, w, isfinite(o->v_init) ? qf(o->v_init, 16) : mul(w, g->r_q16, 16),
+                    o->f);
+        n = 0;
+    }
+    fxp_step_q(g, o, n, has_y, y, t_q);
+    fxp_estimate(g, o, e);
+}
+
+static void fxp_align(fxp_state *o, double v)
+{
+    if (isfinite(v)) o->v = clipi(qf(v, 16), 0, I32_MAX);
+}
+
+/* ---- four wheels and the fused speed (vehicle.py) ---------------------------------------- */
+
+typedef struct { double brake_gain, outlier_abs, outlier_rel; int64_t fixed; } vehicle_params;
+
+typedef struct { double v, v_valid, wheels_used; wheel_out wheel[4]; } vehicle_out;
+
+static double fuse(const double *speed, const int *trusted, int nw, double out_abs,
+                   double out_rel, double *used)
+{ /* fuse_speed: median-gated mean of the trusted wheels (all wheels when none is) */
+    double pool[4], ord[4];
+    int n = 0;
+    for (int i = 0; i < nw; i++) if (trusted[i]) pool[n++] = speed[i];
+    if (n == 0) for (int i = 0; i < nw; i++) pool[n++] = speed[i];
+    for (int i = 0; i < n; i++) { /* insertion sort: the same order as sorted() */
+        int j = i;
+        while (j > 0 && pool[i] < ord[j - 1]) { ord[j] = ord[j - 1]; j--; }
+        ord[j] = pool[i];
+    }
+    double median = n % 2 ? ord[n / 2] : 0.5 * (ord[n / 2 - 1] + ord[n / 2]);
+    double gate = maxf(out_abs, out_rel * median), total = 0.0;
+    int kept = 0;
+    for (int i = 0; i < n; i++)
+        if (fabs(pool[i] - median) <= gate) { total += pool[i]; kept++; }
+    *used = kept;
+    return kept ? total / kept : median;
+}
+
+/* One tick of VehicleEstimator.step. ``states`` are 4 smo_state or 4 fxp_state. */
+void vehicle_step(const vehicle_params *vp, const void *params, void *states, double dt,
+                  const double *wheel_speed, const double *brake_pressure,
+                  const double *drive_torque, vehicle_out *out)
+{
+    double speed[4];
+    int trusted[4];
+    for (int i = 0; i < 4; i++) {
+        double p = isfinite(brake_pressure[i]) ? brake_pressure[i] : 0.0;
+        double torque = drive_torque[i] - vp->brake_gain * maxf(p, 0.0);
+        wheel_out *e = &out->wheel[i];
+        if (vp->fixed) {
+            fxp_state *o = (fxp_state *)states + i;
+            fxp_step(params, o, dt, wheel_speed[i], torque, e);
+            trusted[i] = fxp_trusted(params, o) && ((int)e->health & VALID);
+        } else {
+            smo_state *o = (smo_state *)states + i;
+            smo_step(params, o, dt, wheel_speed[i], torque, e);
+            trusted[i] = smo_trusted(params, o) && ((int)e->health & VALID);
+        }
+        speed[i] = e->v;
+    }
+    out->v = fuse(speed, trusted, 4, vp->outlier_abs, vp->outlier_rel, &out->wheels_used);
+    out->v_valid = trusted[0] || trusted[1] || trusted[2] || trusted[3];
+    if (out->v_valid)
+        for (int i = 0; i < 4; i++)
+            if (!trusted[i]) {
+                if (vp->fixed) fxp_align((fxp_state *)states + i, out->v);
+                else smo_align((smo_state *)states + i, out->v);
+            }
+}
+
+/* The offline replay (replay.estimate_columns): ``n`` rows of ``nw`` (1 or 4) wheels.
+ * Inputs are row-major per wheel: omega[i * n + k]; outputs likewise. One wheel has no fusion
+ * partner: its own speed is the vehicle speed. */
+void vehicle_run(const vehicle_params *vp, const void *params, void *states, int64_t nw,
+                 int64_t n, const double *t, const double *omega, const double *torque,
+                 double *v_hat, double *f_hat, double *v_wheel, double *slip, int64_t *health)
+{
+    static const double zero[4] = {0.0, 0.0, 0.0, 0.0};
+    double ws[4], tq[4], prev = n > 0 ? t[0] : 0.0;
+    vehicle_out out;
+    for (int64_t k = 0; k < n; k++) {
+        double dt = t[k] - prev;
+        prev = t[k];
+        if (nw == 1) {
+            if (vp->fixed) fxp_step(params, states, dt, omega[k], torque[k], &out.wheel[0]);
+            else smo_step(params, states, dt, omega[k], torque[k], &out.wheel[0]);
+            out.v = out.wheel[0].v;
+        } else {
+            for (int i = 0; i < 4; i++) { ws[i] = omega[i * n + k]; tq[i] = torque[i * n + k]; }
+            vehicle_step(vp, params, states, dt, ws, zero, tq, &out);
+        }
+        v_hat[k] = out.v;
+        for (int64_t i = 0; i < nw; i++) {
+            f_hat[i * n + k] = out.wheel[i].force;
+            v_wheel[i * n + k] = out.wheel[i].v;
+            slip[i * n + k] = out.wheel[i].slip;
+            health[i * n + k] = (int64_t)out.wheel[i].health;
+        }
+    }
+}
+
+/* Struct sizes, so the ctypes mirror can check its layout at load time. */
+int64_t smo_sizeof(int which)
+{
+    switch (which) {
+    case 0: return sizeof(smo_params);
+    case 1: return sizeof(smo_state);
+    case 2: return sizeof(fxp_params);
+    case 3: return sizeof(fxp_state);
+    case 4: return sizeof(vehicle_params);
+    case 5: return sizeof(vehicle_out);
+    default: return -1;
+    }
+}

@@ -1,0 +1,197 @@
+"""The compiled observer kernel (``_smo.c``, loaded with ctypes): the 1 kHz tick and the replay.
+
+``_smo.c`` is observer.py and observer_fixed.py written again in C, line by line, with the
+four-wheel fusion of vehicle.py. The Python classes stay the reference: the tests check that the
+kernel gives the same numbers bit for bit, float and fixed point. The kernel is optional: a
+machine without a C compiler at install time runs the Python observers, with the same results,
+about 20 times slower (``available()`` says which).
+
+    vehicle = make_vehicle(params, brake_gain, fixed=False)   # compiled if built, else Python
+    estimate = vehicle.step(dt, wheel_speeds, brake_pressures, drive_torques)
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.util
+import math
+from collections.abc import Sequence
+from dataclasses import fields
+
+import numpy as np
+
+from tireobs_can.estimator import Health, WheelEstimate
+from tireobs_can.observer import Gains, ObserverParams
+from tireobs_can.observer_fixed import FixedGains, FixedPointObserver, q
+from tireobs_can.vehicle import FusionParams, VehicleEstimate, VehicleEstimator
+
+D, I64 = ctypes.c_double, ctypes.c_int64
+
+
+class SmoParams(ctypes.Structure):
+    _fields_ = [(n, D) for n in (
+        "radius", "boundary_layer", "low_speed", "free_roll_force", "deep_slip", "lock_speed",
+        "standstill_speed", "max_step", "stale_after", "max_gap", "divergence_time",
+        "reset_hold", "theta1_init", "theta2_init", "theta2_min", "theta2_max", "inv_j", "fw",
+        "r", "kappa", "lambda1", "e3_gain")] + [("l2", D * 3), ("l3", D * 2)] + [(n, D) for n in (
+        "q1", "q2", "f_max", "a_max", "inv_m", "cx_over_m", "inv_hold")]
+
+
+class SmoState(ctypes.Structure):
+    _fields_ = [(n, D) for n in ("w", "v", "f", "f_held", "th1", "th2", "s", "torque",
+                                 "since_meas", "saturated_for", "reset_for", "v_init")] + [
+        (n, ctypes.c_int32) for n in ("initialised", "locked", "deep", "pad")]
+
+
+class FxpParams(ctypes.Structure):  # FixedGains in its field order, then the boundary's values
+    _fields_ = [*((f.name, I64 * 3 if f.name == "l2" else I64 * 2 if f.name == "l3" else I64)
+                  for f in fields(FixedGains)),
+                ("th1_init", I64), ("th2_init", I64), ("radius", D), ("low_speed", D),
+                ("max_step", D)]
+
+
+class FxpState(ctypes.Structure):
+    _fields_ = [(n, I64) for n in ("w", "v", "f", "f_held", "th1", "th2", "s", "torque",
+                                   "since_meas", "saturated_for", "reset_for", "initialised",
+                                   "locked", "deep")] + [("v_init", D)]
+
+
+class VehicleParams(ctypes.Structure):
+    _fields_ = [("brake_gain", D), ("outlier_abs", D), ("outlier_rel", D), ("fixed", I64)]
+
+
+WHEEL_OUT = 7  # omega, v, force, slip, theta1, theta2, health
+_HEALTH = tuple(Health(i) for i in range(64))  # every combination of the six bits, made once
+OUT_LEN = 3 + 4 * WHEEL_OUT  # v, v_valid, wheels_used, then the four wheels
+
+_SIZES = ((SmoParams, 0), (SmoState, 1), (FxpParams, 2), (FxpState, 3), (VehicleParams, 4))
+
+
+def _load() -> ctypes.CDLL | None:
+    spec = importlib.util.find_spec("tireobs_can._smo")
+    if spec is None or not spec.origin:
+        return None
+    lib = ctypes.CDLL(spec.origin)
+    lib.smo_sizeof.restype = I64
+    lib.smo_sizeof.argtypes = [ctypes.c_int]
+    for struct, which in _SIZES:  # a layout that disagrees with the C one is never used
+        if lib.smo_sizeof(which) != ctypes.sizeof(struct):
+            raise ImportError(f"_smo.c and kernel.py disagree on {struct.__name__}")
+    if lib.smo_sizeof(5) != OUT_LEN * 8:
+        raise ImportError("_smo.c and kernel.py disagree on vehicle_out")
+    vp = ctypes.c_void_p
+    lib.smo_init.argtypes = lib.fxp_init.argtypes = [vp, vp]
+    lib.vehicle_step.argtypes = [vp, vp, vp, D, vp, vp, vp, vp]
+    lib.vehicle_run.argtypes = [vp, vp, vp, I64, I64, *[vp] * 8]
+    for fn in (lib.smo_init, lib.fxp_init, lib.vehicle_step, lib.vehicle_run):
+        fn.restype = None
+    return lib
+
+
+_LIB = _load()
+
+
+def available() -> bool:
+    """Whether the compiled kernel was built and loads (else the Python observers run)."""
+    return _LIB is not None
+
+
+def smo_params(p: ObserverParams) -> SmoParams:
+    g = Gains.from_params(p)
+    out = SmoParams()
+    for name, _ in SmoParams._fields_:
+        value = getattr(g, name) if hasattr(g, name) else getattr(p, name)
+        setattr(out, name, (D * len(value))(*value) if isinstance(value, tuple) else value)
+    return out
+
+
+def fxp_params(p: ObserverParams) -> FxpParams:
+    g = FixedGains.from_params(p)
+    out = FxpParams()
+    for f in fields(FixedGains):
+        value = getattr(g, f.name)
+        setattr(out, f.name, (I64 * len(value))(*value) if isinstance(value, tuple) else value)
+    out.th1_init, out.th2_init = q(p.theta1_init, 4), q(p.theta2_init, 16)
+    out.radius, out.low_speed, out.max_step = p.radius, p.low_speed, p.max_step
+    return out
+
+
+class CompiledVehicle:
+    """:class:`~tireobs_can.vehicle.VehicleEstimator` with its observers and fusion in C.
+
+    One ``step`` is one C call on buffers made once here; the result is read back in one copy.
+    """
+
+    def __init__(self, params: ObserverParams | None = None, brake_gain: float = 25.0,
+                 fusion: FusionParams | None = None, fixed: bool = False) -> None:
+        if _LIB is None:
+            raise RuntimeError("the compiled kernel tireobs_can._smo is not built")
+        self.params = params or ObserverParams()
+        self.fixed = fixed
+        fusion = fusion or FusionParams()
+        self.vp = VehicleParams(brake_gain, fusion.outlier_abs, fusion.outlier_rel, int(fixed))
+        self.gains = fxp_params(self.params) if fixed else smo_params(self.params)
+        self.states = ((FxpState if fixed else SmoState) * 4)()
+        self.reset()
+        self._in = (D * 12)()
+        self._out = (D * OUT_LEN)()
+        self._out_view = memoryview(self._out).cast("B").cast("d")
+        a = ctypes.addressof
+        self._args = (a(self.vp), a(self.gains), a(self.states))
+        self._io = (a(self._in), a(self._in) + 32, a(self._in) + 64, a(self._out))
+
+    def reset(self) -> None:
+        init = _LIB.fxp_init if self.fixed else _LIB.smo_init  # type: ignore[union-attr]
+        for s in self.states:
+            init(ctypes.addressof(self.gains), ctypes.addressof(s))
+
+    def step(self, dt: float, wheel_speed: Sequence[float | None],
+             brake_pressure: Sequence[float], drive_torque: Sequence[float]) -> VehicleEstimate:
+        buf = self._in
+        try:
+            buf[0:4] = wheel_speed
+        except TypeError:  # None is a missing sample: NaN in C
+            buf[0:4] = [math.nan if w is None else w for w in wheel_speed]
+        buf[4:8] = brake_pressure
+        buf[8:12] = drive_torque
+        vp, gains, states = self._args
+        ws, bp, dtq, out = self._io
+        _LIB.vehicle_step(vp, gains, states, dt, ws, bp, dtq, out)  # type: ignore[union-attr]
+        o = self._out_view.tolist()
+        h = _HEALTH
+        wheels = (WheelEstimate(*o[3:9], h[int(o[9])]), WheelEstimate(*o[10:16], h[int(o[16])]),
+                  WheelEstimate(*o[17:23], h[int(o[23])]),
+                  WheelEstimate(*o[24:30], h[int(o[30])]))
+        return VehicleEstimate(o[0], o[1] != 0.0, int(o[2]), wheels)
+
+
+def make_vehicle(params: ObserverParams | None = None, brake_gain: float = 25.0,
+                 fixed: bool = False, compiled: bool = True
+                 ) -> CompiledVehicle | VehicleEstimator:
+    """The four-wheel estimator: compiled when asked and built, else the Python reference."""
+    if compiled and _LIB is not None:
+        return CompiledVehicle(params, brake_gain, fixed=fixed)
+    factory = {"factory": FixedPointObserver} if fixed else {}
+    return VehicleEstimator(params, brake_gain, **factory)
+
+
+def run_columns(t: np.ndarray, omega: np.ndarray, torque: np.ndarray,
+                params: ObserverParams | None = None, brake_gain: float = 25.0,
+                fixed: bool = False) -> dict[str, np.ndarray]:
+    """The replay loop in C: ``omega`` and ``torque`` are (wheels, rows) with 1 or 4 wheels.
+
+    Returns ``v_hat`` (rows) and ``F_hat, v_wheel, slip_hat, health`` (wheels, rows), exactly
+    what :func:`tireobs_can.replay.estimate_columns` computes row by row in Python.
+    """
+    veh = CompiledVehicle(params, brake_gain, fixed=fixed)
+    nw, n = omega.shape
+    t = np.ascontiguousarray(t, dtype=np.float64)
+    omega = np.ascontiguousarray(omega, dtype=np.float64)
+    torque = np.ascontiguousarray(torque, dtype=np.float64)
+    out = {"v_hat": np.empty(n), "F_hat": np.empty((nw, n)), "v_wheel": np.empty((nw, n)),
+           "slip_hat": np.empty((nw, n)), "health": np.empty((nw, n), dtype=np.int64)}
+    vp, gains, states = veh._args
+    _LIB.vehicle_run(vp, gains, states, nw, n,  # type: ignore[union-attr]
+                     *(a.ctypes.data for a in (t, omega, torque, out["v_hat"], out["F_hat"],
+                                               out["v_wheel"], out["slip_hat"], out["health"])))
+    return out
