@@ -10,3 +10,4 @@ service:
   rt_priority: 50       # SCHED_FIFO priority, granted with the realtime.conf drop-in
   lock_memory: true
   log_interval: 60.0    # s between statistics lines in the journal
+  compiled_kernel: true # the observers in C (bit-identical to the Python reference)

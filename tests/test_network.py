@@ -10,6 +10,9 @@ from pathlib import Path
 
 import cantools
 import pytest
+from cantools.autosar import compute_profile2_crc
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from tireobs_can import e2e
 from tireobs_can.busload import bus_load, frame_bits
@@ -60,6 +63,13 @@ def test_crc_is_autosar_crc8h2f_over_payload_and_data_id():
     frame = codec.encode({f"WheelSpeed_{w}": 50.0 for w in ("FL", "FR", "RL", "RR")}, counter=7)
     assert frame[1] & 0xF == 7
     assert frame[0] == crc8h2f(bytes(frame[1:]) + bytes([codec.data_ids[7]]))
+
+
+@settings(max_examples=200, derandomize=True)
+@given(payload=st.binary(min_size=8, max_size=8), data_id=st.integers(0, 255))
+def test_crc_table_equals_cantools_profile2_helper(payload, data_id):
+    ids = tuple((data_id + i) & 0xFF for i in range(16))
+    assert e2e.crc(payload, ids) == compute_profile2_crc(payload, ids[payload[1] & 0xF])
 
 
 def _limits(codec, name):

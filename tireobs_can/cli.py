@@ -160,8 +160,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                            opener=lambda: open_bus(scfg.interface, scfg.channel, net))
     try:
         rt = request_realtime(scfg.rt_priority, scfg.lock_memory)
-        log.info("estimating on %s %s at %g Hz (%s observer); %s%s", scfg.interface,
-                 scfg.channel, scfg.tick_rate, "fixed-point" if cfg.fixed_point else "float", rt,
+        log.info("estimating on %s %s at %g Hz (%s); %s%s", scfg.interface,
+                 scfg.channel, scfg.tick_rate, svc.kernel_name(), rt,
                  f"; systemd watchdog every {notifier.watchdog_interval:g} s"
                  if notifier.watchdog_interval else "")
         svc.run(stop, notifier=notifier)

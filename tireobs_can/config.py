@@ -36,6 +36,7 @@ class ServiceConfig:
     stale_cycles: float = 10.0  # an input is stale after this many of its DBC cycles (>= 50 ms)
     log_interval: float = 10.0  # s between statistics lines in the log
     bus_give_up: float = 60.0  # s without a usable bus before the daemon exits (code 5)
+    compiled_kernel: bool = True  # observers in C when built (same numbers); false: Python
 
 
 @dataclass(frozen=True)

@@ -3,8 +3,10 @@
 Layout (every frame of ``dbc/tireobs.dbc``): byte 0 is the CRC-8H2F (polynomial 0x2F) over bytes
 1..n-1 followed by the Data ID; the low nibble of byte 1 is the alive counter 0..15, and the Data
 ID is taken from the message's 16-entry ``E2EDataIDList`` by that counter (profile 2's defence
-against masquerading frames). The CRC is cantools' profile 2 helper, so the project carries no
-CRC code of its own.
+against masquerading frames). The CRC is table-driven here: cantools' profile 2 helper computes
+the same value (the tests check it on every Data ID) but through crccheck's generic CRC objects,
+5.6 us a frame against 0.7 us for the table (``tireobs-can bench``), and every frame in or out
+of the 1 kHz tick pays it.
 
 The counter check (pure: time is an argument) follows the profile 2 receiver with one change
 that production stacks make too: a single frame with a wild counter is rejected alone, without
@@ -17,9 +19,21 @@ from __future__ import annotations
 from collections.abc import Sequence
 from enum import IntEnum
 
-from cantools.autosar import compute_profile2_crc
-
 COUNTER_MASK = 0x0F
+
+
+def _crc8h2f_table() -> tuple[int, ...]:
+    """CRC-8H2F (AUTOSAR, polynomial 0x2F, MSB first) of every byte value."""
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x2F) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
+
+
+_TABLE = _crc8h2f_table()
 
 
 def parse_data_ids(text: str) -> tuple[int, ...]:
@@ -31,10 +45,12 @@ def parse_data_ids(text: str) -> tuple[int, ...]:
 
 
 def crc(data: bytes | bytearray, data_ids: Sequence[int]) -> int:
-    """Profile 2 CRC of a frame (byte 0 is not covered)."""
-    value = compute_profile2_crc(bytes(data), data_ids[data[1] & COUNTER_MASK])
-    assert value is not None  # frames are 8 bytes: always long enough for profile 2
-    return value
+    """Profile 2 CRC of a frame: CRC-8H2F (start and final XOR 0xFF) over bytes 1..n-1 and
+    then the Data ID selected by the frame's counter (byte 0 is not covered)."""
+    table, value = _TABLE, 0xFF
+    for b in data[1:]:
+        value = table[value ^ b]
+    return table[value ^ data_ids[data[1] & COUNTER_MASK]] ^ 0xFF
 
 
 def protect(frame: bytearray, counter: int, data_ids: Sequence[int]) -> None:

@@ -33,15 +33,16 @@ import can
 from tireobs_can.config import Config
 from tireobs_can.estimator import Health
 from tireobs_can.inputs import Inputs, Reject
+from tireobs_can.kernel import CompiledVehicle, make_vehicle
 from tireobs_can.network import MessageCodec, Network, wheel_signals
-from tireobs_can.observer_fixed import FixedPointObserver
 from tireobs_can.sdnotify import SystemdNotifier
 from tireobs_can.timing import Histogram, Pacer
-from tireobs_can.vehicle import VehicleEstimate, VehicleEstimator
+from tireobs_can.vehicle import VehicleEstimate
 
 log = logging.getLogger("tireobs_can.service")
 STATUS_INTERVAL = 2.0  # s between STATUS= updates to systemd
 REOPEN_BACKOFF = (0.05, 2.0)  # s: first and longest wait between attempts to reopen the bus
+VALID, STALE = int(Health.VALID), int(Health.STALE)  # plain ints: IntFlag operators are slow
 
 
 class Mode(IntEnum):
@@ -126,12 +127,12 @@ class EstimatorService:
         self.net = network or Network()
         self.clock = clock
         self.period = 1.0 / cfg.service.tick_rate
-        factory = {"factory": FixedPointObserver} if cfg.fixed_point else {}
         self.inputs = Inputs(self.net, cfg.service.stale_cycles, cfg.observer.stale_after)
         # The observers flag a wheel stale on the same budget as the receiver: derived from the
         # WheelSpeeds cycle time (service.stale_cycles of them), never below stale_after.
         params = replace(cfg.observer, stale_after=self.inputs.budget["WheelSpeeds"])
-        self.vehicle = VehicleEstimator(params, cfg.brake_gain, **factory)
+        self.vehicle = make_vehicle(params, cfg.brake_gain, cfg.fixed_point,
+                                    cfg.service.compiled_kernel)
         self.estimate: VehicleEstimate | None = None
         self.mode = Mode.STARTING
         self.latency = Histogram(bin_width=10e-6, span=0.1)
@@ -236,8 +237,8 @@ class EstimatorService:
                                 inp.brake_pressure, inp.drive_torque)
         self.estimate = est
         torque_ok = inp.fresh("BrakePressures", now) and inp.fresh("DriveTorque", now)
-        health = [self._health(e.health, i, torque_ok) for i, e in enumerate(est.wheels)]
-        valid = [bool(h & Health.VALID) for h in health]
+        health = [self._health(int(e.health), i, torque_ok) for i, e in enumerate(est.wheels)]
+        valid = [h & VALID != 0 for h in health]
         if not inp.started():
             self.mode = Mode.STARTING
         elif self.mode != Mode.STOPPING:
@@ -257,11 +258,11 @@ class EstimatorService:
             msg.data = codec.encode(self._values(codec.name, est, health, valid, now, page))
             self._send(codec.name, msg, now)
 
-    def _health(self, h: Health, i: int, torque_ok: bool) -> int:
+    def _health(self, h: int, i: int, torque_ok: bool) -> int:
         p, d = self.inputs.brake_pressure[i], self.inputs.drive_torque[i]
         if not (torque_ok and math.isfinite(p) and math.isfinite(d)):
-            h = (h & ~Health.VALID) | Health.STALE  # an unknown torque makes the force unknown
-        return int(h)
+            h = (h & ~VALID) | STALE  # an unknown torque makes the force unknown
+        return h
 
     def _values(self, name: str, est: VehicleEstimate, health: list[int], valid: list[bool],
                 now: float, page: int | None = None) -> dict[str, float | None]:
@@ -400,6 +401,12 @@ class EstimatorService:
                 f"{pacer.missed if pacer else 0} deadline misses, "
                 f"{self.inputs.rejected_total} frames rejected, {self.inputs.lost} lost, "
                 f"latency p99 {self.latency.percentile(99) * 1e6:.0f} us")
+
+    def kernel_name(self) -> str:
+        """Which observers tick, for the start-up log line."""
+        kind = "fixed-point" if self.cfg.fixed_point else "float"
+        where = "compiled" if isinstance(self.vehicle, CompiledVehicle) else "Python"
+        return f"{where} {kind} observers"
 
     def mode_name(self) -> str:
         return self.mode.name.lower()
