@@ -202,12 +202,14 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
     p = sub.add_parser("simulate", help="run a scenario through the plant: truth + measurements")
     p.add_argument("scenario", help="scenario YAML file, or the name of a shipped scenario")
-    p.add_argument("-o", "--output", required=True, help="CSV to write")
+    p.add_argument("-o", "--output", required=True, help="CSV (or .npz) to write")
     p.set_defaults(func=cmd_simulate)
     p = sub.add_parser("replay", help="run the estimator over a recorded CSV or bus log")
-    p.add_argument("input", help="CSV with t, omega[_w], torque[_w] or brake_pressure[_w], "
-                   "or a bus log: candump -L .log, .asc, .blf (any python-can format)")
-    p.add_argument("-o", "--output", required=True, help="estimates CSV to write")
+    p.add_argument("input", help="CSV (or .npz) with t, omega[_w], torque[_w] or "
+                   "brake_pressure[_w], or a bus log: candump -L .log, .asc, .blf (any "
+                   "python-can format)")
+    p.add_argument("-o", "--output", required=True,
+                   help="estimates to write: CSV, or .npz (fastest, for long runs)")
     p.add_argument("--config", help="YAML overriding observer parameters")
     p.add_argument("--fixed", action="store_true", help="use the fixed-point observer")
     p.add_argument("--dbc", help="DBC to decode a bus log with (default: the shipped one)")
