@@ -59,7 +59,8 @@ def drive(cols: dict[str, np.ndarray], drop: Drop, fixed: bool = False,
     cfg = Config(fixed_point=fixed,
                  service=ServiceConfig(interface="virtual", rt_priority=0, lock_memory=False))
     svc = EstimatorService(cfg, bus, NET, clock=lambda: now["t"])
-    svc.pacer = types.SimpleNamespace(ticks=0, missed=0, lateness=Histogram(), last_tick=0.0)
+    svc.pacer = types.SimpleNamespace(ticks=0, missed=0, lateness=Histogram(), last_tick=0.0,
+                                      shift=lambda dt: None)  # ticks on the frames' grid
     tf = NET["TireForces"]
     out_t, out_f = [], []
     for k, t in enumerate(cols["t"]):

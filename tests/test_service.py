@@ -111,3 +111,30 @@ def test_slow_production_input_rate_still_ticks_at_1khz(tmp):
 def test_result_type(tmp):
     res, _ = _demo(tmp)
     assert isinstance(res, DemoResult) and res.frames_logged > 4 * 2000
+
+
+@pytest.mark.parametrize("phase", [0.05e-3, 0.3e-3, 0.7e-3, 0.95e-3])
+def test_tick_grid_locks_onto_the_wheel_speed_arrivals(phase):
+    # Frames every 1 ms at a fixed phase of the tick grid; after the lock each one waits
+    # phase_margin for its tick, and no tick's dt leaves the period by more than one step.
+    import can
+
+    from tireobs_can.service import PHASE_STEP, EstimatorService
+    from tireobs_can.timing import Pacer
+
+    clock = {"t": 0.0}
+    bus = can.Bus(interface="virtual", channel="phase-lock")
+    svc = EstimatorService(CFG, bus, clock=lambda: clock["t"])
+    svc.pacer = pacer = Pacer(1e-3, clock=lambda: clock["t"])
+    waits, dts = [], []
+    for _ in range(400):
+        clock["t"] = pacer.deadline
+        now, dt = pacer.wait()
+        arrival = (now - phase) // 1e-3 * 1e-3 + phase  # the latest frame before this tick
+        waits.append(now - arrival)
+        dts.append(dt)
+        svc._lock_phase(now - arrival)
+    bus.shutdown()
+    margin = CFG.service.phase_margin
+    assert abs(np.median(waits[-100:]) - margin) < 5e-6
+    assert max(abs(d - 1e-3) for d in dts[1:]) <= PHASE_STEP + 1e-9

@@ -37,6 +37,8 @@ class ServiceConfig:
     log_interval: float = 10.0  # s between statistics lines in the log
     bus_give_up: float = 60.0  # s without a usable bus before the daemon exits (code 5)
     compiled_kernel: bool = True  # observers in C when built (same numbers); false: Python
+    phase_lock: bool = True  # move the tick grid to just after the WheelSpeeds arrivals
+    phase_margin: float = 0.0002  # s between a WheelSpeeds arrival and the tick that uses it
 
 
 @dataclass(frozen=True)
@@ -67,8 +69,9 @@ def _parse_service(raw: Any, source: str) -> ServiceConfig:
             if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 99:
                 raise ConfigError(f"{where}: expected an integer 0..99, got {value!r}")
         else:
+            may_be_zero = key in ("spin", "phase_margin")
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-                    math.isfinite(value) and (value > 0 or (key == "spin" and value == 0))):
+                    math.isfinite(value) and (value > 0 or (may_be_zero and value == 0))):
                 raise ConfigError(f"{where}: expected a positive number, got {value!r}")
             value = float(value)
         values[key] = value

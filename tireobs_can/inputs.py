@@ -42,6 +42,7 @@ class Inputs:
         self.drive_torque = [math.nan] * 4
         self.new_wheel_speed = False  # a WheelSpeeds frame arrived since take_wheel_speed()
         self.wheel_speed_time = -math.inf  # arrival of the freshest accepted WheelSpeeds
+        self.wheel_speed_stamp: float | None = None  # and its driver timestamp (wall clock)
         self.received_at = {n: -math.inf for n in INPUT_MESSAGES}
         self.budget = {n: max(stale_cycles * network[n].cycle_time, min_budget)
                        for n in INPUT_MESSAGES}
@@ -98,6 +99,7 @@ class Inputs:
                 self.superseded += 1
             self.new_wheel_speed = True
             self.wheel_speed_time = t
+            self.wheel_speed_stamp = stamp
         return None
 
     def reject(self, reason: Reject) -> Reject:

@@ -43,6 +43,8 @@ log = logging.getLogger("tireobs_can.service")
 STATUS_INTERVAL = 2.0  # s between STATUS= updates to systemd
 REOPEN_BACKOFF = (0.05, 2.0)  # s: first and longest wait between attempts to reopen the bus
 VALID, STALE = int(Health.VALID), int(Health.STALE)  # plain ints: IntFlag operators are slow
+PHASE_GAIN = 0.1  # fraction of the phase error corrected per WheelSpeeds frame
+PHASE_STEP = 50e-6  # s: largest grid shift per tick (a tick's dt stays within 5 % of the period)
 
 
 class Mode(IntEnum):
@@ -231,7 +233,7 @@ class EstimatorService:
     def tick(self, now: float, dt: float) -> None:
         inp = self.inputs
         got_wheel_speed = inp.new_wheel_speed
-        arrival = inp.wheel_speed_time
+        arrival, stamp = inp.wheel_speed_time, inp.wheel_speed_stamp
         speeds = inp.take_wheel_speed()
         est = self.vehicle.step(dt, speeds if speeds is not None else (None,) * 4,
                                 inp.brake_pressure, inp.drive_torque)
@@ -249,7 +251,29 @@ class EstimatorService:
                 continue
             self._emit(codec, msg, est, health, valid, now)
             if codec.name == "TireForces" and got_wheel_speed:
-                self.latency.add(self.clock() - arrival)
+                self._add_latency(arrival, stamp)
+        if got_wheel_speed and self.pacer is not None and self.cfg.service.phase_lock:
+            self._lock_phase(now - arrival)
+
+    def _add_latency(self, arrival: float, stamp: float | None) -> None:
+        """From the frame's driver timestamp (its arrival at the interface; the sender's clock
+        on the virtual bus) to now, when the estimate frame is sent; from the socket read
+        when there is no stamp or the wall clock jumped."""
+        lat = time.time() - stamp if stamp is not None else math.nan
+        if not 0.0 <= lat < 1.0:
+            lat = self.clock() - arrival
+        self.latency.add(lat)
+
+    def _lock_phase(self, wait: float) -> None:
+        """Phase-locked tick: a wheel speed that arrives just after a tick would wait a whole
+        period for the next one, so the grid is moved, a little each frame, until the frames
+        arrive ``phase_margin`` before a tick. The error is wrapped into half a period either
+        way: the grid moves the short way round."""
+        if not 0.0 <= wait < self.period:
+            return  # a late tick or a backlog: no phase information
+        err = wait - self.cfg.service.phase_margin
+        err -= self.period * round(err / self.period)
+        self.pacer.shift(-min(max(PHASE_GAIN * err, -PHASE_STEP), PHASE_STEP))  # type: ignore[union-attr]
 
     def _emit(self, codec: MessageCodec, msg: can.Message, est: VehicleEstimate,
               health: list[int], valid: list[bool], now: float) -> None:

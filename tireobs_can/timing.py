@@ -105,6 +105,6 @@ class Pacer:
         return now, dt
 
     def shift(self, dt: float) -> None:
-        """Move the deadline grid by ``dt`` (phase alignment to the input frames)."""
+        """Move the deadline grid by ``dt`` from the next tick on (phase alignment to the input
+        frames); that tick's ``dt`` includes the shift, so the observers integrate real time."""
         self.deadline += dt
-        self.last_tick += dt
