@@ -151,3 +151,31 @@ def test_cantools_dump_reads_the_dbc():
                          check=True).stdout
     for name in NET.codecs:
         assert name in out
+
+
+LAID_OUT = [c for c in NET.codecs.values() if c.layout is not None]
+
+
+def test_estimation_path_is_packed_by_the_layout():
+    names = {c.name for c in LAID_OUT}
+    assert {"WheelSpeeds", "BrakePressures", "DriveTorque", "TireForces", "VehicleSpeedEst",
+            "EstimatorStatus"} <= names
+    assert NET["EstimatorDiag"].layout is None  # multiplexed: cantools packs it
+
+
+@pytest.mark.parametrize("codec", LAID_OUT, ids=lambda c: c.name)
+@settings(max_examples=150, derandomize=True)
+@given(data=st.data())
+def test_layout_packs_and_unpacks_exactly_as_cantools(codec, data):
+    msg = codec.message
+    payload = data.draw(st.binary(min_size=msg.length, max_size=msg.length))
+    assert codec.layout.decode(payload) == msg.decode(payload, decode_choices=False,
+                                                      scaling=True)
+    values = {}
+    for sig in msg.signals:
+        lo = sig.minimum if sig.minimum is not None else sig.conversion.raw_to_scaled(0)
+        hi = sig.maximum if sig.maximum is not None else sig.conversion.raw_to_scaled(
+            (1 << sig.length) - 1 if not sig.is_signed else (1 << (sig.length - 1)) - 1)
+        values[sig.name] = data.draw(st.floats(lo, hi))
+    assert codec.layout.encode(values) == msg.encode(values, scaling=True, padding=False,
+                                                     strict=False)

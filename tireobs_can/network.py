@@ -6,9 +6,9 @@ E2E profile 2 CRC written) and back. Decoding checks, in this order, the length,
 DBC range of every signal; nothing of a frame that fails is returned. The alive counter is the
 receiver's business (:mod:`tireobs_can.inputs`), since it needs the frame's history.
 
-cantools' codec is fast enough here (bitstruct's C extension: about 2 us to decode and 3 us to
-encode a frame on this project's machine, ``tireobs-can bench``), so no second layout is
-compiled by hand; the E2E CRC is the larger cost of a frame.
+The layout and the conversions are cantools' (from the DBC); the bit packing of messages made
+of little-endian integer signals is :class:`~tireobs_can.layout.FrameLayout`'s, which gives the
+same bytes in less time (``tireobs-can bench``); other messages are packed by cantools.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import cantools
 from cantools.database.can import Database, Message
 
 from tireobs_can import e2e
+from tireobs_can.layout import FrameLayout
 
 WHEEL_SUFFIXES = ("FL", "FR", "RL", "RR")
 # Message roles: what the estimator reads and what it sends.
@@ -115,6 +116,7 @@ class MessageCodec:
                       if s.name not in (self.crc_signal, self.counter_signal)}
         self.mux = next((s.name for s in message.signals if s.is_multiplexer), None)
         self.pages = mux_pages(message)
+        self.layout = FrameLayout.from_message(message)  # None: cantools packs the frame
         self.counter = 0  # transmit side: the next alive counter
 
     def encode(self, values: Mapping[str, float | None], counter: int | None = None) -> bytearray:
@@ -130,7 +132,8 @@ class MessageCodec:
                 data[name] = spec.invalid
             else:  # saturate at the DBC range: an estimate is bounded, never wrapped
                 data[name] = min(max(x, spec.minimum), spec.maximum)
-        frame = bytearray(self.message.encode(data, scaling=True, padding=False, strict=False))
+        frame = bytearray(self.layout.encode(data) if self.layout is not None else
+                          self.message.encode(data, scaling=True, padding=False, strict=False))
         e2e.protect(frame, counter, self.data_ids)
         return frame
 
@@ -140,7 +143,8 @@ class MessageCodec:
             raise FrameError("LENGTH", f"{self.name}: {len(data)} bytes, expected {self.length}")
         if not e2e.crc_ok(data, self.data_ids):
             raise FrameError("CRC", f"{self.name}: CRC mismatch")
-        raw = self.message.decode(bytes(data), decode_choices=False, scaling=True)
+        raw = (self.layout.decode(data) if self.layout is not None else
+               self.message.decode(bytes(data), decode_choices=False, scaling=True))
         out: dict[str, float] = {}
         for name, x in raw.items():
             spec = self.specs.get(name)
