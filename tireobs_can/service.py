@@ -253,7 +253,11 @@ class EstimatorService:
             if codec.name == "TireForces" and got_wheel_speed:
                 self._add_latency(arrival, stamp)
         if got_wheel_speed and self.pacer is not None and self.cfg.service.phase_lock:
-            self._lock_phase(now - arrival)
+            age = time.time() - stamp if stamp is not None else math.nan
+            if 0.0 <= age < 1.0:  # arrival at the interface, from the driver's stamp
+                self._lock_phase(age)
+            elif not self.cfg.service.receive_at_tick:  # no stamp: the socket read is close
+                self._lock_phase(now - arrival)
 
     def _add_latency(self, arrival: float, stamp: float | None) -> None:
         """From the frame's driver timestamp (its arrival at the interface; the sender's clock
@@ -362,7 +366,11 @@ class EstimatorService:
         scfg = self.cfg.service
         gc.collect()
         gc.freeze()  # everything built so far is permanent: the collector skips it
-        self.pacer = pacer = Pacer(self.period, self.idle, scfg.spin, self.clock)
+        # Receiving at the tick costs one wake-up a period; receiving while waiting costs one
+        # more per frame (about 50 us of CPU each on a virtual machine), for no gain in latency
+        # once the tick is phase-locked to the frames' driver timestamps.
+        self.pacer = pacer = Pacer(self.period, time.sleep if scfg.receive_at_tick else self.idle,
+                                   scfg.spin, self.clock)
         next_log = self.clock() + scfg.log_interval
         next_status = 0.0
         while not stop.is_set():
