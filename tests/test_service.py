@@ -127,7 +127,7 @@ def test_tick_grid_locks_onto_the_wheel_speed_arrivals(phase):
     svc = EstimatorService(CFG, bus, clock=lambda: clock["t"])
     svc.pacer = pacer = Pacer(1e-3, clock=lambda: clock["t"])
     waits, dts = [], []
-    for _ in range(400):
+    for _ in range(1500):
         clock["t"] = pacer.deadline
         now, dt = pacer.wait()
         arrival = (now - phase) // 1e-3 * 1e-3 + phase  # the latest frame before this tick
@@ -135,6 +135,40 @@ def test_tick_grid_locks_onto_the_wheel_speed_arrivals(phase):
         dts.append(dt)
         svc._lock_phase(now - arrival)
     bus.shutdown()
-    margin = CFG.service.phase_margin
-    assert abs(np.median(waits[-100:]) - margin) < 5e-6
+    # Punctual frames: the margin shrinks back to phase_margin as the lock settles.
+    assert abs(np.median(waits[-100:]) - svc.phase_target) < 5e-6
+    assert svc.phase_target < CFG.service.phase_margin + 40e-6
     assert max(abs(d - 1e-3) for d in dts[1:]) <= PHASE_STEP + 1e-9
+
+
+def test_phase_margin_grows_with_the_senders_jitter():
+    # A sender paced by a sleeping loop: each frame late by an exponential 0..1 ms (mean
+    # 80 us). The margin widens until at most a few frames in a hundred miss their tick.
+    import can
+
+    from tireobs_can.service import EstimatorService
+    from tireobs_can.timing import Pacer
+
+    rng = np.random.default_rng(5)
+    sent = np.arange(4000) * 1e-3 + 0.3e-3
+    arrive = sent + np.minimum(rng.exponential(80e-6, sent.size), 0.9e-3)
+    clock = {"t": 0.0}
+    bus = can.Bus(interface="virtual", channel="phase-jitter")
+    svc = EstimatorService(CFG, bus, clock=lambda: clock["t"])
+    svc.pacer = pacer = Pacer(1e-3, clock=lambda: clock["t"])
+    missed, waits, k = 0, [], 0
+    for _ in range(3990):
+        clock["t"] = pacer.deadline
+        now, _dt = pacer.wait()
+        j = int(np.searchsorted(arrive, now)) - 1  # the latest frame before this tick
+        if j < k:  # no new frame since the last tick: one missed its tick
+            missed += 1
+            continue
+        waits.append(now - arrive[j])
+        k = j + 1
+        svc._lock_phase(now - arrive[j])
+    bus.shutdown()
+    late = missed / 3990
+    assert late < 0.03, late
+    assert np.median(waits[-1000:]) < 0.6e-3  # and the margin stays well inside the period
+    assert svc.phase_target > 2 * CFG.service.phase_margin  # it did widen

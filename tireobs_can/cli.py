@@ -97,6 +97,23 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    import json
+
+    from tireobs_can.benchmark import run_all, table
+
+    transports = () if args.no_live else (
+        ("socketcan",) if args.interface == "socketcan" else ("processes", "in-process"))
+    res = run_all(args.duration, args.replay_hours, args.repeat, transports, args.channel,
+                  echo=lambda line: print(line, flush=True))
+    print()
+    print(table(res))
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=1))
+        print(f"figures -> {args.json}")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from tireobs_can.demo import run_demo
 
@@ -204,6 +221,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="scenario YAML file, or the name of a shipped scenario")
     p.add_argument("-o", "--output", required=True, help="CSV (or .npz) to write")
     p.set_defaults(func=cmd_simulate)
+    p = sub.add_parser("bench", help="measure the 1 kHz path and the replay against the "
+                       "naive path (table and JSON)")
+    p.add_argument("--duration", type=float, default=60.0, help="s of each live run")
+    p.add_argument("--replay-hours", type=float, default=1.0, help="length of the replayed run")
+    p.add_argument("--repeat", type=int, default=5, help="runs per micro-benchmark (median)")
+    p.add_argument("--interface", choices=("virtual", "socketcan"), default="virtual",
+                   help="live runs on socketcan (--channel) instead of the stand-ins: plant and "
+                   "estimator as two processes linked by datagrams, and as two threads on the "
+                   "in-process virtual bus")
+    p.add_argument("--channel", default="vcan0", help="SocketCAN channel of the live runs")
+    p.add_argument("--no-live", action="store_true", help="skip the live runs")
+    p.add_argument("--json", help="write every figure to this file")
+    p.set_defaults(func=cmd_bench)
+
     p = sub.add_parser("replay", help="run the estimator over a recorded CSV or bus log")
     p.add_argument("input", help="CSV (or .npz) with t, omega[_w], torque[_w] or "
                    "brake_pressure[_w], or a bus log: candump -L .log, .asc, .blf (any "

@@ -39,7 +39,7 @@ class ServiceConfig:
     compiled_kernel: bool = True  # observers in C when built (same numbers); false: Python
     receive_at_tick: bool = True  # read the socket at each tick (else also while waiting)
     phase_lock: bool = True  # move the tick grid to just after the WheelSpeeds arrivals
-    phase_margin: float = 0.0002  # s between a WheelSpeeds arrival and the tick that uses it
+    phase_margin: float = 0.0001  # s, least time from a WheelSpeeds arrival to its tick
 
 
 @dataclass(frozen=True)

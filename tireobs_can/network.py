@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cache
 from importlib import resources
 from pathlib import Path
 
@@ -36,8 +37,9 @@ WHEEL_SIGNAL = {"WheelSpeeds": "WheelSpeed", "BrakePressures": "BrakePressure",
                 "VehicleSpeedEst": "Slip", "EstimatorStatus": "Health"}
 
 
+@cache
 def wheel_signals(message: str) -> tuple[str, ...]:
-    """The per-wheel signal names of a message, FL FR RL RR."""
+    """The per-wheel signal names of a message, FL FR RL RR (made once: the tick asks often)."""
     return tuple(f"{WHEEL_SIGNAL[message]}_{w}" for w in WHEEL_SUFFIXES)
 
 

@@ -45,6 +45,8 @@ REOPEN_BACKOFF = (0.05, 2.0)  # s: first and longest wait between attempts to re
 VALID, STALE = int(Health.VALID), int(Health.STALE)  # plain ints: IntFlag operators are slow
 PHASE_GAIN = 0.1  # fraction of the phase error corrected per WheelSpeeds frame
 PHASE_STEP = 50e-6  # s: largest grid shift per tick (a tick's dt stays within 5 % of the period)
+PHASE_JITTER_GAIN = 0.01  # smoothing of the arrivals' mean absolute phase error
+PHASE_JITTER_SPAN = 4.0  # the margin covers this many mean absolute errors of the arrivals
 
 
 class Mode(IntEnum):
@@ -153,6 +155,8 @@ class EstimatorService:
             self.schedule.append((codec, msg, every, (i * 3) % every))
             self.sent[name] = 0
         self.pacer: Pacer | None = None
+        self.phase_target = cfg.service.phase_margin  # s from a WheelSpeeds arrival to its tick
+        self.phase_jitter = 0.0  # s, mean absolute phase error of the arrivals
         self._cpu0 = time.process_time()
         self._wall0 = clock()
         self._diag_cpu = (self._cpu0, self._wall0)
@@ -271,13 +275,18 @@ class EstimatorService:
     def _lock_phase(self, wait: float) -> None:
         """Phase-locked tick: a wheel speed that arrives just after a tick would wait a whole
         period for the next one, so the grid is moved, a little each frame, until the frames
-        arrive ``phase_margin`` before a tick. The error is wrapped into half a period either
-        way: the grid moves the short way round."""
+        arrive a margin before a tick. The margin is ``phase_margin`` plus a few times the
+        arrivals' mean absolute phase error (the sender's jitter), so that a late frame still
+        makes its tick. The error is wrapped into half a period: the grid moves the short way."""
         if not 0.0 <= wait < self.period:
             return  # a late tick or a backlog: no phase information
-        err = wait - self.cfg.service.phase_margin
+        err = wait - self.phase_target
         err -= self.period * round(err / self.period)
-        self.pacer.shift(-min(max(PHASE_GAIN * err, -PHASE_STEP), PHASE_STEP))  # type: ignore[union-attr]
+        self.phase_jitter += PHASE_JITTER_GAIN * (abs(err) - self.phase_jitter)
+        self.phase_target = min(self.cfg.service.phase_margin
+                                + PHASE_JITTER_SPAN * self.phase_jitter, 0.8 * self.period)
+        step = min(max(PHASE_GAIN * err, -PHASE_STEP), PHASE_STEP)
+        self.pacer.shift(-step)  # type: ignore[union-attr]
 
     def _emit(self, codec: MessageCodec, msg: can.Message, est: VehicleEstimate,
               health: list[int], valid: list[bool], now: float) -> None:
