@@ -40,7 +40,7 @@ from firmware_sim.bus_node import PlantNode
 from firmware_sim.scenario import load_scenario
 from firmware_sim.simulate import run as simulate_run
 from tireobs_can import kernel
-from tireobs_can.buslog import input_columns, read_log
+from tireobs_can.buslog import input_columns, log_input_columns, read_log, write_input_log
 from tireobs_can.config import Config, ServiceConfig
 from tireobs_can.csvio import read_columns, write_columns
 from tireobs_can.network import WHEEL_SUFFIXES, Network, wheel_signals
@@ -138,6 +138,49 @@ def codec_costs(net: Network, repeat: int) -> dict[str, Any]:
             lambda: ws.encode(values), n, repeat) * 1e6,
         "checked equal": True,
     }
+
+
+class NullBus(can.BusABC):
+    """A bus that accepts every frame and receives none: a tick without I/O."""
+
+    def __init__(self) -> None:
+        super().__init__(channel="null")
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        pass
+
+    def _recv_internal(self, timeout: float | None) -> tuple[None, bool]:
+        return None, False
+
+
+def tick_costs(net: Network, repeat: int) -> dict[str, float]:
+    """One whole tick, us, in a tight loop (warm caches: a lower bound of the live cost): one
+    WheelSpeeds frame received and checked, four wheels, both 1 ms estimate frames encoded."""
+    ws, out = net["WheelSpeeds"], {}
+    frames = [ws.encode({f"WheelSpeed_{w}": 88.8 for w in WHEEL_SUFFIXES}, counter=c)
+              for c in range(16)]
+    for compiled in (False, True):
+        if compiled and not kernel.available():
+            continue
+        for fixed in (False, True):
+            cfg = Config(fixed_point=fixed, service=ServiceConfig(compiled_kernel=compiled))
+            svc = EstimatorService(cfg, NullBus(), net)
+            inp = svc.inputs
+            for name in ("BrakePressures", "DriveTorque"):
+                codec = net[name]
+                inp.receive(codec.frame_id, codec.encode(
+                    dict.fromkeys(wheel_signals(name), 5.0)), 0.0)
+            state = {"k": 0, "t": 0.0}
+
+            def tick(svc: EstimatorService = svc, inp=inp, state=state) -> None:
+                state["k"] += 1
+                state["t"] += 1e-3
+                inp.receive(ws.frame_id, frames[state["k"] & 15], state["t"])
+                svc.tick(state["t"], 1e-3)
+            out[f"{'compiled' if compiled else 'python'} {'fixed' if fixed else 'float'}"] = (
+                per_call(tick, 3000, repeat) * 1e6)
+            svc.bus.shutdown()
+    return out
 
 
 # -- live loops ---------------------------------------------------------------------------------
@@ -487,34 +530,15 @@ def replay_figures(hours: float, tmp: Path, naive_seconds: float = 30.0) -> dict
         dst.unlink()
     log_seconds = min(hours * 3600, 60.0)
     log = tmp / "long.log"
-    _write_candump(log, {k: v[: int(log_seconds * 1000)] for k, v in cols.items()})
-    t0 = time.perf_counter()
-    est = estimate_columns(input_columns(read_log(log))[0])
-    out[f"candump log, {log_seconds:g} s (parse, check, estimate)"] = 4 * len(est["t"]) / (
-        time.perf_counter() - t0)
+    write_input_log(log, {k: v[: int(log_seconds * 1000)] for k, v in cols.items()})
+    for label, read in (("python-can reader", lambda: input_columns(read_log(log))),
+                        ("vectorised reader", lambda: log_input_columns(log))):
+        t0 = time.perf_counter()
+        est = estimate_columns(read()[0])
+        out[f"candump log, {log_seconds:g} s, {label} (parse, check, estimate)"] = 4 * len(
+            est["t"]) / (time.perf_counter() - t0)
     log.unlink()
     return out
-
-
-def _write_candump(path: Path, cols: dict[str, np.ndarray]) -> None:
-    """The input frames of ``cols`` as a candump -L log (what the plant would have sent)."""
-    net = Network()
-    t_epoch = 1.8e9
-    every = {n: max(1, round(net[n].cycle_time / 1e-3)) for n in
-             ("WheelSpeeds", "BrakePressures", "DriveTorque")}
-    src = {"WheelSpeeds": "omega", "BrakePressures": "brake_pressure",
-           "DriveTorque": "drive_torque"}
-    with open(path, "w") as fh:
-        for k in range(len(cols["t"])):
-            for name, col in src.items():
-                if k % every[name]:
-                    continue
-                codec = net[name]
-                vals = {s: (None if math.isnan(x := float(cols[f"{col}_{w}"][k])) else x)
-                        for s, w in zip(wheel_signals(name), ("fl", "fr", "rl", "rr"))}
-                data = codec.encode(vals)
-                fh.write(f"({t_epoch + cols['t'][k]:.6f}) vcan0 {codec.frame_id:03X}#"
-                         f"{data.hex().upper()}\n")
 
 
 # -- report -------------------------------------------------------------------------------------
@@ -600,6 +624,8 @@ def run_all(duration: float = 60.0, replay_hours: float = 1.0, repeat: int = 5,
     echo(f"observer step: {res['observer_step_us']}")
     res["codec_us"] = codec_costs(Network(), repeat)
     echo(f"codec: {res['codec_us']}")
+    res["tick_us"] = tick_costs(Network(), repeat)
+    echo(f"tick: {res['tick_us']}")
     res["baseline"] = {}
     if transports:
         for rt in (True, False):
@@ -638,6 +664,11 @@ def table(res: dict[str, Any]) -> str:
         bare = c[f"cantools {what}_message"]
         rows.append(f"| {what} one frame, with E2E (us) | {ours:.1f} | {naive:.1f} | "
                     f"{naive / ours:.1f}x | (cantools alone, no E2E: {bare:.1f}) |")
+    ticks = res.get("tick_us", {})
+    for name, us in ticks.items():
+        base = ticks.get("python float", us)
+        rows.append(f"| tick without I/O, {name} observers (us) | {us:.1f} | {base:.1f} | "
+                    f"{base / us:.1f}x | |")
     live = res.get("live", {})
     for key, r in live.items():
         transport = key.split(", ")[1]

@@ -23,7 +23,7 @@ from firmware_sim.bus_node import parse_periods
 from firmware_sim.faults import FaultInjector, parse_fault
 from firmware_sim.scenario import ScenarioError, load_scenario
 from firmware_sim.simulate import run as simulate_run
-from tireobs_can.buslog import LogError, input_columns, read_log, rejected_summary
+from tireobs_can.buslog import LogError, log_input_columns, rejected_summary
 from tireobs_can.config import Config, ConfigError, load_config
 from tireobs_can.csvio import CsvError, read_columns, write_columns
 from tireobs_can.network import DbcError, Network, load_database
@@ -65,7 +65,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def _read_input(path: str, dbc: str | None) -> dict[str, np.ndarray]:
     if Path(path).suffix.lower() not in LOG_SUFFIXES:
         return read_columns(path)
-    cols, inputs = input_columns(read_log(path), Network(load_database(dbc)))
+    cols, inputs = log_input_columns(path, Network(load_database(dbc)))
     print(f"{path}: {len(cols['t'])} WheelSpeeds frames decoded, rejected frames: "
           f"{rejected_summary(inputs)}")
     return cols

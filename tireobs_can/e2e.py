@@ -19,6 +19,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from enum import IntEnum
 
+import numpy as np
+
 COUNTER_MASK = 0x0F
 
 
@@ -51,6 +53,16 @@ def crc(data: bytes | bytearray, data_ids: Sequence[int]) -> int:
     for b in data[1:]:
         value = table[value ^ b]
     return table[value ^ data_ids[data[1] & COUNTER_MASK]] ^ 0xFF
+
+
+def crc_array(frames: np.ndarray, data_ids: Sequence[int]) -> np.ndarray:
+    """:func:`crc` of every row of an (n, length) uint8 array of frames at once."""
+    table = np.array(_TABLE, dtype=np.uint8)
+    value = np.full(len(frames), 0xFF, dtype=np.uint8)
+    for k in range(1, frames.shape[1]):
+        value = table[value ^ frames[:, k]]
+    ids = np.array(data_ids, dtype=np.uint8)[frames[:, 1] & COUNTER_MASK]
+    return table[value ^ ids] ^ 0xFF
 
 
 def protect(frame: bytearray, counter: int, data_ids: Sequence[int]) -> None:

@@ -49,8 +49,11 @@ class FrameLayout:
     def encode(self, values: Mapping[str, float]) -> bytes:
         """The payload of ``values`` (every signal, physical units, inside its field)."""
         word = 0
-        for f in self.fields:
-            word |= (int(f.to_raw(values[f.name])) & f.mask) << f.shift
+        try:
+            for f in self.fields:
+                word |= (int(f.to_raw(values[f.name])) & f.mask) << f.shift
+        except KeyError as err:
+            raise ValueError(f"no value for signal {err.args[0]}") from None
         return word.to_bytes(self.length, "little")
 
     def decode(self, data: bytes | bytearray) -> dict[str, int | float]:
