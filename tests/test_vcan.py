@@ -238,6 +238,22 @@ def test_vcan_injected_faults_are_rejected_and_reported_exactly(faulty):
     assert acc.f_rmse < 60.0 and valid > 0.98
 
 
+def test_vcan_bench_live_run(vcan):
+    # `tireobs-can bench --interface socketcan` on the real bus: the plant as a process, the
+    # daemon's loop here, latency from the kernel's receive timestamps. Counts only: in the VM
+    # the figures say nothing about a native machine.
+    from tireobs_can import benchmark
+
+    period = None if RATE >= 1000 else 1e3 / RATE
+    for kind in ("project", "naive"):
+        r = benchmark.live_run(kind, False, 4.0, "socketcan", vcan, sample_period_ms=period)
+        assert r["ticks"] > (2000 if NATIVE and not IN_VM else 100), (kind, r)
+        assert 0.0 < r["latency_p50_us"] < 1e6, (kind, r)  # stamped frames were estimated
+        if kind == "project":
+            assert r["inputs_accepted"] > 4.0 * min(RATE, 1000) * 0.5, r
+            assert r["kernel"].startswith("compiled"), r
+
+
 def test_vcan_in_vm():
     """Where the kernel has no CAN: the tests above, inside a VM that has it."""
     if SKIP:

@@ -119,8 +119,9 @@ def _virtme() -> Path:
 
 def _test_venv() -> Path:
     """A venv with this checkout (editable) and the test's packages, keyed on what defines it:
-    the interpreter, the checkout's path and its dependencies."""
+    the interpreter, the checkout's path, its dependencies and its build (the C kernel)."""
     key = hashlib.sha256((sys.version + str(REPO) + (REPO / "pyproject.toml").read_text()
+                          + (REPO / "setup.py").read_text()
                           + " ".join(VENV_PACKAGES)).encode()).hexdigest()[:12]
     venv = CACHE / f"py-{key}"
     if not (venv / ".complete").exists():

@@ -459,36 +459,47 @@ def _run_in_process(kind: str, realtime: bool, duration: float) -> dict[str, Any
     return out
 
 
-def _run_socketcan(kind: str, realtime: bool, duration: float, channel: str
-                   ) -> dict[str, Any]:
-    """The estimator in this process on a SocketCAN channel, the plant as ``tireobs-plant``."""
+def _run_socketcan(kind: str, realtime: bool, duration: float, channel: str,
+                   sample_period_ms: float | None = None) -> dict[str, Any]:
+    """The estimator in this process on a SocketCAN channel, the plant as ``tireobs-plant``
+    (at ``sample_period_ms`` instead of 1 ms on a machine too slow for it)."""
     net = Network()
     bus = open_bus("socketcan", channel, net)
-    exe = shutil.which("tireobs-plant")
+    local = Path(sys.executable).parent / "tireobs-plant"  # this venv's first
+    exe = str(local) if local.exists() else shutil.which("tireobs-plant")
     cmd = ([exe] if exe else [sys.executable, "-m", "firmware_sim.cli"]) + [
         "--interface", "socketcan", "--channel", channel, "--scenario", "paper_braking",
         "--loop", "--precompute", "--no-truth-frame", "--duration", f"{duration + 3.0:g}"]
+    if sample_period_ms:
+        cmd += ["--sample-period", f"{sample_period_ms:g}"]
     plant = subprocess.Popen(cmd, stderr=subprocess.DEVNULL)
     try:
-        time.sleep(2.0)  # the plant computes its lap before it sends
+        deadline = time.monotonic() + 120.0
+        while bus.recv(1.0) is None:  # the plant computes its lap before it sends
+            if time.monotonic() > deadline or plant.poll() is not None:
+                raise RuntimeError(f"the plant sent nothing on {channel}")
         stop = threading.Event()
         threading.Timer(duration, stop.set).start()
         return _estimate_live(kind, realtime, bus, net, stop, time.process_time)
     finally:
         plant.terminate()
-        plant.wait(10)
+        try:
+            plant.wait(30)
+        except subprocess.TimeoutExpired:
+            plant.kill()
+            plant.wait()
         bus.shutdown()
 
 
 def live_run(kind: str, realtime: bool, duration: float, transport: str = "processes",
-             channel: str = "vcan0") -> dict[str, Any]:
+             channel: str = "vcan0", sample_period_ms: float | None = None) -> dict[str, Any]:
     """One live run of the service (``kind="project"``) or the naive loop, fed by the plant
     emulator, over ``transport``: processes (datagrams), in-process (virtual bus), socketcan."""
     if transport == "processes":
         return _run_processes(kind, realtime, duration)
     if transport == "in-process":
         return _run_in_process(kind, realtime, duration)
-    return _run_socketcan(kind, realtime, duration, channel)
+    return _run_socketcan(kind, realtime, duration, channel, sample_period_ms)
 
 
 # -- replay -------------------------------------------------------------------------------------
