@@ -329,7 +329,7 @@ def _estimate_live(kind: str, realtime: bool, bus: can.BusABC, net: Network,
                    stop: threading.Event, cpu_clock: Callable[[], float]) -> dict[str, Any]:
     """Run the service or the naive loop on ``bus`` until ``stop``; its figures."""
     cfg = Config(service=ServiceConfig(rt_priority=50 if realtime else 0,
-                                       lock_memory=realtime))
+                                       lock_memory=realtime, log_interval=3600.0))
     result: dict[str, Any] = {
         "realtime": request_realtime(cfg.service.rt_priority, cfg.service.lock_memory)}
     cpu0 = cpu_clock()
