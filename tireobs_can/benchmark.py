@@ -3,9 +3,11 @@
 Every figure is measured twice on the same machine in the same run: the project's path and the
 naive one (Python float observers, cantools ``decode_message``/``encode_message`` with its E2E
 helper, a python-can ``Notifier`` feeding a ``time.sleep``-paced loop), so the ratio holds on a
-noisy machine even where the absolute figure does not. Live loops run on the in-process virtual
-bus, with the plant emulator as the sender in a thread of this process, or on a real SocketCAN
-channel (``--channel vcan0``) with the plant as a separate ``tireobs-plant`` process.
+noisy machine even where the absolute figure does not. The live loops are fed by the plant
+emulator over one of three links: two processes joined by AF_UNIX datagrams (the deployment's
+shape where the kernel has no CAN), two threads on python-can's in-process virtual bus, or a
+real SocketCAN channel (``--interface socketcan --channel vcan0``) with the plant as a
+``tireobs-plant`` process. Bare-loop and cyclictest runs give the machine's own floor.
 
     tireobs-can bench [--duration 60] [--replay-hours 1] [--json perf.json]
 """

@@ -2,9 +2,10 @@
 
 One thread does everything, in this order every tick:
 
-    wait for the deadline, receiving frames meanwhile  (Inputs: checks, freshest values)
-    -> VehicleEstimator.step(dt, wheel speeds or None, pressures, torques)
+    sleep to the deadline -> read the queued frames  (Inputs: checks, freshest values)
+    -> vehicle.step(dt, wheel speeds or None, pressures, torques)   (the compiled kernel)
     -> TireForces, VehicleSpeedEst frames; EstimatorStatus every 10 ms, EstimatorDiag every 100 ms
+    -> move the deadline grid towards the WheelSpeeds arrivals (phase lock)
 
 Deadlines are absolute on the monotonic clock (:class:`~tireobs_can.timing.Pacer`). A tick sees
 a wheel speed only if a new frame arrived since the previous tick; otherwise the observers predict
