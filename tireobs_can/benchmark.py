@@ -4,7 +4,7 @@ Every figure is measured twice on the same machine in the same run: the project'
 naive one (Python float observers, cantools ``decode_message``/``encode_message`` with its E2E
 helper, a python-can ``Notifier`` feeding a ``time.sleep``-paced loop), so the ratio holds on a
 noisy machine even where the absolute figure does not. The live loops are fed by the plant
-emulator over one of three links: two processes joined by AF_UNIX datagrams (the deployment's
+emulator over one of three links: two processes joined by AF_UNIX sockets (the deployment's
 shape where the kernel has no CAN), two threads on python-can's in-process virtual bus, or a
 real SocketCAN channel (``--interface socketcan --channel vcan0``) with the plant as a
 ``tireobs-plant`` process. Bare-loop and cyclictest runs give the machine's own floor.
@@ -272,48 +272,60 @@ def _figures(lateness: Histogram, latency: Histogram, ticks: int, wall: float, c
     }
 
 
-class DatagramBus(can.BusABC):
-    """A CAN link between two processes over AF_UNIX datagrams (stamp, ID, DLC, data).
+class UnixSocketBus(can.BusABC):
+    """A CAN link between two processes over AF_UNIX sequenced packets (stamp, ID, DLC, data).
 
     The bench's stand-in for vcan0 on a kernel without CAN: like a SocketCAN raw socket it
-    costs one system call per frame and one poll per wait, and it keeps sender and estimator
-    in separate processes, as they are deployed (no shared interpreter lock). The stamp is the
-    sender's wall clock, as the kernel stamps a SocketCAN frame on arrival.
+    costs one system call per frame and one poll per wait, keeps sender and estimator in
+    separate processes, as they are deployed (no shared interpreter lock), and buffers frames
+    by the byte (no datagram-count limit, as SocketCAN's receive buffer). The stamp is the
+    sender's wall clock, as the kernel stamps a SocketCAN frame on arrival. Each bus listens on
+    ``channel`` for one sender and sends to the bus listening on ``peer``.
     """
 
     FRAME = struct.Struct("<dIB8s")
 
     def __init__(self, channel: str, peer: str | None = None, **kwargs: Any) -> None:
-        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)  # receives, unconnected
-        self.sock.bind(channel)
-        self.sock.setblocking(False)
-        self.tx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)  # sends, connected to peer
-        self.tx.setblocking(False)
-        self.path, self.peer, self.connected = channel, peer, False
+        self.listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self.listener.bind(channel)
+        self.listener.listen(1)
+        self.listener.setblocking(False)
+        self.rx: socket.socket | None = None  # the sender's connection, once it connects
+        self.tx: socket.socket | None = None
+        self.path, self.peer = channel, peer
         super().__init__(channel=channel, **kwargs)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         data = self.FRAME.pack(time.time(), msg.arbitration_id, msg.dlc, bytes(msg.data))
         try:
-            if not self.connected:
-                self.tx.connect(self.peer)  # type: ignore[arg-type]
-                self.connected = True
-            # The receiver's queue holds only a few datagrams (not SocketCAN's 1 MiB buffer):
-            # wait for room, as a CAN controller waits for the bus, instead of dropping.
+            if self.tx is None:
+                tx = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+                tx.connect(self.peer)  # type: ignore[arg-type]
+                tx.setblocking(False)
+                self.tx = tx
             if not select.select([], [self.tx], [], 0.005 if timeout is None else timeout)[1]:
-                raise can.CanOperationError("datagram send: the receiver's queue stays full")
+                raise can.CanOperationError("send: the receiver's buffer stays full")
             self.tx.send(data)
-        except OSError as err:  # no receiver yet
-            raise can.CanOperationError(f"datagram send: {err}") from err
+        except OSError as err:  # no receiver (yet, or any more)
+            raise can.CanOperationError(f"send: {err}") from err
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         # select, as python-can's socketcan does: its timeout has microseconds, where a socket
         # timeout is rounded up to whole milliseconds (poll)
-        if not select.select([self.sock], [], [], timeout)[0]:
+        sock = self.rx if self.rx is not None else self.listener
+        if not select.select([sock], [], [], timeout)[0]:
+            return None, False
+        if self.rx is None:
+            self.rx = self.listener.accept()[0]
+            self.rx.setblocking(False)
             return None, False
         try:
-            raw = self.sock.recv(64)
+            raw = self.rx.recv(64)
         except BlockingIOError:
+            return None, False
+        if not raw:  # the sender went away; wait for the next one
+            self.rx.close()
+            self.rx = None
             return None, False
         stamp, can_id, dlc, data = self.FRAME.unpack(raw)
         return can.Message(timestamp=stamp, arbitration_id=can_id, is_extended_id=False,
@@ -321,15 +333,18 @@ class DatagramBus(can.BusABC):
 
     def shutdown(self) -> None:
         super().shutdown()
-        self.sock.close()
-        self.tx.close()
+        for sock in (self.rx, self.tx, self.listener):
+            if sock is not None:
+                sock.close()
         with contextlib.suppress(OSError):
             os.unlink(self.path)
 
 
 def _estimate_live(kind: str, realtime: bool, bus: can.BusABC, net: Network,
-                   stop: threading.Event, cpu_clock: Callable[[], float]) -> dict[str, Any]:
-    """Run the service or the naive loop on ``bus`` until ``stop``; its figures."""
+                   stop: Any, cpu_clock: Callable[[], float], running: Any = None
+                   ) -> dict[str, Any]:
+    """Run the service or the naive loop on ``bus`` until ``stop`` is set; its figures.
+    ``running`` (an event) is set once the loop ticks."""
     cfg = Config(service=ServiceConfig(rt_priority=50 if realtime else 0,
                                        lock_memory=realtime, log_interval=3600.0))
     result: dict[str, Any] = {
@@ -337,7 +352,7 @@ def _estimate_live(kind: str, realtime: bool, bus: can.BusABC, net: Network,
     cpu0 = cpu_clock()
     if kind == "project":
         svc = EstimatorService(cfg, bus, net)
-        s = svc.run(stop)
+        s = svc.run(stop, on_tick=(lambda _svc: running.set()) if running else None)
         wall = time.monotonic() - svc._wall0
         result.update(_figures(s.lateness, s.latency, s.ticks, wall, cpu_clock() - cpu0,
                                svc.period, s.missed))
@@ -345,6 +360,8 @@ def _estimate_live(kind: str, realtime: bool, bus: can.BusABC, net: Network,
         result["kernel"] = svc.kernel_name()
     else:
         naive = NaiveEstimator(bus, net)
+        if running:
+            running.set()
         naive.run(stop)
         cpu = (naive.cpu if math.isfinite(naive.cpu) else cpu_clock()) - cpu0
         result.update(_figures(naive.lateness, naive.latency, naive.ticks, naive.wall, cpu,
@@ -365,7 +382,7 @@ def _plant_node(bus: can.BusABC) -> PlantNode:
 
 def _plant_process(path: str, peer: str, duration: float, ready: Any, go: Any,
                    halt: Any) -> None:
-    bus = DatagramBus(path, peer)
+    bus = UnixSocketBus(path, peer)
     node = _plant_node(bus)
     ready.set()
     go.wait()
@@ -375,26 +392,23 @@ def _plant_process(path: str, peer: str, duration: float, ready: Any, go: Any,
         bus.shutdown()
 
 
-def _estimator_process(kind: str, realtime: bool, duration: float, path: str, peer: str,
-                       ready: Any, go: Any, results: Any) -> None:
-    bus = DatagramBus(path, peer)
-    stop = threading.Event()
-    ready.set()
-    go.wait()
-    threading.Timer(duration, stop.set).start()
+def _estimator_process(kind: str, realtime: bool, path: str, peer: str, running: Any,
+                       stop: Any, results: Any) -> None:
+    bus = UnixSocketBus(path, peer)
     try:
-        results.put(_estimate_live(kind, realtime, bus, Network(), stop, time.process_time))
+        results.put(_estimate_live(kind, realtime, bus, Network(), stop, time.process_time,
+                                   running))
     finally:
         bus.shutdown()
 
 
 def _run_processes(kind: str, realtime: bool, duration: float) -> dict[str, Any]:
-    """Plant and estimator in two processes, linked by datagrams; this process drains the
+    """Plant and estimator in two processes, linked by AF_UNIX sockets; this process drains the
     estimator's frames (the rest of the bus)."""
     ctx = mp.get_context("spawn")
     with tempfile.TemporaryDirectory() as tmp:
         est, plant, sink = (f"{tmp}/{n}.sock" for n in ("est", "plant", "sink"))
-        drain = DatagramBus(sink)
+        drain = UnixSocketBus(sink)
         draining = threading.Event()
         draining.set()
 
@@ -403,21 +417,29 @@ def _run_processes(kind: str, realtime: bool, duration: float) -> dict[str, Any]
                 drain.recv(0.05)
         th = threading.Thread(target=consume, daemon=True)
         th.start()
-        ready = [ctx.Event(), ctx.Event()]
-        go, halt, results = ctx.Event(), ctx.Event(), ctx.Queue()
-        procs = [ctx.Process(target=_estimator_process, args=(kind, realtime, duration, est,
-                                                              sink, ready[0], go, results)),
-                 ctx.Process(target=_plant_process, args=(plant, est, duration + 2.0,
-                                                          ready[1], go, halt))]
+        # Start-up in this order, so that the run is the estimator's steady state: the plant
+        # computes its lap, the estimator ticks, then the plant sends; at the end the plant
+        # stops first.
+        ready, running, go, halt, stop = (ctx.Event() for _ in range(5))
+        results = ctx.Queue()
+        procs = [ctx.Process(target=_plant_process, args=(plant, est, duration + 60.0,
+                                                          ready, go, halt)),
+                 ctx.Process(target=_estimator_process, args=(kind, realtime, est, sink,
+                                                              running, stop, results))]
         try:
-            for p, r in zip(procs, ready):
+            for p, r in zip(procs, (ready, running)):
                 p.start()
                 if not r.wait(60):
                     raise RuntimeError(f"{p.name} did not start")
             go.set()
-            result = results.get(timeout=duration + 60)
+            time.sleep(duration)
+            halt.set()
+            time.sleep(0.05)
+            stop.set()
+            result = results.get(timeout=60)
         finally:
-            halt.set()  # the plant stops with the estimator
+            halt.set()
+            stop.set()
             for p in procs:
                 if p.pid is not None:
                     p.join(timeout=10)
@@ -496,7 +518,7 @@ def _run_socketcan(kind: str, realtime: bool, duration: float, channel: str,
 def live_run(kind: str, realtime: bool, duration: float, transport: str = "processes",
              channel: str = "vcan0", sample_period_ms: float | None = None) -> dict[str, Any]:
     """One live run of the service (``kind="project"``) or the naive loop, fed by the plant
-    emulator, over ``transport``: processes (datagrams), in-process (virtual bus), socketcan."""
+    emulator, over ``transport``: processes (AF_UNIX), in-process (virtual bus), socketcan."""
     if transport == "processes":
         return _run_processes(kind, realtime, duration)
     if transport == "in-process":

@@ -228,8 +228,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeat", type=int, default=5, help="runs per micro-benchmark (median)")
     p.add_argument("--interface", choices=("virtual", "socketcan"), default="virtual",
                    help="live runs on socketcan (--channel) instead of the stand-ins: plant and "
-                   "estimator as two processes linked by datagrams, and as two threads on the "
-                   "in-process virtual bus")
+                   "estimator as two processes linked by AF_UNIX sockets, and as two threads "
+                   "on the in-process virtual bus")
     p.add_argument("--channel", default="vcan0", help="SocketCAN channel of the live runs")
     p.add_argument("--no-live", action="store_true", help="skip the live runs")
     p.add_argument("--json", help="write every figure to this file")
