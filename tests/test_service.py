@@ -127,7 +127,7 @@ def test_tick_grid_locks_onto_the_wheel_speed_arrivals(phase):
     svc = EstimatorService(CFG, bus, clock=lambda: clock["t"])
     svc.pacer = pacer = Pacer(1e-3, clock=lambda: clock["t"])
     waits, dts = [], []
-    for _ in range(1500):
+    for _ in range(4000):
         clock["t"] = pacer.deadline
         now, dt = pacer.wait()
         arrival = (now - phase) // 1e-3 * 1e-3 + phase  # the latest frame before this tick
@@ -135,9 +135,9 @@ def test_tick_grid_locks_onto_the_wheel_speed_arrivals(phase):
         dts.append(dt)
         svc._lock_phase(now - arrival)
     bus.shutdown()
-    # Punctual frames: the margin shrinks back to phase_margin as the lock settles.
+    # Punctual frames: the margin, widened while the lock slewed, shrinks back to phase_margin.
     assert abs(np.median(waits[-100:]) - svc.phase_target) < 5e-6
-    assert svc.phase_target < CFG.service.phase_margin + 40e-6
+    assert svc.phase_target < CFG.service.phase_margin + 10e-6
     assert max(abs(d - 1e-3) for d in dts[1:]) <= PHASE_STEP + 1e-9
 
 
@@ -169,6 +169,6 @@ def test_phase_margin_grows_with_the_senders_jitter():
         svc._lock_phase(now - arrive[j])
     bus.shutdown()
     late = missed / 3990
-    assert late < 0.03, late
+    assert late < 0.015, late  # the margin tracks the 99th percentile of the lateness
     assert np.median(waits[-1000:]) < 0.6e-3  # and the margin stays well inside the period
     assert svc.phase_target > 2 * CFG.service.phase_margin  # it did widen

@@ -46,8 +46,10 @@ REOPEN_BACKOFF = (0.05, 2.0)  # s: first and longest wait between attempts to re
 VALID, STALE = int(Health.VALID), int(Health.STALE)  # plain ints: IntFlag operators are slow
 PHASE_GAIN = 0.1  # fraction of the phase error corrected per WheelSpeeds frame
 PHASE_STEP = 50e-6  # s: largest grid shift per tick (a tick's dt stays within 5 % of the period)
-PHASE_JITTER_GAIN = 0.01  # smoothing of the arrivals' mean absolute phase error
-PHASE_JITTER_SPAN = 4.0  # the margin covers this many mean absolute errors of the arrivals
+PHASE_QUANTILE = 0.99  # the margin covers this fraction of the arrivals' lateness
+PHASE_QUANTILE_STEP = 5e-6  # s: step of its online estimate (up on a late frame, down else)
+PHASE_MEAN_GAIN = 0.05  # smoothing of the arrivals' mean phase, the reference of lateness
+PHASE_LOCK_FRAMES = 100  # frames to pull in the lock before the jitter is estimated
 
 
 class Mode(IntEnum):
@@ -157,7 +159,10 @@ class EstimatorService:
             self.sent[name] = 0
         self.pacer: Pacer | None = None
         self.phase_target = cfg.service.phase_margin  # s from a WheelSpeeds arrival to its tick
-        self.phase_jitter = 0.0  # s, mean absolute phase error of the arrivals
+        self.phase_jitter = 0.0  # s, 99th percentile of the arrivals' lateness
+        self.phase_mean = self.phase_target  # s, the arrivals' recent mean wait for their tick
+        self.phase_frames = 0
+        self.tick_wall: float | None = None  # wall-clock time of the running tick's start
         self._cpu0 = time.process_time()
         self._wall0 = clock()
         self._diag_cpu = (self._cpu0, self._wall0)
@@ -258,7 +263,9 @@ class EstimatorService:
             if codec.name == "TireForces" and got_wheel_speed:
                 self._add_latency(arrival, stamp)
         if got_wheel_speed and self.pacer is not None and self.cfg.service.phase_lock:
-            age = time.time() - stamp if stamp is not None else math.nan
+            # how long the frame waited for this tick to start (not for its work to end)
+            wall = self.tick_wall if self.tick_wall is not None else time.time()
+            age = wall - stamp if stamp is not None else math.nan
             if 0.0 <= age < 1.0:  # arrival at the interface, from the driver's stamp
                 self._lock_phase(age)
             elif not self.cfg.service.receive_at_tick:  # no stamp: the socket read is close
@@ -276,16 +283,29 @@ class EstimatorService:
     def _lock_phase(self, wait: float) -> None:
         """Phase-locked tick: a wheel speed that arrives just after a tick would wait a whole
         period for the next one, so the grid is moved, a little each frame, until the frames
-        arrive a margin before a tick. The margin is ``phase_margin`` plus a few times the
-        arrivals' mean absolute phase error (the sender's jitter), so that a late frame still
-        makes its tick. The error is wrapped into half a period: the grid moves the short way."""
+        arrive a margin before a tick. The margin is ``phase_margin`` plus the 99th percentile
+        of the arrivals' lateness against their recent mean (the sender's jitter; estimated
+        online once the lock is in, one step up for a later frame, 1/99 of a step down for any
+        other), so that all but about one frame in a hundred of a jittery sender make their
+        tick; a frame that missed its tick (its wait wraps round) counts as late. Errors are
+        wrapped into half a period: the grid moves the short way."""
         if not 0.0 <= wait < self.period:
             return  # a late tick or a backlog: no phase information
+        period = self.period
         err = wait - self.phase_target
-        err -= self.period * round(err / self.period)
-        self.phase_jitter += PHASE_JITTER_GAIN * (abs(err) - self.phase_jitter)
-        self.phase_target = min(self.cfg.service.phase_margin
-                                + PHASE_JITTER_SPAN * self.phase_jitter, 0.8 * self.period)
+        err -= period * round(err / period)
+        dev = wait - self.phase_mean  # this frame against the recent ones (wrapped alike)
+        dev -= period * round(dev / period)
+        self.phase_mean += PHASE_MEAN_GAIN * dev
+        self.phase_frames += 1
+        if self.phase_frames > PHASE_LOCK_FRAMES:
+            if -dev > self.phase_jitter:  # later than the 99th percentile so far
+                self.phase_jitter += PHASE_QUANTILE_STEP * PHASE_QUANTILE
+            else:
+                self.phase_jitter = max(self.phase_jitter
+                                        - PHASE_QUANTILE_STEP * (1.0 - PHASE_QUANTILE), 0.0)
+            self.phase_target = min(self.cfg.service.phase_margin + self.phase_jitter,
+                                    0.8 * period)
         step = min(max(PHASE_GAIN * err, -PHASE_STEP), PHASE_STEP)
         self.pacer.shift(-step)  # type: ignore[union-attr]
 
@@ -385,6 +405,7 @@ class EstimatorService:
         next_status = 0.0
         while not stop.is_set():
             now, dt = pacer.wait()
+            self.tick_wall = time.time()  # the tick's start on the frames' timestamp clock
             late = now - pacer.last_tick
             if late > self.window_late:
                 self.window_late = late
