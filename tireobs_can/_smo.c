@@ -11,6 +11,7 @@
 #include <stdint.h>
 
 #define MAX_SPEED 150.0
+#define STEP_SLACK 0.1 /* observer.STEP_SLACK */
 #define I32_MAX 2147483647LL
 #define I32_MIN (-2147483647LL - 1)
 #define ONE_S (1LL << 15)
@@ -167,7 +168,7 @@ void smo_step(const smo_params *p, smo_state *o, double dt, double y, double tor
         smo_estimate(p, o, e);
         return;
     }
-    double n = ceil(dt / p->max_step - 1e-9);
+    double n = ceil(dt / p->max_step - STEP_SLACK); /* observer.py: up to 10 % over is one */
     if (n < 1.0) n = 1.0;
     double h = dt / n;
     for (double k = 1.0; k < n; k += 1.0) smo_substep(p, o, h, NAN);

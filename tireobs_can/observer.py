@@ -123,6 +123,7 @@ class Gains:
 
 
 MAX_SPEED = 150.0  # m/s: bound of every speed estimate
+STEP_SLACK = 0.1  # fraction of max_step a step may exceed before it is split in sub-steps
 
 
 def _clip(x: float, lo: float, hi: float) -> float:
@@ -191,7 +192,10 @@ class SlidingModeObserver:
             if y is not None:
                 self.since_meas = 0.0
             return self.estimate()
-        n = max(1, math.ceil(dt / p.max_step - 1e-9))
+        # Up to 10 % over max_step is one step: bus timestamps jitter by microseconds and the
+        # phase-locked tick moves by up to 50 us, and splitting such a step in two would make the
+        # integration depend on that jitter (docs/observer.md, D13).
+        n = max(1, math.ceil(dt / p.max_step - STEP_SLACK))
         h = dt / n
         for _ in range(n - 1):  # prediction through the gap, measurement only at its end
             self._substep(h, None)
