@@ -22,7 +22,7 @@ SCENARIOS = ["paper_braking", "abs_cycling", "noisy_dropouts", "mu_jump", "wet_l
 def test_kernel_is_built_where_a_compiler_is():
     # The CI machine has gcc: a kernel that silently failed to build would pass every other
     # test on the slow Python path, so say it here.
-    assert kernel.available()
+    assert kernel.available(), kernel.WHY_NOT
 
 
 @pytest.mark.parametrize("fixed", [False, True], ids=["float", "fixed"])

@@ -17,6 +17,7 @@ import importlib.util
 import math
 from collections.abc import Sequence
 from dataclasses import fields
+from pathlib import Path
 
 import numpy as np
 
@@ -67,28 +68,35 @@ OUT_LEN = 3 + 4 * WHEEL_OUT  # v, v_valid, wheels_used, then the four wheels
 _SIZES = ((SmoParams, 0), (SmoState, 1), (FxpParams, 2), (FxpState, 3), (VehicleParams, 4))
 
 
-def _load() -> ctypes.CDLL | None:
+def _load() -> tuple[ctypes.CDLL | None, str]:
+    """The library, or None and why not (the Python observers then run)."""
     spec = importlib.util.find_spec("tireobs_can._smo")
     if spec is None or not spec.origin:
-        return None
-    lib = ctypes.CDLL(spec.origin)
+        return None, "not built (no C compiler at install?)"
+    built = Path(spec.origin)
+    source = built.with_name("_smo.c")
+    if source.exists() and source.stat().st_mtime > built.stat().st_mtime:
+        # an editable install whose C source changed since the build: the library may compute
+        # something else than the Python reference now
+        return None, f"{built.name} is older than _smo.c: rebuild with pip install -e ."
+    lib = ctypes.CDLL(str(built))
     lib.smo_sizeof.restype = I64
     lib.smo_sizeof.argtypes = [ctypes.c_int]
     for struct, which in _SIZES:  # a layout that disagrees with the C one is never used
         if lib.smo_sizeof(which) != ctypes.sizeof(struct):
-            raise ImportError(f"_smo.c and kernel.py disagree on {struct.__name__}")
+            return None, f"_smo.c and kernel.py disagree on {struct.__name__}"
     if lib.smo_sizeof(5) != OUT_LEN * 8:
-        raise ImportError("_smo.c and kernel.py disagree on vehicle_out")
+        return None, "_smo.c and kernel.py disagree on vehicle_out"
     vp = ctypes.c_void_p
     lib.smo_init.argtypes = lib.fxp_init.argtypes = [vp, vp]
     lib.vehicle_step.argtypes = [vp, vp, vp, D, vp, vp, vp, vp]
     lib.vehicle_run.argtypes = [vp, vp, vp, I64, I64, *[vp] * 8]
     for fn in (lib.smo_init, lib.fxp_init, lib.vehicle_step, lib.vehicle_run):
         fn.restype = None
-    return lib
+    return lib, ""
 
 
-_LIB = _load()
+_LIB, WHY_NOT = _load()
 
 
 def available() -> bool:

@@ -34,7 +34,7 @@ import can
 from tireobs_can.config import Config
 from tireobs_can.estimator import Health
 from tireobs_can.inputs import Inputs, Reject
-from tireobs_can.kernel import CompiledVehicle, make_vehicle
+from tireobs_can.kernel import WHY_NOT, CompiledVehicle, make_vehicle
 from tireobs_can.network import MessageCodec, Network, wheel_signals
 from tireobs_can.sdnotify import SystemdNotifier
 from tireobs_can.timing import Histogram, Pacer
@@ -468,8 +468,10 @@ class EstimatorService:
     def kernel_name(self) -> str:
         """Which observers tick, for the start-up log line."""
         kind = "fixed-point" if self.cfg.fixed_point else "float"
-        where = "compiled" if isinstance(self.vehicle, CompiledVehicle) else "Python"
-        return f"{where} {kind} observers"
+        if isinstance(self.vehicle, CompiledVehicle):
+            return f"compiled {kind} observers"
+        why = "" if not self.cfg.service.compiled_kernel else f"; compiled kernel {WHY_NOT}"
+        return f"Python {kind} observers{why}"
 
     def mode_name(self) -> str:
         return self.mode.name.lower()
