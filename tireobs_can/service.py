@@ -264,9 +264,8 @@ class EstimatorService:
                 self._add_latency(arrival, stamp)
         if got_wheel_speed and self.pacer is not None and self.cfg.service.phase_lock:
             # how long the frame waited for this tick to start (not for its work to end)
-            wall = self.tick_wall if self.tick_wall is not None else time.time()
-            age = wall - stamp if stamp is not None else math.nan
-            if 0.0 <= age < 1.0:  # arrival at the interface, from the driver's stamp
+            age = _since(stamp, self.tick_wall if self.tick_wall is not None else time.time())
+            if age is not None:  # arrival at the interface, from the driver's stamp
                 self._lock_phase(age)
             elif not self.cfg.service.receive_at_tick:  # no stamp: the socket read is close
                 self._lock_phase(now - arrival)
@@ -275,10 +274,8 @@ class EstimatorService:
         """From the frame's driver timestamp (its arrival at the interface; the sender's clock
         on the virtual bus) to now, when the estimate frame is sent; from the socket read
         when there is no stamp or the wall clock jumped."""
-        lat = time.time() - stamp if stamp is not None else math.nan
-        if not 0.0 <= lat < 1.0:
-            lat = self.clock() - arrival
-        self.latency.add(lat)
+        lat = _since(stamp, time.time())
+        self.latency.add(lat if lat is not None else self.clock() - arrival)
 
     def _lock_phase(self, wait: float) -> None:
         """Phase-locked tick: a wheel speed that arrives just after a tick would wait a whole
@@ -485,6 +482,15 @@ class EstimatorService:
                 f"sent {sum(s.sent.values())}, tx errors {s.tx_errors}, bus errors {s.bus_errors} "
                 f"(reopened {s.reopens}), "
                 f"CPU {s.cpu_load:.0f} %")
+
+
+def _since(stamp: float | None, wall: float) -> float | None:
+    """Seconds from a frame's driver timestamp (wall clock) to ``wall``; None without a stamp
+    or when the difference is not plausible (the wall clock jumped)."""
+    if stamp is None:
+        return None
+    age = wall - stamp
+    return age if 0.0 <= age < 1.0 else None
 
 
 class BusError(RuntimeError):
