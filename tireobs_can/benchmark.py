@@ -30,7 +30,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +45,7 @@ from tireobs_can import kernel
 from tireobs_can.buslog import input_columns, log_input_columns, read_log, write_input_log
 from tireobs_can.config import Config, ServiceConfig
 from tireobs_can.csvio import read_columns, write_columns
-from tireobs_can.network import WHEEL_SUFFIXES, Network, wheel_signals
+from tireobs_can.network import Network, wheel_signals
 from tireobs_can.observer_fixed import FixedPointObserver
 from tireobs_can.replay import estimate_columns
 from tireobs_can.service import EstimatorService, open_bus, request_realtime
@@ -104,7 +104,7 @@ def codec_costs(net: Network, repeat: int) -> dict[str, Any]:
     """Decode and encode of one WheelSpeeds frame, us: cantools' own path (decode_message /
     encode_message and its profile 2 helper) against the project's codec; values checked equal."""
     db, ws = net.db, net["WheelSpeeds"]
-    values = {f"WheelSpeed_{w}": 88.8 + i for i, w in enumerate(WHEEL_SUFFIXES)}
+    values = {s: 88.8 + i for i, s in enumerate(wheel_signals("WheelSpeeds"))}
     frame = bytes(ws.encode(values, counter=5))
     naive = db.decode_message(ws.frame_id, frame, decode_choices=False)
     ours = ws.decode(frame)
@@ -159,7 +159,7 @@ def tick_costs(net: Network, repeat: int) -> dict[str, float]:
     """One whole tick, us, in a tight loop (warm caches: a lower bound of the live cost): one
     WheelSpeeds frame received and checked, four wheels, both 1 ms estimate frames encoded."""
     ws, out = net["WheelSpeeds"], {}
-    frames = [ws.encode({f"WheelSpeed_{w}": 88.8 for w in WHEEL_SUFFIXES}, counter=c)
+    frames = [ws.encode(dict.fromkeys(wheel_signals("WheelSpeeds"), 88.8), counter=c)
               for c in range(16)]
     for compiled in (False, True):
         if compiled and not kernel.available():
@@ -345,10 +345,16 @@ def _estimate_live(kind: str, realtime: bool, bus: can.BusABC, net: Network,
                    ) -> dict[str, Any]:
     """Run the service or the naive loop on ``bus`` until ``stop`` is set; its figures.
     ``running`` (an event) is set once the loop ticks."""
-    cfg = Config(service=ServiceConfig(rt_priority=50 if realtime else 0,
-                                       lock_memory=realtime, log_interval=3600.0))
-    result: dict[str, Any] = {
-        "realtime": request_realtime(cfg.service.rt_priority, cfg.service.lock_memory)}
+    with _realtime(realtime) as granted:
+        result = _loop_figures(kind, bus, net, stop, cpu_clock, running)
+    result["realtime"] = granted
+    return result
+
+
+def _loop_figures(kind: str, bus: can.BusABC, net: Network, stop: Any,
+                  cpu_clock: Callable[[], float], running: Any) -> dict[str, Any]:
+    cfg = Config(service=ServiceConfig(log_interval=3600.0))  # real time: asked by _realtime
+    result: dict[str, Any] = {}
     cpu0 = cpu_clock()
     if kind == "project":
         svc = EstimatorService(cfg, bus, net)
@@ -367,10 +373,20 @@ def _estimate_live(kind: str, realtime: bool, bus: can.BusABC, net: Network,
         result.update(_figures(naive.lateness, naive.latency, naive.ticks, naive.wall, cpu,
                                1e-3))
         result["kernel"] = "python float observers, cantools, Notifier, time.sleep"
-    if realtime:
-        with contextlib.suppress(OSError, AttributeError):
-            ctypes.CDLL(None).munlockall()  # the next runs start as they would alone
     return result
+
+
+@contextlib.contextmanager
+def _realtime(realtime: bool) -> Iterator[str]:
+    """SCHED_FIFO 50 and locked memory for the calling thread while inside (what the daemon
+    asks for), then memory unlocked again, so that the next run starts as it would alone;
+    yields what was granted."""
+    try:
+        yield request_realtime(50 if realtime else 0, realtime)
+    finally:
+        if realtime:
+            with contextlib.suppress(OSError, AttributeError):
+                ctypes.CDLL(None).munlockall()
 
 
 def _plant_node(bus: can.BusABC) -> PlantNode:
@@ -596,17 +612,15 @@ def bare_loop(realtime: bool, duration: float) -> dict[str, Any]:
 
     def target() -> None:
         tid = threading.get_native_id()
-        out["realtime"] = request_realtime(50 if realtime else 0, realtime)
-        pacer = Pacer(1e-3)
-        cpu0, t0 = thread_cpu(tid), time.monotonic()
-        while time.monotonic() - t0 < duration:
-            pacer.wait()
-        wall = time.monotonic() - t0
-        out.update(_figures(pacer.lateness, Histogram(), pacer.ticks, wall,
-                            thread_cpu(tid) - cpu0, 1e-3, pacer.missed))
-        if realtime:
-            with contextlib.suppress(OSError, AttributeError):
-                ctypes.CDLL(None).munlockall()
+        with _realtime(realtime) as granted:
+            pacer = Pacer(1e-3)
+            cpu0, t0 = thread_cpu(tid), time.monotonic()
+            while time.monotonic() - t0 < duration:
+                pacer.wait()
+            wall = time.monotonic() - t0
+            out.update(_figures(pacer.lateness, Histogram(), pacer.ticks, wall,
+                                thread_cpu(tid) - cpu0, 1e-3, pacer.missed))
+        out["realtime"] = granted
     th = threading.Thread(target=target, name="bare-loop")
     th.start()
     th.join()
