@@ -42,7 +42,13 @@ from firmware_sim.bus_node import PlantNode
 from firmware_sim.scenario import load_scenario
 from firmware_sim.simulate import run as simulate_run
 from tireobs_can import kernel
-from tireobs_can.buslog import input_columns, log_input_columns, read_log, write_input_log
+from tireobs_can.buslog import (
+    INPUT_COLUMN,
+    input_columns,
+    log_input_columns,
+    read_log,
+    write_input_log,
+)
 from tireobs_can.config import Config, ServiceConfig
 from tireobs_can.csvio import read_columns, write_columns
 from tireobs_can.network import Network, wheel_signals
@@ -50,7 +56,7 @@ from tireobs_can.observer_fixed import FixedPointObserver
 from tireobs_can.replay import estimate_columns
 from tireobs_can.service import EstimatorService, open_bus, request_realtime
 from tireobs_can.timing import Histogram, Pacer
-from tireobs_can.vehicle import VehicleEstimator
+from tireobs_can.vehicle import WHEELS, VehicleEstimator
 
 TARGETS = {"step_us": 20.0, "cpu_pct": 25.0, "jitter_p99_us": 200.0, "miss_pct": 0.1,
            "latency_p99_us": 1000.0, "replay_wheel_steps_s": 1e6}
@@ -547,8 +553,7 @@ def live_run(kind: str, realtime: bool, duration: float, transport: str = "proce
 def _long_run(seconds: float) -> dict[str, np.ndarray]:
     """A run of ``seconds`` at 1 kHz: the scenario's lap, again and again, on one time base."""
     base = simulate_run(load_scenario(SCENARIO))
-    keys = ["t"] + [f"{n}_{w}" for n in ("omega", "brake_pressure", "drive_torque")
-                    for w in ("fl", "fr", "rl", "rr")]
+    keys = ["t"] + [f"{n}_{w}" for n in INPUT_COLUMN.values() for w in WHEELS]
     n = len(base["t"])
     reps = max(1, math.ceil(seconds * 1000 / n))
     cols = {k: np.tile(base[k], reps)[: int(seconds * 1000)] for k in keys}

@@ -23,9 +23,19 @@ import numpy as np
 from tireobs_can import e2e
 from tireobs_can.e2e import CounterStatus
 from tireobs_can.inputs import Inputs, Reject
-from tireobs_can.network import WHEEL_SUFFIXES, FrameError, Network, wheel_signals
+from tireobs_can.network import (
+    INPUT_MESSAGES,
+    WHEEL_SUFFIXES,
+    FrameError,
+    Network,
+    wheel_signals,
+)
 from tireobs_can.scoring import Accuracy, score
 from tireobs_can.vehicle import WHEELS
+
+# The replay's column of each input message's per-wheel signals (``<column>_<wheel>``).
+INPUT_COLUMN = {"WheelSpeeds": "omega", "BrakePressures": "brake_pressure",
+                "DriveTorque": "drive_torque"}
 
 
 class LogError(ValueError):
@@ -71,7 +81,7 @@ def input_columns(messages: Iterable[can.Message], network: Network | None = Non
         raise LogError("no valid WheelSpeeds frame in the log")
     data = np.array(rows)
     cols = {"t": data[:, 0] - data[0, 0], "t_bus": data[:, 0]}
-    for j, name in enumerate(("omega", "brake_pressure", "drive_torque")):
+    for j, name in enumerate(INPUT_COLUMN.values()):
         for i, w in enumerate(WHEELS):
             cols[f"{name}_{w}"] = data[:, 1 + 4 * j + i]
     return cols, inputs
@@ -114,7 +124,7 @@ def candump_input_columns(path: str | Path, network: Network | None = None
     arrays; only the alive counter, which needs each frame's history, is checked frame by frame.
     """
     net = network or Network()
-    wanted = {net[n].frame_id: n for n in ("WheelSpeeds", "BrakePressures", "DriveTorque")}
+    wanted = {net[n].frame_id: n for n in INPUT_MESSAGES}
     if any(net.codecs[n].layout is None for n in wanted.values()):
         return None
     pattern = _input_line(wanted)
@@ -158,7 +168,8 @@ def candump_input_columns(path: str | Path, network: Network | None = None
     cols = {"t": ws_t - ws_t[0], "t_bus": ws_t}
     for w, column in zip(WHEELS, ws_val.T):
         cols[f"omega_{w}"] = column
-    for name, prefix in (("BrakePressures", "brake_pressure"), ("DriveTorque", "drive_torque")):
+    for name in ("BrakePressures", "DriveTorque"):
+        prefix = INPUT_COLUMN[name]
         p, _t, values = accepted[name]
         j = np.searchsorted(p, ws_pos) - 1  # the freshest frame before each wheel-speed frame
         fresh = (np.where(j[:, None] >= 0, values[np.maximum(j, 0)], np.nan) if len(p)
@@ -226,15 +237,13 @@ def write_input_log(path: str | Path, cols: dict[str, np.ndarray],
     ``drive_torque_<w>`` at times ``t``), each at its DBC cycle time, as a candump ``-L`` log;
     NaN is sent as the invalid value. Returns the number of frames written."""
     net = network or Network()
-    source = {"WheelSpeeds": "omega", "BrakePressures": "brake_pressure",
-              "DriveTorque": "drive_torque"}
     t = cols["t"]
     step = float(np.median(np.diff(t))) if len(t) > 1 else 1e-3
-    every = {n: max(1, round(net[n].cycle_time / step)) for n in source}
+    every = {n: max(1, round(net[n].cycle_time / step)) for n in INPUT_COLUMN}
     count = 0
     with open(path, "w") as fh:
         for k in range(len(t)):
-            for name, col in source.items():
+            for name, col in INPUT_COLUMN.items():
                 if k % every[name]:
                     continue
                 codec = net[name]
