@@ -179,3 +179,15 @@ def test_layout_packs_and_unpacks_exactly_as_cantools(codec, data):
         values[sig.name] = data.draw(st.floats(lo, hi))
     assert codec.layout.encode(values) == msg.encode(values, scaling=True, padding=False,
                                                      strict=False)
+
+
+@pytest.mark.parametrize("codec", LAID_OUT, ids=lambda c: c.name)
+def test_layout_raw_columns_are_cantools_raw_values(codec):
+    import numpy as np
+
+    rng = np.random.default_rng(11)
+    frames = rng.integers(0, 256, (200, codec.length), dtype=np.uint8)
+    cols = codec.layout.raw_columns(frames)
+    for k in range(len(frames)):
+        raw = codec.message.decode(frames[k].tobytes(), decode_choices=False, scaling=False)
+        assert {name: int(col[k]) for name, col in cols.items()} == raw

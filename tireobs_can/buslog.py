@@ -196,25 +196,19 @@ def _check_frames(inputs: Inputs, codec, pos: np.ndarray, t: np.ndarray, hexdata
     crc = e2e.crc_array(raw, codec.data_ids)
     crc_ok = good_len & (crc == raw[:, 0])
     inputs.rejected[Reject.CRC] += int((good_len & ~crc_ok).sum())
-    word = np.zeros(n, dtype=np.uint64)
-    for k in range(codec.length):
-        word |= raw[:, k].astype(np.uint64) << np.uint64(8 * k)
     names = wheel_signals(codec.name)
     values = np.empty((n, len(names)))
     in_range = crc_ok.copy()
-    for f in codec.layout.fields:
-        spec = codec.specs.get(f.name)
+    for name, r in codec.layout.raw_columns(raw).items():
+        spec = codec.specs.get(name)
         if spec is None:
             continue
-        r = ((word >> np.uint64(f.shift)) & np.uint64(f.mask)).astype(np.int64)
-        if f.sign_bit:
-            r = np.where(r & f.sign_bit, r - 2 * f.sign_bit, r)
         x = r * spec.scale + spec.offset  # cantools' raw * scale + offset, in float64
         invalid = x == spec.invalid if spec.invalid is not None else np.zeros(n, dtype=bool)
         ok = invalid | ((spec.minimum - spec.tol <= x) & (x <= spec.maximum + spec.tol))
         in_range &= ok | ~crc_ok
-        if f.name in names:
-            values[:, names.index(f.name)] = np.where(invalid, np.nan, x)
+        if name in names:
+            values[:, names.index(name)] = np.where(invalid, np.nan, x)
     checked = crc_ok & in_range
     inputs.rejected[Reject.RANGE] += int((crc_ok & ~in_range).sum())
     check = inputs.monitors[codec.frame_id].check

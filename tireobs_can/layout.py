@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
+import numpy as np
 from cantools.database.can import Message
 
 
@@ -55,6 +56,19 @@ class FrameLayout:
         except KeyError as err:
             raise ValueError(f"no value for signal {err.args[0]}") from None
         return word.to_bytes(self.length, "little")
+
+    def raw_columns(self, frames: np.ndarray) -> dict[str, np.ndarray]:
+        """The raw (integer) value of every signal of an (n, length) uint8 array of frames:
+        :meth:`decode`'s bit fields for a whole log at once, before the conversions."""
+        word = np.zeros(len(frames), dtype=np.uint64)
+        for k in range(self.length):
+            word |= frames[:, k].astype(np.uint64) << np.uint64(8 * k)
+        out = {}
+        for f in self.fields:
+            raw = ((word >> np.uint64(f.shift)) & np.uint64(f.mask)).astype(np.int64)
+            out[f.name] = np.where(raw & f.sign_bit, raw - 2 * f.sign_bit, raw) if f.sign_bit \
+                else raw
+        return out
 
     def decode(self, data: bytes | bytearray) -> dict[str, int | float]:
         """Physical values of every signal, as ``message.decode(data, decode_choices=False)``."""
