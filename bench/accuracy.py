@@ -15,10 +15,9 @@ from pathlib import Path
 
 from firmware_sim.scenario import load_scenario, shipped_scenarios
 from firmware_sim.simulate import run
-from tireobs_can.observer import ObserverParams
-from tireobs_can.observer_fixed import FixedPointObserver
-from tireobs_can.replay import estimate_columns
-from tireobs_can.scoring import score
+from tireobs_can.core.observer import ObserverParams
+from tireobs_can.offline.replay import estimate_columns
+from tireobs_can.offline.scoring import score
 
 BASE = ObserverParams()
 CASES = [(p.stem, p.stem, BASE) for p in shipped_scenarios()] + [
@@ -42,14 +41,14 @@ def main() -> None:
     for label, name, params in CASES:
         sc = load_scenario(name)
         cols = run(sc)
-        for kind, kw in (("float", {}), ("fixed", {"factory": FixedPointObserver})):
+        for kind, kw in (("float", {}), ("fixed", {"fixed": True})):
             est = estimate_columns(cols, params, sc.brake_gain, **kw)
             a = score(est, cols)
             print(f"| {label} | {kind} | {a.f_rmse:.1f} | {a.f_max:.0f} | {a.v_rmse:.3f} "
                   f"| {a.v_max:.2f} | {a.t_band:.3f} |")
             if args.plots and kind == "float" and params is BASE and name in (
                     "paper_braking", "abs_cycling", "wet_lock"):
-                from tireobs_can.plot import plot_run
+                from tireobs_can.offline.plot import plot_run
 
                 Path(args.plots).mkdir(parents=True, exist_ok=True)
                 plot_run(est, cols, Path(args.plots) / f"{name}.png", title=name)

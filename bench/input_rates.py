@@ -17,9 +17,9 @@ import numpy as np
 
 from firmware_sim.scenario import load_scenario, shipped_scenarios
 from firmware_sim.simulate import run
-from tireobs_can.observer import ObserverParams
-from tireobs_can.replay import estimate_columns
-from tireobs_can.scoring import score
+from tireobs_can.core.observer import ObserverParams
+from tireobs_can.offline.replay import estimate_columns
+from tireobs_can.offline.scoring import score
 
 GAINS = {"paper poles 500/300": ObserverParams(),
          "slow-input poles 200/120": dataclasses.replace(ObserverParams(), p1=200.0, p2=120.0)}

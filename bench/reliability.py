@@ -23,7 +23,7 @@ import numpy as np
 from firmware_sim.faults import FaultInjector, FaultKind, parse_fault
 from firmware_sim.scenario import load_scenario
 from tireobs_can.config import Config, ServiceConfig
-from tireobs_can.demo import run_demo
+from tireobs_can.tools.demo import run_demo
 
 RATES = {"drop": 0.01, "delay": 0.01, "duplicate": 0.01, "crc": 0.01, "counter": 0.01,
          "dlc": 0.01, "burst": 0.005, "outage": 0.0007}

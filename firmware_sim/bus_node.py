@@ -13,7 +13,6 @@ in-process demo needs when plant and estimator share one interpreter lock.
 
 from __future__ import annotations
 
-import contextlib
 import itertools
 import logging
 import math
@@ -27,13 +26,18 @@ import numpy as np
 from firmware_sim.faults import FaultInjector
 from firmware_sim.scenario import WHEELS, Scenario
 from firmware_sim.simulate import Sample, Simulation
-from tireobs_can.network import TRUTH_MESSAGE, Network, wheel_signals
-from tireobs_can.timing import Pacer
+from tireobs_can.errors import ConfigError
+from tireobs_can.protocol.network import TRUTH_MESSAGE, Network, wheel_signals
+from tireobs_can.runtime.bus import BusLink, ReopenPolicy
+from tireobs_can.runtime.timing import Pacer
 
 log = logging.getLogger("firmware_sim.bus")
 
 PLANT_MESSAGES = ("WheelSpeeds", "BrakePressures", "DriveTorque", TRUTH_MESSAGE)
 QUIET_END = 0.2  # s before the end of a run without new faults (a burst of 10 at 10 ms ends)
+# A socket bound to a deleted interface never sends again: a new one is opened every 0.2 s
+# until the interface is back (the daemon's policy, with the plant's shorter waits).
+REOPEN = ReopenPolicy(first=0.2, longest=0.2)
 
 
 def parse_periods(items: Sequence[str], input_period_ms: float | None = None
@@ -48,7 +52,7 @@ def parse_periods(items: Sequence[str], input_period_ms: float | None = None
         try:
             out[name] = float(ms) / 1e3
         except ValueError:
-            raise ValueError(f"--period {item!r}: expected NAME=MS") from None
+            raise ConfigError(f"--period {item!r}: expected NAME=MS") from None
     return out
 
 
@@ -59,10 +63,8 @@ class PlantNode:
                  faults: FaultInjector | None = None, periods: Mapping[str, float] | None = None,
                  loop: bool = False, truth: bool = True, precompute: bool = False,
                  record: bool = True, opener: Callable[[], can.BusABC] | None = None) -> None:
-        self.bus = bus
-        self.opener = opener  # reopens the bus when sending fails (interface deleted and back)
-        self.next_reopen = 0.0
-        self.reopens = 0
+        # opener: reopens the bus when sending fails (interface deleted and back)
+        self.link = BusLink(bus, opener, REOPEN, "plant bus")
         self.sc = scenario
         self.net = network or Network()
         self.faults = faults
@@ -76,7 +78,7 @@ class PlantNode:
         periods = dict(periods or {})
         unknown = set(periods) - set(self.messages)
         if unknown:
-            raise ValueError(f"no plant message named {', '.join(sorted(unknown))}")
+            raise ConfigError(f"no plant message named {', '.join(sorted(unknown))}")
         # Send every n-th sample: the message's cycle time, never faster than the plant samples.
         self.every = {n: max(1, round(periods.get(n, self.net[n].cycle_time) / h))
                       for n in self.messages}
@@ -85,7 +87,7 @@ class PlantNode:
         self.tx_errors = 0
         self.rows: list[tuple[float, ...]] = []  # truth and measurements of every sample
         self.t_offset = 0.0
-        self.latest = None  # the last Sample, for live displays
+        self.latest: Sample | None = None  # the last Sample, for live displays
         self._msgs = {n: can.Message(arbitration_id=self.net[n].frame_id, is_extended_id=False)
                       for n in self.messages}
 
@@ -114,7 +116,8 @@ class PlantNode:
             t = self.t_offset + sample.t
             if stop.is_set() or t > end + 1e-9:
                 break
-            pacer.wait()
+            now, _dt = pacer.wait()
+            self.link.try_reopen(now)
             self.latest = sample
             t_bus = time.time()
             quiet = end - t < QUIET_END  # no new fault in the last frames of a run
@@ -143,35 +146,29 @@ class PlantNode:
         frames = (self.faults.process(name, frame, codec.data_ids, quiet, time.time())
                   if self.faults else [frame])
         msg = self._msgs[name]
+        link = self.link
         for data in frames:
+            if not link.up:  # the bus is being reopened: the frame is not sent
+                self.tx_errors += 1
+                return
             msg.data = bytearray(data)
             msg.dlc = len(data)
             try:
-                self.bus.send(msg, timeout=0.001)
+                link.bus.send(msg, timeout=0.001)
                 self.frames_on_bus[name] += 1
+                link.delivered()
             except (can.CanError, OSError) as err:
                 self.tx_errors += 1
-                if self.tx_errors <= 3 or self.tx_errors % 1000 == 0:
-                    log.warning("plant: transmit of %s failed (%d so far): %s", name,
-                                self.tx_errors, err)
-                self._reopen()
+                link.failed(err, time.monotonic())  # warned there, rate-limited
                 return
 
-    def _reopen(self) -> None:
-        """A socket bound to a deleted interface never sends again: open a new one, at most
-        every 0.2 s (a link that is only down comes back on the same socket)."""
-        now = time.monotonic()
-        if self.opener is None or now < self.next_reopen:
-            return
-        self.next_reopen = now + 0.2
-        try:
-            bus = self.opener()
-        except (can.CanError, OSError, ValueError):
-            return
-        with contextlib.suppress(Exception):
-            self.bus.shutdown()
-        self.bus = bus
-        self.reopens += 1
+    @property
+    def bus(self) -> can.BusABC:
+        return self.link.bus
+
+    @property
+    def reopens(self) -> int:
+        return self.link.reopens
 
     def truth_columns(self) -> dict[str, np.ndarray]:
         """Columns of every sample: ``t``, ``t_bus`` (epoch s, as bus timestamps), truth with

@@ -3,7 +3,7 @@
 Each fault hits one frame of a chosen message with a probability per frame, from a seeded
 generator, and at most once every ``spacing`` frames of that message, so that every fault can be
 accounted for on its own (two losses in a row would look like one longer gap). What the receiver
-must see for each kind, with the E2E profile 2 counter check of ``tireobs_can.e2e``:
+must see for each kind, with the E2E profile 2 counter check of ``tireobs_can.protocol.e2e``:
 
     drop       the frame is not sent                      -> 1 frame lost (counter gap)
     delay      sent after the next ``delay_frames``        -> 1 rejected (counter), 1 lost
@@ -23,7 +23,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 
-from tireobs_can import e2e
+from tireobs_can.errors import ConfigError
+from tireobs_can.protocol import e2e
 
 
 class FaultKind(Enum):
@@ -51,18 +52,18 @@ def parse_fault(text: str) -> FaultSpec:
     """``KIND:RATE[:MSG1,MSG2]``, e.g. ``crc:0.01`` or ``drop:0.02:WheelSpeeds``."""
     parts = text.split(":")
     if len(parts) not in (2, 3):
-        raise ValueError(f"fault {text!r}: expected KIND:RATE[:MESSAGES]")
+        raise ConfigError(f"fault {text!r}: expected KIND:RATE[:MESSAGES]")
     try:
         kind = FaultKind(parts[0].lower())
     except ValueError:
         kinds = ", ".join(k.value for k in FaultKind)
-        raise ValueError(f"fault {text!r}: unknown kind (one of {kinds})") from None
+        raise ConfigError(f"fault {text!r}: unknown kind (one of {kinds})") from None
     try:
         rate = float(parts[1])
     except ValueError:
-        raise ValueError(f"fault {text!r}: rate must be a number") from None
+        raise ConfigError(f"fault {text!r}: rate must be a number") from None
     if not 0.0 <= rate <= 1.0:
-        raise ValueError(f"fault {text!r}: rate must be within 0..1")
+        raise ConfigError(f"fault {text!r}: rate must be within 0..1")
     msgs = tuple(m for m in parts[2].split(",") if m) if len(parts) == 3 else DEFAULT_TARGETS
     return FaultSpec(kind, rate, msgs)
 

@@ -13,18 +13,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from firmware_sim.plant import VehicleParams
 from firmware_sim.sensors import WheelSpeedSensorConfig
 from firmware_sim.tire import SURFACES
+from tireobs_can import fields as checks
+from tireobs_can.config import read_yaml
+from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN, WHEELS
+from tireobs_can.errors import ScenarioError
 
-WHEELS = ("fl", "fr", "rl", "rr")
+__all__ = ["WHEELS", "Scenario", "ScenarioError", "load_scenario", "parse_scenario"]
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
-
-
-class ScenarioError(ValueError):
-    """A scenario file that cannot be used; the message names the offending key."""
 
 
 @dataclass(frozen=True)
@@ -66,7 +65,7 @@ class Scenario:
     substeps: int = 10
     seed: int = 1
     vehicle: VehicleParams = field(default_factory=VehicleParams)
-    brake_gain: float = 25.0  # N m per bar
+    brake_gain: float = DEFAULT_BRAKE_GAIN  # N m per bar
     initial_speed: float = 20.0
     initial_omega: tuple[float, ...] | None = None  # None: free rolling, v/r
     initial_force: float = 0.0
@@ -87,21 +86,11 @@ class Scenario:
 
 
 def _number(value: Any, key: str, lo: float | None = None, hi: float | None = None) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioError(f"{key}: expected a number, got {value!r}")
-    x = float(value)
-    if not np.isfinite(x) or (lo is not None and x < lo) or (hi is not None and x > hi):
-        raise ScenarioError(f"{key}: {x} is outside [{lo}, {hi}]")
-    return x
+    return checks.number(value, key, lo, hi, error=ScenarioError)
 
 
 def _mapping(value: Any, key: str, allowed: set[str]) -> dict[str, Any]:
-    if not isinstance(value, dict):
-        raise ScenarioError(f"{key}: expected a mapping, got {type(value).__name__}")
-    unknown = set(value) - allowed
-    if unknown:
-        raise ScenarioError(f"{key}.{sorted(unknown)[0]}: unknown key")
-    return value
+    return checks.mapping(value, key, allowed, error=ScenarioError)
 
 
 def _profile(points: Any, key: str) -> Profile:
@@ -127,7 +116,7 @@ def _per_wheel(raw: Any, key: str, default: float) -> dict[str, Profile]:
 def _dataclass(cls: type, raw: Any, key: str) -> Any:
     names = {f.name: f for f in fields(cls)}
     raw = _mapping(raw if raw is not None else {}, key, set(names))
-    kwargs = {}
+    kwargs: dict[str, Any] = {}
     for name, value in raw.items():
         default = getattr(cls(), name)
         if isinstance(default, str):
@@ -191,7 +180,7 @@ def parse_scenario(raw: Any, name: str = "scenario") -> Scenario:
         substeps=int(_number(raw.get("substeps", 10), "substeps", 1, 1000)),
         seed=int(_number(raw.get("seed", 1), "seed", 0)),
         vehicle=vehicle,
-        brake_gain=_number(raw.get("brake_gain", 25.0), "brake_gain", 0.1),
+        brake_gain=_number(raw.get("brake_gain", DEFAULT_BRAKE_GAIN), "brake_gain", 0.1),
         initial_speed=_number(init.get("speed", 20.0), "initial.speed", 0.0, 100.0),
         initial_omega=omega0,
         initial_force=_number(init.get("force", 0.0), "initial.force"),
@@ -211,13 +200,8 @@ def load_scenario(path: str | Path) -> Scenario:
     p = Path(path)
     if not p.exists() and (SCENARIO_DIR / f"{path}.yaml").exists():
         p = SCENARIO_DIR / f"{path}.yaml"
-    try:
-        raw = yaml.safe_load(p.read_text())
-    except OSError as err:
-        raise ScenarioError(f"{path}: cannot read scenario ({err.strerror})") from err
-    except yaml.YAMLError as err:
-        raise ScenarioError(f"{path}: not valid YAML ({err})") from err
-    return parse_scenario(raw, p.stem)
+    return parse_scenario(read_yaml(p if p.exists() else path, "scenario", ScenarioError),
+                          p.stem)
 
 
 def shipped_scenarios() -> list[Path]:

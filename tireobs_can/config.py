@@ -8,18 +8,19 @@ that name the key.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from tireobs_can.observer import ObserverParams
+from tireobs_can.core.observer import ObserverParams
+from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN
+from tireobs_can.errors import ConfigError, TireobsError
+from tireobs_can.fields import build, field_names, mapping, number
 
-
-class ConfigError(ValueError):
-    """A configuration that cannot be used; the message names the key."""
+# ServiceConfig numbers that may be zero; every other one must be positive.
+_MAY_BE_ZERO = frozenset({"spin", "phase_margin"})
 
 
 @dataclass(frozen=True)
@@ -41,95 +42,72 @@ class ServiceConfig:
     phase_lock: bool = True  # move the tick grid to just after the WheelSpeeds arrivals
     phase_margin: float = 0.0001  # s, least time from a WheelSpeeds arrival to its tick
 
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            key, value = f.name, getattr(self, f.name)
+            if f.type == "bool":
+                if not isinstance(value, bool):
+                    raise ConfigError(f"{key}: expected true or false, got {value!r}")
+            elif f.type in ("str", "str | None"):
+                if not (isinstance(value, str) and value) and not (
+                        value is None and "None" in f.type):
+                    raise ConfigError(f"{key}: expected a name, got {value!r}")
+            elif f.type == "int":
+                if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 99:
+                    raise ConfigError(f"{key}: expected an integer 0..99, got {value!r}")
+            else:
+                x = number(value, key, 0.0, positive=key not in _MAY_BE_ZERO)
+                object.__setattr__(self, key, x)
+
 
 @dataclass(frozen=True)
 class Config:
     observer: ObserverParams = field(default_factory=ObserverParams)
-    brake_gain: float = 25.0
+    brake_gain: float = DEFAULT_BRAKE_GAIN  # N m per bar
     fixed_point: bool = False
     service: ServiceConfig = field(default_factory=ServiceConfig)
 
-
-def _parse_service(raw: Any, source: str) -> ServiceConfig:
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{source}: service: expected a mapping")
-    kinds = {f.name: f.type for f in fields(ServiceConfig)}
-    values: dict[str, Any] = {}
-    for key, value in raw.items():
-        kind = kinds.get(key)
-        where = f"{source}: service.{key}"
-        if kind is None:
-            raise ConfigError(f"{where}: unknown key")
-        if kind == "bool":
-            if not isinstance(value, bool):
-                raise ConfigError(f"{where}: expected true or false, got {value!r}")
-        elif kind in ("str", "str | None"):
-            if not (isinstance(value, str) and value) and not (value is None and "None" in kind):
-                raise ConfigError(f"{where}: expected a name, got {value!r}")
-        elif kind == "int":
-            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 99:
-                raise ConfigError(f"{where}: expected an integer 0..99, got {value!r}")
-        else:
-            may_be_zero = key in ("spin", "phase_margin")
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-                    math.isfinite(value) and (value > 0 or (may_be_zero and value == 0))):
-                raise ConfigError(f"{where}: expected a positive number, got {value!r}")
-            value = float(value)
-        values[key] = value
-    return ServiceConfig(**values)
-
-
-# Fields that may be zero or negative; every other number must be positive.
-_SIGNED = {"viscous", "theta1_init", "q1", "q2"}
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "brake_gain",
+                           number(self.brake_gain, "brake_gain", positive=True))
+        if not isinstance(self.fixed_point, bool):
+            raise ConfigError(f"fixed_point: expected true or false, got {self.fixed_point!r}")
 
 
 def parse_config(raw: Any, source: str = "config") -> Config:
-    if raw is None:
-        raw = {}
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{source}: expected a mapping of settings")
-    raw = dict(raw)
-    obs_raw = raw.pop("observer", {}) or {}
-    service = _parse_service(raw.pop("service", {}) or {}, source)
-    if not isinstance(obs_raw, dict):
-        raise ConfigError(f"{source}: observer: expected a mapping")
-    names = {f.name for f in fields(ObserverParams)}
-    values: dict[str, float] = {}
-    top: dict[str, Any] = {}
-    for key, value in [*raw.items(), *obs_raw.items()]:
-        if key in names:
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ConfigError(f"{source}: {key}: expected a number, got {value!r}")
-            x = float(value)
-            if not math.isfinite(x) or (key not in _SIGNED and x <= 0.0) or (
-                    key in ("viscous", "q1", "q2") and x < 0.0):
-                raise ConfigError(f"{source}: {key}: {value!r} is not a possible value")
-            values[key] = x
-        elif key in ("brake_gain", "fixed_point") and key in raw:
-            top[key] = value
-        else:
-            raise ConfigError(f"{source}: {key}: unknown key")
-    params = replace(ObserverParams(), **values)
-    if params.theta2_min >= params.theta2_max:
-        raise ConfigError(f"{source}: theta2_min: must be below theta2_max")
-    gain = top.get("brake_gain", 25.0)
-    if isinstance(gain, bool) or not isinstance(gain, (int, float)) or not gain > 0:
-        raise ConfigError(f"{source}: brake_gain: expected a positive number, got {gain!r}")
-    fixed = top.get("fixed_point", False)
-    if not isinstance(fixed, bool):
-        raise ConfigError(f"{source}: fixed_point: expected true or false, got {fixed!r}")
-    return Config(params, float(gain), fixed, service)
+    """A :class:`Config` from a mapping (as read from YAML); errors name ``source`` and key."""
+    params_keys = field_names(ObserverParams)
+    try:
+        if not isinstance(raw, dict | None):
+            raise ConfigError("expected a mapping of settings")
+        raw = dict(raw or {})
+        unknown = sorted(set(raw) - params_keys - {"observer", "service", "brake_gain",
+                                                   "fixed_point"})
+        if unknown:
+            raise ConfigError(f"{unknown[0]}: unknown key")
+        obs = mapping(raw.get("observer") or {}, "observer", params_keys)
+        top = {k: v for k, v in raw.items() if k in params_keys}
+        params = ObserverParams(**{**top, **obs})  # observer: wins over the top level
+        service = build(ServiceConfig, raw.get("service") or {}, "service")
+        return Config(params, raw.get("brake_gain", DEFAULT_BRAKE_GAIN),
+                      raw.get("fixed_point", False), service)
+    except TireobsError as err:
+        raise ConfigError(f"{source}: {err}") from None
+
+
+def read_yaml(path: str | Path, what: str, error: type[TireobsError] = ConfigError) -> Any:
+    """The parsed YAML of a file; an unreadable or malformed file is one ``error`` line."""
+    try:
+        text = Path(path).read_text()
+    except OSError as err:
+        raise error(f"{path}: cannot read {what} ({err.strerror})") from err
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise error(f"{path}: not valid YAML ({str(err).splitlines()[0]})") from err
 
 
 def load_config(path: str | Path | None) -> Config:
     if path is None:
         return Config()
-    try:
-        text = Path(path).read_text()
-    except OSError as err:
-        raise ConfigError(f"{path}: cannot read config ({err.strerror})") from err
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        raise ConfigError(f"{path}: not valid YAML ({str(err).splitlines()[0]})") from err
-    return parse_config(raw, str(path))
+    return parse_config(read_yaml(path, "config"), str(path))

@@ -1,0 +1,127 @@
+"""Float observer against the plant's truth, and its behaviour where the paper's breaks."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tireobs_can.core.observer import ObserverParams, SlidingModeObserver
+from tireobs_can.core.types import Health
+from tireobs_can.offline.replay import estimate_columns
+from tireobs_can.offline.scoring import score
+
+F_BOUND = ObserverParams().mu_max * ObserverParams().normal_load
+
+
+@pytest.mark.parametrize(("name", "f_rmse", "v_rmse", "t_band"), [
+    ("paper_braking", 10.0, 0.3, 0.3),
+    ("abs_cycling", 50.0, 0.3, None),
+    ("noisy_dropouts", 100.0, 0.3, None),
+])
+def test_accuracy_targets(scenario_run, name, f_rmse, v_rmse, t_band):
+    cols = scenario_run(name)
+    a = score(estimate_columns(cols), cols)
+    assert a.f_rmse <= f_rmse
+    assert a.v_rmse <= v_rmse
+    if t_band is not None:
+        assert a.t_band <= t_band
+
+
+@pytest.mark.parametrize("factor", [0.75, 1.25])
+def test_robust_to_mass_inertia_drag_errors(scenario_run, factor):
+    p = ObserverParams()
+    p = dataclasses.replace(p, mass=p.mass * factor, inertia=p.inertia * factor,
+                            drag=p.drag * factor)
+    cols = scenario_run("paper_braking")
+    assert score(estimate_columns(cols, p), cols).f_rmse <= 25.0
+
+
+def test_lock_is_flagged_bounded_and_recovers(scenario_run):
+    cols = scenario_run("wet_lock")
+    est = estimate_columns(cols)
+    t = est["t"]
+    locked = (t > 0.8) & (t < 2.0)  # all wheels stand still in the plant here
+    assert np.all(cols["omega_true_fl"][locked] == 0.0)
+    for w in ("fl", "fr", "rl", "rr"):
+        assert np.all(est[f"health_{w}"][locked] & Health.LOCKED)
+        assert np.all(np.abs(est[f"F_hat_{w}"]) <= F_BOUND)
+    # the speed estimate stays physical through the lock: never faster than the car was
+    assert np.max(np.abs(est["v_hat"][locked] - cols["v_true"][locked])) < 3.0
+    after = t > 2.5  # brake released, wheels rolling again
+    assert np.all(est["health_fl"][after] & Health.VALID)
+    assert np.sqrt(np.mean((est["v_hat"][after] - cols["v_true"][after]) ** 2)) < 0.3
+    assert np.sqrt(np.mean((est["F_hat_fl"][after] - cols["F_true_fl"][after]) ** 2)) < 50.0
+
+
+def test_spinning_drive_wheels_do_not_drag_the_speed(scenario_run):
+    cols = scenario_run("traction_low_speed")
+    est = estimate_columns(cols)
+    assert np.max(np.abs(est["v_hat"] - cols["v_true"])) < 1.0
+    assert np.max(np.abs(est["F_hat_rl"] - cols["F_true_rl"])[est["t"] > 0.5]) < 300.0
+
+
+def test_wrong_initial_estimates_converge(scenario_run):
+    cols = scenario_run("paper_braking")
+    obs = SlidingModeObserver()
+    # 3 m/s and 4 kN off. (An initial speed off by more than the deep-slip threshold, 25 %,
+    # is only corrected once the wheel rolls freely: docs/observer.md, limitations.)
+    obs.reset(float(cols["omega_fl"][0]), v=27.0, force=3000.0)
+    t = cols["t"]
+    f = np.empty(len(t))
+    v = np.empty(len(t))
+    for k in range(len(t)):
+        e = obs.step(0.001 if k else 0.0, float(cols["omega_fl"][k]),
+                     float(cols["drive_torque_fl"][k]) - 25.0 * float(cols["brake_pressure_fl"][k]))
+        f[k], v[k] = e.force, e.v
+    late = t > 2.0
+    assert np.sqrt(np.mean((f - cols["F_true_fl"])[late] ** 2)) < 30.0
+    assert np.max(np.abs(v - cols["v_true"])[late]) < 0.5
+
+
+def test_standstill_is_flagged_and_force_zero():
+    obs = SlidingModeObserver()
+    obs.reset(0.5, v=0.2)
+    for _ in range(200):
+        e = obs.step(0.001, 0.0, -500.0)  # parked with the brake on
+    assert e.health & Health.STANDSTILL
+    assert e.force == 0.0 and e.v < 0.3
+    for _ in range(500):  # pulling away again
+        e = obs.step(0.001, 5.0, 20.0)
+    assert e.health & Health.VALID and not e.health & Health.STANDSTILL
+
+
+def test_missing_samples_flag_stale_then_recover():
+    obs = SlidingModeObserver()
+    obs.reset(60.0)
+    for _ in range(100):
+        obs.step(0.001, 60.0, 0.0)
+    for _ in range(60):
+        e = obs.step(0.001, None, 0.0)
+    assert e.health & Health.STALE and not e.health & Health.VALID
+    e = obs.step(0.001, 60.0, 0.0)
+    assert e.health & Health.VALID
+    e = obs.step(0.2, 60.0, 0.0)  # a 200 ms gap is integrated in 1 ms sub-steps
+    assert e.health & Health.VALID and abs(e.v - 18.0) < 0.5
+
+
+finite_or_not = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                          st.floats(-1e4, 1e4), st.none())
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.one_of(st.floats(-1.0, 2.0), st.just(float("nan"))), finite_or_not,
+                          st.floats(allow_nan=True, allow_infinity=True)),
+                min_size=1, max_size=60))
+def test_never_nan_or_unbounded(inputs):
+    for obs in (SlidingModeObserver(),):
+        for dt, w, tq in inputs:
+            e = obs.step(dt, w, tq)
+            for x in (e.omega, e.v, e.force, e.slip, e.theta1, e.theta2):
+                assert math.isfinite(x)
+            assert abs(e.force) <= F_BOUND
+            assert 0.0 <= e.v <= 150.0

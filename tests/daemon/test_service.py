@@ -1,0 +1,175 @@
+"""Loop-back on the in-process virtual bus: plant frames in, estimate frames out, in real time.
+
+Everything is checked from the recorded candump log decoded with the DBC, the way a user checks
+a bus: counters continuous, CRCs valid, estimates against the plant's truth, rejections exact.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+
+import numpy as np
+import pytest
+
+from firmware_sim.faults import FaultInjector, parse_fault
+from firmware_sim.scenario import load_scenario
+from tireobs_can.config import Config, ServiceConfig
+from tireobs_can.core.types import Health
+from tireobs_can.protocol.inputs import Reject
+from tireobs_can.tools.demo import DemoResult, run_demo
+
+CFG = Config(service=ServiceConfig(interface="virtual", rt_priority=0, lock_memory=False))
+FAULTS = ("crc:0.01", "drop:0.01", "counter:0.01", "duplicate:0.01", "dlc:0.01", "delay:0.01")
+
+
+@cache
+def _demo(tmp: str, faults: tuple[str, ...] = (), input_period: float | None = None,
+          scenario: str = "paper_braking", duration: float = 2.0):
+    inj = FaultInjector([parse_fault(f) for f in faults], seed=7) if faults else None
+    periods = ({"WheelSpeeds": input_period, "BrakePressures": input_period}
+               if input_period else None)
+    res = run_demo(load_scenario(scenario), CFG, f"{tmp}/bus-{len(faults)}-{input_period}.log",
+                   duration, live=None, channel=f"test-{len(faults)}-{input_period}",
+                   faults=inj, periods=periods)
+    return res, inj
+
+
+@pytest.fixture(scope="module")
+def tmp(tmp_path_factory):
+    return str(tmp_path_factory.mktemp("bus"))
+
+
+def _counters_continuous(frames: dict[str, np.ndarray]) -> bool:
+    steps = np.diff(frames["counter"]) % 16
+    return bool(np.all(steps == 1))
+
+
+def test_estimate_frames_track_the_plant(tmp):
+    res, _ = _demo(tmp)
+    assert res.accuracy.f_rmse < 30.0  # N; offline on the same run: 1.6 N (quantised on the bus)
+    assert res.accuracy.v_rmse < 0.15  # m/s
+    assert res.valid_fraction > 0.99
+    for name in ("TireForces", "VehicleSpeedEst", "EstimatorStatus", "EstimatorDiag"):
+        f = res.frames[name]
+        assert np.all(f["crc_ok"] == 1), name
+        assert _counters_continuous(f), name
+    # cycle times on the bus (1 ms, 1 ms, 10 ms; four diag pages every 100 ms)
+    for name, period in (("TireForces", 1e-3), ("VehicleSpeedEst", 1e-3),
+                         ("EstimatorStatus", 10e-3)):
+        t = res.frames[name]["t_bus"]
+        assert np.median(np.diff(t)) == pytest.approx(period, rel=0.3), name
+    diag = res.frames["EstimatorDiag"]
+    assert 4 * 20 <= len(diag["t_bus"]) <= 4 * 20 + 12  # 20 cycles, the final pages
+
+
+def test_no_input_frame_is_lost_or_rejected_at_nominal_load(tmp):
+    res, _ = _demo(tmp)
+    s = res.stats
+    assert s.accepted["WheelSpeeds"] == res.plant_sent["WheelSpeeds"]
+    assert s.accepted["BrakePressures"] == res.plant_sent["BrakePressures"]
+    assert sum(s.rejected.values()) == 0 and s.lost == 0
+    status = res.frames["EstimatorStatus"]
+    late = status["t_bus"] > status["t_bus"][0] + 0.5
+    for w in ("FL", "FR", "RL", "RR"):
+        assert np.all(status[f"Health_{w}"][late] .astype(int)[:-1] & Health.VALID)
+    assert np.all(status["Mode"][late][:-1] == 1)  # running
+    assert status["Mode"][-1] == 3  # the last status frame says the daemon stopped
+
+
+def test_injected_faults_are_rejected_and_reported_exactly(tmp):
+    res, inj = _demo(tmp, FAULTS)
+    got = inj.totals()
+    s = res.stats
+    assert s.rejected["CRC"] == got["crc"]
+    assert s.rejected["LENGTH"] == got["dlc"]
+    assert s.rejected["COUNTER"] == got["counter"] + got["duplicate"] + got["delay"]
+    assert s.rejected["RANGE"] == s.rejected["OTHER"] == 0
+    assert s.lost == got["drop"] + got["crc"] + got["counter"] + got["dlc"] + got["delay"]
+    # the last diag pages on the bus carry the same rolling counts
+    diag = res.frames["EstimatorDiag"]
+    page = diag["DiagPage"]
+    last2 = np.flatnonzero(page == 2)[-1]
+    last3 = np.flatnonzero(page == 3)[-1]
+    assert diag["RejectedCrc"][last2] == s.rejected["CRC"]
+    assert diag["RejectedCounter"][last2] == s.rejected["COUNTER"]
+    assert diag["RejectedLength"][last2] == s.rejected["LENGTH"]
+    assert diag["InputFramesLost"][last3] == s.lost
+    status = res.frames["EstimatorStatus"]
+    assert status["RejectedFrames"][-1] == sum(s.rejected.values()) % 256
+    assert res.accuracy.f_rmse < 30.0 and res.valid_fraction > 0.99
+    assert sum(got.values()) > 20 and sum(s.rejected[r.name] for r in Reject) > 10
+
+
+def test_slow_production_input_rate_still_ticks_at_1khz(tmp):
+    res, _ = _demo(tmp, input_period=10e-3)
+    assert len(res.frames["TireForces"]["t_bus"]) > 1800  # estimates at 1 kHz, inputs at 100 Hz
+    assert res.stats.accepted["WheelSpeeds"] == pytest.approx(2.0 / 10e-3, abs=2)
+    assert res.accuracy.f_rmse < 120.0  # default gains (docs/can.md: input rates)
+    assert res.accuracy.v_rmse < 0.3
+
+
+def test_result_type(tmp):
+    res, _ = _demo(tmp)
+    assert isinstance(res, DemoResult) and res.frames_logged > 4 * 2000
+
+
+@pytest.mark.parametrize("phase", [0.05e-3, 0.3e-3, 0.7e-3, 0.95e-3])
+def test_tick_grid_locks_onto_the_wheel_speed_arrivals(phase):
+    # Frames every 1 ms at a fixed phase of the tick grid; after the lock each one waits
+    # phase_margin for its tick, and no tick's dt leaves the period by more than one step.
+    import can
+
+    from tireobs_can.daemon.phase import STEP as PHASE_STEP
+    from tireobs_can.daemon.service import EstimatorService
+    from tireobs_can.runtime.timing import Pacer
+
+    clock = {"t": 0.0}
+    bus = can.Bus(interface="virtual", channel="phase-lock")
+    svc = EstimatorService(CFG, bus, clock=lambda: clock["t"])
+    svc.pacer = pacer = Pacer(1e-3, clock=lambda: clock["t"])
+    waits, dts = [], []
+    for _ in range(4000):
+        clock["t"] = pacer.deadline
+        now, dt = pacer.wait()
+        arrival = (now - phase) // 1e-3 * 1e-3 + phase  # the latest frame before this tick
+        waits.append(now - arrival)
+        dts.append(dt)
+        svc._lock_phase(now - arrival)
+    bus.shutdown()
+    # Punctual frames: the margin, widened while the lock slewed, shrinks back to phase_margin.
+    assert abs(np.median(waits[-100:]) - svc.phase.target) < 5e-6
+    assert svc.phase.target < CFG.service.phase_margin + 10e-6
+    assert max(abs(d - 1e-3) for d in dts[1:]) <= PHASE_STEP + 1e-9
+
+
+def test_phase_margin_grows_with_the_senders_jitter():
+    # A sender paced by a sleeping loop: each frame late by an exponential 0..1 ms (mean
+    # 80 us). The margin widens until at most a few frames in a hundred miss their tick.
+    import can
+
+    from tireobs_can.daemon.service import EstimatorService
+    from tireobs_can.runtime.timing import Pacer
+
+    rng = np.random.default_rng(5)
+    sent = np.arange(4000) * 1e-3 + 0.3e-3
+    arrive = sent + np.minimum(rng.exponential(80e-6, sent.size), 0.9e-3)
+    clock = {"t": 0.0}
+    bus = can.Bus(interface="virtual", channel="phase-jitter")
+    svc = EstimatorService(CFG, bus, clock=lambda: clock["t"])
+    svc.pacer = pacer = Pacer(1e-3, clock=lambda: clock["t"])
+    missed, waits, k = 0, [], 0
+    for _ in range(3990):
+        clock["t"] = pacer.deadline
+        now, _dt = pacer.wait()
+        j = int(np.searchsorted(arrive, now)) - 1  # the latest frame before this tick
+        if j < k:  # no new frame since the last tick: one missed its tick
+            missed += 1
+            continue
+        waits.append(now - arrive[j])
+        k = j + 1
+        svc._lock_phase(now - arrive[j])
+    bus.shutdown()
+    late = missed / 3990
+    assert late < 0.015, late  # the margin tracks the 99th percentile of the lateness
+    assert np.median(waits[-1000:]) < 0.6e-3  # and the margin stays well inside the period
+    assert svc.phase.target > 2 * CFG.service.phase_margin  # it did widen

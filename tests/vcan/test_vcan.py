@@ -1,0 +1,346 @@
+"""End to end on a real SocketCAN vcan0: plant emulator, estimator daemon and ``candump -L`` as
+separate processes through their installed entry points, checked from the candump log.
+
+Where this kernel has CAN (Ubuntu runners, vehicle computers) the tests run here, on vcan0
+(created if missing, which needs root). Where it has none, ``test_vcan_in_vm`` boots a small
+QEMU VM with a Debian kernel that has CAN, on this machine's own filesystem, and runs these same
+tests inside it (``tests/vcan/vcan_vm.py``). ``TIREOBS_SKIP_VCAN=1`` opts out (CI never sets it).
+In the VM, where Python runs about 12 times slower, the plant and the daemon run at
+``TIREOBS_VCAN_RATE`` Hz (100 by default there, 1000 natively): counts, continuity, CRCs and
+accuracy are asserted there, timing figures come from native runs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tireobs_can.core.types import Health
+from tireobs_can.offline.columns import read_columns
+from tireobs_can.offline.frames import estimate_frames
+from tireobs_can.offline.logs import read_log
+from tireobs_can.offline.scoring import score_frames
+from tireobs_can.protocol.network import Network
+
+sys.path.insert(0, str(Path(__file__).parent))
+import vcan_vm
+
+IN_VM = os.environ.get("TIREOBS_IN_VM") == "1"
+SKIP = os.environ.get("TIREOBS_SKIP_VCAN") == "1"
+CHANNEL = os.environ.get("TIREOBS_VCAN", "vcan0")
+RATE = float(os.environ.get("TIREOBS_VCAN_RATE", "100" if IN_VM else "1000"))
+NATIVE, WHY_NOT_NATIVE = (False, "opted out") if SKIP else vcan_vm.native_vcan(CHANNEL)
+NET = Network()
+pytestmark = pytest.mark.vcan  # slow (processes on a bus, or the VM): `pytest -m "not vcan"`
+FAULTS = ("crc", "counter", "duplicate", "dlc", "drop", "delay")
+
+
+@pytest.fixture(scope="module")
+def vcan() -> str:
+    if SKIP:
+        pytest.skip("TIREOBS_SKIP_VCAN=1: the vcan tests were opted out")
+    if not NATIVE:
+        if IN_VM:
+            pytest.fail(f"inside the VM and still no vcan: {WHY_NOT_NATIVE}")
+        pytest.skip(f"{WHY_NOT_NATIVE}: these tests run inside the VM (test_vcan_in_vm)")
+    return CHANNEL
+
+
+def entry_point(name: str) -> str:
+    """The installed console script (next to this interpreter first, as in a venv)."""
+    local = Path(sys.executable).parent / name
+    found = str(local) if local.exists() else shutil.which(name)
+    assert found, f"{name} is not installed (pip install -e .)"
+    return found
+
+
+def estimator_config(tmp: Path) -> Path:
+    """Below 1 kHz the slow-input poles (docs/can.md); in the VM, whose guest stalls for up to
+    100 ms at times, staleness budgets of 200 ms instead of 50 ms."""
+    cfg = tmp / "estimator.yaml"
+    obs = "{p1: 200, p2: 120" + (", stale_after: 0.2}" if IN_VM else "}")
+    svc = f"{{tick_rate: {RATE}, log_interval: 2.0{', stale_cycles: 200' if IN_VM else ''}}}"
+    cfg.write_text((f"observer: {obs}\n" if RATE < 1000 else "") + f"service: {svc}\n")
+    return cfg
+
+
+def plant_command(channel: str, scenario: str) -> list[str]:
+    """The plant emulator at this run's rate (a slower, precomputed plant below 1 kHz)."""
+    cmd = [entry_point("tireobs-plant"), "--channel", channel, "--scenario", scenario]
+    if RATE < 1000:
+        cmd += ["--sample-period", f"{1e3 / RATE:g}", "--precompute"]
+    return cmd
+
+
+def daemon_command(channel: str, cfg: Path, stats: Path) -> list[str]:
+    return [entry_point("tireobs-can"), "run", "--channel", channel, "--config", str(cfg),
+            "--stats", str(stats)]
+
+
+class Run:
+    """candump, the daemon and the plant on the bus, stopped the way a user stops them."""
+
+    def __init__(self, tmp: Path, channel: str, duration: float, faults: tuple[str, ...] = ()):
+        self.tmp, self.channel = tmp, channel
+        self.log, self.truth = tmp / "candump.log", tmp / "truth.csv"
+        self.stats, self.report = tmp / "stats.json", tmp / "report.json"
+        cfg = estimator_config(tmp)
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        daemon_log = tmp / "daemon.log"
+        with open(self.log, "w") as dump, open(daemon_log, "w") as daemon_err:
+            self.candump = subprocess.Popen(["candump", "-L", channel], stdout=dump)
+            self.daemon = subprocess.Popen(daemon_command(channel, cfg, self.stats),
+                                           stderr=daemon_err, env=env)
+            self._wait_for(daemon_log, "estimating on", 120.0)
+            plant = [*plant_command(channel, "paper_braking"), "--truth", str(self.truth),
+                     "--report", str(self.report), "--seed", "5"]
+            for f in faults:
+                plant += ["--fault", f"{f}:0.02"]
+            if faults:  # a fixed length: no fault in the last frames, so each one is observable
+                self.plant = subprocess.run([*plant, "--duration", str(duration)],
+                                            capture_output=True, text=True,
+                                            timeout=duration * 20 + 120, env=env)
+            else:  # looping, stopped by SIGTERM once it has run for `duration` s
+                self.plant = self._run_until_stopped([*plant, "--loop"], duration, env)
+            time.sleep(0.5 if not IN_VM else 2.0)  # the estimates of the last frames
+            self.daemon.send_signal(signal.SIGTERM)
+            self.daemon_rc = self.daemon.wait(timeout=60)
+            time.sleep(0.3)
+            self.candump.send_signal(signal.SIGTERM)
+            self.candump.wait(timeout=10)
+        self.daemon_log = daemon_log.read_text()
+
+    def _run_until_stopped(self, cmd: list[str], duration: float, env: dict
+                           ) -> subprocess.CompletedProcess:
+        with open(self.tmp / "plant.log", "w+") as err:
+            proc = subprocess.Popen(cmd, stderr=err, env=env)
+            end = time.monotonic() + 180.0
+            while " 0A0#" not in self.log.read_text():  # its first frame on the bus
+                assert proc.poll() is None and time.monotonic() < end, "the plant did not start"
+                time.sleep(0.05)
+            time.sleep(duration)
+            proc.send_signal(signal.SIGTERM)
+            rc = proc.wait(timeout=60)
+            err.seek(0)
+            return subprocess.CompletedProcess(cmd, rc, "", err.read())
+
+    def _wait_for(self, path: Path, text: str, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if text in path.read_text():
+                return
+            if self.daemon.poll() is not None:
+                break
+            time.sleep(0.05)
+        pytest.fail(f"the daemon did not start: {path.read_text()[-2000:]}")
+
+    def frames(self):
+        return estimate_frames(read_log(self.log), NET)
+
+
+@pytest.fixture(scope="module")
+def nominal(vcan, tmp_path_factory) -> Run:
+    return Run(tmp_path_factory.mktemp("vcan"), vcan, 4.0)
+
+
+@pytest.fixture(scope="module")
+def faulty(vcan, tmp_path_factory) -> Run:
+    return Run(tmp_path_factory.mktemp("vcan-faults"), vcan, 3.0, FAULTS)
+
+
+def test_vcan_processes_ran_and_stopped_cleanly(nominal):
+    assert nominal.plant.returncode == 0, nominal.plant.stderr
+    assert nominal.daemon_rc == 0, nominal.daemon_log
+    assert "stopped:" in nominal.daemon_log
+
+
+def test_vcan_every_message_at_its_cycle_time_with_valid_e2e(nominal):
+    frames = nominal.frames()
+    stats = json.loads(nominal.stats.read_text())
+    tick = 1.0 / RATE
+    # The daemon skips the deadlines it missed (and counts them): its frames come that much
+    # less often; the plant catches up, so its frames keep their rate exactly.
+    stretch = (stats["ticks"] + stats["deadline_misses"]) / stats["ticks"]
+    expect = {"WheelSpeeds": tick, "BrakePressures": tick, "DriveTorque": 0.01,
+              "VehicleSpeedRef": 0.01, "TireForces": tick * stretch,
+              "VehicleSpeedEst": tick * stretch, "EstimatorStatus": 0.01 * stretch}
+    for name, period in expect.items():
+        f = frames[name]
+        period = max(period, NET[name].cycle_time)
+        t = f["t_bus"]
+        assert len(t) > 2.0 / period, name
+        steady = t[(t > t[0] + 0.2) & (t < t[-1] - 0.2)]
+        assert np.mean(np.diff(steady)) == pytest.approx(period, rel=0.03), name
+        assert np.all(f["crc_ok"] == 1), f"{name}: CRC"
+        assert np.all(np.diff(f["counter"]) % 16 == 1), f"{name}: alive counter"
+    diag = frames["EstimatorDiag"]
+    assert set(diag["DiagPage"].astype(int)) == {0, 1, 2, 3}
+
+
+def test_vcan_estimates_match_the_plant_and_no_frame_is_lost(nominal):
+    frames = nominal.frames()
+    acc, valid = score_frames(frames, read_columns(nominal.truth))
+    stats = json.loads(nominal.stats.read_text())
+    print(f"\nvcan at {RATE:g} Hz{' in the VM' if IN_VM else ''}: F RMSE {acc.f_rmse:.1f} N, "
+          f"v RMSE {acc.v_rmse:.3f} m/s, {stats['ticks']} ticks, {stats['deadline_misses']} "
+          f"deadline misses, tick lateness us {stats['tick_lateness_us']}, "
+          f"latency us {stats['latency_us']}")
+    assert acc.f_rmse < 60.0 and acc.v_rmse < 0.3, acc
+    assert valid > 0.98
+    report = json.loads(nominal.report.read_text())
+    for name in ("WheelSpeeds", "BrakePressures", "DriveTorque"):
+        on_bus = len(frames[name]["t_bus"])
+        assert report["sent"][name] == on_bus == stats["accepted"][name], name
+    assert stats["lost"] == 0 and sum(stats["rejected"].values()) == 0
+    assert stats["sent"]["TireForces"] == len(frames["TireForces"]["t_bus"])
+    status = frames["EstimatorStatus"]
+    running = status["t_bus"] > frames["WheelSpeeds"]["t_bus"][0] + 0.5
+    running &= status["t_bus"] < frames["WheelSpeeds"]["t_bus"][-1]
+    assert np.all(status["Mode"][running] == 1)
+    for w in ("FL", "FR", "RL", "RR"):
+        assert np.all(status[f"Health_{w}"][running].astype(int) & Health.VALID)
+    assert status["Mode"][-1] == 3
+
+
+def test_vcan_injected_faults_are_rejected_and_reported_exactly(faulty):
+    assert faulty.plant.returncode == 0 and faulty.daemon_rc == 0
+    report = json.loads(faulty.report.read_text())
+    stats = json.loads(faulty.stats.read_text())
+    got = {k: 0 for k in FAULTS}
+    for counts in report["faults"].values():
+        for k, n in counts.items():
+            got[k] += n
+    assert all(got[k] > 0 for k in FAULTS), got
+    rej = stats["rejected"]
+    assert rej["CRC"] == got["crc"] and rej["LENGTH"] == got["dlc"]
+    assert rej["COUNTER"] == got["counter"] + got["duplicate"] + got["delay"]
+    assert rej["RANGE"] == 0 and rej["OTHER"] == 0
+    assert stats["lost"] == got["drop"] + got["crc"] + got["counter"] + got["dlc"] + got["delay"]
+    frames = faulty.frames()
+    # what candump saw: the corrupted frames themselves
+    inputs = [frames[n] for n in ("WheelSpeeds", "BrakePressures")]
+    assert sum(int(np.sum(f["crc_ok"] == 0)) for f in inputs) == got["crc"]
+    assert sum(len(f["t_bus"]) for f in inputs) == sum(
+        report["frames_on_bus"][n] for n in ("WheelSpeeds", "BrakePressures"))
+    diag = frames["EstimatorDiag"]
+    last = {p: np.flatnonzero(diag["DiagPage"] == p)[-1] for p in (2, 3)}
+    assert diag["RejectedCrc"][last[2]] == rej["CRC"]
+    assert diag["RejectedCounter"][last[2]] == rej["COUNTER"]
+    assert diag["RejectedLength"][last[2]] == rej["LENGTH"]
+    assert diag["InputFramesLost"][last[3]] == stats["lost"]
+    acc, valid = score_frames(frames, read_columns(faulty.truth))
+    assert acc.f_rmse < 60.0 and valid > 0.98
+
+
+def test_vcan_bench_live_run(vcan):
+    # `tireobs-can bench --interface socketcan` on the real bus: the plant as a process, the
+    # daemon's loop here, latency from the kernel's receive timestamps. Counts only: in the VM
+    # the figures say nothing about a native machine.
+    from tireobs_can.tools import bench as benchmark
+
+    period = None if RATE >= 1000 else 1e3 / RATE
+    for kind in ("project", "naive"):
+        r = benchmark.live_run(kind, False, 4.0, "socketcan", vcan, sample_period_ms=period)
+        assert r["ticks"] > (2000 if NATIVE and not IN_VM else 100), (kind, r)
+        assert 0.0 < r["latency_p50_us"] < 1e6, (kind, r)  # stamped frames were estimated
+        if kind == "project":
+            assert r["inputs_accepted"] > 4.0 * min(RATE, 1000) * 0.5, r
+            assert r["kernel"].startswith("compiled"), r
+
+
+def test_vcan_in_vm():
+    """Where the kernel has no CAN: the tests above, inside a VM that has it."""
+    if SKIP:
+        pytest.skip("TIREOBS_SKIP_VCAN=1: the vcan tests were opted out")
+    if NATIVE or IN_VM:
+        pytest.skip("this kernel has CAN: the vcan tests ran natively")
+    try:
+        result = vcan_vm.run_tests([str(Path(__file__).resolve())], timeout=900)
+    except (RuntimeError, OSError) as err:
+        pytest.fail(f"{WHY_NOT_NATIVE}, and the VM could not be set up: {err}")
+    sys.stdout.write(result.output)
+    assert result.returncode == 0, f"vcan tests failed inside the VM:\n{result.output[-6000:]}"
+    assert " passed" in result.output and " failed" not in result.output
+
+
+def _ip(*args: str) -> None:
+    r = subprocess.run(vcan_vm._root_cmd(["ip", "link", *args]), capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+
+
+def test_vcan_bus_faults_and_a_stalled_daemon_are_survived(vcan, tmp_path):
+    """Link down and up, interface deleted and created again, the daemon stopped (SIGSTOP) and
+    continued: it reports, retries and resumes by itself, without a restart."""
+    cfg = estimator_config(tmp_path)
+    plant_cmd = [*plant_command(vcan, "abs_cycling"), "--loop"]
+    stats = tmp_path / "stats.json"
+    pause = 2.0 if IN_VM else 0.5
+    with open(tmp_path / "daemon.log", "w") as d_err, open(tmp_path / "plant.log", "w") as p_err:
+        daemon = subprocess.Popen(daemon_command(vcan, cfg, stats), stderr=d_err)
+        plant = subprocess.Popen(plant_cmd, stderr=p_err)
+        try:
+            time.sleep(20.0 if IN_VM else 3.0)  # both up and running
+            _ip("set", vcan, "down")
+            time.sleep(pause)
+            _ip("set", vcan, "up")
+            time.sleep(pause)
+            _ip("delete", vcan)
+            time.sleep(pause)
+            _ip("add", "dev", vcan, "type", "vcan")
+            _ip("set", vcan, "txqueuelen", "1000", "up")
+            time.sleep(2 * pause)
+            daemon.send_signal(signal.SIGSTOP)
+            time.sleep(pause)
+            daemon.send_signal(signal.SIGCONT)
+            time.sleep(2 * pause)
+            assert daemon.poll() is None, "the daemon exited on a bus fault"
+            # What is on the bus now, in windows, until the estimates are valid again (one
+            # window natively; the VM's guest is slow and its stalls vary, so up to five).
+            for attempt in range(5 if IN_VM else 1):
+                log = tmp_path / f"after-{attempt}.log"
+                with open(log, "w") as out:
+                    dump = subprocess.Popen(["candump", "-L", vcan], stdout=out)
+                    time.sleep(2 * pause)
+                    dump.send_signal(signal.SIGTERM)
+                    dump.wait(timeout=10)
+                if _valid_fraction(log) > 0.9:
+                    break
+        finally:
+            plant.send_signal(signal.SIGTERM)
+            plant.wait(timeout=60)
+            daemon.send_signal(signal.SIGTERM)
+            rc = daemon.wait(timeout=60)
+    text = (tmp_path / "daemon.log").read_text()
+    assert rc == 0, text[-3000:]
+    s = json.loads(stats.read_text())
+    print(f"\nbus faults on {vcan}: bus errors {s['bus_errors']}, reopens {s['reopens']}, "
+          f"tx errors {s['tx_errors']}, deadline misses {s['deadline_misses']} of {s['ticks']}")
+    assert s["bus_errors"] >= 1 and s["reopens"] >= 1, s
+    assert "reopened" in text
+    frames = estimate_frames(read_log(log), NET)
+    forces = frames["TireForces"]
+    assert len(forces["t_bus"]) > 0.5 * RATE * 2 * pause, "no estimates after the faults"
+    assert np.all(forces["crc_ok"] == 1)
+    valid = _valid_fraction(log)
+    print(f"valid estimate frames after the faults: {100 * valid:.1f} % "
+          f"(window {attempt + 1})")
+    assert valid > 0.9, "the estimates did not become valid again"
+    assert len(frames["WheelSpeeds"]["t_bus"]) > 0  # the plant is back too
+
+
+def _valid_fraction(log: Path) -> float:
+    forces = estimate_frames(read_log(log), NET)["TireForces"]
+    if not len(forces.get("t_bus", ())):
+        return 0.0
+    valid = np.all([np.isfinite(forces[f"TireForce_{w}"]) for w in ("FL", "FR", "RL", "RR")],
+                   axis=0)
+    return float(valid.mean())

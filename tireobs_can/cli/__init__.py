@@ -1,0 +1,35 @@
+"""``tireobs-can``: the estimator's command line, one module per subcommand (adapter).
+
+Exit codes: 0 success, 2 bad command line, 3 bad configuration, scenario, DBC, input file or
+output path, 4 unexpected internal error (``--debug`` shows the traceback), 5 the CAN bus cannot
+be opened. The subcommands that need the plant emulator (simulate, demo, bench) import it when
+they run, so ``tireobs-can run`` never loads it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from tireobs_can.cli import bench, busload, demo, replay, run, simulate
+from tireobs_can.cli.common import run_main
+
+SUBCOMMANDS = (simulate, bench, replay, demo, run, busload)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="tireobs-can", description=__doc__.splitlines()[0])
+    ap.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
+    sub = ap.add_subparsers(dest="command", required=True)
+    for module in SUBCOMMANDS:
+        module.add_subparser(sub)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_main("tireobs-can", build_parser(), argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

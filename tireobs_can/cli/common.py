@@ -1,0 +1,67 @@
+"""What both command lines share: bus arguments, cycle-time overrides, the main wrapper that turns
+the error tree into exit codes (logging is configured here only, when a command runs)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+
+from tireobs_can.errors import EXIT_INPUT, EXIT_INTERNAL, ConfigError, TireobsError
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser, *, channel_help: str,
+                      default_interface: str | None = "socketcan") -> None:
+    """``--interface``, ``--channel`` and ``--dbc``, alike in every program on a bus."""
+    group = parser.add_argument_group("CAN bus")
+    group.add_argument("--interface", default=default_interface,
+                       help="python-can interface" + (f" (default {default_interface})"
+                                                      if default_interface else
+                                                      " (default from the config: socketcan)"))
+    group.add_argument("--channel", help=channel_help)
+    group.add_argument("--dbc", help="DBC overriding the shipped one")
+
+
+def parse_periods(items: Sequence[str], input_period_ms: float | None = None
+                  ) -> dict[str, float]:
+    """Cycle time overrides in s from ``NAME=MS`` options; ``input_period_ms`` sets both inputs
+    of the 1 kHz path (WheelSpeeds, BrakePressures)."""
+    out: dict[str, float] = {}
+    if input_period_ms:
+        out.update(WheelSpeeds=input_period_ms / 1e3, BrakePressures=input_period_ms / 1e3)
+    for item in items:
+        name, _, ms = item.partition("=")
+        try:
+            out[name] = float(ms) / 1e3
+        except ValueError:
+            raise ConfigError(f"--period {item!r}: expected NAME=MS") from None
+    return out
+
+
+def run_main(prog: str, parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
+    """Parse, configure logging, run ``args.func``; every error is one line on stderr and its
+    exit code (2 usage, 3 bad input or config, 4 internal, 5 bus); ``--debug`` shows tracebacks."""
+    args = parser.parse_args(argv)  # a bad command line exits 2 here
+    debug = getattr(args, "debug", False)
+    logging.basicConfig(level=logging.DEBUG if debug else logging.INFO,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return int(args.func(args))
+    except TireobsError as err:
+        if debug:
+            raise
+        print(f"{prog}: error: {err}", file=sys.stderr)
+        return err.exit_code
+    except ImportError as err:  # an optional extra that is not installed
+        if debug:
+            raise
+        print(f"{prog}: error: {err.name or err} is not installed "
+              "(pip install 'tireobs-can[plot]')", file=sys.stderr)
+        return EXIT_INPUT
+    except Exception as err:  # a bug: one line unless --debug
+        if debug:
+            raise
+        print(f"{prog}: internal error: {type(err).__name__}: {err} (rerun with --debug)",
+              file=sys.stderr)
+        return EXIT_INTERNAL

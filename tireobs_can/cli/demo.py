@@ -1,0 +1,74 @@
+"""``tireobs-can demo``: plant and estimator on an in-process virtual bus, scored on the frames."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from tireobs_can.cli.common import parse_periods
+from tireobs_can.config import load_config
+from tireobs_can.protocol.inputs import format_rejections
+
+
+def add_subparser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="plant and estimator on an in-process virtual bus, "
+                       "with a candump log and the accuracy summary")
+    p.add_argument("--scenario", default="paper_braking", help="YAML file or shipped name")
+    p.add_argument("--duration", type=float, help="s of the scenario to run (default: all)")
+    p.add_argument("--log", help="candump -L log to write (default: ./tireobs-demo-<time>.log)")
+    p.add_argument("--truth", help="also write the plant's truth to this CSV")
+    p.add_argument("--fault", action="append", default=[], metavar="KIND:RATE[:MSGS]",
+                   help="plant fault injection, as tireobs-plant --fault (repeatable)")
+    p.add_argument("--input-period", type=float, metavar="MS",
+                   help="send WheelSpeeds and BrakePressures every MS ms (default: DBC, 1 ms)")
+    p.add_argument("--config")
+    p.add_argument("--fixed", action="store_true", help="use the fixed-point observer")
+    p.set_defaults(func=run)
+
+
+def _dbc_hint() -> str:
+    from tireobs_can.protocol.network import default_dbc
+
+    local = Path("dbc/tireobs.dbc")
+    return str(local if local.is_file() else default_dbc())
+
+
+def run(args: argparse.Namespace) -> int:
+    from firmware_sim.faults import FaultInjector, parse_fault  # the plant: not the daemon's
+    from firmware_sim.scenario import load_scenario
+    from tireobs_can.errors import writing
+    from tireobs_can.offline.columns import write_columns
+    from tireobs_can.tools.demo import run_demo
+
+    cfg = load_config(args.config)
+    if args.fixed:
+        cfg = replace(cfg, fixed_point=True)
+    sc = load_scenario(args.scenario)
+    faults = FaultInjector([parse_fault(f) for f in args.fault]) if args.fault else None
+    periods = parse_periods([], args.input_period)
+    log_path = Path(args.log or f"tireobs-demo-{time.strftime('%Y%m%d-%H%M%S')}.log")
+    with writing(log_path):  # an unwritable log is said now, not after the run
+        log_path.touch()
+    print(f"scenario {sc.name}: {' '.join(sc.description.split())}")
+    print(f"plant and estimator on an in-process virtual bus, 1 kHz, "
+          f"{args.duration or sc.duration:g} s in real time")
+    res = run_demo(sc, cfg, log_path, args.duration, faults=faults, periods=periods)
+    a, s = res.accuracy, res.stats
+    if faults:
+        print(f"faults injected: {faults.totals()}; rejected by the estimator: "
+              f"{format_rejections(s.rejected)}")
+    print(f"estimator: {s.ticks} ticks, {s.missed} deadline misses, tick lateness us "
+          f"[{s.lateness.summary()}], frame-to-estimate latency us [{s.latency.summary()}]")
+    print(f"inputs accepted {sum(s.accepted.values())}, rejected "
+          f"{sum(s.rejected.values())}, lost {s.lost}; estimate frames sent {sum(s.sent.values())}")
+    print(f"accuracy of the estimate frames after 0.5 s: F RMSE {a.f_rmse:.1f} N "
+          f"(max {a.f_max:.0f} N), v RMSE {a.v_rmse:.3f} m/s (max {a.v_max:.2f} m/s), "
+          f"{100 * res.valid_fraction:.1f} % of frames valid")
+    print(f"bus log ({res.frames_logged} frames, candump -L format): {log_path}")
+    print(f"  decode it: cantools decode {_dbc_hint()} < {log_path}")
+    if args.truth:
+        write_columns(args.truth, res.truth)
+        print(f"plant truth: {args.truth}")
+    return 0

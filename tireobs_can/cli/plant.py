@@ -1,0 +1,127 @@
+"""``tireobs-plant``: the plant emulator's command line (offline to CSV, or live on a CAN bus).
+
+    tireobs-plant --scenario S -o run.csv                     offline: measurements + truth
+    tireobs-plant --channel vcan0 --scenario S --truth t.csv  real time on the bus
+
+Exit codes: 0 success, 2 bad command line, 3 bad scenario, option or output path, 4 internal
+error, 5 the bus cannot be opened.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+
+from firmware_sim.bus_node import PlantNode
+from firmware_sim.faults import FaultInjector, parse_fault
+from firmware_sim.scenario import load_scenario, shipped_scenarios
+from firmware_sim.simulate import run
+from tireobs_can.cli.common import add_bus_arguments, parse_periods, run_main
+from tireobs_can.errors import writing
+from tireobs_can.offline.columns import write_columns
+from tireobs_can.protocol.network import Network, load_database
+from tireobs_can.runtime.bus import open_bus
+
+log = logging.getLogger("firmware_sim")
+
+
+def run_on_bus(args: argparse.Namespace) -> int:
+    sc = load_scenario(args.scenario)
+    if args.sample_period:  # a slower plant for slow machines: same physics step
+        h = sc.sample_period / sc.substeps
+        period = args.sample_period / 1e3
+        sc = replace(sc, sample_period=period, substeps=max(1, round(period / h)))
+    net = Network(load_database(args.dbc))
+    faults = FaultInjector([parse_fault(f) for f in args.fault], seed=args.seed)
+    bus = open_bus(args.interface, args.channel)
+    node = PlantNode(bus, sc, net, faults if args.fault else None,
+                     parse_periods(args.period, args.input_period),
+                     loop=args.loop, truth=not args.no_truth_frame, precompute=args.precompute,
+                     record=bool(args.truth),
+                     opener=lambda: open_bus(args.interface, args.channel))
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    log.info("plant %s on %s %s, sample period %g ms%s", sc.name, args.interface, args.channel,
+             sc.sample_period * 1e3, ", looping" if args.loop else "")
+    try:
+        node.run(stop, args.duration)
+    finally:
+        node.bus.shutdown()  # the bus in use: it may have been reopened
+    if args.truth:
+        write_columns(args.truth, node.truth_columns())
+    report = {"scenario": sc.name, "samples": node.samples, "sent": node.sent,
+              "reopens": node.reopens,
+              "frames_on_bus": node.frames_on_bus, "faults": faults.injected,
+              "deadline_misses": node.missed, "tx_errors": node.tx_errors,
+              "lateness_us": node.lateness.figures_us()}
+    if args.report:
+        with writing(args.report):
+            Path(args.report).write_text(json.dumps(report, indent=1))
+    log.info("plant stopped: %d samples, frames sent %s, faults %s, late ticks %d, "
+             "lateness us [%s]", node.samples, node.sent, faults.totals() or "none",
+             node.missed, node.lateness.summary())
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="tireobs-plant", description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="paper_braking", help="YAML file or shipped name")
+    ap.add_argument("-o", "--output", help="offline: CSV for measurements and truth")
+    ap.add_argument("--list", action="store_true", help="list the shipped scenarios")
+    add_bus_arguments(ap, channel_help="run in real time on this CAN channel (e.g. vcan0)")
+    bus = ap.add_argument_group("in real time on the bus")
+    bus.add_argument("--loop", action="store_true", help="repeat the scenario until stopped")
+    bus.add_argument("--duration", type=float, help="stop after this many seconds of plant time")
+    bus.add_argument("--truth", help="CSV of the truth, with each sample's bus time t_bus")
+    bus.add_argument("--report", help="JSON of frames sent and faults injected, at exit")
+    bus.add_argument("--fault", action="append", default=[], metavar="KIND:RATE[:MSGS]",
+                     help="inject faults: drop, delay, duplicate, crc, counter, dlc, burst; "
+                     "RATE per frame; MSGS default WheelSpeeds,BrakePressures (repeatable)")
+    bus.add_argument("--seed", type=int, default=1, help="seed of the fault injector")
+    bus.add_argument("--period", action="append", default=[], metavar="NAME=MS",
+                     help="send message NAME every MS ms instead of its DBC cycle time")
+    bus.add_argument("--input-period", type=float, metavar="MS",
+                     help="WheelSpeeds and BrakePressures every MS ms (production: 10-20)")
+    bus.add_argument("--no-truth-frame", action="store_true",
+                     help="do not send the test-only VehicleSpeedRef frame")
+    bus.add_argument("--sample-period", type=float, metavar="MS",
+                     help="plant sample period instead of the scenario's (frames at most this "
+                     "often; for machines that cannot hold 1 kHz)")
+    bus.add_argument("--precompute", action="store_true",
+                     help="compute the scenario before starting the clock (less CPU per tick)")
+    ap.add_argument("--debug", action="store_true", help="show tracebacks")
+    return ap
+
+
+def run_offline(args: argparse.Namespace) -> int:
+    if args.list:
+        for p in shipped_scenarios():
+            print(p.stem)
+        return 0
+    if args.channel:
+        return run_on_bus(args)
+    sc = load_scenario(args.scenario)
+    cols = run(sc)
+    if args.output:
+        write_columns(args.output, cols)
+    print(f"{sc.name}: {len(cols['t'])} samples, final speed {cols['v_true'][-1]:.2f} m/s"
+          + (f" -> {args.output}" if args.output else ""))
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = build_parser()
+    ap.set_defaults(func=run_offline)
+    return run_main("tireobs-plant", ap, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,82 @@
+"""``tireobs-can replay``: the estimator over a recorded CSV, column file or bus log."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from tireobs_can.config import Config, load_config
+from tireobs_can.offline.columns import read_columns, write_columns
+from tireobs_can.offline.logs import log_input_columns
+from tireobs_can.offline.replay import estimate_columns
+from tireobs_can.offline.scoring import score
+from tireobs_can.protocol.inputs import format_rejections
+from tireobs_can.protocol.network import Network, load_database
+
+LOG_SUFFIXES = (".log", ".asc", ".blf", ".trc", ".mf4", ".db")
+
+
+def add_subparser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("replay", help="run the estimator over a recorded CSV or bus log")
+    p.add_argument("input", help="CSV (or .npz) with t, omega[_w], torque[_w] or "
+                   "brake_pressure[_w], or a bus log: candump -L .log, .asc, .blf (any "
+                   "python-can format)")
+    p.add_argument("-o", "--output", required=True,
+                   help="estimates to write: CSV, or .npz (fastest, for long runs)")
+    p.add_argument("--config", help="YAML overriding observer parameters")
+    p.add_argument("--fixed", action="store_true", help="use the fixed-point observer")
+    p.add_argument("--dbc", help="DBC to decode a bus log with (default: the shipped one)")
+    p.add_argument("--truth", help="plant truth CSV to score a bus log against (t_bus column)")
+    p.add_argument("--plot", help="PNG of estimates against the truth (needs matplotlib)")
+    p.set_defaults(func=run)
+
+
+def _read_input(path: str, dbc: str | None) -> dict[str, np.ndarray]:
+    if Path(path).suffix.lower() not in LOG_SUFFIXES:
+        return read_columns(path)
+    cols, inputs = log_input_columns(path, Network(load_database(dbc)))
+    print(f"{path}: {len(cols['t'])} WheelSpeeds frames decoded, rejected frames: "
+          f"{format_rejections(inputs.rejected)}")
+    return cols
+
+
+def _accuracy_line(est: dict[str, np.ndarray], cols: dict[str, np.ndarray]) -> str | None:
+    try:
+        a = score(est, cols)
+    except ValueError:  # no truth in the input
+        return None
+    return (f"accuracy after 0.5 s: F RMSE {a.f_rmse:.1f} N (max {a.f_max:.0f} N), "
+            f"v RMSE {a.v_rmse:.3f} m/s (max {a.v_max:.2f} m/s), "
+            f"within 10 % of peak |F| from {a.t_band:.3f} s")
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg: Config = load_config(args.config)
+    cols = _read_input(args.input, args.dbc or cfg.service.dbc)
+    if args.truth:
+        truth = read_columns(args.truth)
+        if "t_bus" in cols and "t_bus" in truth:  # a bus log: align the truth on bus time
+            cols.update({k: np.interp(cols["t_bus"], truth["t_bus"], v)
+                         for k, v in truth.items() if "_true" in k})
+    t0 = time.perf_counter()
+    est = estimate_columns(cols, cfg.observer, cfg.brake_gain,
+                           fixed=args.fixed or cfg.fixed_point)
+    elapsed = time.perf_counter() - t0
+    write_columns(args.output, est)
+    wheels = sum(1 for k in est if k.startswith("F_hat"))
+    print(f"{args.input}: {len(est['t'])} rows x {wheels} wheel(s) in {elapsed:.2f} s "
+          f"-> {args.output}")
+    line = _accuracy_line(est, cols)
+    if line:
+        print(line)
+    if args.plot:
+        from tireobs_can.errors import writing
+        from tireobs_can.offline.plot import plot_run
+
+        with writing(args.plot):
+            plot_run(est, cols, args.plot, title=Path(args.input).name)
+        print(f"plot -> {args.plot}")
+    return 0

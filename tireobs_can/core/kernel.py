@@ -1,0 +1,193 @@
+"""The compiled observer kernel (``_smo.c``, loaded with ctypes): the 1 kHz tick and the replay.
+
+``_smo.c`` is observer.py and observer_fixed.py written again in C, line by line, with the
+four-wheel fusion of vehicle.py. The Python classes stay the reference: the tests check that the
+kernel gives the same numbers bit for bit, float and fixed point. The kernel is optional: a
+machine without a C compiler at install time runs the Python observers, with the same results,
+about 20 times slower (``available()`` says which).
+
+    vehicle = CompiledVehicle(params, brake_gain, fixed=False)   # if available()
+    estimate = vehicle.step(dt, wheel_speeds, brake_pressures, drive_torques)
+
+:func:`tireobs_can.make_estimator` picks it when it is built, else the Python reference.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.util
+import math
+from collections.abc import Sequence
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+
+from tireobs_can.core.observer import Gains, ObserverParams
+from tireobs_can.core.observer_fixed import FixedGains, q
+from tireobs_can.core.types import Health, VehicleEstimate, WheelEstimate
+from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN, FusionParams
+
+D, I64 = ctypes.c_double, ctypes.c_int64
+
+
+class SmoParams(ctypes.Structure):
+    _fields_ = [(n, D) for n in (
+        "radius", "boundary_layer", "low_speed", "free_roll_force", "deep_slip", "lock_speed",
+        "standstill_speed", "max_step", "stale_after", "max_gap", "divergence_time",
+        "reset_hold", "theta1_init", "theta2_init", "theta2_min", "theta2_max", "inv_j", "fw",
+        "r", "kappa", "lambda1", "e3_gain")] + [("l2", D * 3), ("l3", D * 2)] + [(n, D) for n in (
+        "q1", "q2", "f_max", "a_max", "inv_m", "cx_over_m", "inv_hold")]
+
+
+class SmoState(ctypes.Structure):
+    _fields_ = [(n, D) for n in ("w", "v", "f", "f_held", "th1", "th2", "s", "torque",
+                                 "since_meas", "saturated_for", "reset_for", "v_init")] + [
+        (n, ctypes.c_int32) for n in ("initialised", "locked", "deep", "pad")]
+
+
+class FxpParams(ctypes.Structure):  # FixedGains in its field order, then the boundary's values
+    _fields_ = [*((f.name, I64 * 3 if f.name == "l2" else I64 * 2 if f.name == "l3" else I64)
+                  for f in fields(FixedGains)),
+                ("th1_init", I64), ("th2_init", I64), ("radius", D), ("low_speed", D),
+                ("max_step", D)]
+
+
+class FxpState(ctypes.Structure):
+    _fields_ = [(n, I64) for n in ("w", "v", "f", "f_held", "th1", "th2", "s", "torque",
+                                   "since_meas", "saturated_for", "reset_for", "initialised",
+                                   "locked", "deep")] + [("v_init", D)]
+
+
+class VehicleParams(ctypes.Structure):
+    _fields_ = [("brake_gain", D), ("outlier_abs", D), ("outlier_rel", D), ("fixed", I64)]
+
+
+WHEEL_OUT = 7  # omega, v, force, slip, theta1, theta2, health
+_HEALTH = tuple(Health(i) for i in range(64))  # every combination of the six bits, made once
+OUT_LEN = 3 + 4 * WHEEL_OUT  # v, v_valid, wheels_used, then the four wheels
+
+_SIZES = ((SmoParams, 0), (SmoState, 1), (FxpParams, 2), (FxpState, 3), (VehicleParams, 4))
+
+
+def _load() -> tuple[ctypes.CDLL | None, str]:
+    """The library, or None and why not (the Python observers then run)."""
+    spec = importlib.util.find_spec("tireobs_can.core._smo")
+    if spec is None or not spec.origin:
+        return None, "not built (no C compiler at install?)"
+    built = Path(spec.origin)
+    source = built.with_name("_smo.c")
+    if source.exists() and source.stat().st_mtime > built.stat().st_mtime:
+        # an editable install whose C source changed since the build: the library may compute
+        # something else than the Python reference now
+        return None, f"{built.name} is older than _smo.c: rebuild with pip install -e ."
+    lib = ctypes.CDLL(str(built))
+    lib.smo_sizeof.restype = I64
+    lib.smo_sizeof.argtypes = [ctypes.c_int]
+    for struct, which in _SIZES:  # a layout that disagrees with the C one is never used
+        if lib.smo_sizeof(which) != ctypes.sizeof(struct):
+            return None, f"_smo.c and kernel.py disagree on {struct.__name__}"
+    if lib.smo_sizeof(5) != OUT_LEN * 8:
+        return None, "_smo.c and kernel.py disagree on vehicle_out"
+    vp = ctypes.c_void_p
+    lib.smo_init.argtypes = lib.fxp_init.argtypes = [vp, vp]
+    lib.vehicle_step.argtypes = [vp, vp, vp, D, vp, vp, vp, vp]
+    lib.vehicle_run.argtypes = [vp, vp, vp, I64, I64, *[vp] * 8]
+    for fn in (lib.smo_init, lib.fxp_init, lib.vehicle_step, lib.vehicle_run):
+        fn.restype = None
+    return lib, ""
+
+
+_LIB, WHY_NOT = _load()
+
+
+def available() -> bool:
+    """Whether the compiled kernel was built and loads (else the Python observers run)."""
+    return _LIB is not None
+
+
+def smo_params(p: ObserverParams) -> SmoParams:
+    g = Gains.from_params(p)
+    out = SmoParams()
+    for name, _ in SmoParams._fields_:
+        value = getattr(g, name) if hasattr(g, name) else getattr(p, name)
+        setattr(out, name, (D * len(value))(*value) if isinstance(value, tuple) else value)
+    return out
+
+
+def fxp_params(p: ObserverParams) -> FxpParams:
+    g = FixedGains.from_params(p)
+    out = FxpParams()
+    for f in fields(FixedGains):
+        value = getattr(g, f.name)
+        setattr(out, f.name, (I64 * len(value))(*value) if isinstance(value, tuple) else value)
+    out.th1_init, out.th2_init = q(p.theta1_init, 4), q(p.theta2_init, 16)
+    out.radius, out.low_speed, out.max_step = p.radius, p.low_speed, p.max_step
+    return out
+
+
+class CompiledVehicle:
+    """:class:`~tireobs_can.core.vehicle.VehicleEstimator` with its observers and fusion in C.
+
+    One ``step`` is one C call on buffers made once here; the result is read back in one copy.
+    """
+
+    def __init__(self, params: ObserverParams | None = None,
+                 brake_gain: float = DEFAULT_BRAKE_GAIN, fusion: FusionParams | None = None,
+                 fixed: bool = False) -> None:
+        if _LIB is None:
+            raise RuntimeError(f"the compiled kernel is unavailable ({WHY_NOT})")
+        self.lib = _LIB
+        self.params = params or ObserverParams()
+        self.fixed = fixed
+        fusion = fusion or FusionParams()
+        self.vp = VehicleParams(brake_gain, fusion.outlier_abs, fusion.outlier_rel, int(fixed))
+        self.gains = fxp_params(self.params) if fixed else smo_params(self.params)
+        self.states = ((FxpState if fixed else SmoState) * 4)()
+        self.reset()
+        self._in = (D * 12)()
+        self._out = (D * OUT_LEN)()
+        self._out_view = memoryview(self._out).cast("B").cast("d")
+        a = ctypes.addressof
+        self._args = (a(self.vp), a(self.gains), a(self.states))
+        self._io = (a(self._in), a(self._in) + 32, a(self._in) + 64, a(self._out))
+
+    def reset(self) -> None:
+        init = self.lib.fxp_init if self.fixed else self.lib.smo_init
+        for s in self.states:
+            init(ctypes.addressof(self.gains), ctypes.addressof(s))
+
+    def step(self, dt: float, wheel_speed: Sequence[float | None],
+             brake_pressure: Sequence[float], drive_torque: Sequence[float]) -> VehicleEstimate:
+        buf = self._in
+        try:
+            buf[0:4] = wheel_speed
+        except TypeError:  # None is a missing sample: NaN in C
+            buf[0:4] = [math.nan if w is None else w for w in wheel_speed]
+        buf[4:8] = brake_pressure  # type: ignore[call-overload]  # ctypes takes any sequence
+        buf[8:12] = drive_torque  # type: ignore[call-overload]
+        vp, gains, states = self._args
+        ws, bp, dtq, out = self._io
+        self.lib.vehicle_step(vp, gains, states, dt, ws, bp, dtq, out)
+        o: list[float] = self._out_view.tolist()
+        h = _HEALTH
+        wheels = (WheelEstimate(*o[3:9], h[int(o[9])]), WheelEstimate(*o[10:16], h[int(o[16])]),
+                  WheelEstimate(*o[17:23], h[int(o[23])]),
+                  WheelEstimate(*o[24:30], h[int(o[30])]))
+        return VehicleEstimate(o[0], o[1] != 0.0, int(o[2]), wheels)
+
+    def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray) -> dict[str, np.ndarray]:
+        """:meth:`VehicleEstimator.run` in one C call: ``omega`` and ``torque`` are
+        (wheels, rows) with 1 or 4 wheels; the same numbers, bit for bit."""
+        nw, n = omega.shape
+        t = np.ascontiguousarray(t, dtype=np.float64)
+        omega = np.ascontiguousarray(omega, dtype=np.float64)
+        torque = np.ascontiguousarray(torque, dtype=np.float64)
+        out = {"v_hat": np.empty(n), "F_hat": np.empty((nw, n)), "v_wheel": np.empty((nw, n)),
+               "slip_hat": np.empty((nw, n)), "health": np.empty((nw, n), dtype=np.int64)}
+        vp, gains, states = self._args
+        self.lib.vehicle_run(vp, gains, states, nw, n,
+                             *(a.ctypes.data for a in (t, omega, torque, out["v_hat"],
+                                                       out["F_hat"], out["v_wheel"],
+                                                       out["slip_hat"], out["health"])))
+        return out

@@ -1,0 +1,352 @@
+"""Sliding-mode observer of El Hadri et al. for one wheel: float reference (pure, no I/O).
+
+State x = (x1, x2, x3) = (omega, v, F), model (eq. 14, vs = r*omega - v, braking negative):
+
+    x1' = -fw/J x1 - r/J x3 + T/J
+    x2' = -cx/m x2^2 + x3/m
+    x3' = kappa r x1 - kappa x2 + th1 x2 - th2 x2 x3
+
+with kappa = 2 kx l, th1 = F0/sigma, th2 = 1/sigma.
+
+Observer (eq. 19) with the measured y = x1 and the injection s = sign(y - x1^):
+
+    x1^' = -fw/J y - r/J x3^ + T/J + lambda1 s
+    x2^' = -cx/m x2^^2 + x3^/m + lambda2(x2^) s
+    x3^' = kappa r y - kappa x2^ + th1^ x2^ - th2^ x2^ x3^ + lambda3(x2^) s
+    th1^' =  q1 x2^ e3,  th2^' = -q2 x2^ x3^ e3,  e3 = -(J lambda1 / r) s   (eq. 33, x3~ on S)
+
+Gains from pole placement of the reduced error dynamics at -p1, -p2 (after eq. 34, re-derived):
+
+    lambda2 = J l1 (4 cx^2 x2^2 - 2 m cx x2 (p1 + p2) - m kappa + m^2 p1 p2) / (r m^2 kappa)
+    lambda3 = J l1 (2 cx x2 - m (p1 + p2)) / (r m)
+
+Discretisation and everything beyond the paper (boundary layer, implicit stiff term, bounds,
+lock/standstill handling, divergence reset) is explained in docs/observer.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from tireobs_can.core.types import Health, WheelEstimate
+from tireobs_can.errors import ConfigError
+from tireobs_can.fields import number
+
+# Parameters that may be zero (the rest must be positive); theta1_init may be negative too.
+NON_NEGATIVE = frozenset({"viscous", "q1", "q2"})
+SIGNED = frozenset({"theta1_init"})
+
+
+@dataclass(frozen=True)
+class ObserverParams:
+    """Model parameters and gains; the defaults are the paper's (Table I and Section V)."""
+
+    mass: float = 400.0  # m, quarter-car mass, kg
+    inertia: float = 1.3  # J, kg m^2
+    radius: float = 0.3  # r, m (must be known or calibrated: see docs/observer.md)
+    drag: float = 0.3  # cx, N s^2/m^2
+    viscous: float = 0.0  # fw, N m s
+    kx: float = 17e6  # tread stiffness per unit length, N/m^2
+    half_contact_length: float = 0.05  # l, m; kappa = 2 kx l
+    normal_load: float = 4000.0  # Fz, N
+    lambda1: float = 140.0
+    q1: float = 2.5
+    q2: float = 3.5e-5
+    p1: float = 500.0
+    p2: float = 300.0
+    theta1_init: float = -1.5e4
+    theta2_init: float = 15.0
+    # Beyond the paper (docs/observer.md):
+    boundary_layer: float = 0.02  # s: time constant of the wheel-speed channel inside |s| < 1
+    mu_max: float = 1.3  # |F| <= mu_max * Fz
+    theta1_limit: float = 2.0e5  # |th1| bound, N/m
+    theta2_min: float = 14.2  # 1/m: kappa / (30 Fz), the stiffest plausible tire (docs)
+    theta2_max: float = 600.0  # kappa / (0.7 Fz): an icy road
+    low_speed: float = 0.5  # m/s, slip denominator floor (as the plant's)
+    free_roll_force: float = 120.0  # N: below this (and torque below r times it) slip is ~0
+    lock_hold_time: float = 0.1  # s: low-pass time constant of the force held at lock
+    deep_slip: float = 0.25  # |slip| beyond which the speed is dead-reckoned (past the peak)
+    lock_speed: float = 0.3  # m/s: r*y below this while the car moves is a locked wheel
+    standstill_speed: float = 0.3  # m/s: v^ and r*y below this is standstill
+    max_step: float = 0.001  # s: longer dt are integrated in sub-steps of at most this
+    stale_after: float = 0.05  # s without a wheel speed before the estimate is flagged stale
+    max_gap: float = 0.5  # s: a longer gap is not integrated; the observer re-initialises
+    divergence_time: float = 0.05  # s of saturated injection before a reset
+    reset_hold: float = 0.1  # s the RESET bit stays latched
+
+    def __post_init__(self) -> None:
+        """Every value a finite number, positive unless it may be zero or signed: a bad value
+        built in Python fails here, as clearly as one read from YAML."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            x = number(value, f.name, 0.0 if f.name in NON_NEGATIVE else None,
+                       positive=f.name not in NON_NEGATIVE | SIGNED)
+            object.__setattr__(self, f.name, x)
+        if self.theta2_min >= self.theta2_max:
+            raise ConfigError("theta2_min: must be below theta2_max")
+
+    @property
+    def kappa(self) -> float:
+        return 2.0 * self.kx * self.half_contact_length
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Constants of the step precomputed from :class:`ObserverParams` (no work in the loop)."""
+
+    inv_j: float
+    r_over_j: float
+    inv_m: float
+    cx_over_m: float
+    fw: float
+    r: float
+    kappa: float
+    lambda1: float
+    e3_gain: float  # J lambda1 / r: x3~ = -e3_gain * s on the sliding surface
+    l2: tuple[float, float, float]  # lambda2 = l2[0] + l2[1] v + l2[2] v^2
+    l3: tuple[float, float]  # lambda3 = l3[0] + l3[1] v
+    q1: float
+    q2: float
+    f_max: float
+    a_max: float  # mu_max Fz / m: bound on |v'|
+    inv_hold: float  # 1 / lock_hold_time: low-pass of the force held at lock
+
+    @classmethod
+    def from_params(cls, p: ObserverParams) -> Gains:
+        k = p.kappa
+        base2 = p.inertia * p.lambda1 / (p.radius * p.mass**2 * k)
+        base3 = p.inertia * p.lambda1 / (p.radius * p.mass)
+        return cls(
+            inv_j=1.0 / p.inertia,
+            r_over_j=p.radius / p.inertia,
+            inv_m=1.0 / p.mass,
+            cx_over_m=p.drag / p.mass,
+            fw=p.viscous,
+            r=p.radius,
+            kappa=k,
+            lambda1=p.lambda1,
+            e3_gain=p.inertia * p.lambda1 / p.radius,
+            l2=(base2 * (p.mass**2 * p.p1 * p.p2 - p.mass * k),
+                base2 * (-2.0 * p.mass * p.drag * (p.p1 + p.p2)),
+                base2 * 4.0 * p.drag**2),
+            l3=(base3 * (-p.mass * (p.p1 + p.p2)), base3 * 2.0 * p.drag),
+            q1=p.q1,
+            q2=p.q2,
+            f_max=p.mu_max * p.normal_load,
+            a_max=p.mu_max * p.normal_load / p.mass,
+            inv_hold=1.0 / p.lock_hold_time,
+        )
+
+
+MAX_SPEED = 150.0  # m/s: bound of every speed estimate
+STEP_SLACK = 0.1  # fraction of max_step a step may exceed before it is split in sub-steps
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else hi if x > hi else x
+
+
+class SlidingModeObserver:
+    """One wheel's observer. ``step`` does bounded work and creates no containers."""
+
+    def __init__(self, params: ObserverParams | None = None) -> None:
+        self.p = params or ObserverParams()
+        self.g = Gains.from_params(self.p)
+        self.reset(None)
+
+    def reset(self, omega: float | None, v: float | None = None, force: float = 0.0) -> None:
+        """Re-initialise at a measured wheel speed; ``v`` defaults to free rolling r*omega.
+
+        ``omega=None`` leaves the observer waiting for its first valid wheel speed.
+        """
+        p = self.p
+        self.initialised = omega is not None and math.isfinite(omega)
+        self.v_init = v
+        omega = omega if self.initialised else 0.0
+        self.w = _clip(omega, 0.0, MAX_SPEED / p.radius) if math.isfinite(omega) else 0.0
+        v = p.radius * self.w if v is None or not math.isfinite(v) else v
+        self.v = _clip(v, 0.0, MAX_SPEED)
+        self.f = _clip(force if math.isfinite(force) else 0.0, -self.g.f_max, self.g.f_max)
+        self.f_held = self.f
+        self.th1 = p.theta1_init
+        self.th2 = p.theta2_init
+        self.s = 0.0
+        self.torque = 0.0  # held input (zero-order hold)
+        self.since_meas = 0.0
+        self.saturated_for = 0.0
+        self.reset_for = 0.0
+        self.locked = False
+        self.deep = False
+
+    def step(self, dt: float, wheel_speed: float | None, torque: float) -> WheelEstimate:
+        p = self.p
+        if not self.initialised:
+            # The first valid wheel speed initialises the observer (free rolling unless a
+            # speed was given to reset()).
+            if wheel_speed is None or not math.isfinite(wheel_speed):
+                self.torque = torque if math.isfinite(torque) else 0.0
+                self.since_meas += dt if dt > 0.0 and math.isfinite(dt) else 0.0
+                return self.estimate()
+            self.reset(_clip(wheel_speed, 0.0, MAX_SPEED / p.radius), self.v_init, self.f)
+            dt = 0.0
+        torque = _clip(torque, -1e5, 1e5) if math.isfinite(torque) else self.torque
+        y = wheel_speed if wheel_speed is not None and math.isfinite(wheel_speed) else None
+        if y is not None:
+            # wheels turn forward in this model (a brake cannot reverse them), and no faster
+            # than the speed bound: an absurd reading cannot push the state to overflow
+            y = _clip(y, 0.0, MAX_SPEED / p.radius)
+        if not (dt > 0.0) or not math.isfinite(dt):
+            dt = 0.0
+        if dt > p.max_gap or (y is not None and self.since_meas + dt > p.max_gap):
+            # A gap this long (one long step, or many steps without a measurement) cannot be
+            # bridged by prediction: start over from the measurement.
+            self.reset(y if y is not None else self.w, self.v, self.f)
+            self.reset_for = p.reset_hold
+            dt = 0.0
+        if dt == 0.0:  # nothing to integrate (first sample, repeated time stamp)
+            self.torque = torque
+            if y is not None:
+                self.since_meas = 0.0
+            return self.estimate()
+        # Up to 10 % over max_step is one step: bus timestamps jitter by microseconds and the
+        # phase-locked tick moves by up to 50 us, and splitting such a step in two would make the
+        # integration depend on that jitter (docs/observer.md, D13).
+        n = max(1, math.ceil(dt / p.max_step - STEP_SLACK))
+        h = dt / n
+        for _ in range(n - 1):  # prediction through the gap, measurement only at its end
+            self._substep(h, None)
+        self._substep(h, y)
+        self.torque = torque
+        return self.estimate()
+
+    def _substep(self, h: float, y: float | None) -> None:
+        p, g = self.p, self.g
+        T = self.torque
+        # Between measurements the injection is held (zero-order hold of s) for at most the
+        # boundary layer's time constant: a step split by a late sample, or inputs slower than
+        # the tick, keep the injection's average instead of losing it (docs/observer.md, D12).
+        held = y is None and self.since_meas + h <= p.boundary_layer
+        self.since_meas = 0.0 if y is not None else self.since_meas + h
+        v = self.v
+        # Lock: the wheel stands while the car moves. The brake torque is then static friction,
+        # not the commanded torque, so the wheel equation carries no force information.
+        self.locked = y is not None and p.radius * y < p.lock_speed and v > p.standstill_speed
+        if y is not None and p.radius * y < p.lock_speed and v <= p.standstill_speed:
+            self._standstill(h, y)
+            return
+        # x1^' = -fw/J y - r/J x3^ + T/J + lambda1 s                       (eq. 19, row 1)
+        # and, as in the plant, a brake stops the wheel but never turns it backwards
+        w_pred = _clip(self.w + h * g.inv_j * (T - g.fw * self.w - g.r * self.f),
+                       0.0, MAX_SPEED / p.radius)
+        if self.locked:
+            s = 0.0
+            self.w = y if y is not None else w_pred
+        elif y is None:
+            s = self.s if held else 0.0
+            self.w = max(w_pred + h * g.lambda1 * s, 0.0)
+        else:
+            # Boundary layer s = sat((y - x1^)/phi), phi = lambda1 tau, taken implicitly: the x1
+            # channel is a first-order lag of time constant tau, stable for every h (deadbeat at
+            # tau = 0, the discrete equivalent control).
+            s = _clip((y - w_pred) / (g.lambda1 * (p.boundary_layer + h)), -1.0, 1.0)
+            self.w = max(w_pred + h * g.lambda1 * s, 0.0)
+        self.s = s
+        if self.locked:
+            # Hold the force from just before lock (sliding friction is close to it; the
+            # low-passed value, because a tone wheel is coarse near zero speed) and dead-reckon
+            # the speed with it.
+            self.f = self.f_held
+            dv = _clip(self.f * g.inv_m - g.cx_over_m * v * v, -g.a_max, g.a_max)
+            self.v = _clip(v + h * dv, 0.0, MAX_SPEED)
+            return
+        # Deep slip (past the friction peak): the tire curve is flat, so slip carries no
+        # speed information. Keep the force channel (wheel equation) but dead-reckon v^ with
+        # F^/m and stop adapting the tire parameters until the wheel is back in the linear range.
+        rw = g.r * self.w
+        self.deep = abs(rw - v) > p.deep_slip * max(v, rw, p.low_speed)
+        if self.deep and abs(self.f) < p.free_roll_force and abs(T) < g.r * p.free_roll_force:
+            # A wheel with almost no torque and force rolls freely; deep slip is then impossible
+            # and means v^ is wrong (e.g. after a lock): re-anchor the speed on the wheel.
+            self.v = v = rw
+            self.deep = False
+        lam2 = 0.0 if self.deep else g.l2[0] + v * (g.l2[1] + v * g.l2[2])
+        lam3 = g.l3[0] + v * g.l3[1]
+        # x2^' = -cx/m x2^^2 + x3^/m + lambda2 s                           (eq. 19, row 2)
+        # bounded by the largest acceleration the road can give, so that a wheel running away
+        # past the friction peak (locking or spinning) cannot drag the speed estimate with it.
+        dv = _clip(self.f * g.inv_m - g.cx_over_m * v * v + lam2 * s, -g.a_max, g.a_max)
+        v_new = v + h * dv
+        # x3^' = kappa r w - kappa x2^ + th1 x2^ - th2 x2^ x3^ + lambda3 s   (eq. 19, row 3)
+        # with the -th2 x2^ x3^ relaxation term implicit (stiff at high speed).
+        if self.deep:
+            # Past the peak the relaxation model's slip drive is wrong (force no longer grows
+            # with slip): track the force from the wheel equation alone (x3^' = lambda3 s).
+            f_new = self.f + h * lam3 * s
+        else:
+            f_new = (self.f + h * (g.kappa * (g.r * self.w - v) + self.th1 * v + lam3 * s)) / (
+                1.0 + h * self.th2 * v)
+        # th^' = Q Psi^T x3~, x3~ ~ -(J lambda1 / r) s                      (eqs. 30, 33)
+        e3 = 0.0 if self.deep else -g.e3_gain * s
+        th1 = self.th1 + h * g.q1 * v * e3
+        th2 = self.th2 - h * g.q2 * v * self.f * e3
+        self.th2 = th2 = _clip(th2, p.theta2_min, p.theta2_max)
+        self.v = _clip(v_new, 0.0, MAX_SPEED)
+        self.f = f = _clip(f_new, -g.f_max, g.f_max)
+        # Projection: F0 = th1/th2 is the intercept of the force-slip tangent, which for a tire
+        # curve lies between 0 and F; outside that th1 would trade for a vehicle-speed offset.
+        self.th1 = _clip(th1, th2 * min(f, 0.0), th2 * max(f, 0.0))
+        if not self.deep:  # the force held at lock is the one from before the peak was passed
+            self.f_held += h * g.inv_hold * (self.f - self.f_held)
+        self._watch_divergence(h, s, y)
+
+    def _standstill(self, h: float, y: float) -> None:
+        # Car stopped: no slip, no longitudinal force; keep the state at rest so the observer
+        # starts cleanly when the wheel turns again.
+        self.w = y
+        self.v = self.p.radius * y
+        self.f = 0.0
+        self.s = 0.0
+        self.locked = False
+
+    def _watch_divergence(self, h: float, s: float, y: float | None) -> None:
+        p = self.p
+        self.saturated_for = self.saturated_for + h if abs(s) >= 1.0 else 0.0
+        self.reset_for = max(self.reset_for - h, 0.0)
+        if self.saturated_for > p.divergence_time and y is not None:
+            # Sliding lost for too long (x1^ cannot follow y): start the wheel and force channels
+            # again from the measurement; the speed estimate is kept (the wheel may be slipping).
+            self.reset(y, self.v, self.f_held)
+            self.reset_for = p.reset_hold
+
+    def align_speed(self, v: float) -> None:
+        """Take the vehicle speed from outside (the fused reference) when this wheel has lost it."""
+        if math.isfinite(v):
+            self.v = _clip(v, 0.0, MAX_SPEED)
+
+    @property
+    def speed_trusted(self) -> bool:
+        """Whether this wheel's own speed estimate is informative (linear tire range, fresh)."""
+        return not (self.deep or self.locked or self.since_meas > self.p.stale_after
+                    or self.reset_for > 0.0)
+
+    def estimate(self) -> WheelEstimate:
+        p = self.p
+        rw = p.radius * self.w
+        v = self.v
+        health = Health(0)
+        standstill = v <= p.standstill_speed and rw < p.lock_speed
+        if standstill:
+            health |= Health.STANDSTILL
+        if self.locked:
+            health |= Health.LOCKED
+        if self.since_meas > p.stale_after:
+            health |= Health.STALE
+        if self.reset_for > 0.0:
+            health |= Health.RESET
+        if abs(self.f) >= self.g.f_max:
+            health |= Health.SATURATED
+        if self.initialised and not health & (Health.STALE | Health.RESET):
+            health |= Health.VALID
+        slip = (rw - v) / max(v, rw, p.low_speed)
+        return WheelEstimate(self.w, v, self.f, slip, self.th1, self.th2, health)

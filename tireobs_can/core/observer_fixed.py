@@ -1,0 +1,301 @@
+"""Fixed-point sliding-mode observer: the float reference (observer.py) in integer arithmetic.
+
+Written to port line by line to C on a microcontroller: every quantity is an int32 in a fixed Q
+format, products are formed in int64 and shifted back, every result saturates to int32, the one
+division is an integer division truncating toward zero (C semantics), and all gains are integers
+precomputed once from :class:`ObserverParams` for the nominal step h. Nothing is allocated per
+step. Only the interface wrapper (``step``/``estimate``) converts floats at the boundary.
+
+Q formats (value = integer / 2^Q):
+    omega, v, r*omega, slip velocity ......... Q16   (rad/s, m/s; range +-32768)
+    F, T, theta1, e3 ......................... Q4    (N, N m, N/m; resolution 1/16)
+    theta2, h*theta2*v ....................... Q16   (1/m, dimensionless)
+    s (injection, [-1, 1]) ................... Q15
+    accelerations (v') ....................... Q16   (m/s^2)
+    h ........................................ Q24   (s)
+Gains K_* carry their own shift, named in the comment beside them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from tireobs_can.core.observer import MAX_SPEED, Gains, ObserverParams
+from tireobs_can.core.types import Health, WheelEstimate
+
+I32_MAX = 2**31 - 1
+I32_MIN = -(2**31)
+ONE_S = 1 << 15  # s = 1.0 in Q15
+
+
+def sat32(x: int) -> int:
+    return I32_MIN if x < I32_MIN else I32_MAX if x > I32_MAX else x
+
+
+def mul(a: int, b: int, shift: int) -> int:
+    """(a * b) >> shift with rounding, saturated to int32 (int64 product in C)."""
+    return sat32((a * b + (1 << (shift - 1))) >> shift) if shift > 0 else sat32(a * b)
+
+
+def div_trunc(a: int, b: int) -> int:
+    """C integer division (truncates toward zero)."""
+    q = abs(a) // abs(b)
+    return q if (a >= 0) == (b > 0) else -q
+
+
+def clip(x: int, lo: int, hi: int) -> int:
+    return lo if x < lo else hi if x > hi else x
+
+
+def q(x: float, frac: int) -> int:
+    """Float to saturated fixed point (used only when building gains and at the boundary)."""
+    if not math.isfinite(x):
+        return 0
+    return sat32(round(max(min(x * (1 << frac), 2.0**31), -(2.0**31))))
+
+
+@dataclass(frozen=True)
+class FixedGains:
+    """Integer constants for the nominal step h (all computed offline)."""
+
+    h_q24: int
+    k_tj: int  # h/J, Q4 torque -> Q16 omega, shift 24
+    k_fj: int  # r h/J, Q4 force -> Q16 omega, shift 24
+    k_fw: int  # fw h/J, Q16 -> Q16, shift 24
+    k_s: int  # 1/(lambda1 (tau + h)), Q16 omega error -> Q15 s, shift 16
+    k_w: int  # h lambda1, Q15 s -> Q16 omega, shift 16
+    r_q16: int
+    k_fm: int  # 1/m, Q4 force -> Q16 accel, shift 16
+    k_cx: int  # cx/m, Q16 v^2 -> Q16 accel, shift 24
+    l2: tuple[int, int, int]  # lambda2 (Q16) = l2[0] + (v l2[1] >> 24) + (v^2 l2[2] >> 40)
+    l3: tuple[int, int]  # lambda3 (N/s, Q0) = l3[0] + (v l3[1] >> 32)
+    k_kappa: int  # kappa h, Q16 slip velocity -> Q4 force, shift 16
+    k_e3: int  # J lambda1 / r in Q4 force per unit s, shift 15
+    k_q1: int  # q1 h, Q4 (v e3) -> Q4 theta1, shift 24
+    k_q2: int  # q2 h, Q0 (v F e3) -> Q16 theta2, shift 24
+    k_hold: int  # h / lock_hold_time, Q16
+    a_max: int  # Q16
+    f_max: int  # Q4
+    th1_lim: int
+    th2_min: int
+    th2_max: int
+    lock_w: int  # lock_speed / r, Q16 omega
+    standstill_v: int  # Q16
+    low_v: int  # Q16
+    deep_q16: int
+    free_f: int  # Q4
+    free_t: int  # r * free_roll_force, Q4
+    w_max: int  # Q16: MAX_SPEED / r
+    stale_steps: int
+    hold_steps: int  # boundary_layer / h: how long s is held between samples
+    divergence_steps: int
+    reset_steps: int
+    max_gap_steps: int
+
+    @classmethod
+    def from_params(cls, p: ObserverParams) -> FixedGains:
+        h = p.max_step
+        k = p.kappa
+        fg = Gains.from_params(p)  # the float gains, quantised below
+        return cls(
+            h_q24=q(h, 24),
+            k_tj=q(h / p.inertia * 2**12, 24),
+            k_fj=q(p.radius * h / p.inertia * 2**12, 24),
+            k_fw=q(p.viscous * h / p.inertia, 24),
+            k_s=q(2.0**-1 / (p.lambda1 * (p.boundary_layer + h)), 16),
+            k_w=q(h * p.lambda1 * 2.0, 16),
+            r_q16=q(p.radius, 16),
+            k_fm=q(2**12 / p.mass, 16),
+            k_cx=q(p.drag / p.mass, 24),
+            l2=(q(fg.l2[0], 16), q(fg.l2[1], 24), q(fg.l2[2], 40)),
+            l3=(round(fg.l3[0]), q(fg.l3[1], 16)),
+            k_kappa=q(k * h * 2.0**-12, 16),
+            k_e3=q(fg.e3_gain, 4),
+            k_q1=q(p.q1 * h, 24),
+            k_q2=q(p.q2 * h * 2**16, 24),
+            k_hold=q(h / p.lock_hold_time, 16),
+            a_max=q(fg.a_max, 16),
+            f_max=q(fg.f_max, 4),
+            th1_lim=q(p.theta1_limit, 4),
+            th2_min=q(p.theta2_min, 16),
+            th2_max=q(p.theta2_max, 16),
+            lock_w=q(p.lock_speed / p.radius, 16),
+            standstill_v=q(p.standstill_speed, 16),
+            low_v=q(p.low_speed, 16),
+            deep_q16=q(p.deep_slip, 16),
+            free_f=q(p.free_roll_force, 4),
+            free_t=q(p.radius * p.free_roll_force, 4),
+            w_max=q(MAX_SPEED / p.radius, 16),
+            stale_steps=round(p.stale_after / h),
+            hold_steps=round(p.boundary_layer / h),
+            divergence_steps=round(p.divergence_time / h),
+            reset_steps=round(p.reset_hold / h),
+            max_gap_steps=round(p.max_gap / h),
+        )
+
+
+class FixedPointObserver:
+    """Integer twin of :class:`SlidingModeObserver` (same interface, same decisions)."""
+
+    def __init__(self, params: ObserverParams | None = None) -> None:
+        self.p = params or ObserverParams()
+        self.g = FixedGains.from_params(self.p)
+        self.reset(None)
+
+    def reset(self, omega: float | None, v: float | None = None, force: float = 0.0) -> None:
+        self.initialised = omega is not None and math.isfinite(omega)
+        self.v_init = v
+        w = q(omega, 16) if self.initialised else 0  # type: ignore[arg-type]
+        v_q = q(v, 16) if v is not None and math.isfinite(v) else mul(w, self.g.r_q16, 16)
+        self._reset_q(w, v_q, q(force, 4))
+        self.torque = 0
+        self.since_meas = 0
+
+    def _reset_q(self, w: int, v: int, f: int) -> None:
+        g = self.g
+        self.w = w
+        self.v = clip(v, 0, I32_MAX)
+        self.f = self.f_held = clip(f, -g.f_max, g.f_max)
+        self.th1 = q(self.p.theta1_init, 4)
+        self.th2 = q(self.p.theta2_init, 16)
+        self.s = 0
+        self.saturated_for = 0
+        self.reset_for = 0
+        self.locked = False
+        self.deep = False
+
+    def step(self, dt: float, wheel_speed: float | None, torque: float) -> WheelEstimate:
+        """Boundary: floats in, integers through the kernel, floats out."""
+        y = q(wheel_speed, 16) if wheel_speed is not None and math.isfinite(wheel_speed) else None
+        n = round(dt / self.p.max_step) if dt > 0.0 and math.isfinite(dt) else 0
+        t_q = q(max(min(torque, 1e5), -1e5), 4) if math.isfinite(torque) else self.torque
+        if not self.initialised:
+            if y is None:
+                self.torque = t_q
+                self.since_meas += n
+                return self.estimate()
+            self.initialised = True
+            v0 = self.v_init
+            w = clip(y, 0, self.g.w_max)
+            self._reset_q(w, q(v0, 16) if v0 is not None else mul(w, self.g.r_q16, 16), self.f)
+            n = 0
+        self.step_q(n, y, t_q)
+        return self.estimate()
+
+    def step_q(self, n: int, y: int | None, torque_q4: int) -> None:
+        """Integer kernel: ``n`` nominal steps (prediction), the measurement at the last one."""
+        g = self.g
+        if y is not None:
+            y = clip(y, 0, g.w_max)
+        if n > g.max_gap_steps or (y is not None and self.since_meas + n > g.max_gap_steps):
+            self._reset_q(y if y is not None else self.w, self.v, self.f)
+            self.reset_for = g.reset_steps
+            n = 0
+        for _ in range(n - 1):
+            self._substep(None)
+        if n > 0:
+            self._substep(y)
+        elif y is not None:
+            self.since_meas = 0
+        self.torque = torque_q4
+
+    def _substep(self, y: int | None) -> None:
+        g = self.g
+        T = self.torque
+        held = y is None and self.since_meas < g.hold_steps  # s held between samples (D12)
+        self.since_meas = 0 if y is not None else self.since_meas + 1
+        v = self.v
+        slow = y is not None and y < g.lock_w
+        self.locked = slow and v > g.standstill_v
+        if slow and not self.locked:
+            # standstill: w = y, v = r y, F = 0
+            self.w, self.v, self.f, self.s = y, mul(y, g.r_q16, 16), 0, 0  # type: ignore[arg-type]
+            return
+        # x1^' = -fw/J y - r/J x3^ + T/J + lambda1 s
+        w_pred = clip(self.w + mul(T, g.k_tj, 24) - mul(self.f, g.k_fj, 24)
+                      - mul(self.w, g.k_fw, 24), 0, g.w_max)  # never backwards
+        if self.locked:
+            s = 0
+            self.w = y if y is not None else w_pred
+        elif y is None:
+            s = self.s if held else 0
+            self.w = clip(w_pred + mul(s, g.k_w, 16), 0, g.w_max)
+        else:
+            s = clip(mul(y - w_pred, g.k_s, 16), -ONE_S, ONE_S)
+            self.w = clip(w_pred + mul(s, g.k_w, 16), 0, g.w_max)
+        self.s = s
+        if self.locked:
+            self.f = self.f_held
+            acc = mul(self.f, g.k_fm, 16) - mul(mul(v, v, 16), g.k_cx, 24)
+            self.v = clip(v + mul(clip(acc, -g.a_max, g.a_max), g.h_q24, 24), 0, I32_MAX)
+            return
+        rw = mul(g.r_q16, self.w, 16)
+        vs = rw - v
+        self.deep = abs(vs) > mul(g.deep_q16, max(v, rw, g.low_v), 16)
+        if self.deep and abs(self.f) < g.free_f and abs(T) < g.free_t:
+            self.v = v = rw  # free rolling: re-anchor the speed on the wheel
+            vs = 0
+            self.deep = False
+        if self.deep:
+            lam2 = 0
+        else:
+            lam2 = sat32(g.l2[0] + mul(v, g.l2[1], 24) + mul(mul(v, v, 16), g.l2[2], 40))
+        lam3 = g.l3[0] + mul(v, g.l3[1], 32)
+        # x2^' = -cx/m x2^^2 + x3^/m + lambda2 s, |x2^'| <= a_max
+        acc = mul(self.f, g.k_fm, 16) - mul(mul(v, v, 16), g.k_cx, 24) + mul(lam2, s, 15)
+        v_new = clip(v + mul(clip(acc, -g.a_max, g.a_max), g.h_q24, 24), 0, I32_MAX)
+        # x3^ update; lambda3 s h in Q4 = lam3 * s * h >> (15 + 24 - 4)
+        inj = mul(lam3 * s, g.h_q24, 35)
+        if self.deep:
+            f_new = self.f + inj
+        else:
+            num = (self.f + mul(vs, g.k_kappa, 16) + mul(mul(self.th1, v, 16), g.h_q24, 24)
+                   + inj)
+            den = (1 << 16) + mul(mul(self.th2, v, 20), g.h_q24, 20)  # th2 v in Q12
+            f_new = div_trunc(num << 16, den)
+        # theta^' = Q Psi^T x3~, x3~ = -(J lambda1/r) s
+        e3 = 0 if self.deep else -mul(g.k_e3, s, 15)
+        th1 = self.th1 + mul(mul(v, e3, 16), g.k_q1, 24)
+        th2 = self.th2 - mul(mul(mul(v, self.f, 16), e3, 8), g.k_q2, 24)
+        self.th2 = th2 = clip(th2, g.th2_min, g.th2_max)
+        self.v = v_new
+        self.f = f = clip(sat32(f_new), -g.f_max, g.f_max)
+        self.th1 = clip(th1, mul(th2, min(f, 0), 16), mul(th2, max(f, 0), 16))
+        if not self.deep:
+            self.f_held = sat32(self.f_held + mul(self.f - self.f_held, g.k_hold, 16))
+        self.saturated_for = self.saturated_for + 1 if abs(s) >= ONE_S else 0
+        self.reset_for = max(self.reset_for - 1, 0)
+        if self.saturated_for > g.divergence_steps and y is not None:
+            self._reset_q(y, self.v, self.f_held)
+            self.reset_for = g.reset_steps
+
+    def align_speed(self, v: float) -> None:
+        if math.isfinite(v):
+            self.v = clip(q(v, 16), 0, I32_MAX)
+
+    @property
+    def speed_trusted(self) -> bool:
+        return not (self.deep or self.locked or self.since_meas > self.g.stale_steps
+                    or self.reset_for > 0)
+
+    def estimate(self) -> WheelEstimate:
+        g = self.g
+        # Q16 rounding of r*w may put v a few LSB above the bound; the output keeps the bound.
+        w, v, f = self.w / 65536.0, min(self.v / 65536.0, MAX_SPEED), self.f / 16.0
+        rw = self.p.radius * w
+        health = Health(0)
+        if self.v <= g.standstill_v and self.w < g.lock_w:
+            health |= Health.STANDSTILL
+        if self.locked:
+            health |= Health.LOCKED
+        if self.since_meas > g.stale_steps:
+            health |= Health.STALE
+        if self.reset_for > 0:
+            health |= Health.RESET
+        if abs(self.f) >= g.f_max:
+            health |= Health.SATURATED
+        if self.initialised and not health & (Health.STALE | Health.RESET):
+            health |= Health.VALID
+        slip = (rw - v) / max(v, rw, self.p.low_speed)
+        return WheelEstimate(w, v, f, slip, self.th1 / 16.0, self.th2 / 65536.0, health)

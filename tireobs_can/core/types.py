@@ -1,0 +1,65 @@
+"""What the estimators take and give: health bits, estimates, the wheel observer interface.
+
+    estimate = estimator.step(dt, wheel_speed, torque)
+
+``dt`` is the time since the previous call (s), ``wheel_speed`` the measured wheel speed (rad/s,
+``None`` or NaN when the sample is missing), ``torque`` the wheel torque (N m, drive positive,
+brake negative) that acts from this instant until the next call (zero-order hold).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntFlag
+from typing import Protocol
+
+
+class Health(IntFlag):
+    """Per-wheel health bits, as carried by the status frame."""
+
+    VALID = 1  # estimates may be used
+    STALE = 2  # wheel speed missing for longer than the staleness budget
+    LOCKED = 4  # wheel locked while the car moves: force held, wheel dynamics not used
+    STANDSTILL = 8  # car (nearly) stopped: slip undefined, force relaxed to zero
+    RESET = 16  # the observer diverged and was re-initialised (latched for a while)
+    SATURATED = 32  # an estimate reached its physical bound
+
+
+@dataclass(frozen=True, slots=True)
+class WheelEstimate:
+    """One wheel's estimate after a step; all fields are finite by construction."""
+
+    omega: float  # rad/s
+    v: float  # vehicle speed seen from this wheel, m/s
+    force: float  # longitudinal tire force, N (braking negative)
+    slip: float  # (r*omega - v) / max(v, r*omega, v_low)
+    theta1: float
+    theta2: float
+    health: Health
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleEstimate:
+    """The four wheels' estimates after a tick, and the fused vehicle speed."""
+
+    v: float  # fused vehicle speed, m/s
+    v_valid: bool  # at least one wheel's own speed estimate was trusted and fresh
+    wheels_used: int  # wheels that entered the fused speed
+    wheels: tuple[WheelEstimate, ...]
+
+
+class WheelEstimator(Protocol):
+    """A per-wheel longitudinal estimator (the sliding-mode observer, float or fixed-point)."""
+
+    def reset(self, omega: float | None, v: float | None = None, force: float = 0.0) -> None:
+        """Re-initialise at a wheel speed (None: wait for the first valid sample)."""
+
+    def step(self, dt: float, wheel_speed: float | None, torque: float) -> WheelEstimate:
+        """Advance by ``dt`` s with a wheel speed (None/NaN: lost) and the held torque."""
+
+    def align_speed(self, v: float) -> None:
+        """Take the vehicle speed from outside (the fused speed) when the wheel lost it."""
+
+    @property
+    def speed_trusted(self) -> bool:
+        """Whether the wheel's own speed estimate is informative (linear range, fresh)."""

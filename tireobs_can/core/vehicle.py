@@ -1,0 +1,127 @@
+"""Four wheel observers and the fused vehicle speed (pure, no I/O).
+
+Data path of one tick:
+
+    wheel speeds, brake pressures, drive torques -> wheel torque -> 4 x observer.step
+        -> fused vehicle speed (outlier rejection) -> speed handed back to wheels that lost it
+
+Torque sign convention: drive torque positive, brake torque negative; the brake's torque is
+``brake_gain * pressure`` opposing the (forward) wheel rotation, so the wheel torque is
+``T = drive_torque - brake_gain * brake_pressure``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from tireobs_can.core.observer import ObserverParams, SlidingModeObserver
+from tireobs_can.core.observer_fixed import FixedPointObserver
+from tireobs_can.core.types import Health, VehicleEstimate, WheelEstimator
+
+WHEELS = ("fl", "fr", "rl", "rr")
+DEFAULT_BRAKE_GAIN = 25.0  # N m per bar: the brake torque of a wheel per unit pressure
+
+
+@dataclass(frozen=True)
+class FusionParams:
+    outlier_abs: float = 0.5  # m/s: a wheel further than this ...
+    outlier_rel: float = 0.03  # ... or this fraction of the speed from the median is rejected
+
+
+def wheel_torque(drive_torque: float, brake_pressure: float, brake_gain: float) -> float:
+    """Wheel torque in N m from the measured drive torque and brake pressure (bar)."""
+    return drive_torque - brake_gain * max(brake_pressure, 0.0)
+
+
+def fuse_speed(
+    speeds: Sequence[float], trusted: Sequence[bool], p: FusionParams
+) -> tuple[float, int]:
+    """Median-gated mean of the trusted wheels' speeds; all wheels when none is trusted."""
+    pool = [v for v, ok in zip(speeds, trusted) if ok] or list(speeds)
+    ordered = sorted(pool)
+    n = len(ordered)
+    median = ordered[n // 2] if n % 2 else 0.5 * (ordered[n // 2 - 1] + ordered[n // 2])
+    gate = max(p.outlier_abs, p.outlier_rel * median)
+    kept = [v for v in pool if abs(v - median) <= gate]
+    if not kept:  # two wheels that disagree: neither can be told to be the outlier
+        return median, 0
+    total = 0.0
+    for v in kept:  # left to right, as the C kernel adds (sum() compensates on Python 3.12+)
+        total += v
+    return total / len(kept), len(kept)
+
+
+class VehicleEstimator:
+    """The four wheel estimators of the car and their fused speed, in Python (the reference of
+    the compiled kernel; use :func:`tireobs_can.make_estimator` rather than this class)."""
+
+    def __init__(self, params: ObserverParams | None = None,
+                 brake_gain: float = DEFAULT_BRAKE_GAIN, fusion: FusionParams | None = None,
+                 fixed: bool = False) -> None:
+        self.params = params or ObserverParams()
+        self.brake_gain = brake_gain
+        self.fusion = fusion or FusionParams()
+        self.fixed = fixed
+        kind = FixedPointObserver if fixed else SlidingModeObserver
+        self.observers: list[WheelEstimator] = [kind(self.params) for _ in WHEELS]
+        self._speeds = [0.0] * len(WHEELS)
+        self._trusted = [False] * len(WHEELS)
+
+    def reset(self) -> None:
+        """Every wheel back to waiting for its first wheel speed."""
+        for obs in self.observers:
+            obs.reset(None)
+
+    def step(
+        self,
+        dt: float,
+        wheel_speed: Sequence[float | None],
+        brake_pressure: Sequence[float],
+        drive_torque: Sequence[float],
+    ) -> VehicleEstimate:
+        est = []
+        for i, obs in enumerate(self.observers):
+            p = brake_pressure[i]
+            torque = wheel_torque(drive_torque[i], p if math.isfinite(p) else 0.0,
+                                  self.brake_gain)
+            e = obs.step(dt, wheel_speed[i], torque)
+            est.append(e)
+            self._speeds[i] = e.v
+            self._trusted[i] = obs.speed_trusted and bool(e.health & Health.VALID)
+        v, used = fuse_speed(self._speeds, self._trusted, self.fusion)
+        v_valid = any(self._trusted)
+        if v_valid:
+            for i, obs in enumerate(self.observers):
+                if not self._trusted[i]:
+                    obs.align_speed(v)  # a locked/spinning wheel takes the car's speed
+        return VehicleEstimate(v, v_valid, used, tuple(est))
+
+    def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray) -> dict[str, np.ndarray]:
+        """Every row of a run: ``omega`` and ``torque`` are (wheels, rows) with 1 or 4 wheels
+        (wheel torque in N m); one wheel has no fusion partner, its own speed is the speed.
+        Returns ``v_hat`` (rows) and ``F_hat, v_wheel, slip_hat, health`` (wheels, rows)."""
+        nw, n = omega.shape
+        out = {"v_hat": np.empty(n), "F_hat": np.empty((nw, n)), "v_wheel": np.empty((nw, n)),
+               "slip_hat": np.empty((nw, n)), "health": np.empty((nw, n), dtype=np.int64)}
+        zeros = [0.0] * nw
+        prev = t[0] if n else 0.0
+        for k in range(n):
+            dt = float(t[k] - prev)
+            prev = t[k]
+            if nw == 1:
+                e = self.observers[0].step(dt, float(omega[0, k]), float(torque[0, k]))
+                wheels, v = (e,), e.v
+            else:
+                ve = self.step(dt, omega[:, k].tolist(), zeros, torque[:, k].tolist())
+                wheels, v = ve.wheels, ve.v
+            out["v_hat"][k] = v
+            for i, e in enumerate(wheels):
+                out["F_hat"][i, k] = e.force
+                out["v_wheel"][i, k] = e.v
+                out["slip_hat"][i, k] = e.slip
+                out["health"][i, k] = int(e.health)
+        return out

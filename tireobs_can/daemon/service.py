@@ -1,0 +1,339 @@
+"""The estimator daemon's loop: frames in, 1 kHz observer ticks, estimate frames out (adapter).
+
+One thread does everything, in this order every tick:
+
+    sleep to the deadline -> read the queued frames  (Inputs: checks, freshest values)
+    -> vehicle.step(dt, wheel speeds or None, pressures, torques)   (the compiled kernel)
+    -> TireForces, VehicleSpeedEst frames; EstimatorStatus every 10 ms, EstimatorDiag every 100 ms
+    -> move the deadline grid towards the WheelSpeeds arrivals (phase lock)
+
+Deadlines are absolute on the monotonic clock (:class:`~tireobs_can.runtime.timing.Pacer`). A
+tick sees a wheel speed only if a new frame arrived since the previous tick; otherwise the
+observers predict (inputs slower than 1 kHz are fine). The loop's own timing (tick lateness,
+deadline misses, frame-to-estimate latency, CPU use) goes into the diag frames and the log.
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import replace
+
+import can
+
+from tireobs_can.config import Config
+from tireobs_can.core.estimator import make_estimator
+from tireobs_can.core.kernel import WHY_NOT
+from tireobs_can.core.types import Health, VehicleEstimate
+from tireobs_can.daemon.phase import PhaseLock
+from tireobs_can.daemon.sdnotify import SystemdNotifier
+from tireobs_can.daemon.telemetry import TickStats
+from tireobs_can.errors import BusError
+from tireobs_can.protocol import payloads
+from tireobs_can.protocol.inputs import Inputs, Reject
+from tireobs_can.protocol.network import MessageCodec, Network
+from tireobs_can.protocol.payloads import Mode
+from tireobs_can.runtime.bus import BusLink, ReopenPolicy, open_bus
+from tireobs_can.runtime.ratelimit import RateLimitedLog
+from tireobs_can.runtime.timing import Histogram, Pacer
+
+__all__ = ["BusError", "EstimatorService", "Mode", "TickStats", "open_estimator_bus"]
+
+log = logging.getLogger("tireobs_can.service")
+STATUS_INTERVAL = 2.0  # s between STATUS= updates to systemd
+REOPEN = (0.05, 2.0)  # s: first and longest wait between attempts to reopen the bus
+VALID, STALE = int(Health.VALID), int(Health.STALE)  # plain ints: IntFlag operators are slow
+
+
+def open_estimator_bus(interface: str, channel: str, network: Network) -> can.BusABC:
+    """The estimator's bus, receiving its input IDs only."""
+    return open_bus(interface, channel, network.input_ids())
+
+
+class EstimatorService:
+    """The estimator node on a python-can bus."""
+
+    def __init__(self, cfg: Config, bus: can.BusABC, network: Network | None = None,
+                 clock: Callable[[], float] = time.monotonic,
+                 opener: Callable[[], can.BusABC] | None = None) -> None:
+        self.cfg = cfg
+        self.warn = RateLimitedLog(log)
+        # opener: opens the bus again after a bus fault (None: never reopen)
+        self.link = BusLink(bus, opener, ReopenPolicy(*REOPEN, cfg.service.bus_give_up),
+                            cfg.service.channel, self.warn)
+        self.net = network or Network()
+        self.clock = clock
+        self.period = 1.0 / cfg.service.tick_rate
+        self.inputs = Inputs(self.net, cfg.service.stale_cycles, cfg.observer.stale_after)
+        # The observers flag a wheel stale on the same budget as the receiver: derived from the
+        # WheelSpeeds cycle time (service.stale_cycles of them), never below stale_after.
+        params = replace(cfg.observer, stale_after=self.inputs.budget["WheelSpeeds"])
+        self.vehicle = make_estimator(params, fixed=cfg.fixed_point, brake_gain=cfg.brake_gain,
+                                      backend="auto" if cfg.service.compiled_kernel else "python")
+        self.estimate: VehicleEstimate | None = None
+        self.mode = Mode.STARTING
+        self.latency = Histogram(bin_width=10e-6, span=0.1)
+        self.window_late = 0.0  # largest tick lateness since the last status frame
+        self.tx_errors = 0
+        self.sent: dict[str, int] = {}
+        # Transmit schedule: (codec, message object reused every send, period in ticks, phase)
+        self.schedule: list[tuple[MessageCodec, can.Message, int, int]] = []
+        for i, name in enumerate(("TireForces", "VehicleSpeedEst", "EstimatorStatus",
+                                  "EstimatorDiag")):
+            codec = self.net[name]
+            every = max(1, round(codec.cycle_time / self.period)) if codec.cycle_time else 1
+            msg = can.Message(arbitration_id=codec.frame_id, is_extended_id=False,
+                              data=bytearray(codec.length))
+            self.schedule.append((codec, msg, every, (i * 3) % every))
+            self.sent[name] = 0
+        self.pacer: Pacer | None = None
+        self.phase = PhaseLock(self.period, cfg.service.phase_margin)
+        self.tick_wall: float | None = None  # wall-clock time of the running tick's start
+        self._cpu0 = time.process_time()
+        self._wall0 = clock()
+        self._diag_cpu = (self._cpu0, self._wall0)
+        self.cpu_load_window = math.nan
+        self._status_mark = (clock(), 0)  # (time, ticks) of the last status line
+
+    # -- receive -------------------------------------------------------------------------------
+
+    def on_frame(self, msg: can.Message, now: float) -> None:
+        try:
+            reason = self.inputs.receive(msg.arbitration_id, msg.data, now,
+                                         is_remote=msg.is_remote_frame,
+                                         is_error=msg.is_error_frame, is_fd=msg.is_fd,
+                                         stamp=msg.timestamp or None)
+        except Exception as err:  # a frame must never stop the loop: count it, say it
+            self.inputs.last_error = f"frame 0x{msg.arbitration_id:03X}: {err!r}"
+            reason = self.inputs.reject(Reject.OTHER)
+        if reason is not None:
+            self.warn.warning(f"reject-{reason.name}",
+                              f"rejected input frame ({self.inputs.last_error})", now)
+
+    @property
+    def bus(self) -> can.BusABC:
+        """The bus in use (it may have been reopened since the start)."""
+        return self.link.bus
+
+    def idle(self, timeout: float) -> None:
+        """Receive frames for at most ``timeout`` seconds (the Pacer's wait)."""
+        link = self.link
+        if not link.up:  # no bus until the next reopen attempt
+            time.sleep(max(timeout, 0.0))
+            return
+        try:
+            msg = link.bus.recv(timeout)
+            if msg is not None:
+                link.delivered()
+            for _ in range(64):  # bounded: a flood cannot starve the tick
+                if msg is None:
+                    return
+                self.on_frame(msg, self.clock())
+                msg = link.bus.recv(0.0)
+        except (can.CanError, OSError) as err:  # link down, interface gone, driver error
+            link.failed(err, self.clock())
+            if link.opener is None:
+                time.sleep(0.001)  # nothing to reopen with: keep trying to receive
+
+    # -- tick ----------------------------------------------------------------------------------
+
+    def tick(self, now: float, dt: float) -> None:
+        inp = self.inputs
+        got_wheel_speed = inp.new_wheel_speed
+        arrival, stamp = inp.wheel_speed_time, inp.wheel_speed_stamp
+        speeds = inp.take_wheel_speed()
+        est = self.vehicle.step(dt, speeds if speeds is not None else (None,) * 4,
+                                inp.brake_pressure, inp.drive_torque)
+        self.estimate = est
+        torque_ok = inp.fresh("BrakePressures", now) and inp.fresh("DriveTorque", now)
+        health = [self._health(int(e.health), i, torque_ok) for i, e in enumerate(est.wheels)]
+        valid = [h & VALID != 0 for h in health]
+        if not inp.started():
+            self.mode = Mode.STARTING
+        elif self.mode != Mode.STOPPING:
+            self.mode = Mode.RUNNING if all(valid) else Mode.DEGRADED
+        k = self.pacer.ticks if self.pacer else 0
+        for codec, msg, every, phase in self.schedule:
+            if k % every != phase:
+                continue
+            self._emit(codec, msg, est, health, valid, now)
+            if codec.name == "TireForces" and got_wheel_speed:
+                self._add_latency(arrival, stamp)
+        if got_wheel_speed and self.pacer is not None and self.cfg.service.phase_lock:
+            # how long the frame waited for this tick to start (not for its work to end)
+            age = _since(stamp, self.tick_wall if self.tick_wall is not None else time.time())
+            if age is not None:  # arrival at the interface, from the driver's stamp
+                self._lock_phase(age)
+            elif not self.cfg.service.receive_at_tick:  # no stamp: the socket read is close
+                self._lock_phase(now - arrival)
+
+    def _add_latency(self, arrival: float, stamp: float | None) -> None:
+        """From the frame's driver timestamp (its arrival at the interface; the sender's clock
+        on the virtual bus) to now, when the estimate frame is sent; from the socket read
+        when there is no stamp or the wall clock jumped."""
+        lat = _since(stamp, time.time())
+        self.latency.add(lat if lat is not None else self.clock() - arrival)
+
+    def _lock_phase(self, wait: float) -> None:
+        """Move the tick grid towards the WheelSpeeds arrivals (:class:`PhaseLock`)."""
+        self.pacer.shift(self.phase.update(wait))  # type: ignore[union-attr]
+
+    def _emit(self, codec: MessageCodec, msg: can.Message, est: VehicleEstimate,
+              health: list[int], valid: list[bool], now: float) -> None:
+        """Encode and send a message: every page of a multiplexed one (one frame each)."""
+        for page in codec.pages:
+            msg.data = codec.encode(self._values(codec.name, est, health, valid, now, page))
+            self._send(codec.name, msg, now)
+
+    def _health(self, h: int, i: int, torque_ok: bool) -> int:
+        p, d = self.inputs.brake_pressure[i], self.inputs.drive_torque[i]
+        if not (torque_ok and math.isfinite(p) and math.isfinite(d)):
+            h = (h & ~VALID) | STALE  # an unknown torque makes the force unknown
+        return h
+
+    def _values(self, name: str, est: VehicleEstimate, health: list[int], valid: list[bool],
+                now: float, page: int | None = None) -> payloads.Values:
+        if name == "TireForces":
+            return payloads.tire_forces(est, valid)
+        if name == "VehicleSpeedEst":
+            return payloads.vehicle_speed(est, valid, self.inputs.fresh("WheelSpeeds", now))
+        if name == "EstimatorStatus":
+            out = payloads.status(health, est.v_valid, self.mode,
+                                  self.pacer.missed if self.pacer else 0,
+                                  self.inputs.rejected_total, self.window_late)
+            self.window_late = 0.0
+            return out
+        return self._diag_page(page)
+
+    def _diag_page(self, page: int | None) -> payloads.Values:
+        if page == 0:
+            lat = self.latency
+            return payloads.diag_latency(lat.percentile(50), lat.percentile(99),
+                                         lat.max if lat.count else None)
+        if page == 1:
+            late = self.pacer.lateness if self.pacer else Histogram()
+            cpu, wall = time.process_time(), self.clock()
+            c0, w0 = self._diag_cpu
+            self._diag_cpu = (cpu, wall)
+            self.cpu_load_window = 100.0 * (cpu - c0) / max(wall - w0, 1e-9)
+            return payloads.diag_timing(late.percentile(99), late.max if late.count else None,
+                                        self.cpu_load_window)
+        return payloads.diag_rejections(page or 0, self.inputs.rejected, self.inputs.lost)
+
+    def _send(self, name: str, msg: can.Message, now: float) -> None:
+        if not self.link.up:
+            self.tx_errors += 1
+            return
+        try:
+            self.link.bus.send(msg, timeout=0.0005)
+            self.sent[name] += 1
+        except (can.CanError, OSError) as err:  # ENOBUFS, interface down: count, report, go on
+            self.tx_errors += 1
+            self.warn.warning("tx", f"transmit of {name} failed: {err}", now)
+
+    # -- loop ----------------------------------------------------------------------------------
+
+    def run(self, stop: threading.Event, on_tick: Callable[[EstimatorService], None] | None = None,
+            notifier: SystemdNotifier | None = None, status_interval: float = STATUS_INTERVAL
+            ) -> TickStats:
+        """Tick until ``stop`` is set; then send a last status frame (Mode Stopping).
+
+        With a ``notifier`` (systemd): READY=1 after the first tick, WATCHDOG=1 from the loop,
+        STATUS= with live figures every ``status_interval`` s, STOPPING=1 at the end.
+        """
+        scfg = self.cfg.service
+        gc.collect()
+        gc.freeze()  # everything built so far is permanent: the collector skips it
+        # Receiving at the tick costs one wake-up a period; receiving while waiting costs one
+        # more per frame (about 50 us of CPU each on a virtual machine), for no gain in latency
+        # once the tick is phase-locked to the frames' driver timestamps.
+        self.pacer = pacer = Pacer(self.period, time.sleep if scfg.receive_at_tick else self.idle,
+                                   scfg.spin, self.clock)
+        next_log = self.clock() + scfg.log_interval
+        next_status = 0.0
+        while not stop.is_set():
+            now, dt = pacer.wait()
+            self.tick_wall = time.time()  # the tick's start on the frames' timestamp clock
+            late = now - pacer.last_tick
+            if late > self.window_late:
+                self.window_late = late
+            self.link.try_reopen(now)
+            self.idle(0.0)
+            self.tick(now, dt)
+            if on_tick is not None:
+                on_tick(self)
+            if notifier is not None:
+                if now >= next_status:  # READY=1 with the first tick, then live figures
+                    if not next_status:
+                        notifier.ready(self.status_line())
+                    else:
+                        notifier.status(self.status_line())
+                    next_status = now + status_interval
+                notifier.watchdog_due()  # from the loop: a stalled loop stops pinging
+            if now >= next_log:
+                log.info("%s", self.summary())
+                next_log += scfg.log_interval
+        if notifier is not None:
+            notifier.stopping()
+        self.mode = Mode.STOPPING
+        if self.estimate is not None:  # last word: status Stopping and the final diag counts
+            for codec, msg, _every, _phase in self.schedule:
+                if codec.name in ("EstimatorStatus", "EstimatorDiag"):
+                    self._emit(codec, msg, self.estimate, [0] * 4, [False] * 4, self.clock())
+        return self.stats()
+
+    def stats(self) -> TickStats:
+        pacer = self.pacer
+        wall = self.clock() - self._wall0
+        return TickStats(
+            ticks=pacer.ticks if pacer else 0,
+            missed=pacer.missed if pacer else 0,
+            lateness=pacer.lateness if pacer else Histogram(),
+            latency=self.latency,
+            rejected={r.name: self.inputs.rejected[r] for r in Reject},
+            accepted=dict(self.inputs.accepted),
+            lost=self.inputs.lost,
+            superseded=self.inputs.superseded,
+            sent=dict(self.sent),
+            tx_errors=self.tx_errors,
+            bus_errors=self.link.errors,
+            reopens=self.link.reopens,
+            cpu_load=100.0 * (time.process_time() - self._cpu0) / max(wall, 1e-9),
+        )
+
+    def status_line(self) -> str:
+        """One line for ``systemctl status``: rate, misses, rejections, latency."""
+        pacer = self.pacer
+        ticks, now = (pacer.ticks if pacer else 0), self.clock()
+        t0, n0 = self._status_mark
+        self._status_mark = (now, ticks)
+        rate = (ticks - n0) / (now - t0) if now > t0 else 0.0
+        return (f"{self.mode_name()}; {rate:.0f} ticks/s, "
+                f"{pacer.missed if pacer else 0} deadline misses, "
+                f"{self.inputs.rejected_total} frames rejected, {self.inputs.lost} lost, "
+                f"latency p99 {self.latency.percentile(99) * 1e6:.0f} us")
+
+    def kernel_name(self) -> str:
+        """Which observers tick, for the start-up log line."""
+        if self.vehicle.backend == "c" or not self.cfg.service.compiled_kernel:
+            return self.vehicle.description
+        return f"{self.vehicle.description}; compiled kernel {WHY_NOT}"
+
+    def mode_name(self) -> str:
+        return self.mode.name.lower()
+
+    def summary(self) -> str:
+        return self.stats().summary()
+
+
+def _since(stamp: float | None, wall: float) -> float | None:
+    """Seconds from a frame's driver timestamp (wall clock) to ``wall``; None without a stamp
+    or when the difference is not plausible (the wall clock jumped)."""
+    if stamp is None:
+        return None
+    age = wall - stamp
+    return age if 0.0 <= age < 1.0 else None

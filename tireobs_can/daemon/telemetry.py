@@ -1,0 +1,48 @@
+"""The daemon's figures as snapshots: one :class:`TickStats` for the log, the JSON file at exit,
+the tests and the demo (pure)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from tireobs_can.protocol.inputs import format_rejections
+from tireobs_can.runtime.timing import Histogram
+
+
+@dataclass
+class TickStats:
+    """Figures of a run so far."""
+
+    ticks: int
+    missed: int
+    lateness: Histogram
+    latency: Histogram
+    rejected: dict[str, int]  # by Reject name
+    accepted: dict[str, int]  # by input message
+    lost: int
+    superseded: int
+    sent: dict[str, int]  # by output message
+    tx_errors: int
+    bus_errors: int
+    reopens: int
+    cpu_load: float  # percent of one core over the whole run
+
+    def summary(self) -> str:
+        """The statistics line of the log."""
+        return (f"ticks {self.ticks}, deadline misses {self.missed}, tick lateness us "
+                f"[{self.lateness.summary()}], frame-to-estimate latency us "
+                f"[{self.latency.summary()}], inputs accepted {sum(self.accepted.values())}, "
+                f"rejected: {format_rejections(self.rejected)}, lost {self.lost}, "
+                f"sent {sum(self.sent.values())}, tx errors {self.tx_errors}, "
+                f"bus errors {self.bus_errors} (reopened {self.reopens}), "
+                f"CPU {self.cpu_load:.0f} %")
+
+    def as_json(self) -> dict[str, Any]:
+        """What ``tireobs-can run --stats`` writes."""
+        return {"ticks": self.ticks, "deadline_misses": self.missed, "rejected": self.rejected,
+                "accepted": self.accepted, "lost": self.lost, "superseded": self.superseded,
+                "sent": self.sent, "tx_errors": self.tx_errors, "bus_errors": self.bus_errors,
+                "reopens": self.reopens, "cpu_load_percent": self.cpu_load,
+                "tick_lateness_us": self.lateness.figures_us(),
+                "latency_us": self.latency.figures_us()}

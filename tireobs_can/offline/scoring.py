@@ -1,0 +1,77 @@
+"""Accuracy of estimates against the plant's truth (pure): of replayed columns (:func:`score`)
+and of the estimate frames of a recorded run (:func:`score_frames`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tireobs_can.core.vehicle import WHEELS
+from tireobs_can.errors import LogError
+from tireobs_can.protocol.network import WHEEL_SUFFIXES
+
+
+@dataclass(frozen=True)
+class Accuracy:
+    f_rmse: float  # N, after the settle time, over all wheels
+    f_max: float  # N
+    v_rmse: float  # m/s, fused speed
+    v_max: float  # m/s
+    t_band: float  # s: from then on every |F error| <= 10 % of the peak |F|; inf if never
+
+
+def score(est: dict[str, np.ndarray], truth: dict[str, np.ndarray], settle: float = 0.5
+          ) -> Accuracy:
+    """Compare ``F_hat*``/``v_hat`` with ``F_true*``/``v_true`` columns of the same rows."""
+    t = est["t"]
+    after = t >= settle
+    pairs = [(est[k], truth[k.replace("F_hat", "F_true")]) for k in est
+             if k.startswith("F_hat") and k.replace("F_hat", "F_true") in truth]
+    if not pairs or "v_true" not in truth:
+        raise ValueError("truth columns F_true* and v_true are needed for scoring")
+    f_err = np.stack([fh - ft for fh, ft in pairs])
+    peak = max(float(np.max(np.abs(ft))) for _, ft in pairs)
+    v_err = est["v_hat"] - truth["v_true"]
+    outside = np.any(np.abs(f_err) > 0.1 * peak, axis=0)
+    idx = np.flatnonzero(outside)
+    if idx.size == 0:
+        t_band = float(t[0])
+    elif idx[-1] == len(t) - 1:
+        t_band = float("inf")
+    else:
+        t_band = float(t[idx[-1] + 1])
+    return Accuracy(
+        f_rmse=float(np.sqrt(np.mean(f_err[:, after] ** 2))),
+        f_max=float(np.max(np.abs(f_err[:, after]))),
+        v_rmse=float(np.sqrt(np.mean(v_err[after] ** 2))),
+        v_max=float(np.max(np.abs(v_err[after]))),
+        t_band=t_band,
+    )
+
+
+def score_frames(frames: dict[str, dict[str, np.ndarray]], truth: dict[str, np.ndarray],
+                 settle: float = 0.5) -> tuple[Accuracy, float]:
+    """Accuracy of the estimate frames against the plant's truth (interpolated at each frame's
+    bus time), over frames sent valid; also the fraction of frames sent valid after ``settle``."""
+    forces, speed = frames["TireForces"], frames["VehicleSpeedEst"]
+    if not len(forces.get("t_bus", ())) or not len(speed.get("t_bus", ())):
+        raise LogError("no TireForces / VehicleSpeedEst frames to score")
+    t0 = truth["t_bus"][0]
+    tf = forces["t_bus"]
+    est = {"t": tf - t0}
+    tr: dict[str, np.ndarray] = {}
+    for w, s in zip(WHEELS, WHEEL_SUFFIXES):
+        est[f"F_hat_{w}"] = forces[f"TireForce_{s}"]
+        tr[f"F_true_{w}"] = np.interp(tf, truth["t_bus"], truth[f"F_true_{w}"])
+    est["v_hat"] = np.interp(tf, speed["t_bus"], speed["VehicleSpeed"])
+    tr["v_true"] = np.interp(tf, truth["t_bus"], truth["v_true"])
+    inside = (tf >= truth["t_bus"][0]) & (tf <= truth["t_bus"][-1])
+    valid = inside & np.all([np.isfinite(est[f"F_hat_{w}"]) for w in WHEELS], axis=0) \
+        & np.isfinite(est["v_hat"])
+    after = inside & (est["t"] >= settle)
+    frac = float(np.mean(valid[after])) if np.any(after) else 0.0
+    keep = valid
+    acc = score({k: v[keep] for k, v in est.items()}, {k: v[keep] for k, v in tr.items()},
+                settle)
+    return acc, frac

@@ -1,0 +1,83 @@
+"""The estimator's output messages as signal values: the mirror of the input checks (pure).
+
+What :mod:`~tireobs_can.protocol.inputs` takes apart on the way in (frames -> checked values),
+this puts together on the way out (estimates and health -> the signals of ``TireForces``,
+``VehicleSpeedEst``, ``EstimatorStatus`` and the ``EstimatorDiag`` pages); the codec then encodes
+and protects them. An estimate that is not VALID goes out as None: the signal's invalid raw value,
+so a consumer can never read a number the estimator does not stand behind.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from enum import IntEnum
+
+from tireobs_can.core.types import VehicleEstimate
+from tireobs_can.errors import Reject
+from tireobs_can.protocol.network import wheel_signals
+
+Values = dict[str, float | None]
+US_MAX = 65534.0  # us: the largest valid value of the diag pages' 16-bit timing signals
+
+
+class Mode(IntEnum):
+    """Values of EstimatorStatus.Mode (the DBC's value table)."""
+
+    STARTING = 0
+    RUNNING = 1
+    DEGRADED = 2
+    STOPPING = 3
+
+
+def tire_forces(est: VehicleEstimate, valid: Sequence[bool]) -> Values:
+    return {sig: (e.force if ok else None)
+            for sig, e, ok in zip(wheel_signals("TireForces"), est.wheels, valid)}
+
+
+def vehicle_speed(est: VehicleEstimate, valid: Sequence[bool], speed_fresh: bool) -> Values:
+    """The fused speed when a wheel's own speed was trusted and the wheel speeds are fresh;
+    each wheel's slip when that wheel is valid."""
+    out: Values = {"VehicleSpeed": est.v if est.v_valid and speed_fresh else None}
+    for sig, e, ok in zip(wheel_signals("VehicleSpeedEst"), est.wheels, valid):
+        out[sig] = e.slip if ok else None
+    return out
+
+
+def status(health: Sequence[int], speed_valid: bool, mode: Mode, deadline_misses: int,
+           rejected_frames: int, worst_lateness: float) -> Values:
+    """Health bits per wheel, the daemon's mode, and its wrapping 8-bit counters."""
+    out: Values = {sig: float(h) for sig, h in zip(wheel_signals("EstimatorStatus"), health)}
+    out.update(SpeedValid=float(speed_valid), Mode=float(mode),
+               DeadlineMisses=float(deadline_misses % 256),
+               RejectedFrames=float(rejected_frames % 256),
+               TickJitterMax=min(worst_lateness * 1e6, 2540.0))
+    return out
+
+
+def _us(x: float) -> float | None:
+    return min(x * 1e6, US_MAX) if math.isfinite(x) else None
+
+
+def diag_latency(p50: float, p99: float, worst: float | None) -> Values:
+    """Page 0: frame-to-estimate latency (s in, us on the bus; None: nothing measured yet)."""
+    return {"DiagPage": 0.0, "LatencyP50": _us(p50), "LatencyP99": _us(p99),
+            "LatencyMax": None if worst is None else _us(worst)}
+
+
+def diag_timing(lateness_p99: float, lateness_max: float | None, cpu_percent: float) -> Values:
+    """Page 1: tick lateness and the CPU use of the last window."""
+    return {"DiagPage": 1.0, "TickJitterP99": _us(lateness_p99),
+            "TickJitterMaxLong": None if lateness_max is None else _us(lateness_max),
+            "CpuLoad": min(cpu_percent, 6553.4)}
+
+
+def diag_rejections(page: int, rejected: Sequence[int], lost: int) -> Values:
+    """Pages 2 and 3: the rejected input frames by reason (wrapping 16-bit counters)."""
+    if page == 2:
+        return {"DiagPage": 2.0, "RejectedCrc": float(rejected[Reject.CRC] % 65536),
+                "RejectedCounter": float(rejected[Reject.COUNTER] % 65536),
+                "RejectedLength": float(rejected[Reject.LENGTH] % 65536)}
+    return {"DiagPage": 3.0, "RejectedRange": float(rejected[Reject.RANGE] % 65536),
+            "RejectedOther": float(rejected[Reject.OTHER] % 65536),
+            "InputFramesLost": float(lost % 65536)}

@@ -1,0 +1,114 @@
+"""The demo: plant emulator and estimator daemon together on an in-process virtual bus (adapter).
+
+Three python-can ``virtual`` buses on one channel: the plant node sends the sensor frames in real
+time, the estimator service ticks at 1 kHz and sends its estimates, and a recorder writes every
+frame to a candump ``-L`` log. At the end the log is read back, decoded with the DBC and the
+estimate frames are scored against the plant's truth: the same path a user takes with a real
+bus and ``candump -L``.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+import numpy as np
+
+from firmware_sim.bus_node import PlantNode
+from firmware_sim.faults import FaultInjector
+from firmware_sim.scenario import Scenario
+from tireobs_can.config import Config
+from tireobs_can.daemon.service import EstimatorService, open_estimator_bus
+from tireobs_can.daemon.telemetry import TickStats
+from tireobs_can.offline.frames import estimate_frames
+from tireobs_can.offline.logs import read_log
+from tireobs_can.offline.scoring import Accuracy, score_frames
+from tireobs_can.protocol.network import Network
+
+
+@dataclass
+class DemoResult:
+    accuracy: Accuracy
+    valid_fraction: float
+    stats: TickStats
+    log_path: Path
+    frames_logged: int
+    truth: dict[str, np.ndarray]
+    plant_sent: dict[str, int]
+    frames: dict[str, dict[str, np.ndarray]]  # the log, decoded by message
+
+
+def run_demo(sc: Scenario, cfg: Config, log_path: Path, duration: float | None = None,
+             live: Callable[[str], None] | None = print, channel: str = "vcan0",
+             live_every: float = 0.5, faults: FaultInjector | None = None,
+             periods: Mapping[str, float] | None = None) -> DemoResult:
+    """Run the scenario (or its first ``duration`` s); ``faults`` and ``periods`` (s, by message
+    name) go to the plant node."""
+    net = Network()
+    stop = threading.Event()
+    plant_bus = can.Bus(interface="virtual", channel=channel)
+    est_bus = open_estimator_bus("virtual", channel, net)
+    rec_bus = can.Bus(interface="virtual", channel=channel)
+    writer = can.Logger(str(log_path))
+    recording = threading.Event()
+    recording.set()
+
+    def record() -> None:  # until told to stop, then until the queue is empty: nothing is lost
+        while (msg := rec_bus.recv(0.05)) is not None or recording.is_set():
+            if msg is not None:
+                writer.on_message_received(msg)
+
+    svc = EstimatorService(cfg, est_bus, net)
+    plant = PlantNode(plant_bus, sc, net, faults, periods, precompute=True)
+    plant.prepare()  # the lap is computed before any clock starts
+    # Three threads share the GIL: hand it over often, or a waiting tick is late by the
+    # interpreter's default 5 ms switch interval.
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(2e-4)
+    threads = [threading.Thread(target=svc.run, args=(stop,), name="estimator"),
+               threading.Thread(target=plant.run, args=(threading.Event(), duration),
+                                name="plant")]
+    recorder = threading.Thread(target=record, name="recorder")
+    recorder.start()
+    try:
+        for th in threads:
+            th.start()
+        next_line = time.monotonic()
+        while threads[1].is_alive():
+            threads[1].join(timeout=0.05)
+            if live and time.monotonic() >= next_line:
+                next_line += live_every
+                line = _live_line(plant, svc)
+                if line:
+                    live(line)
+        time.sleep(0.02)  # the last frames' estimates
+    finally:
+        stop.set()
+        for th in threads:
+            th.join()
+        sys.setswitchinterval(switch)
+        recording.clear()
+        recorder.join()
+        writer.stop()
+        for bus in (plant_bus, svc.bus, rec_bus):
+            bus.shutdown()
+    truth = plant.truth_columns()
+    frames = estimate_frames(read_log(log_path), net)
+    acc, frac = score_frames(frames, truth)
+    n = sum(len(f.get("t_bus", ())) for f in frames.values())
+    return DemoResult(acc, frac, svc.stats(), log_path, n, truth, dict(plant.sent), frames)
+
+
+def _live_line(plant: PlantNode, svc: EstimatorService) -> str | None:
+    s, e = plant.latest, svc.estimate
+    if s is None or e is None:
+        return None
+    w = e.wheels[0]
+    return (f"t={plant.t_offset + s.t:4.1f} s  v {s.v:5.2f} m/s (est {e.v:5.2f})  "
+            f"F_fl {s.force[0]:7.0f} N (est {w.force:7.0f})  "
+            f"slip_fl {s.slip[0]:+.3f} (est {w.slip:+.3f})  health {int(w.health):2d}")
