@@ -18,7 +18,7 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping
 
 import can
 import numpy as np
@@ -38,22 +38,6 @@ QUIET_END = 0.2  # s before the end of a run without new faults (a burst of 10 a
 # A socket bound to a deleted interface never sends again: a new one is opened every 0.2 s
 # until the interface is back (the daemon's policy, with the plant's shorter waits).
 REOPEN = ReopenPolicy(first=0.2, longest=0.2)
-
-
-def parse_periods(items: Sequence[str], input_period_ms: float | None = None
-                  ) -> dict[str, float]:
-    """Cycle time overrides in s from ``NAME=MS`` options; ``input_period_ms`` sets both inputs
-    of the 1 kHz path (WheelSpeeds, BrakePressures)."""
-    out: dict[str, float] = {}
-    if input_period_ms:
-        out.update(WheelSpeeds=input_period_ms / 1e3, BrakePressures=input_period_ms / 1e3)
-    for item in items:
-        name, _, ms = item.partition("=")
-        try:
-            out[name] = float(ms) / 1e3
-        except ValueError:
-            raise ConfigError(f"--period {item!r}: expected NAME=MS") from None
-    return out
 
 
 class PlantNode:

@@ -1,5 +1,5 @@
 # /etc/tireobs/estimator.yaml: the estimator daemon's configuration (tireobs-can run --config).
-# Any observer parameter (tireobs_can/observer.py: ObserverParams) may be set here too.
+# Any observer parameter (tireobs_can/core/observer.py: ObserverParams) may be set here too.
 brake_gain: 25.0        # N m per bar of brake pressure
 fixed_point: false      # true: the integer observer
 service:

@@ -8,7 +8,7 @@ import logging
 import sys
 from collections.abc import Sequence
 
-from tireobs_can.errors import EXIT_INPUT, EXIT_INTERNAL, ConfigError, TireobsError
+from tireobs_can.errors import EXIT_INPUT, EXIT_INTERNAL, EXIT_USAGE, ConfigError, TireobsError
 
 
 def add_bus_arguments(parser: argparse.ArgumentParser, *, channel_help: str,
@@ -42,7 +42,10 @@ def parse_periods(items: Sequence[str], input_period_ms: float | None = None
 def run_main(prog: str, parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
     """Parse, configure logging, run ``args.func``; every error is one line on stderr and its
     exit code (2 usage, 3 bad input or config, 4 internal, 5 bus); ``--debug`` shows tracebacks."""
-    args = parser.parse_args(argv)  # a bad command line exits 2 here
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as done:  # --help (0) or a bad command line (2, argparse's own line)
+        return done.code if isinstance(done.code, int) else EXIT_USAGE
     debug = getattr(args, "debug", False)
     logging.basicConfig(level=logging.DEBUG if debug else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")

@@ -20,6 +20,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import fields
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -161,7 +162,7 @@ class CompiledVehicle:
              brake_pressure: Sequence[float], drive_torque: Sequence[float]) -> VehicleEstimate:
         buf = self._in
         try:
-            buf[0:4] = wheel_speed
+            buf[0:4] = wheel_speed  # type: ignore[call-overload]  # NaN-free: straight in
         except TypeError:  # None is a missing sample: NaN in C
             buf[0:4] = [math.nan if w is None else w for w in wheel_speed]
         buf[4:8] = brake_pressure  # type: ignore[call-overload]  # ctypes takes any sequence
@@ -169,11 +170,13 @@ class CompiledVehicle:
         vp, gains, states = self._args
         ws, bp, dtq, out = self._io
         self.lib.vehicle_step(vp, gains, states, dt, ws, bp, dtq, out)
-        o: list[float] = self._out_view.tolist()
+        o = cast("list[float]", self._out_view.tolist())
         h = _HEALTH
-        wheels = (WheelEstimate(*o[3:9], h[int(o[9])]), WheelEstimate(*o[10:16], h[int(o[16])]),
-                  WheelEstimate(*o[17:23], h[int(o[23])]),
-                  WheelEstimate(*o[24:30], h[int(o[30])]))
+        # omega, v, force, slip, theta1, theta2, health of each wheel (unrolled: the 1 kHz path)
+        wheels = (WheelEstimate(o[3], o[4], o[5], o[6], o[7], o[8], h[int(o[9])]),
+                  WheelEstimate(o[10], o[11], o[12], o[13], o[14], o[15], h[int(o[16])]),
+                  WheelEstimate(o[17], o[18], o[19], o[20], o[21], o[22], h[int(o[23])]),
+                  WheelEstimate(o[24], o[25], o[26], o[27], o[28], o[29], h[int(o[30])]))
         return VehicleEstimate(o[0], o[1] != 0.0, int(o[2]), wheels)
 
     def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray) -> dict[str, np.ndarray]:

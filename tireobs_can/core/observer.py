@@ -163,8 +163,8 @@ class SlidingModeObserver:
         p = self.p
         self.initialised = omega is not None and math.isfinite(omega)
         self.v_init = v
-        omega = omega if self.initialised else 0.0
-        self.w = _clip(omega, 0.0, MAX_SPEED / p.radius) if math.isfinite(omega) else 0.0
+        w = omega if omega is not None and self.initialised else 0.0
+        self.w = _clip(w, 0.0, MAX_SPEED / p.radius)
         v = p.radius * self.w if v is None or not math.isfinite(v) else v
         self.v = _clip(v, 0.0, MAX_SPEED)
         self.f = _clip(force if math.isfinite(force) else 0.0, -self.g.f_max, self.g.f_max)

@@ -208,9 +208,9 @@ class FixedPointObserver:
         v = self.v
         slow = y is not None and y < g.lock_w
         self.locked = slow and v > g.standstill_v
-        if slow and not self.locked:
+        if y is not None and slow and not self.locked:
             # standstill: w = y, v = r y, F = 0
-            self.w, self.v, self.f, self.s = y, mul(y, g.r_q16, 16), 0, 0  # type: ignore[arg-type]
+            self.w, self.v, self.f, self.s = y, mul(y, g.r_q16, 16), 0, 0
             return
         # x1^' = -fw/J y - r/J x3^ + T/J + lambda1 s
         w_pred = clip(self.w + mul(T, g.k_tj, 24) - mul(self.f, g.k_fj, 24)

@@ -20,7 +20,7 @@ import numpy as np
 
 from tireobs_can.core.observer import ObserverParams, SlidingModeObserver
 from tireobs_can.core.observer_fixed import FixedPointObserver
-from tireobs_can.core.types import Health, VehicleEstimate, WheelEstimator
+from tireobs_can.core.types import Health, VehicleEstimate, WheelEstimate, WheelEstimator
 
 WHEELS = ("fl", "fr", "rl", "rr")
 DEFAULT_BRAKE_GAIN = 25.0  # N m per bar: the brake torque of a wheel per unit pressure
@@ -109,6 +109,7 @@ class VehicleEstimator:
                "slip_hat": np.empty((nw, n)), "health": np.empty((nw, n), dtype=np.int64)}
         zeros = [0.0] * nw
         prev = t[0] if n else 0.0
+        wheels: tuple[WheelEstimate, ...]
         for k in range(n):
             dt = float(t[k] - prev)
             prev = t[k]

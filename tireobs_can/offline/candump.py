@@ -125,6 +125,7 @@ def _check_frames(inputs: Inputs, codec: MessageCodec, pos: np.ndarray, t: np.nd
     names = wheel_signals(codec.name)
     values = np.empty((n, len(names)))
     in_range = crc_ok.copy()
+    assert codec.layout is not None  # candump_input_columns steps aside for messages without
     for name, r in codec.layout.raw_columns(raw).items():
         spec = codec.specs.get(name)
         if spec is None:

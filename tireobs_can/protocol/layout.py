@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from cantools.database.can import Message
@@ -24,7 +25,7 @@ class Field:
     mask: int
     sign_bit: int  # 0 for unsigned signals
     to_raw: Callable[[float], int | float]
-    to_scaled: Callable[..., int | float]
+    to_scaled: Callable[[int, bool], Any]
 
 
 class FrameLayout:

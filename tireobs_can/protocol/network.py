@@ -19,9 +19,10 @@ from dataclasses import dataclass
 from functools import cache
 from importlib import resources
 from pathlib import Path
+from typing import cast
 
 import cantools
-from cantools.database.can import Database, Message
+from cantools.database.can import Database, Message, Signal
 
 from tireobs_can.errors import DbcError, FrameError, Reject
 from tireobs_can.protocol import e2e
@@ -79,10 +80,10 @@ class SignalSpec:
     offset: float
 
 
-def _signal_spec(sig) -> SignalSpec:
+def _signal_spec(sig: Signal) -> SignalSpec:
     attrs = sig.dbc.attributes if sig.dbc else {}
     scale, offset = float(sig.conversion.scale), float(sig.conversion.offset)
-    raw_invalid = attrs["InvalidRawValue"].value if "InvalidRawValue" in attrs else None
+    raw_invalid = float(attrs["InvalidRawValue"].value) if "InvalidRawValue" in attrs else None
     invalid = raw_invalid * scale + offset if raw_invalid is not None else None
     lo = sig.minimum if sig.minimum is not None else -math.inf
     hi = sig.maximum if sig.maximum is not None else math.inf
@@ -101,7 +102,7 @@ class MessageCodec:
         attrs = message.dbc.attributes if message.dbc else {}
         if "E2EDataIDList" not in attrs:
             raise DbcError(f"{self.name}: no E2EDataIDList attribute")
-        self.data_ids = e2e.parse_data_ids(attrs["E2EDataIDList"].value)
+        self.data_ids = e2e.parse_data_ids(str(attrs["E2EDataIDList"].value))
         self.crc_signal, self.counter_signal = f"{self.name}_Crc", f"{self.name}_Counter"
         self.specs = {s.name: _signal_spec(s) for s in message.signals
                       if s.name not in (self.crc_signal, self.counter_signal)}
@@ -135,8 +136,9 @@ class MessageCodec:
                                 f"{self.name}: {len(data)} bytes, expected {self.length}")
         if not e2e.crc_ok(data, self.data_ids):
             raise FrameError(Reject.CRC, f"{self.name}: CRC mismatch")
-        raw = (self.layout.decode(data) if self.layout is not None else
-               self.message.decode(bytes(data), decode_choices=False, scaling=True))
+        raw = (self.layout.decode(data) if self.layout is not None else cast(
+            "Mapping[str, float]",
+            self.message.decode(bytes(data), decode_choices=False, scaling=True)))
         out: dict[str, float] = {}
         for name, x in raw.items():
             spec = self.specs.get(name)

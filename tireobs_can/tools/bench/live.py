@@ -132,7 +132,7 @@ def _run_processes(kind: str, realtime: bool, duration: float) -> dict[str, Any]
             halt.set()
             time.sleep(0.05)
             stop.set()
-            result = results.get(timeout=60)
+            result: dict[str, Any] = results.get(timeout=60)
         finally:
             halt.set()
             stop.set()

@@ -3,7 +3,8 @@ whole tick without I/O (warm loops: a lower bound of the live cost)."""
 
 from __future__ import annotations
 
-from typing import Any
+from functools import partial
+from typing import Any, cast
 
 from cantools.autosar import compute_profile2_crc
 
@@ -11,6 +12,7 @@ from tireobs_can.config import Config, ServiceConfig
 from tireobs_can.core import kernel
 from tireobs_can.core.estimator import make_estimator
 from tireobs_can.daemon.service import EstimatorService
+from tireobs_can.protocol.inputs import Inputs
 from tireobs_can.protocol.network import Network, wheel_signals
 from tireobs_can.tools.bench.buses import NullBus
 from tireobs_can.tools.bench.measure import per_call
@@ -30,7 +32,7 @@ def observer_steps(repeat: int) -> dict[str, float]:
         veh = make()
         for _ in range(50):  # rolling, settled
             veh.step(0.001, ws, bp, dq)
-        out[name] = per_call(lambda veh=veh: veh.step(0.001, ws, bp, dq), n, repeat) * 1e6
+        out[name] = per_call(partial(veh.step, 0.001, ws, bp, dq), n, repeat) * 1e6
     return out
 
 
@@ -44,7 +46,7 @@ def codec_costs(net: Network, repeat: int) -> dict[str, Any]:
     db, ws = net.db, net["WheelSpeeds"]
     values = {s: 88.8 + i for i, s in enumerate(wheel_signals("WheelSpeeds"))}
     frame = bytes(ws.encode(values, counter=5))
-    naive = db.decode_message(ws.frame_id, frame, decode_choices=False)
+    naive = cast("dict[str, float]", db.decode_message(ws.frame_id, frame, decode_choices=False))
     ours = ws.decode(frame)
     if any(abs(naive[k] - ours[k]) > 1e-9 for k in values):
         raise AssertionError(f"codec paths disagree: {naive} != {ours}")
@@ -99,7 +101,8 @@ def tick_costs(net: Network, repeat: int) -> dict[str, float]:
                     dict.fromkeys(wheel_signals(name), 5.0)), 0.0)
             state = {"k": 0, "t": 0.0}
 
-            def tick(svc: EstimatorService = svc, inp=inp, state=state) -> None:
+            def tick(svc: EstimatorService = svc, inp: Inputs = inp,
+                     state: dict[str, Any] = state) -> None:
                 state["k"] += 1
                 state["t"] += 1e-3
                 inp.receive(ws.frame_id, frames[state["k"] & 15], state["t"])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from typing import cast
 
 import can
 
@@ -39,7 +40,8 @@ class NaiveEstimator(can.Listener):
         codec = self.ids.get(msg.arbitration_id)
         if codec is None or msg.data[0] != naive_crc(msg.data, codec.data_ids):
             return
-        sig = self.db.decode_message(msg.arbitration_id, bytes(msg.data), decode_choices=False)
+        sig = cast("dict[str, float]", self.db.decode_message(
+            msg.arbitration_id, bytes(msg.data), decode_choices=False))
         self.values[codec.name] = [float(sig[s]) for s in wheel_signals(codec.name)]
         if codec.name == "WheelSpeeds":
             self.new_speed = msg.timestamp

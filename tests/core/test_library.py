@@ -1,0 +1,58 @@
+"""The library surface: the README's "As a library" example runs, and one type answers for
+every backend."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import tireobs_can as to
+from tireobs_can.core import kernel
+
+README = Path(__file__).parents[2] / "README.md"
+
+
+def _example() -> str:
+    section = README.read_text().split("## As a library", 1)[1]
+    match = re.search(r"```python\n(.*?)```", section, re.S)
+    assert match, "README: no python block under 'As a library'"
+    return match.group(1)
+
+
+def test_readme_library_example_runs_and_tracks_the_plant():
+    ns: dict = {}
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(_example(), "README.md", "exec"), ns)
+    cols, est, e = ns["cols"], ns["est"], ns["e"]
+    after = cols["t"] >= 0.5
+    assert np.sqrt(np.mean((est["F_hat_fl"] - cols["F_true_fl"])[after] ** 2)) < 10.0
+    assert abs(e.v - cols["v_true"][-1]) < 0.3  # the tick-by-tick run ends on the truth
+    assert "mass" in out.getvalue()  # the bad parameter's message was printed
+
+
+def test_the_surface_is_declared():
+    assert to.__version__ and set(to.__all__) <= set(dir(to))
+    assert (Path(to.__file__).parent / "py.typed").is_file()
+
+
+@pytest.mark.parametrize("fixed", [False, True])
+def test_one_type_one_interface_for_every_backend(fixed):
+    backends = ["python"] + (["c"] if kernel.available() else [])
+    ests = [to.make_estimator(fixed=fixed, backend=b) for b in backends]
+    assert {type(e) for e in ests} == {to.Estimator}
+    for est in ests:
+        assert est.fixed == fixed and est.backend in ("c", "python")
+        for _ in range(200):
+            last = est.step(0.001, [66.0] * 4, [0.0] * 4, [0.0] * 4)
+        assert isinstance(last, to.VehicleEstimate) and last.v == pytest.approx(19.8, abs=0.1)
+        est.reset()  # back to waiting for a first wheel speed
+        first = est.step(0.001, [None] * 4, [0.0] * 4, [0.0] * 4)
+        assert not any(w.health & to.Health.VALID for w in first.wheels)
+    with pytest.raises(ValueError, match="wheels"):
+        ests[0].run(np.zeros(3), np.zeros((2, 3)), np.zeros((2, 3)))
