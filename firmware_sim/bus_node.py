@@ -36,8 +36,8 @@ log = logging.getLogger("firmware_sim.bus")
 PLANT_MESSAGES = ("WheelSpeeds", "BrakePressures", "DriveTorque", TRUTH_MESSAGE)
 QUIET_END = 0.2  # s before the end of a run without new faults (a burst of 10 at 10 ms ends)
 # A socket bound to a deleted interface never sends again: a new one is opened every 0.2 s
-# until the interface is back (the daemon's policy, with the plant's shorter waits).
-REOPEN = ReopenPolicy(first=0.2, longest=0.2)
+# until the interface is back; the old one sends meanwhile (a full queue, a link only down).
+REOPEN = ReopenPolicy(first=0.2, longest=0.2, close_on_failure=False)
 
 
 class PlantNode:
@@ -145,14 +145,6 @@ class PlantNode:
                 self.tx_errors += 1
                 link.failed(err, time.monotonic())  # warned there, rate-limited
                 return
-
-    @property
-    def bus(self) -> can.BusABC:
-        return self.link.bus
-
-    @property
-    def reopens(self) -> int:
-        return self.link.reopens
 
     def truth_columns(self) -> dict[str, np.ndarray]:
         """Columns of every sample: ``t``, ``t_bus`` (epoch s, as bus timestamps), truth with

@@ -224,13 +224,21 @@ def run_tests(pytest_args: list[str], timeout: float = 900.0, cpus: int = 2) -> 
            "--rwdir", str(out), "--blk-disk", f"tireobspy={img}",
            "--script-sh", f"sh {out / 'guest.sh'}"]
     env = {**os.environ, "PATH": f"{bindir}:{os.environ.get('PATH', '')}"}
-    try:
-        r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
-    except subprocess.TimeoutExpired as err:
-        text = (err.stdout or b"").decode() if isinstance(err.stdout, bytes) else err.stdout
-        return VmResult(124, f"VM timed out after {timeout:.0f} s\n{text or ''}")
-    return VmResult(r.returncode, r.stdout + r.stderr)
+    return run_vm(cmd, timeout, env)
 
+
+def run_vm(cmd: list[str], timeout: float, env: dict[str, str]) -> VmResult:
+    """Run a VM command in its own process group; on a time-out the whole group (qemu too,
+    which holds the output pipes) is killed and what it printed so far comes back."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=env, start_new_session=True)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, 9)
+        out, _ = proc.communicate()
+        return VmResult(124, f"VM timed out after {timeout:.0f} s\n{out or ''}")
+    return VmResult(proc.returncode, out)
 
 if __name__ == "__main__":
     args = sys.argv[1:]

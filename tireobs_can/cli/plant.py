@@ -54,11 +54,11 @@ def run_on_bus(args: argparse.Namespace) -> int:
     try:
         node.run(stop, args.duration)
     finally:
-        node.bus.shutdown()  # the bus in use: it may have been reopened
+        node.link.shutdown()  # the bus in use: it may have been reopened
     if args.truth:
         write_columns(args.truth, node.truth_columns())
     report = {"scenario": sc.name, "samples": node.samples, "sent": node.sent,
-              "reopens": node.reopens,
+              "reopens": node.link.reopens,
               "frames_on_bus": node.frames_on_bus, "faults": faults.injected,
               "deadline_misses": node.missed, "tx_errors": node.tx_errors,
               "lateness_us": node.lateness.figures_us()}

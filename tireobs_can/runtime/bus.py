@@ -2,14 +2,15 @@
 fault with doubling waits (one policy, for the estimator daemon and the plant node).
 
     link = BusLink(open_bus("socketcan", "vcan0", ids), opener, ReopenPolicy(give_up=60))
-    try: link.bus.send(msg) ...
-    except (can.CanError, OSError) as err: link.failed(err, now)   # closed; reopen is due
+    try: link.bus.recv(...) ...
+    except (can.CanError, OSError) as err: link.failed(err, now)   # a reopen is due
     link.try_reopen(now)   # every loop turn: reopens when due, BusError after give_up s
 
-While the link is down (``link.up`` is False) the caller neither sends nor receives. Waits start
-at ``first`` and double up to ``longest``; they keep doubling after a reopen until the bus works
-again (:meth:`BusLink.delivered`), since a link that is still down makes the new socket fail at
-once and must not be reopened every 50 ms.
+A receiver's failed bus is closed at once (``close_on_failure``): while ``link.up`` is False it
+neither sends nor receives. A sender keeps its bus (a full transmit queue passes) and swaps in
+the new one when it opens. Waits start at ``first`` and double up to ``longest``; they keep
+doubling after a reopen until the bus works again (:meth:`BusLink.delivered`), since a link
+that is still down makes the new socket fail at once and must not be reopened every 50 ms.
 """
 
 from __future__ import annotations
@@ -65,11 +66,15 @@ class ReopenPolicy:
     first: float = 0.05  # s: first wait before a reopen
     longest: float = 2.0  # s: longest wait between attempts
     give_up: float = math.inf  # s without a usable bus before BusError
+    # True: a failed bus is closed at once and not used until reopened (a receiver, whose
+    # socket would fail again at every read). False: it is kept, and replaced when a new one
+    # opens (a sender, for which a full transmit queue is a passing failure).
+    close_on_failure: bool = True
 
 
 class BusLink:
-    """A bus that is reported, closed and reopened when it fails (never raises before
-    ``give_up``); ``opener=None`` never reopens (the caller keeps the bus it has)."""
+    """A bus that is reported and reopened when it fails (never raises before ``give_up``);
+    ``opener=None`` never reopens (the caller keeps the bus it has)."""
 
     def __init__(self, bus: can.BusABC, opener: Callable[[], can.BusABC] | None = None,
                  policy: ReopenPolicy | None = None, name: str = "bus",
@@ -79,49 +84,61 @@ class BusLink:
         self.policy = policy or ReopenPolicy()
         self.name = name
         self.warn = warn or RateLimitedLog(log)
-        self.down_since: float | None = None
-        self.next_reopen = 0.0
+        self.failing_since: float | None = None  # first failure since the bus last worked
+        self.next_reopen: float | None = None  # a reopen is due then
+        self.closed = False  # the failed bus was closed (close_on_failure)
         self.backoff = self.policy.first
         self.errors = 0
         self.reopens = 0
 
     @property
     def up(self) -> bool:
-        return self.down_since is None
+        """Whether the bus may be used now (False while a closed bus waits for its reopen)."""
+        return not self.closed
 
     def delivered(self) -> None:
         """The bus works (a frame came or went): the next fault starts with the first wait."""
         self.backoff = self.policy.first
+        if not self.closed:  # the kept bus recovered: no reopen needed
+            self.failing_since = self.next_reopen = None
 
     def failed(self, err: Exception, now: float) -> None:
-        """A receive or send failed (link down, interface gone, driver error)."""
+        """A receive or send failed (link down, interface gone, queue full, driver error)."""
         self.errors += 1
         self.warn.warning("bus", f"bus error on {self.name}: {err}", now)
-        if self.opener is None or not self.up:
+        if self.opener is None or self.next_reopen is not None:
             return
-        with contextlib.suppress(Exception):  # a broken bus may fail to close: dropped anyway
-            self.bus.shutdown()
-        self.down_since = now
+        self.failing_since = now
         self.next_reopen = now + self.backoff
+        if self.policy.close_on_failure:
+            with contextlib.suppress(Exception):  # a broken bus may fail to close: dropped
+                self.bus.shutdown()
+            self.closed = True
 
     def try_reopen(self, now: float) -> bool:
-        """Reopen if the link is down and the wait is over; True when it was reopened."""
-        if self.down_since is None or now < self.next_reopen or self.opener is None:
+        """Reopen if a reopen is due; True when the bus was replaced."""
+        if self.next_reopen is None or now < self.next_reopen or self.opener is None:
             return False
+        since = self.failing_since if self.failing_since is not None else now
         try:
-            self.bus = self.opener()
+            bus = self.opener()
         except Exception as err:
-            if now - self.down_since > self.policy.give_up:
-                raise BusError(f"{self.name}: no bus for {now - self.down_since:.0f} s ({err}); "
+            if now - since > self.policy.give_up:
+                raise BusError(f"{self.name}: no bus for {now - since:.0f} s ({err}); "
                                "giving up") from err
             self.backoff = min(self.backoff * 2.0, self.policy.longest)
             self.next_reopen = now + self.backoff
             self.warn.warning("reopen", f"reopening {self.name} failed: {err}; next try in "
                               f"{self.backoff:.2f} s", now)
             return False
-        log.warning("bus %s reopened after %.2f s down", self.name, now - self.down_since)
+        if not self.closed:
+            with contextlib.suppress(Exception):
+                self.bus.shutdown()
+        log.warning("bus %s reopened after %.2f s", self.name, now - since)
+        self.bus = bus
         self.reopens += 1
-        self.down_since = None
+        self.closed = False
+        self.failing_since = self.next_reopen = None
         self.backoff = min(self.backoff * 2.0, self.policy.longest)
         return True
 
