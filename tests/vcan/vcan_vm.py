@@ -13,6 +13,7 @@ image). By hand:
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import shutil
@@ -180,6 +181,8 @@ for p in /sys/class/virtio-ports/*; do
     n=$(cat "$p/name" 2>/dev/null); [ -n "$n" ] && ln -sf "/dev/${p##*/}" "/dev/virtio-ports/$n"
 done
 exec >/dev/virtio-ports/virtme.stdout 2>/dev/virtio-ports/virtme.stderr
+trace() { echo "$(cut -d' ' -f1 /proc/uptime) $*" >> "@OUT@/trace"; }
+trace booted
 set -e
 modprobe -d "@MODROOT@" -a virtio_blk ext4 can can-raw vcan
 for _ in 1 2 3 4 5 6 7 8 9 10; do [ -e /sys/block/vda ] && break; sleep 0.2; done
@@ -189,10 +192,16 @@ done
 mkdir -p /run/pyimg && mount -t ext4 -o ro "$disk" /run/pyimg
 mount --bind /run/pyimg/prefix "@PREFIX@" && mount --bind /run/pyimg/venv "@VENV@"
 ip link add dev vcan0 type vcan && ip link set vcan0 txqueuelen 1000 up
+trace "disk $disk mounted, vcan0 up; pytest"
 export HOME="@OUT@" TMPDIR="@OUT@" TIREOBS_IN_VM=1 PATH="@VENV@/bin:$PATH"
 cd "@REPO@"
-exec timeout @TIMEOUT@ "@VENV@/bin/python" -m pytest -p no:cacheprovider -q -rs -s \
-    --basetemp=/dev/shm/pytest @ARGS@
+set +e
+timeout @TIMEOUT@ "@VENV@/bin/python" -m pytest -p no:cacheprovider -q -rs -s \
+    --basetemp=/dev/shm/pytest @ARGS@ > "@OUT@/pytest.log" 2>&1
+rc=$?
+trace "pytest exit $rc"
+cat "@OUT@/pytest.log"
+exit $rc
 """
 
 
@@ -224,21 +233,43 @@ def run_tests(pytest_args: list[str], timeout: float = 900.0, cpus: int = 2) -> 
            "--rwdir", str(out), "--blk-disk", f"tireobspy={img}",
            "--script-sh", f"sh {out / 'guest.sh'}"]
     env = {**os.environ, "PATH": f"{bindir}:{os.environ.get('PATH', '')}"}
-    return run_vm(cmd, timeout, env)
+    res = run_vm(cmd, timeout, env)
+    if res.returncode == 124:  # what the guest left before it was stopped
+        for name in ("trace", "pytest.log"):
+            if (out / name).exists():
+                res.output += f"\n--- guest {name}:\n{(out / name).read_text()[-4000:]}"
+    return res
 
 
 def run_vm(cmd: list[str], timeout: float, env: dict[str, str]) -> VmResult:
     """Run a VM command in its own process group; on a time-out the whole group (qemu too,
     which holds the output pipes) is killed and what it printed so far comes back."""
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env=env, start_new_session=True)
+                            env=env, stdin=subprocess.DEVNULL, start_new_session=True)
     try:
         out, _ = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, 9)
+        for pid in [*_descendants(proc.pid), proc.pid]:  # qemu holds the output pipe
+            with contextlib.suppress(OSError):
+                os.kill(pid, 9)
         out, _ = proc.communicate()
         return VmResult(124, f"VM timed out after {timeout:.0f} s\n{out or ''}")
     return VmResult(proc.returncode, out)
+
+
+def _descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` (from /proc: its children, theirs, ...)."""
+    children: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError, ValueError, IndexError):
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    out, todo = [], [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            out.append(child)
+            todo.append(child)
+    return out
 
 if __name__ == "__main__":
     args = sys.argv[1:]
