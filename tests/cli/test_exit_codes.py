@@ -68,12 +68,14 @@ def test_replay_output_and_daemon_stats_that_cannot_be_written_exit_3(tmp_path, 
     write_columns(src, scenario_run("paper_braking"))
     assert main(["replay", str(src), "-o", f"{MISSING_DIR}/e.csv"]) == 3
     assert MISSING_DIR in capsys.readouterr().err
-    rc = main(["run", "--interface", "virtual", "--channel", "stats-x", "--duration", "0.2",
-               "--stats", f"{MISSING_DIR}/s.json"])
+    # in this process: no SCHED_FIFO and no mlockall, which every later child would inherit
+    cfg = tmp_path / "plain.yaml"
+    cfg.write_text("service: {rt_priority: 0, lock_memory: false}\n")
+    run = ["run", "--config", str(cfg), "--interface", "virtual", "--duration", "0.2"]
+    rc = main([*run, "--channel", "stats-x", "--stats", f"{MISSING_DIR}/s.json"])
     assert rc == 3 and MISSING_DIR in capsys.readouterr().err
     ok = tmp_path / "s.json"
-    assert main(["run", "--interface", "virtual", "--channel", "stats-y", "--duration", "0.2",
-                 "--stats", str(ok)]) == 0
+    assert main([*run, "--channel", "stats-y", "--stats", str(ok)]) == 0
     assert json.loads(ok.read_text())["ticks"] > 50
 
 

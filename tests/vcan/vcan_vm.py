@@ -230,7 +230,7 @@ def run_tests(pytest_args: list[str], timeout: float = 900.0, cpus: int = 2) -> 
     (out / "guest.sh").write_text(script)
     cmd = [str(bindir / "virtme-run"), "--kimg", str(vmlinuz), "--mods", "auto",
            "--disable-kvm", "--force-9p", "--memory", "1G", "--cpus", str(cpus),
-           "--rwdir", str(out), "--blk-disk", f"tireobspy={img}",
+           "--rwdir", str(out), "--blk-disk", f"tireobspy={img}", "--show-boot-console",
            "--script-sh", f"sh {out / 'guest.sh'}"]
     env = {**os.environ, "PATH": f"{bindir}:{os.environ.get('PATH', '')}"}
     res = run_vm(cmd, timeout, env)
@@ -242,10 +242,14 @@ def run_tests(pytest_args: list[str], timeout: float = 900.0, cpus: int = 2) -> 
 
 
 def run_vm(cmd: list[str], timeout: float, env: dict[str, str]) -> VmResult:
-    """Run a VM command in its own process group; on a time-out the whole group (qemu too,
-    which holds the output pipes) is killed and what it printed so far comes back."""
+    """Run a VM command in its own session, under normal scheduling; on a time-out every
+    process below it (qemu too, which holds the output pipes) is killed and what it printed so
+    far comes back. A caller that runs SCHED_FIFO (a daemon started in-process asks for it)
+    would hand that to qemu, whose spinning vCPU threads then starve its own timer thread: the
+    guest hangs in early boot."""
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env=env, stdin=subprocess.DEVNULL, start_new_session=True)
+                            env=env, stdin=subprocess.DEVNULL, start_new_session=True,
+                            preexec_fn=_normal_scheduling)
     try:
         out, _ = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -255,6 +259,10 @@ def run_vm(cmd: list[str], timeout: float, env: dict[str, str]) -> VmResult:
         out, _ = proc.communicate()
         return VmResult(124, f"VM timed out after {timeout:.0f} s\n{out or ''}")
     return VmResult(proc.returncode, out)
+
+
+def _normal_scheduling() -> None:
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
 def _descendants(pid: int) -> list[int]:

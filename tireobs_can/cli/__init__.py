@@ -19,7 +19,9 @@ SUBCOMMANDS = (simulate, bench, replay, demo, run, busload)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="tireobs-can", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog="tireobs-can", description="Tire force and vehicle speed from wheel speeds and "
+        "torques (sliding-mode observer): the CAN daemon, replay of recordings, demo, bench.")
     ap.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
     sub = ap.add_subparsers(dest="command", required=True)
     for module in SUBCOMMANDS:
