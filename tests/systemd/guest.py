@@ -149,6 +149,8 @@ def stage_units() -> None:
     trace('5')
     # 5. Runtime hardening, on the running process.
     pid = show()["MainPID"]
+    if pid == "0":
+        raise RuntimeError(f"{UNIT} is not running: {RESULTS['systemctl_status'][-1500:]}")
     st = Path(f"/proc/{pid}/status").read_text()
     RESULTS["hardening"] = {
         "user": sh(f"ps -o user= -p {pid}")[1],

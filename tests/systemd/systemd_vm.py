@@ -1,9 +1,11 @@
 """A small VM with systemd as PID 1, to run the daemon's units for real (CI has no systemd).
 
 Status: work in progress (the systemd-VM issue is open). Building the root and booting it with
-systemd as PID 1 work (``systemctl is-system-running`` says "running" about 19 s into the guest
-under emulation); a boot that runs guest.py has not yet completed here: some boots stop in the
-kernel's early start ("Probing EDD", no console after it). No test collects this module yet.
+systemd as PID 1 work ("running" about 20 s into the guest under emulation). Started as
+``python3 -c`` from tests/systemd, guest.py ran and found the estimator failing at its first
+start with status 238/STATE_DIRECTORY (StateDirectory= with DynamicUser=: a real finding, not
+yet explained). Started through :func:`boot_twice` from the repository root, four boots stopped
+in the kernel's early start ("Probing EDD", no console after it). No test collects this yet.
 
 The root is a Debian bookworm ``minbase`` built by mmdebstrap (systemd, udev, iproute2,
 can-utils, python3), with the project installed as docs/deploy.md tells a user to (a venv in
