@@ -27,7 +27,7 @@ import numpy as np
 from tireobs_can.core.observer import Gains, ObserverParams
 from tireobs_can.core.observer_fixed import FixedGains, q
 from tireobs_can.core.types import Health, VehicleEstimate, WheelEstimate
-from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN, FusionParams
+from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN, FusionParams, run_columns
 
 D, I64 = ctypes.c_double, ctypes.c_int64
 
@@ -186,8 +186,7 @@ class CompiledVehicle:
         t = np.ascontiguousarray(t, dtype=np.float64)
         omega = np.ascontiguousarray(omega, dtype=np.float64)
         torque = np.ascontiguousarray(torque, dtype=np.float64)
-        out = {"v_hat": np.empty(n), "F_hat": np.empty((nw, n)), "v_wheel": np.empty((nw, n)),
-               "slip_hat": np.empty((nw, n)), "health": np.empty((nw, n), dtype=np.int64)}
+        out = run_columns(nw, n)
         vp, gains, states = self._args
         self.lib.vehicle_run(vp, gains, states, nw, n,
                              *(a.ctypes.data for a in (t, omega, torque, out["v_hat"],

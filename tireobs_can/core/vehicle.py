@@ -55,6 +55,14 @@ def fuse_speed(
     return total / len(kept), len(kept)
 
 
+def run_columns(wheels: int, rows: int) -> dict[str, np.ndarray]:
+    """The output arrays of a run, as both backends fill them: ``v_hat`` (rows) and
+    ``F_hat, v_wheel, slip_hat, health`` (wheels, rows)."""
+    return {"v_hat": np.empty(rows), "F_hat": np.empty((wheels, rows)),
+            "v_wheel": np.empty((wheels, rows)), "slip_hat": np.empty((wheels, rows)),
+            "health": np.empty((wheels, rows), dtype=np.int64)}
+
+
 class VehicleEstimator:
     """The four wheel estimators of the car and their fused speed, in Python (the reference of
     the compiled kernel; use :func:`tireobs_can.make_estimator` rather than this class)."""
@@ -105,8 +113,7 @@ class VehicleEstimator:
         (wheel torque in N m); one wheel has no fusion partner, its own speed is the speed.
         Returns ``v_hat`` (rows) and ``F_hat, v_wheel, slip_hat, health`` (wheels, rows)."""
         nw, n = omega.shape
-        out = {"v_hat": np.empty(n), "F_hat": np.empty((nw, n)), "v_wheel": np.empty((nw, n)),
-               "slip_hat": np.empty((nw, n)), "health": np.empty((nw, n), dtype=np.int64)}
+        out = run_columns(nw, n)
         zeros = [0.0] * nw
         prev = t[0] if n else 0.0
         wheels: tuple[WheelEstimate, ...]

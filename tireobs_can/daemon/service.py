@@ -32,7 +32,6 @@ from tireobs_can.core.types import Health, VehicleEstimate
 from tireobs_can.daemon.phase import PhaseLock
 from tireobs_can.daemon.sdnotify import SystemdNotifier
 from tireobs_can.daemon.telemetry import TickStats
-from tireobs_can.errors import BusError
 from tireobs_can.protocol import payloads
 from tireobs_can.protocol.inputs import Inputs, Reject
 from tireobs_can.protocol.network import MessageCodec, Network
@@ -41,7 +40,7 @@ from tireobs_can.runtime.bus import BusLink, ReopenPolicy, open_bus
 from tireobs_can.runtime.ratelimit import RateLimitedLog
 from tireobs_can.runtime.timing import Histogram, Pacer
 
-__all__ = ["BusError", "EstimatorService", "Mode", "TickStats", "open_estimator_bus"]
+__all__ = ["EstimatorService", "Mode", "TickStats", "open_estimator_bus"]
 
 log = logging.getLogger("tireobs_can.service")
 STATUS_INTERVAL = 2.0  # s between STATUS= updates to systemd
