@@ -1,56 +1,50 @@
-"""Accuracy when wheel speeds arrive slower than the 1 kHz tick (production: 10-20 ms).
+"""Accuracy and honesty of VALID when the inputs come at production rates (1-50 ms).
 
-    python bench/input_rates.py
+    PYTHONPATH=. python3 bench/input_rates.py [--periods 1,10,20,50] [--jitter 0.2]
 
-The estimator ticks at 1 kHz whatever the input rate; between two WheelSpeeds frames it
-predicts. This replays each shipped scenario the way the daemon sees it: wheel speeds quantised
-as on the bus (1/16 rad/s), present only every 1, 10 or 20 ms, missing (predict) in between;
-brake pressures every tick. Gains: the paper's (p1 500, p2 300) and lower poles for slow inputs
-(p1 200, p2 120). Prints a Markdown table of F and v RMSE after 0.5 s.
+Every shipped scenario, default configuration, replayed the way the daemon sees a production
+bus (tireobs_can.tools.bench.rates): wheel speeds, brake pressures and drive torques each every
+``period`` ms with +-20 % timing jitter and the DBC's quantisation; the estimator still ticks at
+1 kHz, predicting between wheel-speed frames and holding the other inputs. Columns per period:
+F and v RMSE after 0.5 s, the share of wheel samples flagged VALID, and the false-valid share:
+VALID samples whose force is off by more than 10 % of the wheel load or whose fused speed is off
+by more than 1 m/s (the worst defect this product can have).
 """
 
 from __future__ import annotations
 
-import dataclasses
-
-import numpy as np
+import argparse
 
 from firmware_sim.scenario import load_scenario, shipped_scenarios
 from firmware_sim.simulate import run
-from tireobs_can.core.observer import ObserverParams
 from tireobs_can.offline.replay import estimate_columns
 from tireobs_can.offline.scoring import score
-
-GAINS = {"paper poles 500/300": ObserverParams(),
-         "slow-input poles 200/120": dataclasses.replace(ObserverParams(), p1=200.0, p2=120.0)}
-PERIODS_MS = (1, 10, 20)
-LSB = 0.0625  # rad/s: WheelSpeed resolution in dbc/tireobs.dbc
-
-
-def as_on_the_bus(cols: dict[str, np.ndarray], every: int) -> dict[str, np.ndarray]:
-    out = dict(cols)
-    missing = np.arange(len(cols["t"])) % every != 0
-    for w in ("fl", "fr", "rl", "rr"):
-        omega = np.round(cols[f"omega_{w}"] / LSB) * LSB
-        omega[missing] = np.nan
-        out[f"omega_{w}"] = omega
-    return out
+from tireobs_can.tools.bench.rates import as_on_the_bus, honesty
 
 
 def main() -> None:
-    head = "| scenario | gains |" + "".join(f" {p} ms: F / v RMSE |" for p in PERIODS_MS)
-    print(head + "\n|" + "---|" * (2 + len(PERIODS_MS)))
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--periods", default="1,10,20,50", help="input periods, ms")
+    ap.add_argument("--jitter", type=float, default=0.2, help="timing jitter, of the period")
+    args = ap.parse_args()
+    periods = [float(p) for p in args.periods.split(",")]
+    print("| scenario |" + "".join(f" {p:g} ms: F / v RMSE, VALID, false VALID |"
+                                   for p in periods))
+    print("|---|" + "---|" * len(periods))
+    worst = 0.0
     for path in shipped_scenarios():
         sc = load_scenario(path)
         cols = run(sc)
-        every = {p: max(1, round(p * 1e-3 / sc.sample_period)) for p in PERIODS_MS}
-        for label, params in GAINS.items():
-            cells = []
-            for p in PERIODS_MS:
-                bus = as_on_the_bus(cols, every[p])
-                a = score(estimate_columns(bus, params), bus)
-                cells.append(f" {a.f_rmse:.0f} N / {a.v_rmse:.2f} m/s |")
-            print(f"| {sc.name} | {label} |" + "".join(cells))
+        cells = []
+        for p in periods:
+            bus = as_on_the_bus(cols, p * 1e-3, args.jitter)
+            est = estimate_columns(bus, None, sc.brake_gain)
+            a, h = score(est, cols), honesty(est, cols, sc.vehicle.normal_load)
+            worst = max(worst, h.false_valid_share)
+            cells.append(f" {a.f_rmse:.0f} N / {a.v_rmse:.2f} m/s, {100 * h.valid_share:.0f} %, "
+                         f"{100 * h.false_valid_share:.1f} % |")
+        print(f"| {sc.name} |" + "".join(cells))
+    print(f"\nworst false-valid share: {100 * worst:.2f} % (target <= 0.2 %)")
 
 
 if __name__ == "__main__":

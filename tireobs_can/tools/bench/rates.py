@@ -1,0 +1,84 @@
+"""Inputs as a production bus delivers them, and what VALID is worth on them (pure numpy).
+
+A plant run (1 kHz rows) is turned into what the daemon sees when the wheel speeds, brake
+pressures and drive torques come every ``period`` s, each with its own timestamp jitter and its
+DBC resolution: a message lands on the first 1 ms tick at or after its (jittered) send time;
+between two frames a wheel speed is missing (the observer predicts) and the pressure and torque
+are held (zero-order hold, as the daemon holds its freshest inputs).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tireobs_can.core.types import Health
+from tireobs_can.core.vehicle import WHEELS
+
+# Resolutions of dbc/tireobs.dbc: WheelSpeed 1/16 rad/s, BrakePressure 0.1 bar, DriveTorque 1 N m
+LSB = {"omega": 0.0625, "brake_pressure": 0.1, "drive_torque": 1.0}
+FORCE_BOUND = 0.1  # of the wheel load: a VALID force further off than this is a false VALID
+SPEED_BOUND = 1.0  # m/s: a VALID speed further off than this is a false VALID
+
+
+def arrivals(t: np.ndarray, period: float, jitter: float, rng: np.random.Generator) -> np.ndarray:
+    """Row indices where a message of nominal ``period`` arrives (send times k*period, each
+    moved by up to +-``jitter`` of the period, landing on the next row)."""
+    n = int((t[-1] - t[0]) / period) + 1
+    sent = t[0] + period * (np.arange(n) + rng.uniform(-jitter, jitter, n))
+    sent[0] = t[0]
+    rows = np.unique(np.searchsorted(t, np.sort(sent) - 1e-9))
+    return rows[rows < len(t)]
+
+
+def as_on_the_bus(cols: dict[str, np.ndarray], period: float, jitter: float = 0.2,
+                  seed: int = 0) -> dict[str, np.ndarray]:
+    """The run's inputs at ``period`` with +-``jitter`` timing and the DBC's quantisation."""
+    rng = np.random.default_rng(seed)
+    t = cols["t"]
+    out = dict(cols)
+    for name, lsb in LSB.items():
+        rows = arrivals(t, period, jitter, rng)
+        for w in WHEELS:
+            key = f"{name}_{w}"
+            if key not in cols:
+                continue
+            sampled = np.round(cols[key][rows] / lsb) * lsb
+            if name == "omega":  # missing between frames: the observer predicts
+                col = np.full(len(t), np.nan)
+                col[rows] = sampled
+            else:  # held from frame to frame
+                idx = np.searchsorted(rows, np.arange(len(t)), side="right") - 1
+                col = sampled[np.maximum(idx, 0)]
+            out[key] = col
+    return out
+
+
+@dataclass(frozen=True)
+class Honesty:
+    """How much a run's VALID bits can be trusted."""
+
+    valid_share: float  # wheel samples flagged VALID after the settle time
+    false_valid_share: float  # VALID samples whose force or speed is outside the bound
+    speed_false_valid_share: float  # samples with the fused speed valid but > SPEED_BOUND off
+    worst_valid_force_error: float  # N, largest force error on a VALID sample
+
+
+def honesty(est: dict[str, np.ndarray], truth: dict[str, np.ndarray], normal_load: float,
+            settle: float = 0.5) -> Honesty:
+    after = est["t"] >= settle
+    v_err = np.abs(est["v_hat"] - truth["v_true"])[after]
+    valid, false, worst = [], [], 0.0
+    speed_ok = np.zeros(int(after.sum()), dtype=bool)  # some wheel VALID: the speed is claimed
+    for w in WHEELS:
+        h = est[f"health_{w}"][after].astype(np.int64)
+        ok = (h & Health.VALID) != 0
+        f_err = np.abs(est[f"F_hat_{w}"] - truth[f"F_true_{w}"])[after]
+        valid.append(ok)
+        false.append(ok & ((f_err > FORCE_BOUND * normal_load) | (v_err > SPEED_BOUND)))
+        if ok.any():
+            worst = max(worst, float(f_err[ok].max()))
+        speed_ok |= ok
+    return Honesty(float(np.mean(valid)), float(np.mean(false)),
+                   float(np.mean(speed_ok & (v_err > SPEED_BOUND))), worst)
