@@ -148,3 +148,28 @@ def test_fault_option_parsing():
     for bad in ("crc", "bogus:0.1", "crc:x", "crc:2"):
         with pytest.raises(ValueError):
             parse_fault(bad)
+
+
+def test_a_message_slower_than_its_dbc_gets_a_budget_from_its_measured_rate():
+    """BrakePressures every 20 ms (+-20 % jitter) where the DBC says 1 ms: not stale between
+    frames nor after one lost frame, stale after three lost intervals; the DBC budget stays the
+    floor for a message that comes as fast as the DBC says."""
+    inp = Inputs(NET)
+    assert inp.budget["BrakePressures"] == pytest.approx(0.05)
+    t, k = 0.0, 0
+    for k in range(60):
+        t = 0.02 * k + 0.004 * ((-1) ** k)
+        fid, data = frame("BrakePressures", k % 16)
+        assert inp.receive(fid, data, t) is None
+    assert inp.budget["BrakePressures"] == pytest.approx(0.06, rel=0.1)
+    assert inp.fresh("BrakePressures", t + 0.045)  # one frame lost, the next one late
+    assert not inp.fresh("BrakePressures", t + 0.07)
+    assert inp.budget["WheelSpeeds"] == pytest.approx(0.05)  # no frame of it yet: the DBC's
+
+
+def test_an_outage_is_not_taken_for_the_rate():
+    inp = Inputs(NET)
+    for k, t in enumerate([0.0, 0.02, 0.04, 0.06, 1.06, 1.08, 1.10]):  # a 1 s outage
+        fid, data = frame("BrakePressures", k % 16)
+        inp.receive(fid, data, t)
+    assert inp.rates["BrakePressures"].interval == pytest.approx(0.02)

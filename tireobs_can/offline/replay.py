@@ -2,8 +2,9 @@
 
 Input columns: ``t`` (s) and, for one wheel, ``omega`` (rad/s) with ``torque`` (N m, braking
 negative) or ``brake_pressure`` (bar, with optional ``drive_torque``); for four wheels the same
-names with the suffixes ``_fl _fr _rl _rr``. A missing (NaN) wheel speed is a lost sample;
-gaps in ``t`` are integrated by the observer. Other columns are ignored.
+names with the suffixes ``_fl _fr _rl _rr``. A missing (NaN) wheel speed is a lost sample; a
+missing torque or pressure holds the last one (inputs at their own, slower rates); gaps in ``t``
+are integrated by the observer. Other columns are ignored.
 """
 
 from __future__ import annotations
@@ -16,14 +17,24 @@ from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN, WHEELS
 from tireobs_can.errors import ColumnsError
 
 
+def held(col: np.ndarray) -> np.ndarray:
+    """Each missing (NaN) value replaced by the last one before it (zero-order hold, as the
+    daemon holds its freshest inputs between frames); 0 before the first."""
+    ok = np.isfinite(col)
+    if ok.all():
+        return col
+    idx = np.maximum.accumulate(np.where(ok, np.arange(len(col)), -1))
+    return np.where(idx >= 0, col[np.maximum(idx, 0)], 0.0)
+
+
 def _torque(cols: dict[str, np.ndarray], suffix: str, brake_gain: float) -> np.ndarray:
     if f"torque{suffix}" in cols:
-        return np.nan_to_num(cols[f"torque{suffix}"])
+        return held(cols[f"torque{suffix}"])
     if f"brake_pressure{suffix}" in cols:
         drive = cols.get(f"drive_torque{suffix}", np.zeros_like(cols["t"]))
-        p = np.nan_to_num(cols[f"brake_pressure{suffix}"])
+        p = held(cols[f"brake_pressure{suffix}"])
         # wheel_torque() on every row: max(p, 0.0) is 0.0 only where p < 0.0
-        return np.nan_to_num(drive) - brake_gain * np.where(p < 0.0, 0.0, p)
+        return held(drive) - brake_gain * np.where(p < 0.0, 0.0, p)
     raise ColumnsError(f"missing column torque{suffix} (or brake_pressure{suffix})")
 
 

@@ -18,6 +18,32 @@ __all__ = ["MIN_STALE_BUDGET", "Inputs", "Reject", "format_rejections"]
 
 
 MIN_STALE_BUDGET = 0.05  # s: never flag an input stale sooner (production inputs come at 10-20 ms)
+STALE_INTERVALS = 3.0  # measured intervals without a frame before an input is stale
+MAX_INTERVAL = 0.2  # s: a longer gap is an outage, not the message's rate
+INTERVAL_GAIN = 0.125  # running-mean gain of a message's measured interval
+
+
+class RateMeter:
+    """A message's interval as measured on the bus: the median of the last three intervals
+    (one lost or early frame does not count) in a running mean (jitter), so that a car sending
+    every 20 ms a message its DBC gives 10 ms for is not flagged stale between frames."""
+
+    def __init__(self) -> None:
+        self.last = -math.inf
+        self.recent = [0.0, 0.0, 0.0]
+        self.interval = 0.0  # s; 0 until three intervals were measured
+
+    def arrived(self, t: float) -> None:
+        gap, self.last = t - self.last, t
+        if not 0.0 < gap <= MAX_INTERVAL:
+            return
+        r = self.recent
+        r[0], r[1], r[2] = r[1], r[2], gap
+        if r[0] == 0.0:
+            return
+        med = max(min(r[0], r[1]), min(max(r[0], r[1]), r[2]))
+        self.interval = med if self.interval == 0.0 else (
+            self.interval + INTERVAL_GAIN * (med - self.interval))
 
 
 class Inputs:
@@ -37,8 +63,12 @@ class Inputs:
         self.wheel_speed_time = -math.inf  # arrival of the freshest accepted WheelSpeeds
         self.wheel_speed_stamp: float | None = None  # and its driver timestamp (wall clock)
         self.received_at = {n: -math.inf for n in INPUT_MESSAGES}
-        self.budget = {n: max(stale_cycles * network[n].cycle_time, min_budget)
-                       for n in INPUT_MESSAGES}
+        # The DBC's budget; raised to STALE_INTERVALS measured intervals if the message comes
+        # slower than the DBC says (see fresh()).
+        self.dbc_budget = {n: max(stale_cycles * network[n].cycle_time, min_budget)
+                           for n in INPUT_MESSAGES}
+        self.budget = dict(self.dbc_budget)
+        self.rates = {n: RateMeter() for n in INPUT_MESSAGES}
         # A gap of more than a few cycles makes counter arithmetic meaningless: start over.
         self.monitors = {c.frame_id: CounterMonitor(timeout=4 * max(c.cycle_time, 1e-3))
                          for c in self.codecs.values()}
@@ -87,6 +117,10 @@ class Inputs:
             target[i] = values[key]
         self.received_at[codec.name] = t
         self.accepted[codec.name] += 1
+        meter = self.rates[codec.name]
+        meter.arrived(t if stamp is None else stamp)
+        self.budget[codec.name] = max(self.dbc_budget[codec.name],
+                                      STALE_INTERVALS * meter.interval)
         if codec.name == "WheelSpeeds":
             if self.new_wheel_speed:
                 self.superseded += 1
