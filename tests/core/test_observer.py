@@ -125,3 +125,21 @@ def test_never_nan_or_unbounded(inputs):
                 assert math.isfinite(x)
             assert abs(e.force) <= F_BOUND
             assert 0.0 <= e.v <= 150.0
+
+
+@pytest.mark.parametrize("fixed", [False, True], ids=["float", "fixed"])
+def test_a_locked_wheel_is_never_valid(fixed):
+    """wet_lock locks every wheel for about 1.5 s: the force is then not observable (the brake
+    torque is static friction), so LOCKED, like STANDSTILL and SATURATED, clears VALID."""
+    from firmware_sim.scenario import load_scenario
+    from firmware_sim.simulate import run
+    from tireobs_can.core.types import NOT_VALID, Health
+    from tireobs_can.offline.replay import estimate_columns
+
+    cols = run(load_scenario("wet_lock"))
+    est = estimate_columns(cols, fixed=fixed)
+    for w in ("fl", "fr", "rl", "rr"):
+        h = est[f"health_{w}"]
+        assert np.mean(h & Health.LOCKED != 0) > 0.3  # the lock is seen
+        assert not np.any((h & Health.VALID != 0) & (h & NOT_VALID != 0))
+        assert np.mean(h & Health.VALID != 0) > 0.3  # and valid again once rolling

@@ -17,6 +17,8 @@
 #define ONE_S (1LL << 15)
 
 enum { VALID = 1, STALE = 2, LOCKED = 4, STANDSTILL = 8, RESET = 16, SATURATED = 32 };
+/* the states that clear VALID: the force is not observable, or not known to be right */
+enum { NOT_VALID = STALE | LOCKED | STANDSTILL | RESET | SATURATED };
 
 /* ---- float observer ---------------------------------------------------------------------- */
 
@@ -129,7 +131,7 @@ static void smo_estimate(const smo_params *p, const smo_state *o, wheel_out *e)
     if (o->since_meas > p->stale_after) h |= STALE;
     if (o->reset_for > 0.0) h |= RESET;
     if (fabs(o->f) >= p->f_max) h |= SATURATED;
-    if (o->initialised && !(h & (STALE | RESET))) h |= VALID;
+    if (o->initialised && !(h & NOT_VALID)) h |= VALID;
     e->omega = o->w; e->v = v; e->force = o->f;
     e->slip = (rw - v) / maxf(maxf(v, rw), p->low_speed);
     e->theta1 = o->th1; e->theta2 = o->th2; e->health = h;
@@ -328,7 +330,7 @@ static void fxp_estimate(const fxp_params *g, const fxp_state *o, wheel_out *e)
     if (o->since_meas > g->stale_steps) h |= STALE;
     if (o->reset_for > 0) h |= RESET;
     if (absi(o->f) >= g->f_max) h |= SATURATED;
-    if (o->initialised && !(h & (STALE | RESET))) h |= VALID;
+    if (o->initialised && !(h & NOT_VALID)) h |= VALID;
     e->omega = w; e->v = v; e->force = o->f / 16.0;
     e->slip = (rw - v) / maxf(maxf(v, rw), g->low_speed);
     e->theta1 = o->th1 / 16.0; e->theta2 = o->th2 / 65536.0; e->health = h;
@@ -411,11 +413,11 @@ void vehicle_step(const vehicle_params *vp, const void *params, void *states, do
         if (vp->fixed) {
             fxp_state *o = (fxp_state *)states + i;
             fxp_step(params, o, dt, wheel_speed[i], torque, e);
-            trusted[i] = fxp_trusted(params, o) && ((int)e->health & VALID);
+            trusted[i] = fxp_trusted(params, o) && ((int)e->health & (VALID | STANDSTILL));
         } else {
             smo_state *o = (smo_state *)states + i;
             smo_step(params, o, dt, wheel_speed[i], torque, e);
-            trusted[i] = smo_trusted(params, o) && ((int)e->health & VALID);
+            trusted[i] = smo_trusted(params, o) && ((int)e->health & (VALID | STANDSTILL));
         }
         speed[i] = e->v;
     }

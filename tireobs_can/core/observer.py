@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-from tireobs_can.core.types import Health, WheelEstimate
+from tireobs_can.core.types import NOT_VALID, Health, WheelEstimate
 from tireobs_can.errors import ConfigError
 from tireobs_can.fields import number
 
@@ -346,7 +346,7 @@ class SlidingModeObserver:
             health |= Health.RESET
         if abs(self.f) >= self.g.f_max:
             health |= Health.SATURATED
-        if self.initialised and not health & (Health.STALE | Health.RESET):
+        if self.initialised and not health & NOT_VALID:
             health |= Health.VALID
         slip = (rw - v) / max(v, rw, p.low_speed)
         return WheelEstimate(self.w, v, self.f, slip, self.th1, self.th2, health)

@@ -22,7 +22,7 @@ import math
 from dataclasses import dataclass
 
 from tireobs_can.core.observer import MAX_SPEED, Gains, ObserverParams
-from tireobs_can.core.types import Health, WheelEstimate
+from tireobs_can.core.types import NOT_VALID, Health, WheelEstimate
 
 I32_MAX = 2**31 - 1
 I32_MIN = -(2**31)
@@ -295,7 +295,7 @@ class FixedPointObserver:
             health |= Health.RESET
         if abs(self.f) >= g.f_max:
             health |= Health.SATURATED
-        if self.initialised and not health & (Health.STALE | Health.RESET):
+        if self.initialised and not health & NOT_VALID:
             health |= Health.VALID
         slip = (rw - v) / max(v, rw, self.p.low_speed)
         return WheelEstimate(w, v, f, slip, self.th1 / 16.0, self.th2 / 65536.0, health)

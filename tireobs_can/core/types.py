@@ -17,12 +17,15 @@ from typing import Protocol
 class Health(IntFlag):
     """Per-wheel health bits, as carried by the status frame."""
 
-    VALID = 1  # estimates may be used
+    VALID = 1  # force and slip may be used: none of NOT_VALID holds
     STALE = 2  # wheel speed missing for longer than the staleness budget
-    LOCKED = 4  # wheel locked while the car moves: force held, wheel dynamics not used
-    STANDSTILL = 8  # car (nearly) stopped: slip undefined, force relaxed to zero
+    LOCKED = 4  # wheel locked while the car moves: force not observable (held), not VALID
+    STANDSTILL = 8  # car (nearly) stopped: force not observable, slip undefined; not VALID
     RESET = 16  # the observer diverged and was re-initialised (latched for a while)
-    SATURATED = 32  # an estimate reached its physical bound
+    SATURATED = 32  # the force estimate reached its physical bound: not VALID
+
+
+NOT_VALID = Health.STALE | Health.LOCKED | Health.STANDSTILL | Health.RESET | Health.SATURATED
 
 
 @dataclass(frozen=True, slots=True)

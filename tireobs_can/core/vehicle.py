@@ -99,7 +99,9 @@ class VehicleEstimator:
             e = obs.step(dt, wheel_speed[i], torque)
             est.append(e)
             self._speeds[i] = e.v
-            self._trusted[i] = obs.speed_trusted and bool(e.health & Health.VALID)
+            # at standstill the force is unknown but the speed (zero) is not
+            self._trusted[i] = obs.speed_trusted and bool(
+                e.health & (Health.VALID | Health.STANDSTILL))
         v, used = fuse_speed(self._speeds, self._trusted, self.fusion)
         v_valid = any(self._trusted)
         if v_valid:
