@@ -338,9 +338,11 @@ def test_vcan_bus_faults_and_a_stalled_daemon_are_survived(vcan, tmp_path):
 
 
 def _valid_fraction(log: Path) -> float:
-    forces = estimate_frames(read_log(log), NET)["TireForces"]
-    if not len(forces.get("t_bus", ())):
+    """Share of status frames in which every wheel is VALID or in a state where its force is
+    not observable (STANDSTILL at the end of each looped stop, LOCKED): no fault state left."""
+    status = estimate_frames(read_log(log), NET)["EstimatorStatus"]
+    if not len(status.get("t_bus", ())):
         return 0.0
-    valid = np.all([np.isfinite(forces[f"TireForce_{w}"]) for w in ("FL", "FR", "RL", "RR")],
-                   axis=0)
-    return float(valid.mean())
+    ok = [(status[f"Health_{w}"].astype(int) & (Health.VALID | Health.STANDSTILL | Health.LOCKED))
+          != 0 for w in ("FL", "FR", "RL", "RR")]
+    return float(np.all(ok, axis=0).mean())
