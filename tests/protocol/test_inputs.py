@@ -156,7 +156,7 @@ def test_a_message_slower_than_its_dbc_gets_a_budget_from_its_measured_rate():
     floor for a message that comes as fast as the DBC says."""
     inp = Inputs(NET)
     assert inp.budget["BrakePressures"] == pytest.approx(0.05)
-    t, k = 0.0, 0
+    t = 0.0
     for k in range(60):
         t = 0.02 * k + 0.004 * ((-1) ** k)
         fid, data = frame("BrakePressures", k % 16)

@@ -63,8 +63,8 @@ class Inputs:
         self.wheel_speed_time = -math.inf  # arrival of the freshest accepted WheelSpeeds
         self.wheel_speed_stamp: float | None = None  # and its driver timestamp (wall clock)
         self.received_at = {n: -math.inf for n in INPUT_MESSAGES}
-        # The DBC's budget; raised to STALE_INTERVALS measured intervals if the message comes
-        # slower than the DBC says (see fresh()).
+        # The DBC's budget; receive() raises it to STALE_INTERVALS measured intervals when the
+        # message comes slower than the DBC says.
         self.dbc_budget = {n: max(stale_cycles * network[n].cycle_time, min_budget)
                            for n in INPUT_MESSAGES}
         self.budget = dict(self.dbc_budget)

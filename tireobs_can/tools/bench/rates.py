@@ -3,8 +3,9 @@
 A plant run (1 kHz rows) is turned into what the daemon sees when the wheel speeds, brake
 pressures and drive torques come every ``period`` s, each with its own timestamp jitter and its
 DBC resolution: a message lands on the first 1 ms tick at or after its (jittered) send time;
-between two frames a wheel speed is missing (the observer predicts) and the pressure and torque
-are held (zero-order hold, as the daemon holds its freshest inputs).
+between two frames every input is missing (NaN): the observer predicts the wheel speed, and the
+replay holds the pressure and torque (``offline.replay.held``, as the daemon holds its freshest
+inputs).
 """
 
 from __future__ import annotations
@@ -44,13 +45,8 @@ def as_on_the_bus(cols: dict[str, np.ndarray], period: float, jitter: float = 0.
             key = f"{name}_{w}"
             if key not in cols:
                 continue
-            sampled = np.round(cols[key][rows] / lsb) * lsb
-            if name == "omega":  # missing between frames: the observer predicts
-                col = np.full(len(t), np.nan)
-                col[rows] = sampled
-            else:  # held from frame to frame
-                idx = np.searchsorted(rows, np.arange(len(t)), side="right") - 1
-                col = sampled[np.maximum(idx, 0)]
+            col = np.full(len(t), np.nan)
+            col[rows] = np.round(cols[key][rows] / lsb) * lsb
             out[key] = col
     return out
 
@@ -61,24 +57,17 @@ class Honesty:
 
     valid_share: float  # wheel samples flagged VALID after the settle time
     false_valid_share: float  # VALID samples whose force or speed is outside the bound
-    speed_false_valid_share: float  # samples with the fused speed valid but > SPEED_BOUND off
-    worst_valid_force_error: float  # N, largest force error on a VALID sample
 
 
 def honesty(est: dict[str, np.ndarray], truth: dict[str, np.ndarray], normal_load: float,
             settle: float = 0.5) -> Honesty:
     after = est["t"] >= settle
     v_err = np.abs(est["v_hat"] - truth["v_true"])[after]
-    valid, false, worst = [], [], 0.0
-    speed_ok = np.zeros(int(after.sum()), dtype=bool)  # some wheel VALID: the speed is claimed
+    valid, false = [], []
     for w in WHEELS:
         h = est[f"health_{w}"][after].astype(np.int64)
         ok = (h & Health.VALID) != 0
         f_err = np.abs(est[f"F_hat_{w}"] - truth[f"F_true_{w}"])[after]
         valid.append(ok)
         false.append(ok & ((f_err > FORCE_BOUND * normal_load) | (v_err > SPEED_BOUND)))
-        if ok.any():
-            worst = max(worst, float(f_err[ok].max()))
-        speed_ok |= ok
-    return Honesty(float(np.mean(valid)), float(np.mean(false)),
-                   float(np.mean(speed_ok & (v_err > SPEED_BOUND))), worst)
+    return Honesty(float(np.mean(valid)), float(np.mean(false)))
