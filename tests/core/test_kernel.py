@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from tireobs_can.core import kernel
 from tireobs_can.core.estimator import make_estimator
 from tireobs_can.core.observer_fixed import FixedPointObserver
-from tireobs_can.core.types import Health
+from tireobs_can.core.types import NOT_VALID, Health
 from tireobs_can.core.vehicle import VehicleEstimator
 from tireobs_can.offline.replay import estimate_columns
 
@@ -36,8 +36,10 @@ def test_replay_bit_exact(scenario_run, name, fixed):
     assert ref.keys() == out.keys()
     for key in ref:
         assert np.array_equal(ref[key], out[key]), key
-    # a run the observer tracks: mostly valid, or flagged locked (force not observable)
-    assert np.mean(ref["health_fl"] & (Health.VALID | Health.LOCKED) != 0) > 0.9
+    # a run the observer tracks: mostly valid, or flagged for a reason that clears VALID
+    h = ref["health_fl"]
+    assert np.mean(h & (Health.VALID | NOT_VALID) != 0) == 1.0
+    assert np.mean(h & Health.VALID != 0) > 0.25  # wet_lock: locked, then dead-reckoned, 70 %
 
 
 def test_one_wheel_replay_bit_exact(scenario_run):

@@ -142,4 +142,9 @@ def test_a_locked_wheel_is_never_valid(fixed):
         h = est[f"health_{w}"]
         assert np.mean(h & Health.LOCKED != 0) > 0.3  # the lock is seen
         assert not np.any((h & Health.VALID != 0) & (h & NOT_VALID != 0))
-        assert np.mean(h & Health.VALID != 0) > 0.3  # and valid again once rolling
+        # After the release the speed is dead-reckoned and the force re-acquired: UNCONVERGED
+        # until a consistency window passes, then VALID to the end (within 0.5 s).
+        release = cols["t"][np.nonzero(h & Health.LOCKED)[0][-1]]
+        after = cols["t"] > release
+        assert np.any(h[after] & Health.UNCONVERGED)
+        assert np.all(h[cols["t"] > release + 0.5] & Health.VALID)

@@ -15,30 +15,43 @@
 #define I32_MAX 2147483647LL
 #define I32_MIN (-2147483647LL - 1)
 #define ONE_S (1LL << 15)
+#define DESIGNS 64     /* observer.DESIGNS: gain designs for intervals of 1..64 steps */
+#define WINDOW_CAP 256 /* observer.WINDOW_CAP */
 
-enum { VALID = 1, STALE = 2, LOCKED = 4, STANDSTILL = 8, RESET = 16, SATURATED = 32 };
+enum { VALID = 1, STALE = 2, LOCKED = 4, STANDSTILL = 8, RESET = 16, SATURATED = 32,
+       UNCONVERGED = 64, DEAD_RECKONED = 128 };
 /* the states that clear VALID: the force is not observable, or not known to be right */
-enum { NOT_VALID = STALE | LOCKED | STANDSTILL | RESET | SATURATED };
+enum { NOT_VALID = STALE | LOCKED | STANDSTILL | RESET | SATURATED | UNCONVERGED };
 
 /* ---- float observer ---------------------------------------------------------------------- */
 
 typedef struct { /* ObserverParams fields used in the loop, then Gains */
-    double radius, boundary_layer, low_speed, free_roll_force, deep_slip, lock_speed;
-    double standstill_speed, max_step, stale_after, max_gap, divergence_time, reset_hold;
-    double theta1_init, theta2_init, theta2_min, theta2_max;
-    double inv_j, fw, r, kappa, lambda1, e3_gain, l2[3], l3[2], q1, q2, f_max, a_max;
-    double inv_m, cx_over_m, inv_hold;
+    double radius, low_speed, free_roll_force, deep_slip, lock_speed;
+    double standstill_speed, max_step, max_gap, divergence_time, reset_hold;
+    double theta1_init, theta2_init, theta2_min, theta2_max, consistency_window;
+    double inv_j, fw, r, kappa, lambda1, e3_gain;
+    double l2[3 * DESIGNS], l3[2 * DESIGNS], layer[DESIGNS], stale[DESIGNS];
+    double q1, q2, f_max, a_max, inv_m, cx_over_m, inv_hold, inv_r, j_over_r, f_tol;
 } smo_params;
 
 typedef struct {
     double w, v, f, f_held, th1, th2, s, torque, since_meas, saturated_for, reset_for, v_init;
-    int32_t initialised, locked, deep, pad;
+    double y_last, y_win, win_t, sf, sf2, sd, sd2, unconverged_for;
+    int64_t iv1, iv2, ema8;
+    int32_t initialised, locked, deep, has_last, has_win, converged, design, pad;
 } smo_state;
 
 /* Outputs are all doubles (health too), so Python reads a tick's result in one tolist(). */
 typedef struct { double omega, v, force, slip, theta1, theta2, health; } wheel_out;
 
 static double clipf(double x, double lo, double hi) { return x < lo ? lo : x > hi ? hi : x; }
+
+static void smo_open_window(smo_state *o, int32_t has, double y)
+{
+    o->has_win = has;
+    o->y_win = y;
+    o->win_t = o->sf = o->sf2 = o->sd = o->sd2 = 0.0;
+}
 static double maxf(double a, double b) { return b > a ? b : a; } /* Python's max(a, b) */
 static double minf(double a, double b) { return b < a ? b : a; }
 
@@ -56,21 +69,94 @@ static void smo_reset(const smo_params *p, smo_state *o, double omega, double v,
     o->th2 = p->theta2_init;
     o->s = o->torque = o->since_meas = o->saturated_for = o->reset_for = 0.0;
     o->locked = o->deep = 0;
+    o->y_last = 0.0;
+    o->has_last = o->converged = 0;
+    o->unconverged_for = 0.0;
+    smo_open_window(o, 0, 0.0);
+    if (!o->initialised) { o->iv1 = o->iv2 = o->ema8 = 0; o->design = 0; }
 }
 
 void smo_init(const smo_params *p, smo_state *o) { smo_reset(p, o, NAN, NAN, 0.0); }
 
+/* SlidingModeObserver._learn_interval and the integers of FixedPointObserver's */
+static void learn_interval(int64_t steps, int64_t *iv1, int64_t *iv2, int64_t *ema8,
+                           int64_t *design, int *slower_than_designs)
+{
+    if (steps < 1) steps = 1;
+    int64_t a = *iv1 ? *iv1 : steps, b = *iv1 ? *iv2 : steps;
+    int64_t lo = a < b ? a : b, hi = a < b ? b : a;
+    int64_t median = hi < steps ? hi : steps;
+    if (lo > median) median = lo;
+    *ema8 = !*iv1 ? steps << 8 : *ema8 + (((steps << 8) - *ema8) >> 2);
+    *iv1 = b;
+    *iv2 = steps;
+    int64_t n = (*ema8 + 128) >> 8;
+    if (median > n) n = median;
+    if (n < 1) n = 1;
+    if (n > DESIGNS) n = DESIGNS;
+    *design = n - 1;
+    *slower_than_designs = steps > DESIGNS;
+}
+
+static void smo_check_window(const smo_params *p, smo_state *o, double y)
+{
+    if (!o->has_win || o->win_t > (WINDOW_CAP + 0.5) * p->max_step) {
+        smo_open_window(o, 1, y);
+        return;
+    }
+    double t = o->win_t;
+    if (t < p->consistency_window - 0.5 * p->max_step) return;
+    double allowed = p->f_tol * t;
+    double mean_err = o->sf - (o->sd - p->j_over_r * (y - o->y_win));
+    double swing_f = o->sf2 * t - o->sf * o->sf;
+    double swing_d = o->sd2 * t - o->sd * o->sd;
+    if (fabs(mean_err) <= allowed && swing_f <= 2.0 * (allowed * allowed + swing_d))
+        o->converged = 1;
+    else
+        o->unconverged_for = p->reset_hold;
+    smo_open_window(o, 1, y);
+}
+
 static void smo_substep(const smo_params *p, smo_state *o, double h, double y)
 { /* y NaN: no measurement at this sub-step */
     int has_y = !isnan(y);
-    double T = o->torque, v = o->v, s;
-    int held = !has_y && o->since_meas + h <= p->boundary_layer;
-    o->since_meas = has_y ? 0.0 : o->since_meas + h;
-    o->locked = has_y && p->radius * y < p->lock_speed && v > p->standstill_speed;
-    if (has_y && p->radius * y < p->lock_speed && v <= p->standstill_speed) {
-        o->w = y; o->v = p->radius * y; o->f = 0.0; o->s = 0.0; o->locked = 0;
+    double T = o->torque, s;
+    int32_t d = o->design;
+    int held = !has_y && o->since_meas + h <= p->layer[d];
+    double interval = o->since_meas + h;
+    o->since_meas = has_y ? 0.0 : interval;
+    o->unconverged_for = maxf(o->unconverged_for - h, 0.0);
+    if (o->has_win) {
+        double tr = (T - p->fw * o->w) * p->inv_r;
+        o->win_t += h;
+        o->sf += h * o->f;
+        o->sf2 += h * o->f * o->f;
+        o->sd += h * tr;
+        o->sd2 += h * tr * tr;
+    }
+    if (has_y) {
+        if (o->has_last) {
+            int64_t design = o->design;
+            int slower;
+            learn_interval((int64_t)rint(interval / p->max_step), &o->iv1, &o->iv2, &o->ema8,
+                           &design, &slower);
+            o->design = (int32_t)design;
+            if (slower) o->converged = 0;
+        }
+        o->y_last = y;
+        o->has_last = 1;
+    }
+    double v = o->v, yl = o->y_last;
+    d = o->design;
+    int slow = o->has_last && p->radius * yl < p->lock_speed;
+    o->locked = slow && v > p->standstill_speed;
+    if (slow && !o->locked) {
+        o->w = yl; o->v = p->radius * yl; o->f = 0.0; o->s = 0.0; o->locked = 0;
+        o->converged = 0;
+        smo_open_window(o, 0, 0.0);
         return;
     }
+    if (has_y) smo_check_window(p, o, y);
     double w_pred = clipf(o->w + h * p->inv_j * (T - p->fw * o->w - p->r * o->f),
                           0.0, MAX_SPEED / p->radius);
     if (o->locked) {
@@ -80,12 +166,14 @@ static void smo_substep(const smo_params *p, smo_state *o, double h, double y)
         s = held ? o->s : 0.0;
         o->w = maxf(w_pred + h * p->lambda1 * s, 0.0);
     } else {
-        s = clipf((y - w_pred) / (p->lambda1 * (p->boundary_layer + h)), -1.0, 1.0);
+        s = clipf((y - w_pred) / (p->lambda1 * (p->layer[d] + h)), -1.0, 1.0);
         o->w = maxf(w_pred + h * p->lambda1 * s, 0.0);
     }
     o->s = s;
     if (o->locked) {
         o->f = o->f_held;
+        o->converged = 0;
+        smo_open_window(o, 0, 0.0);
         double dv = clipf(o->f * p->inv_m - p->cx_over_m * v * v, -p->a_max, p->a_max);
         o->v = clipf(v + h * dv, 0.0, MAX_SPEED);
         return;
@@ -96,8 +184,8 @@ static void smo_substep(const smo_params *p, smo_state *o, double h, double y)
         o->v = v = rw;
         o->deep = 0;
     }
-    double lam2 = o->deep ? 0.0 : p->l2[0] + v * (p->l2[1] + v * p->l2[2]);
-    double lam3 = p->l3[0] + v * p->l3[1];
+    double lam2 = o->deep ? 0.0 : p->l2[3 * d] + v * (p->l2[3 * d + 1] + v * p->l2[3 * d + 2]);
+    double lam3 = p->l3[2 * d] + v * p->l3[2 * d + 1];
     double dv = clipf(o->f * p->inv_m - p->cx_over_m * v * v + lam2 * s, -p->a_max, p->a_max);
     double v_new = v + h * dv, f_new;
     if (o->deep)
@@ -128,9 +216,11 @@ static void smo_estimate(const smo_params *p, const smo_state *o, wheel_out *e)
     int h = 0;
     if (v <= p->standstill_speed && rw < p->lock_speed) h |= STANDSTILL;
     if (o->locked) h |= LOCKED;
-    if (o->since_meas > p->stale_after) h |= STALE;
+    if (o->since_meas > p->stale[o->design]) h |= STALE;
     if (o->reset_for > 0.0) h |= RESET;
     if (fabs(o->f) >= p->f_max) h |= SATURATED;
+    if (!o->converged || o->unconverged_for > 0.5 * p->max_step) h |= UNCONVERGED;
+    if (o->deep || o->locked) h |= DEAD_RECKONED;
     if (o->initialised && !(h & NOT_VALID)) h |= VALID;
     e->omega = o->w; e->v = v; e->force = o->f;
     e->slip = (rw - v) / maxf(maxf(v, rw), p->low_speed);
@@ -139,7 +229,8 @@ static void smo_estimate(const smo_params *p, const smo_state *o, wheel_out *e)
 
 static int smo_trusted(const smo_params *p, const smo_state *o)
 {
-    return !(o->deep || o->locked || o->since_meas > p->stale_after || o->reset_for > 0.0);
+    return !(o->deep || o->locked || o->since_meas > p->stale[o->design] || o->reset_for > 0.0
+             || !o->converged || o->unconverged_for > 0.5 * p->max_step);
 }
 
 void smo_step(const smo_params *p, smo_state *o, double dt, double y, double torque,
@@ -187,16 +278,20 @@ static void smo_align(smo_state *o, double v)
 /* ---- fixed-point observer ---------------------------------------------------------------- */
 
 typedef struct { /* FixedGains, then the float parameters the boundary needs */
-    int64_t h_q24, k_tj, k_fj, k_fw, k_s, k_w, r_q16, k_fm, k_cx, l2[3], l3[2], k_kappa, k_e3;
+    int64_t h_q24, k_tj, k_fj, k_fw, k_s[DESIGNS], k_w, r_q16, k_fm, k_cx;
+    int64_t l2[3 * DESIGNS], l3[2 * DESIGNS], k_kappa, k_e3;
     int64_t k_q1, k_q2, k_hold, a_max, f_max, th1_lim, th2_min, th2_max, lock_w, standstill_v;
-    int64_t low_v, deep_q16, free_f, free_t, w_max, stale_steps, hold_steps, divergence_steps;
-    int64_t reset_steps, max_gap_steps, th1_init, th2_init;
+    int64_t low_v, deep_q16, free_f, free_t, w_max, stale_steps[DESIGNS], hold_steps[DESIGNS];
+    int64_t divergence_steps, reset_steps, max_gap_steps, k_ir, k_fwr, k_jr, window_steps;
+    int64_t f_tol, th1_init, th2_init;
     double radius, low_speed, max_step;
 } fxp_params;
 
 typedef struct {
     int64_t w, v, f, f_held, th1, th2, s, torque, since_meas, saturated_for, reset_for;
     int64_t initialised, locked, deep;
+    int64_t y_last, has_last, y_win, has_win, win_n, sf, sf2, sd, sd2, converged;
+    int64_t unconverged_for, iv1, iv2, ema8, design;
     double v_init;
 } fxp_state;
 
@@ -220,6 +315,13 @@ static int64_t qf(double x, int frac)
     return sat32((int64_t)rint(x));
 }
 
+static void fxp_open_window(fxp_state *o, int64_t has, int64_t y)
+{
+    o->has_win = has;
+    o->y_win = y;
+    o->win_n = o->sf = o->sf2 = o->sd = o->sd2 = 0;
+}
+
 static void fxp_reset_q(const fxp_params *g, fxp_state *o, int64_t w, int64_t v, int64_t f)
 {
     o->w = w;
@@ -229,6 +331,8 @@ static void fxp_reset_q(const fxp_params *g, fxp_state *o, int64_t w, int64_t v,
     o->th2 = g->th2_init;
     o->s = o->saturated_for = o->reset_for = 0;
     o->locked = o->deep = 0;
+    o->y_last = o->has_last = o->converged = o->unconverged_for = 0;
+    fxp_open_window(o, 0, 0);
 }
 
 void fxp_init(const fxp_params *g, fxp_state *o)
@@ -237,19 +341,63 @@ void fxp_init(const fxp_params *g, fxp_state *o)
     o->v_init = NAN;
     fxp_reset_q(g, o, 0, 0, 0);
     o->torque = o->since_meas = 0;
+    o->iv1 = o->iv2 = o->ema8 = o->design = 0;
+}
+
+static void fxp_check_window(const fxp_params *g, fxp_state *o, int64_t y)
+{ /* FixedPointObserver._check_window: the sums are int64, bounded by WINDOW_CAP steps */
+    if (!o->has_win || o->win_n > WINDOW_CAP) {
+        fxp_open_window(o, 1, y);
+        return;
+    }
+    int64_t n = o->win_n;
+    if (n < g->window_steps) return;
+    int64_t allowed = g->f_tol * n;
+    int64_t mean_err = o->sf - (o->sd - mul(y - o->y_win, g->k_jr, 28));
+    int64_t swing_f = o->sf2 * n - o->sf * o->sf;
+    int64_t swing_d = o->sd2 * n - o->sd * o->sd;
+    if (absi(mean_err) <= allowed && swing_f <= 2 * (allowed * allowed + swing_d))
+        o->converged = 1;
+    else
+        o->unconverged_for = g->reset_steps;
+    fxp_open_window(o, 1, y);
 }
 
 static void fxp_substep(const fxp_params *g, fxp_state *o, int has_y, int64_t y)
 {
-    int64_t T = o->torque, v = o->v, s;
-    int held = !has_y && o->since_meas < g->hold_steps;
-    o->since_meas = has_y ? 0 : o->since_meas + 1;
-    int slow = has_y && y < g->lock_w;
+    int64_t T = o->torque, s, d = o->design;
+    int held = !has_y && o->since_meas < g->hold_steps[d];
+    int64_t interval = o->since_meas + 1;
+    o->since_meas = has_y ? 0 : interval;
+    o->unconverged_for = maxi(o->unconverged_for - 1, 0);
+    if (o->has_win) {
+        int64_t tr = mul(T, g->k_ir, 16) - mul(o->w, g->k_fwr, 28);
+        o->win_n += 1;
+        o->sf += o->f;
+        o->sf2 += o->f * o->f;
+        o->sd += tr;
+        o->sd2 += tr * tr;
+    }
+    if (has_y) {
+        if (o->has_last) {
+            int slower;
+            learn_interval(interval, &o->iv1, &o->iv2, &o->ema8, &o->design, &slower);
+            if (slower) o->converged = 0;
+        }
+        o->y_last = y;
+        o->has_last = 1;
+    }
+    d = o->design;
+    int64_t v = o->v, yl = o->y_last;
+    int slow = o->has_last && yl < g->lock_w;
     o->locked = slow && v > g->standstill_v;
     if (slow && !o->locked) {
-        o->w = y; o->v = mul(y, g->r_q16, 16); o->f = 0; o->s = 0;
+        o->w = yl; o->v = mul(yl, g->r_q16, 16); o->f = 0; o->s = 0;
+        o->converged = 0;
+        fxp_open_window(o, 0, 0);
         return;
     }
+    if (has_y) fxp_check_window(g, o, y);
     int64_t w_pred = clipi(o->w + mul(T, g->k_tj, 24) - mul(o->f, g->k_fj, 24)
                            - mul(o->w, g->k_fw, 24), 0, g->w_max);
     if (o->locked) {
@@ -259,12 +407,14 @@ static void fxp_substep(const fxp_params *g, fxp_state *o, int has_y, int64_t y)
         s = held ? o->s : 0;
         o->w = clipi(w_pred + mul(s, g->k_w, 16), 0, g->w_max);
     } else {
-        s = clipi(mul(y - w_pred, g->k_s, 16), -ONE_S, ONE_S);
+        s = clipi(mul(y - w_pred, g->k_s[d], 16), -ONE_S, ONE_S);
         o->w = clipi(w_pred + mul(s, g->k_w, 16), 0, g->w_max);
     }
     o->s = s;
     if (o->locked) {
         o->f = o->f_held;
+        o->converged = 0;
+        fxp_open_window(o, 0, 0);
         int64_t acc = mul(o->f, g->k_fm, 16) - mul(mul(v, v, 16), g->k_cx, 24);
         o->v = clipi(v + mul(clipi(acc, -g->a_max, g->a_max), g->h_q24, 24), 0, I32_MAX);
         return;
@@ -277,8 +427,9 @@ static void fxp_substep(const fxp_params *g, fxp_state *o, int has_y, int64_t y)
         o->deep = 0;
     }
     int64_t lam2 = o->deep ? 0
-        : sat32(g->l2[0] + mul(v, g->l2[1], 24) + mul(mul(v, v, 16), g->l2[2], 40));
-    int64_t lam3 = g->l3[0] + mul(v, g->l3[1], 32);
+        : sat32(g->l2[3 * d] + mul(v, g->l2[3 * d + 1], 24)
+                + mul(mul(v, v, 16), g->l2[3 * d + 2], 40));
+    int64_t lam3 = g->l3[2 * d] + mul(v, g->l3[2 * d + 1], 32);
     int64_t acc = mul(o->f, g->k_fm, 16) - mul(mul(v, v, 16), g->k_cx, 24) + mul(lam2, s, 15);
     int64_t v_new = clipi(v + mul(clipi(acc, -g->a_max, g->a_max), g->h_q24, 24), 0, I32_MAX);
     int64_t inj = mul(lam3 * s, g->h_q24, 35), f_new;
@@ -327,9 +478,11 @@ static void fxp_estimate(const fxp_params *g, const fxp_state *o, wheel_out *e)
     int h = 0;
     if (o->v <= g->standstill_v && o->w < g->lock_w) h |= STANDSTILL;
     if (o->locked) h |= LOCKED;
-    if (o->since_meas > g->stale_steps) h |= STALE;
+    if (o->since_meas > g->stale_steps[o->design]) h |= STALE;
     if (o->reset_for > 0) h |= RESET;
     if (absi(o->f) >= g->f_max) h |= SATURATED;
+    if (!o->converged || o->unconverged_for > 0) h |= UNCONVERGED;
+    if (o->deep || o->locked) h |= DEAD_RECKONED;
     if (o->initialised && !(h & NOT_VALID)) h |= VALID;
     e->omega = w; e->v = v; e->force = o->f / 16.0;
     e->slip = (rw - v) / maxf(maxf(v, rw), g->low_speed);
@@ -338,7 +491,8 @@ static void fxp_estimate(const fxp_params *g, const fxp_state *o, wheel_out *e)
 
 static int fxp_trusted(const fxp_params *g, const fxp_state *o)
 {
-    return !(o->deep || o->locked || o->since_meas > g->stale_steps || o->reset_for > 0);
+    return !(o->deep || o->locked || o->since_meas > g->stale_steps[o->design]
+             || o->reset_for > 0 || !o->converged || o->unconverged_for > 0);
 }
 
 void fxp_step(const fxp_params *g, fxp_state *o, double dt, double wheel_speed, double torque,
@@ -423,12 +577,15 @@ void vehicle_step(const vehicle_params *vp, const void *params, void *states, do
     }
     out->v = fuse(speed, trusted, 4, vp->outlier_abs, vp->outlier_rel, &out->wheels_used);
     out->v_valid = trusted[0] || trusted[1] || trusted[2] || trusted[3];
-    if (out->v_valid)
+    if (out->v_valid) {
         for (int i = 0; i < 4; i++)
             if (!trusted[i]) {
                 if (vp->fixed) fxp_align((fxp_state *)states + i, out->v);
                 else smo_align((smo_state *)states + i, out->v);
             }
+    } else { /* dead-reckoned speed: vehicle.not_valid */
+        for (int i = 0; i < 4; i++) out->wheel[i].health = (double)((int)out->wheel[i].health & ~VALID);
+    }
 }
 
 /* The offline replay (replay.estimate_columns): ``n`` rows of ``nw`` (1 or 4) wheels.
@@ -445,8 +602,15 @@ void vehicle_run(const vehicle_params *vp, const void *params, void *states, int
         double dt = t[k] - prev;
         prev = t[k];
         if (nw == 1) {
-            if (vp->fixed) fxp_step(params, states, dt, omega[k], torque[k], &out.wheel[0]);
-            else smo_step(params, states, dt, omega[k], torque[k], &out.wheel[0]);
+            int trusted;
+            if (vp->fixed) {
+                fxp_step(params, states, dt, omega[k], torque[k], &out.wheel[0]);
+                trusted = fxp_trusted(params, states);
+            } else {
+                smo_step(params, states, dt, omega[k], torque[k], &out.wheel[0]);
+                trusted = smo_trusted(params, states);
+            }
+            if (!trusted) out.wheel[0].health = (double)((int)out.wheel[0].health & ~VALID);
             out.v = out.wheel[0].v;
         } else {
             for (int i = 0; i < 4; i++) { ws[i] = omega[i * n + k]; tq[i] = torque[i * n + k]; }

@@ -24,7 +24,7 @@ from typing import cast
 
 import numpy as np
 
-from tireobs_can.core.observer import Gains, ObserverParams
+from tireobs_can.core.observer import DESIGNS, Gains, ObserverParams
 from tireobs_can.core.observer_fixed import FixedGains, q
 from tireobs_can.core.types import Health, VehicleEstimate, WheelEstimate
 from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN, FusionParams, run_columns
@@ -32,32 +32,45 @@ from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN, FusionParams, run_colum
 D, I64 = ctypes.c_double, ctypes.c_int64
 
 
+# the per-design tables (one entry per learned interval), float and fixed
+TABLES = {"l2": 3 * DESIGNS, "l3": 2 * DESIGNS, "layer": DESIGNS, "stale": DESIGNS,
+          "k_s": DESIGNS, "stale_steps": DESIGNS, "hold_steps": DESIGNS}
+
+
 class SmoParams(ctypes.Structure):
     _fields_ = [(n, D) for n in (
-        "radius", "boundary_layer", "low_speed", "free_roll_force", "deep_slip", "lock_speed",
-        "standstill_speed", "max_step", "stale_after", "max_gap", "divergence_time",
-        "reset_hold", "theta1_init", "theta2_init", "theta2_min", "theta2_max", "inv_j", "fw",
-        "r", "kappa", "lambda1", "e3_gain")] + [("l2", D * 3), ("l3", D * 2)] + [(n, D) for n in (
-        "q1", "q2", "f_max", "a_max", "inv_m", "cx_over_m", "inv_hold")]
+        "radius", "low_speed", "free_roll_force", "deep_slip", "lock_speed",
+        "standstill_speed", "max_step", "max_gap", "divergence_time", "reset_hold",
+        "theta1_init", "theta2_init", "theta2_min", "theta2_max", "consistency_window",
+        "inv_j", "fw", "r", "kappa", "lambda1", "e3_gain")] + [
+        (n, D * TABLES[n]) for n in ("l2", "l3", "layer", "stale")] + [(n, D) for n in (
+        "q1", "q2", "f_max", "a_max", "inv_m", "cx_over_m", "inv_hold", "inv_r", "j_over_r",
+        "f_tol")]
 
 
 class SmoState(ctypes.Structure):
     _fields_ = [(n, D) for n in ("w", "v", "f", "f_held", "th1", "th2", "s", "torque",
-                                 "since_meas", "saturated_for", "reset_for", "v_init")] + [
-        (n, ctypes.c_int32) for n in ("initialised", "locked", "deep", "pad")]
+                                 "since_meas", "saturated_for", "reset_for", "v_init",
+                                 "y_last", "y_win", "win_t", "sf", "sf2", "sd", "sd2",
+                                 "unconverged_for")] + [
+        (n, I64) for n in ("iv1", "iv2", "ema8")] + [
+        (n, ctypes.c_int32) for n in ("initialised", "locked", "deep", "has_last", "has_win",
+                                      "converged", "design", "pad")]
 
 
 class FxpParams(ctypes.Structure):  # FixedGains in its field order, then the boundary's values
-    _fields_ = [*((f.name, I64 * 3 if f.name == "l2" else I64 * 2 if f.name == "l3" else I64)
+    _fields_ = [*((f.name, I64 * TABLES[f.name] if f.name in TABLES else I64)
                   for f in fields(FixedGains)),
                 ("th1_init", I64), ("th2_init", I64), ("radius", D), ("low_speed", D),
                 ("max_step", D)]
 
 
 class FxpState(ctypes.Structure):
-    _fields_ = [(n, I64) for n in ("w", "v", "f", "f_held", "th1", "th2", "s", "torque",
-                                   "since_meas", "saturated_for", "reset_for", "initialised",
-                                   "locked", "deep")] + [("v_init", D)]
+    _fields_ = [(n, I64) for n in (
+        "w", "v", "f", "f_held", "th1", "th2", "s", "torque", "since_meas", "saturated_for",
+        "reset_for", "initialised", "locked", "deep", "y_last", "has_last", "y_win", "has_win",
+        "win_n", "sf", "sf2", "sd", "sd2", "converged", "unconverged_for", "iv1", "iv2", "ema8",
+        "design")] + [("v_init", D)]
 
 
 class VehicleParams(ctypes.Structure):
@@ -65,7 +78,7 @@ class VehicleParams(ctypes.Structure):
 
 
 WHEEL_OUT = 7  # omega, v, force, slip, theta1, theta2, health
-_HEALTH = tuple(Health(i) for i in range(64))  # every combination of the six bits, made once
+_HEALTH = tuple(Health(i) for i in range(256))  # every combination of the bits, made once
 OUT_LEN = 3 + 4 * WHEEL_OUT  # v, v_valid, wheels_used, then the four wheels
 
 _SIZES = ((SmoParams, 0), (SmoState, 1), (FxpParams, 2), (FxpState, 3), (VehicleParams, 4))

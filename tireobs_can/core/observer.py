@@ -73,7 +73,15 @@ class ObserverParams:
     stale_after: float = 0.05  # s without a wheel speed before the estimate is flagged stale
     max_gap: float = 0.5  # s: a longer gap is not integrated; the observer re-initialises
     divergence_time: float = 0.05  # s of saturated injection before a reset
-    reset_hold: float = 0.1  # s the RESET bit stays latched
+    reset_hold: float = 0.1  # s the RESET and UNCONVERGED bits stay latched
+    # Sampled-data design for the measured wheel-speed interval T (docs/observer.md, D14):
+    pole_rate: float = 3.2  # poles scaled so that T (p1 + p2) stays below this ...
+    pole_floor: float = 320.0  # rad/s ... but p1 + p2 never below this (p1 + p2 itself above)
+    layer_intervals: float = 1.0  # boundary layer tau >= this many intervals
+    stale_intervals: float = 3.0  # stale after this many measured intervals (>= stale_after)
+    # Consistency monitor (docs/observer.md, D15): the wheel equation over a window of samples
+    consistency_window: float = 0.02  # s: shortest window between two samples
+    consistency_force: float = 0.05  # fraction of Fz: allowed error of the window's mean force
 
     def __post_init__(self) -> None:
         """Every value a finite number, positive unless it may be zero or signed: a bad value
@@ -104,19 +112,32 @@ class Gains:
     kappa: float
     lambda1: float
     e3_gain: float  # J lambda1 / r: x3~ = -e3_gain * s on the sliding surface
-    l2: tuple[float, float, float]  # lambda2 = l2[0] + l2[1] v + l2[2] v^2
-    l3: tuple[float, float]  # lambda3 = l3[0] + l3[1] v
+    # One design per measured interval of 1..DESIGNS nominal steps (index d = steps - 1):
+    l2: tuple[float, ...]  # lambda2 = l2[3d] + l2[3d+1] v + l2[3d+2] v^2
+    l3: tuple[float, ...]  # lambda3 = l3[2d] + l3[2d+1] v
+    layer: tuple[float, ...]  # boundary-layer time constant tau
+    stale: tuple[float, ...]  # s without a sample before STALE
     q1: float
     q2: float
     f_max: float
     a_max: float  # mu_max Fz / m: bound on |v'|
     inv_hold: float  # 1 / lock_hold_time: low-pass of the force held at lock
+    inv_r: float
+    j_over_r: float
+    f_tol: float  # consistency_force * Fz: allowed error of a window's mean force, N
 
     @classmethod
     def from_params(cls, p: ObserverParams) -> Gains:
         k = p.kappa
         base2 = p.inertia * p.lambda1 / (p.radius * p.mass**2 * k)
         base3 = p.inertia * p.lambda1 / (p.radius * p.mass)
+        l2: list[float] = []
+        l3: list[float] = []
+        for p1, p2 in (design_poles(p, n * p.max_step) for n in range(1, DESIGNS + 1)):
+            l2 += [base2 * (p.mass**2 * p1 * p2 - p.mass * k),
+                   base2 * (-2.0 * p.mass * p.drag * (p1 + p2)), base2 * 4.0 * p.drag**2]
+            l3 += [base3 * (-p.mass * (p1 + p2)), base3 * 2.0 * p.drag]
+        intervals = [n * p.max_step for n in range(1, DESIGNS + 1)]
         return cls(
             inv_j=1.0 / p.inertia,
             r_over_j=p.radius / p.inertia,
@@ -127,16 +148,32 @@ class Gains:
             kappa=k,
             lambda1=p.lambda1,
             e3_gain=p.inertia * p.lambda1 / p.radius,
-            l2=(base2 * (p.mass**2 * p.p1 * p.p2 - p.mass * k),
-                base2 * (-2.0 * p.mass * p.drag * (p.p1 + p.p2)),
-                base2 * 4.0 * p.drag**2),
-            l3=(base3 * (-p.mass * (p.p1 + p.p2)), base3 * 2.0 * p.drag),
+            l2=tuple(l2),
+            l3=tuple(l3),
+            layer=tuple(max(p.boundary_layer, p.layer_intervals * t) for t in intervals),
+            stale=tuple(max(p.stale_after, p.stale_intervals * t) for t in intervals),
             q1=p.q1,
             q2=p.q2,
             f_max=p.mu_max * p.normal_load,
             a_max=p.mu_max * p.normal_load / p.mass,
             inv_hold=1.0 / p.lock_hold_time,
+            inv_r=1.0 / p.radius,
+            j_over_r=p.inertia / p.radius,
+            f_tol=p.consistency_force * p.normal_load,
         )
+
+
+DESIGNS = 64  # gain designs, for measured intervals of 1..64 nominal steps (max_step)
+WINDOW_CAP = 256  # nominal steps: a longer consistency window is dropped (bounds its sums)
+
+
+def design_poles(p: ObserverParams, interval: float) -> tuple[float, float]:
+    """The reduced error dynamics' poles for a wheel-speed sample every ``interval`` s: the
+    configured p1, p2, scaled down so that interval * (p1 + p2) <= pole_rate, but never below
+    p1 + p2 = pole_floor (docs/observer.md, D14: the loop gain against the interval)."""
+    total = p.p1 + p.p2
+    c = min(1.0, max(p.pole_rate / (interval * total), p.pole_floor / total))
+    return c * p.p1, c * p.p2
 
 
 MAX_SPEED = 150.0  # m/s: bound of every speed estimate
@@ -178,6 +215,17 @@ class SlidingModeObserver:
         self.reset_for = 0.0
         self.locked = False
         self.deep = False
+        self.y_last: float | None = None  # last sample since the reset (lock, standstill)
+        self.converged = False  # a consistency window has passed since the reset
+        self.unconverged_for = 0.0
+        self._open_window(None)
+        if not self.initialised:  # the bus's rate outlives a divergence reset, not this one
+            self.iv1 = self.iv2 = self.ema8 = 0
+            self.design = 0
+
+    def _open_window(self, y: float | None) -> None:
+        self.y_win = y  # the sample the consistency window starts at (None: none yet)
+        self.win_t = self.sf = self.sf2 = self.sd = self.sd2 = 0.0
 
     def step(self, dt: float, wheel_speed: float | None, torque: float) -> WheelEstimate:
         p = self.p
@@ -223,18 +271,38 @@ class SlidingModeObserver:
     def _substep(self, h: float, y: float | None) -> None:
         p, g = self.p, self.g
         T = self.torque
+        d = self.design
         # Between measurements the injection is held (zero-order hold of s) for at most the
         # boundary layer's time constant: a step split by a late sample, or inputs slower than
         # the tick, keep the injection's average instead of losing it (docs/observer.md, D12).
-        held = y is None and self.since_meas + h <= p.boundary_layer
-        self.since_meas = 0.0 if y is not None else self.since_meas + h
+        held = y is None and self.since_meas + h <= g.layer[d]
+        interval = self.since_meas + h
+        self.since_meas = 0.0 if y is not None else interval
+        self.unconverged_for = max(self.unconverged_for - h, 0.0)
+        if self.y_win is not None:  # the wheel equation's terms over the window (D15)
+            tr = (T - g.fw * self.w) * g.inv_r
+            self.win_t += h
+            self.sf += h * self.f
+            self.sf2 += h * self.f * self.f
+            self.sd += h * tr
+            self.sd2 += h * tr * tr
+        if y is not None:
+            if self.y_last is not None:
+                self._learn_interval(round(interval / p.max_step))
+            self.y_last = y
+        d = self.design  # the sample's own interval counts at once
         v = self.v
         # Lock: the wheel stands while the car moves. The brake torque is then static friction,
-        # not the commanded torque, so the wheel equation carries no force information.
-        self.locked = y is not None and p.radius * y < p.lock_speed and v > p.standstill_speed
-        if y is not None and p.radius * y < p.lock_speed and v <= p.standstill_speed:
-            self._standstill(h, y)
+        # not the commanded torque, so the wheel equation carries no force information. Between
+        # samples the last one decides (a slow bus must not unlock the wheel every tick).
+        yl = self.y_last
+        slow = yl is not None and p.radius * yl < p.lock_speed
+        self.locked = slow and v > p.standstill_speed
+        if slow and not self.locked:
+            self._standstill(h, yl)  # type: ignore[arg-type]  # slow implies a sample
             return
+        if y is not None:
+            self._check_window(y)
         # x1^' = -fw/J y - r/J x3^ + T/J + lambda1 s                       (eq. 19, row 1)
         # and, as in the plant, a brake stops the wheel but never turns it backwards
         w_pred = _clip(self.w + h * g.inv_j * (T - g.fw * self.w - g.r * self.f),
@@ -249,14 +317,16 @@ class SlidingModeObserver:
             # Boundary layer s = sat((y - x1^)/phi), phi = lambda1 tau, taken implicitly: the x1
             # channel is a first-order lag of time constant tau, stable for every h (deadbeat at
             # tau = 0, the discrete equivalent control).
-            s = _clip((y - w_pred) / (g.lambda1 * (p.boundary_layer + h)), -1.0, 1.0)
+            s = _clip((y - w_pred) / (g.lambda1 * (g.layer[d] + h)), -1.0, 1.0)
             self.w = max(w_pred + h * g.lambda1 * s, 0.0)
         self.s = s
         if self.locked:
             # Hold the force from just before lock (sliding friction is close to it; the
             # low-passed value, because a tone wheel is coarse near zero speed) and dead-reckon
-            # the speed with it.
+            # the speed with it. The force must prove itself again after the release.
             self.f = self.f_held
+            self.converged = False
+            self._open_window(None)
             dv = _clip(self.f * g.inv_m - g.cx_over_m * v * v, -g.a_max, g.a_max)
             self.v = _clip(v + h * dv, 0.0, MAX_SPEED)
             return
@@ -270,8 +340,8 @@ class SlidingModeObserver:
             # and means v^ is wrong (e.g. after a lock): re-anchor the speed on the wheel.
             self.v = v = rw
             self.deep = False
-        lam2 = 0.0 if self.deep else g.l2[0] + v * (g.l2[1] + v * g.l2[2])
-        lam3 = g.l3[0] + v * g.l3[1]
+        lam2 = 0.0 if self.deep else g.l2[3 * d] + v * (g.l2[3 * d + 1] + v * g.l2[3 * d + 2])
+        lam3 = g.l3[2 * d] + v * g.l3[2 * d + 1]
         # x2^' = -cx/m x2^^2 + x3^/m + lambda2 s                           (eq. 19, row 2)
         # bounded by the largest acceleration the road can give, so that a wheel running away
         # past the friction peak (locking or spinning) cannot drag the speed estimate with it.
@@ -300,14 +370,54 @@ class SlidingModeObserver:
             self.f_held += h * g.inv_hold * (self.f - self.f_held)
         self._watch_divergence(h, s, y)
 
+    def _learn_interval(self, steps: int) -> None:
+        """The wheel-speed interval, learned in nominal steps (integer arithmetic, the same in
+        all four observers): the larger of the median of the last three intervals (a dropped
+        or late frame does not count) and their running mean (a slower bus does, at once)."""
+        steps = max(steps, 1)
+        a, b = (self.iv1, self.iv2) if self.iv1 else (steps, steps)
+        median = max(min(a, b), min(max(a, b), steps))
+        self.ema8 = steps << 8 if not self.iv1 else self.ema8 + (((steps << 8) - self.ema8) >> 2)
+        self.iv1, self.iv2 = b, steps
+        self.design = min(max(median, (self.ema8 + 128) >> 8, 1), DESIGNS) - 1
+        if steps > DESIGNS:  # slower than any design: the estimate is not known to be right
+            self.converged = False
+
+    def _check_window(self, y: float) -> None:
+        """Consistency monitor (docs/observer.md, D15), at a sample: over the window since its
+        first sample the wheel equation J (y_b - y_a) = int(T - fw w) - r int(F) gives the
+        mean force from measurements alone; the estimate's mean must agree with it within
+        f_tol, and the estimate must not swing more than the torque explains (the oscillation
+        of a loop too fast for the interval). A failed window latches UNCONVERGED."""
+        p, g = self.p, self.g
+        # (half a nominal step of slack: a sum of steps is not exact, and the fixed-point twin
+        # counts whole steps)
+        if self.y_win is None or self.win_t > (WINDOW_CAP + 0.5) * p.max_step:
+            self._open_window(y)  # none yet, or one too long to judge (samples this slow
+            return  # never converge: _learn_interval)
+        t = self.win_t
+        if t < p.consistency_window - 0.5 * p.max_step:
+            return
+        allowed = g.f_tol * t
+        mean_err = self.sf - (self.sd - g.j_over_r * (y - self.y_win))
+        swing_f = self.sf2 * t - self.sf * self.sf  # t^2 var(F^)
+        swing_d = self.sd2 * t - self.sd * self.sd  # t^2 var((T - fw w) / r)
+        if abs(mean_err) <= allowed and swing_f <= 2.0 * (allowed * allowed + swing_d):
+            self.converged = True
+        else:
+            self.unconverged_for = p.reset_hold
+        self._open_window(y)
+
     def _standstill(self, h: float, y: float) -> None:
         # Car stopped: no slip, no longitudinal force; keep the state at rest so the observer
-        # starts cleanly when the wheel turns again.
+        # starts cleanly when the wheel turns again (and proves itself again then).
         self.w = y
         self.v = self.p.radius * y
         self.f = 0.0
         self.s = 0.0
         self.locked = False
+        self.converged = False
+        self._open_window(None)
 
     def _watch_divergence(self, h: float, s: float, y: float | None) -> None:
         p = self.p
@@ -327,8 +437,14 @@ class SlidingModeObserver:
     @property
     def speed_trusted(self) -> bool:
         """Whether this wheel's own speed estimate is informative (linear tire range, fresh)."""
-        return not (self.deep or self.locked or self.since_meas > self.p.stale_after
-                    or self.reset_for > 0.0)
+        return not (self.deep or self.locked or self.since_meas > self.g.stale[self.design]
+                    or self.reset_for > 0.0 or self.unconverged)
+
+    @property
+    def unconverged(self) -> bool:
+        """Not known to be right: no consistency window passed yet, or one failed lately."""
+        # (the latch counts down in steps that need not sum exactly: half a step of slack)
+        return not self.converged or self.unconverged_for > 0.5 * self.p.max_step
 
     def estimate(self) -> WheelEstimate:
         p = self.p
@@ -340,12 +456,16 @@ class SlidingModeObserver:
             health |= Health.STANDSTILL
         if self.locked:
             health |= Health.LOCKED
-        if self.since_meas > p.stale_after:
+        if self.since_meas > self.g.stale[self.design]:
             health |= Health.STALE
         if self.reset_for > 0.0:
             health |= Health.RESET
         if abs(self.f) >= self.g.f_max:
             health |= Health.SATURATED
+        if self.unconverged:
+            health |= Health.UNCONVERGED
+        if self.deep or self.locked:
+            health |= Health.DEAD_RECKONED
         if self.initialised and not health & NOT_VALID:
             health |= Health.VALID
         slip = (rw - v) / max(v, rw, p.low_speed)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from tireobs_can.core.observer import MAX_SPEED, Gains, ObserverParams
+from tireobs_can.core.observer import DESIGNS, MAX_SPEED, WINDOW_CAP, Gains, ObserverParams
 from tireobs_can.core.types import NOT_VALID, Health, WheelEstimate
 
 I32_MAX = 2**31 - 1
@@ -63,13 +63,14 @@ class FixedGains:
     k_tj: int  # h/J, Q4 torque -> Q16 omega, shift 24
     k_fj: int  # r h/J, Q4 force -> Q16 omega, shift 24
     k_fw: int  # fw h/J, Q16 -> Q16, shift 24
-    k_s: int  # 1/(lambda1 (tau + h)), Q16 omega error -> Q15 s, shift 16
+    k_s: tuple[int, ...]  # per design: 1/(lambda1 (tau + h)), Q16 omega error -> Q15 s, shift 16
     k_w: int  # h lambda1, Q15 s -> Q16 omega, shift 16
     r_q16: int
     k_fm: int  # 1/m, Q4 force -> Q16 accel, shift 16
     k_cx: int  # cx/m, Q16 v^2 -> Q16 accel, shift 24
-    l2: tuple[int, int, int]  # lambda2 (Q16) = l2[0] + (v l2[1] >> 24) + (v^2 l2[2] >> 40)
-    l3: tuple[int, int]  # lambda3 (N/s, Q0) = l3[0] + (v l3[1] >> 32)
+    # per design d: lambda2 (Q16) = l2[3d] + (v l2[3d+1] >> 24) + (v^2 l2[3d+2] >> 40)
+    l2: tuple[int, ...]
+    l3: tuple[int, ...]  # per design d: lambda3 (N/s, Q0) = l3[2d] + (v l3[2d+1] >> 32)
     k_kappa: int  # kappa h, Q16 slip velocity -> Q4 force, shift 16
     k_e3: int  # J lambda1 / r in Q4 force per unit s, shift 15
     k_q1: int  # q1 h, Q4 (v e3) -> Q4 theta1, shift 24
@@ -87,11 +88,16 @@ class FixedGains:
     free_f: int  # Q4
     free_t: int  # r * free_roll_force, Q4
     w_max: int  # Q16: MAX_SPEED / r
-    stale_steps: int
-    hold_steps: int  # boundary_layer / h: how long s is held between samples
+    stale_steps: tuple[int, ...]  # per design
+    hold_steps: tuple[int, ...]  # per design: tau / h, how long s is held between samples
     divergence_steps: int
     reset_steps: int
     max_gap_steps: int
+    k_ir: int  # 1/r, Q4 torque -> Q4 force, shift 16
+    k_fwr: int  # fw/r, Q16 omega -> Q4 force, shift 28
+    k_jr: int  # J/(r h), Q16 omega -> Q4 force x steps, shift 28
+    window_steps: int  # consistency_window / h
+    f_tol: int  # consistency_force Fz, Q4
 
     @classmethod
     def from_params(cls, p: ObserverParams) -> FixedGains:
@@ -103,13 +109,13 @@ class FixedGains:
             k_tj=q(h / p.inertia * 2**12, 24),
             k_fj=q(p.radius * h / p.inertia * 2**12, 24),
             k_fw=q(p.viscous * h / p.inertia, 24),
-            k_s=q(2.0**-1 / (p.lambda1 * (p.boundary_layer + h)), 16),
+            k_s=tuple(q(2.0**-1 / (p.lambda1 * (tau + h)), 16) for tau in fg.layer),
             k_w=q(h * p.lambda1 * 2.0, 16),
             r_q16=q(p.radius, 16),
             k_fm=q(2**12 / p.mass, 16),
             k_cx=q(p.drag / p.mass, 24),
-            l2=(q(fg.l2[0], 16), q(fg.l2[1], 24), q(fg.l2[2], 40)),
-            l3=(round(fg.l3[0]), q(fg.l3[1], 16)),
+            l2=tuple(q(x, (16, 24, 40)[i % 3]) for i, x in enumerate(fg.l2)),
+            l3=tuple(q(x, 16) if i % 2 else round(x) for i, x in enumerate(fg.l3)),
             k_kappa=q(k * h * 2.0**-12, 16),
             k_e3=q(fg.e3_gain, 4),
             k_q1=q(p.q1 * h, 24),
@@ -127,11 +133,16 @@ class FixedGains:
             free_f=q(p.free_roll_force, 4),
             free_t=q(p.radius * p.free_roll_force, 4),
             w_max=q(MAX_SPEED / p.radius, 16),
-            stale_steps=round(p.stale_after / h),
-            hold_steps=round(p.boundary_layer / h),
+            stale_steps=tuple(round(t / h) for t in fg.stale),
+            hold_steps=tuple(round(tau / h) for tau in fg.layer),
             divergence_steps=round(p.divergence_time / h),
             reset_steps=round(p.reset_hold / h),
             max_gap_steps=round(p.max_gap / h),
+            k_ir=q(1.0 / p.radius, 16),
+            k_fwr=q(p.viscous / p.radius, 16),
+            k_jr=q(p.inertia / (p.radius * h), 16),
+            window_steps=round(p.consistency_window / h),
+            f_tol=q(fg.f_tol, 4),
         )
 
 
@@ -151,6 +162,8 @@ class FixedPointObserver:
         self._reset_q(w, v_q, q(force, 4))
         self.torque = 0
         self.since_meas = 0
+        if not self.initialised:  # the bus's rate outlives a divergence reset, not this one
+            self.iv1 = self.iv2 = self.ema8 = self.design = 0
 
     def _reset_q(self, w: int, v: int, f: int) -> None:
         g = self.g
@@ -164,6 +177,14 @@ class FixedPointObserver:
         self.reset_for = 0
         self.locked = False
         self.deep = False
+        self.y_last: int | None = None
+        self.converged = False
+        self.unconverged_for = 0
+        self._open_window(None)
+
+    def _open_window(self, y: int | None) -> None:
+        self.y_win = y
+        self.win_n = self.sf = self.sf2 = self.sd = self.sd2 = 0  # int64 in C
 
     def step(self, dt: float, wheel_speed: float | None, torque: float) -> WheelEstimate:
         """Boundary: floats in, integers through the kernel, floats out."""
@@ -203,15 +224,35 @@ class FixedPointObserver:
     def _substep(self, y: int | None) -> None:
         g = self.g
         T = self.torque
-        held = y is None and self.since_meas < g.hold_steps  # s held between samples (D12)
-        self.since_meas = 0 if y is not None else self.since_meas + 1
+        d = self.design
+        held = y is None and self.since_meas < g.hold_steps[d]  # s held between samples (D12)
+        interval = self.since_meas + 1
+        self.since_meas = 0 if y is not None else interval
+        self.unconverged_for = max(self.unconverged_for - 1, 0)
+        if self.y_win is not None:  # the wheel equation's terms over the window (D15)
+            tr = mul(T, g.k_ir, 16) - mul(self.w, g.k_fwr, 28)
+            self.win_n += 1
+            self.sf += self.f
+            self.sf2 += self.f * self.f
+            self.sd += tr
+            self.sd2 += tr * tr
+        if y is not None:
+            if self.y_last is not None:
+                self._learn_interval(interval)
+            self.y_last = y
+        d = self.design
         v = self.v
-        slow = y is not None and y < g.lock_w
+        yl = self.y_last  # between samples the last one decides lock and standstill
+        slow = yl is not None and yl < g.lock_w
         self.locked = slow and v > g.standstill_v
-        if y is not None and slow and not self.locked:
+        if slow and not self.locked:
             # standstill: w = y, v = r y, F = 0
-            self.w, self.v, self.f, self.s = y, mul(y, g.r_q16, 16), 0, 0
+            self.w, self.v, self.f, self.s = yl, mul(yl, g.r_q16, 16), 0, 0  # type: ignore
+            self.converged = False
+            self._open_window(None)
             return
+        if y is not None:
+            self._check_window(y)
         # x1^' = -fw/J y - r/J x3^ + T/J + lambda1 s
         w_pred = clip(self.w + mul(T, g.k_tj, 24) - mul(self.f, g.k_fj, 24)
                       - mul(self.w, g.k_fw, 24), 0, g.w_max)  # never backwards
@@ -222,11 +263,13 @@ class FixedPointObserver:
             s = self.s if held else 0
             self.w = clip(w_pred + mul(s, g.k_w, 16), 0, g.w_max)
         else:
-            s = clip(mul(y - w_pred, g.k_s, 16), -ONE_S, ONE_S)
+            s = clip(mul(y - w_pred, g.k_s[d], 16), -ONE_S, ONE_S)
             self.w = clip(w_pred + mul(s, g.k_w, 16), 0, g.w_max)
         self.s = s
         if self.locked:
             self.f = self.f_held
+            self.converged = False
+            self._open_window(None)
             acc = mul(self.f, g.k_fm, 16) - mul(mul(v, v, 16), g.k_cx, 24)
             self.v = clip(v + mul(clip(acc, -g.a_max, g.a_max), g.h_q24, 24), 0, I32_MAX)
             return
@@ -240,8 +283,9 @@ class FixedPointObserver:
         if self.deep:
             lam2 = 0
         else:
-            lam2 = sat32(g.l2[0] + mul(v, g.l2[1], 24) + mul(mul(v, v, 16), g.l2[2], 40))
-        lam3 = g.l3[0] + mul(v, g.l3[1], 32)
+            lam2 = sat32(g.l2[3 * d] + mul(v, g.l2[3 * d + 1], 24)
+                         + mul(mul(v, v, 16), g.l2[3 * d + 2], 40))
+        lam3 = g.l3[2 * d] + mul(v, g.l3[2 * d + 1], 32)
         # x2^' = -cx/m x2^^2 + x3^/m + lambda2 s, |x2^'| <= a_max
         acc = mul(self.f, g.k_fm, 16) - mul(mul(v, v, 16), g.k_cx, 24) + mul(lam2, s, 15)
         v_new = clip(v + mul(clip(acc, -g.a_max, g.a_max), g.h_q24, 24), 0, I32_MAX)
@@ -270,14 +314,48 @@ class FixedPointObserver:
             self._reset_q(y, self.v, self.f_held)
             self.reset_for = g.reset_steps
 
+    def _learn_interval(self, steps: int) -> None:
+        """SlidingModeObserver._learn_interval, the same integers."""
+        steps = max(steps, 1)
+        a, b = (self.iv1, self.iv2) if self.iv1 else (steps, steps)
+        median = max(min(a, b), min(max(a, b), steps))
+        self.ema8 = steps << 8 if not self.iv1 else self.ema8 + (((steps << 8) - self.ema8) >> 2)
+        self.iv1, self.iv2 = b, steps
+        self.design = min(max(median, (self.ema8 + 128) >> 8, 1), DESIGNS) - 1
+        if steps > DESIGNS:
+            self.converged = False
+
+    def _check_window(self, y: int) -> None:
+        """SlidingModeObserver._check_window in steps: sums in Q4 (Q8 squared) x steps."""
+        g = self.g
+        if self.y_win is None or self.win_n > WINDOW_CAP:
+            self._open_window(y)
+            return
+        n = self.win_n
+        if n < g.window_steps:
+            return
+        allowed = g.f_tol * n
+        mean_err = self.sf - (self.sd - mul(y - self.y_win, g.k_jr, 28))
+        swing_f = self.sf2 * n - self.sf * self.sf
+        swing_d = self.sd2 * n - self.sd * self.sd
+        if abs(mean_err) <= allowed and swing_f <= 2 * (allowed * allowed + swing_d):
+            self.converged = True
+        else:
+            self.unconverged_for = g.reset_steps
+        self._open_window(y)
+
     def align_speed(self, v: float) -> None:
         if math.isfinite(v):
             self.v = clip(q(v, 16), 0, I32_MAX)
 
     @property
     def speed_trusted(self) -> bool:
-        return not (self.deep or self.locked or self.since_meas > self.g.stale_steps
-                    or self.reset_for > 0)
+        return not (self.deep or self.locked or self.since_meas > self.g.stale_steps[self.design]
+                    or self.reset_for > 0 or self.unconverged)
+
+    @property
+    def unconverged(self) -> bool:
+        return not self.converged or self.unconverged_for > 0
 
     def estimate(self) -> WheelEstimate:
         g = self.g
@@ -289,12 +367,16 @@ class FixedPointObserver:
             health |= Health.STANDSTILL
         if self.locked:
             health |= Health.LOCKED
-        if self.since_meas > g.stale_steps:
+        if self.since_meas > g.stale_steps[self.design]:
             health |= Health.STALE
         if self.reset_for > 0:
             health |= Health.RESET
         if abs(self.f) >= g.f_max:
             health |= Health.SATURATED
+        if self.unconverged:
+            health |= Health.UNCONVERGED
+        if self.deep or self.locked:
+            health |= Health.DEAD_RECKONED
         if self.initialised and not health & NOT_VALID:
             health |= Health.VALID
         slip = (rw - v) / max(v, rw, self.p.low_speed)

@@ -23,9 +23,12 @@ class Health(IntFlag):
     STANDSTILL = 8  # car (nearly) stopped: force not observable, slip undefined; not VALID
     RESET = 16  # the observer diverged and was re-initialised (latched for a while)
     SATURATED = 32  # the force estimate reached its physical bound: not VALID
+    UNCONVERGED = 64  # not known to be right: the consistency monitor has not passed, or failed
+    DEAD_RECKONED = 128  # this wheel's speed is dead-reckoned (locked, or past the peak)
 
 
-NOT_VALID = Health.STALE | Health.LOCKED | Health.STANDSTILL | Health.RESET | Health.SATURATED
+NOT_VALID = (Health.STALE | Health.LOCKED | Health.STANDSTILL | Health.RESET | Health.SATURATED
+             | Health.UNCONVERGED)
 
 
 @dataclass(frozen=True, slots=True)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -53,6 +53,11 @@ def fuse_speed(
     for v in kept:  # left to right, as the C kernel adds (sum() compensates on Python 3.12+)
         total += v
     return total / len(kept), len(kept)
+
+
+def not_valid(e: WheelEstimate) -> WheelEstimate:
+    """The estimate with VALID cleared."""
+    return replace(e, health=e.health & ~Health.VALID) if e.health & Health.VALID else e
 
 
 def run_columns(wheels: int, rows: int) -> dict[str, np.ndarray]:
@@ -108,6 +113,8 @@ class VehicleEstimator:
             for i, obs in enumerate(self.observers):
                 if not self._trusted[i]:
                     obs.align_speed(v)  # a locked/spinning wheel takes the car's speed
+        else:  # the speed is dead-reckoned: no wheel's slip, nor so its force, is known right
+            est = [not_valid(e) for e in est]
         return VehicleEstimate(v, v_valid, used, tuple(est))
 
     def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray) -> dict[str, np.ndarray]:
@@ -123,7 +130,10 @@ class VehicleEstimator:
             dt = float(t[k] - prev)
             prev = t[k]
             if nw == 1:
-                e = self.observers[0].step(dt, float(omega[0, k]), float(torque[0, k]))
+                obs = self.observers[0]
+                e = obs.step(dt, float(omega[0, k]), float(torque[0, k]))
+                if not obs.speed_trusted:  # no partner to take the speed from: see step()
+                    e = not_valid(e)
                 wheels, v = (e,), e.v
             else:
                 ve = self.step(dt, omega[:, k].tolist(), zeros, torque[:, k].tolist())
