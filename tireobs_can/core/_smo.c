@@ -32,13 +32,15 @@ typedef struct { /* ObserverParams fields used in the loop, then Gains */
     double inv_j, fw, r, kappa, lambda1, e3_gain;
     double l2[3 * DESIGNS], l3[2 * DESIGNS], layer[DESIGNS], stale[DESIGNS];
     double q1, q2, f_max, a_max, inv_m, cx_over_m, inv_hold, inv_r, j_over_r, f_tol;
+    double valid_v, valid_rw;
 } smo_params;
 
 typedef struct {
     double w, v, f, f_held, th1, th2, s, torque, since_meas, saturated_for, reset_for, v_init;
     double y_last, y_win, win_t, sf, sf2, sd, sd2, unconverged_for;
+    double prev[6]; /* the window that closed last: y_win, win_t, sf, sf2, sd, sd2 */
     int64_t iv1, iv2, ema8;
-    int32_t initialised, locked, deep, has_last, has_win, converged, design, pad;
+    int32_t initialised, locked, deep, has_last, has_win, converged, design, has_prev;
 } smo_state;
 
 /* Outputs are all doubles (health too), so Python reads a tick's result in one tolist(). */
@@ -46,8 +48,13 @@ typedef struct { double omega, v, force, slip, theta1, theta2, health; } wheel_o
 
 static double clipf(double x, double lo, double hi) { return x < lo ? lo : x > hi ? hi : x; }
 
-static void smo_open_window(smo_state *o, int32_t has, double y)
-{
+static void smo_open_window(smo_state *o, int32_t has, double y, int keep)
+{ /* SlidingModeObserver._open_window */
+    o->has_prev = keep;
+    if (keep) {
+        o->prev[0] = o->y_win; o->prev[1] = o->win_t; o->prev[2] = o->sf;
+        o->prev[3] = o->sf2; o->prev[4] = o->sd; o->prev[5] = o->sd2;
+    }
     o->has_win = has;
     o->y_win = y;
     o->win_t = o->sf = o->sf2 = o->sd = o->sd2 = 0.0;
@@ -72,7 +79,7 @@ static void smo_reset(const smo_params *p, smo_state *o, double omega, double v,
     o->y_last = 0.0;
     o->has_last = o->converged = 0;
     o->unconverged_for = 0.0;
-    smo_open_window(o, 0, 0.0);
+    smo_open_window(o, 0, 0.0, 0);
     if (!o->initialised) { o->iv1 = o->iv2 = o->ema8 = 0; o->design = 0; }
 }
 
@@ -98,23 +105,33 @@ static void learn_interval(int64_t steps, int64_t *iv1, int64_t *iv2, int64_t *e
     *slower_than_designs = steps > DESIGNS;
 }
 
-static void smo_check_window(const smo_params *p, smo_state *o, double y)
+static void smo_judge(const smo_params *p, smo_state *o, double dy, double t, double sf,
+                      double sf2, double sd, double sd2)
 {
-    if (!o->has_win || o->win_t > (WINDOW_CAP + 0.5) * p->max_step) {
-        smo_open_window(o, 1, y);
-        return;
-    }
-    double t = o->win_t;
-    if (t < p->consistency_window - 0.5 * p->max_step) return;
     double allowed = p->f_tol * t;
-    double mean_err = o->sf - (o->sd - p->j_over_r * (y - o->y_win));
-    double swing_f = o->sf2 * t - o->sf * o->sf;
-    double swing_d = o->sd2 * t - o->sd * o->sd;
+    double mean_err = sf - (sd - p->j_over_r * dy);
+    double swing_f = sf2 * t - sf * sf;
+    double swing_d = sd2 * t - sd * sd;
     if (fabs(mean_err) <= allowed && swing_f <= 2.0 * (allowed * allowed + swing_d))
         o->converged = 1;
     else
         o->unconverged_for = p->reset_hold;
-    smo_open_window(o, 1, y);
+}
+
+static void smo_check_window(const smo_params *p, smo_state *o, double y)
+{
+    if (!o->has_win || o->win_t > (WINDOW_CAP + 0.5) * p->max_step) {
+        smo_open_window(o, 1, y, 0);
+        return;
+    }
+    if (o->win_t >= p->consistency_window - 0.5 * p->max_step) {
+        smo_judge(p, o, y - o->y_win, o->win_t, o->sf, o->sf2, o->sd, o->sd2);
+        smo_open_window(o, 1, y, 1);
+    } else if (o->has_prev) {
+        const double *q = o->prev;
+        smo_judge(p, o, y - q[0], q[1] + o->win_t, q[2] + o->sf, q[3] + o->sf2, q[4] + o->sd,
+                  q[5] + o->sd2);
+    }
 }
 
 static void smo_substep(const smo_params *p, smo_state *o, double h, double y)
@@ -153,7 +170,7 @@ static void smo_substep(const smo_params *p, smo_state *o, double h, double y)
     if (slow && !o->locked) {
         o->w = yl; o->v = p->radius * yl; o->f = 0.0; o->s = 0.0; o->locked = 0;
         o->converged = 0;
-        smo_open_window(o, 0, 0.0);
+        smo_open_window(o, 0, 0.0, 0);
         return;
     }
     if (has_y) smo_check_window(p, o, y);
@@ -170,10 +187,11 @@ static void smo_substep(const smo_params *p, smo_state *o, double h, double y)
         o->w = maxf(w_pred + h * p->lambda1 * s, 0.0);
     }
     o->s = s;
+    if (has_y && fabs(s) >= 1.0) o->unconverged_for = maxf(o->unconverged_for, p->layer[d]);
     if (o->locked) {
         o->f = o->f_held;
         o->converged = 0;
-        smo_open_window(o, 0, 0.0);
+        smo_open_window(o, 0, 0.0, 0);
         double dv = clipf(o->f * p->inv_m - p->cx_over_m * v * v, -p->a_max, p->a_max);
         o->v = clipf(v + h * dv, 0.0, MAX_SPEED);
         return;
@@ -214,7 +232,7 @@ static void smo_estimate(const smo_params *p, const smo_state *o, wheel_out *e)
 {
     double rw = p->radius * o->w, v = o->v;
     int h = 0;
-    if (v <= p->standstill_speed && rw < p->lock_speed) h |= STANDSTILL;
+    if (v <= p->valid_v && rw < p->valid_rw) h |= STANDSTILL;
     if (o->locked) h |= LOCKED;
     if (o->since_meas > p->stale[o->design]) h |= STALE;
     if (o->reset_for > 0.0) h |= RESET;
@@ -283,7 +301,7 @@ typedef struct { /* FixedGains, then the float parameters the boundary needs */
     int64_t k_q1, k_q2, k_hold, a_max, f_max, th1_lim, th2_min, th2_max, lock_w, standstill_v;
     int64_t low_v, deep_q16, free_f, free_t, w_max, stale_steps[DESIGNS], hold_steps[DESIGNS];
     int64_t divergence_steps, reset_steps, max_gap_steps, k_ir, k_fwr, k_jr, window_steps;
-    int64_t f_tol, th1_init, th2_init;
+    int64_t f_tol, valid_v, valid_w, th1_init, th2_init;
     double radius, low_speed, max_step;
 } fxp_params;
 
@@ -291,7 +309,8 @@ typedef struct {
     int64_t w, v, f, f_held, th1, th2, s, torque, since_meas, saturated_for, reset_for;
     int64_t initialised, locked, deep;
     int64_t y_last, has_last, y_win, has_win, win_n, sf, sf2, sd, sd2, converged;
-    int64_t unconverged_for, iv1, iv2, ema8, design;
+    int64_t unconverged_for, iv1, iv2, ema8, design, has_prev;
+    int64_t prev[6]; /* the window that closed last: y_win, win_n, sf, sf2, sd, sd2 */
     double v_init;
 } fxp_state;
 
@@ -315,8 +334,13 @@ static int64_t qf(double x, int frac)
     return sat32((int64_t)rint(x));
 }
 
-static void fxp_open_window(fxp_state *o, int64_t has, int64_t y)
+static void fxp_open_window(fxp_state *o, int64_t has, int64_t y, int keep)
 {
+    o->has_prev = keep;
+    if (keep) {
+        o->prev[0] = o->y_win; o->prev[1] = o->win_n; o->prev[2] = o->sf;
+        o->prev[3] = o->sf2; o->prev[4] = o->sd; o->prev[5] = o->sd2;
+    }
     o->has_win = has;
     o->y_win = y;
     o->win_n = o->sf = o->sf2 = o->sd = o->sd2 = 0;
@@ -332,7 +356,7 @@ static void fxp_reset_q(const fxp_params *g, fxp_state *o, int64_t w, int64_t v,
     o->s = o->saturated_for = o->reset_for = 0;
     o->locked = o->deep = 0;
     o->y_last = o->has_last = o->converged = o->unconverged_for = 0;
-    fxp_open_window(o, 0, 0);
+    fxp_open_window(o, 0, 0, 0);
 }
 
 void fxp_init(const fxp_params *g, fxp_state *o)
@@ -344,23 +368,33 @@ void fxp_init(const fxp_params *g, fxp_state *o)
     o->iv1 = o->iv2 = o->ema8 = o->design = 0;
 }
 
-static void fxp_check_window(const fxp_params *g, fxp_state *o, int64_t y)
-{ /* FixedPointObserver._check_window: the sums are int64, bounded by WINDOW_CAP steps */
-    if (!o->has_win || o->win_n > WINDOW_CAP) {
-        fxp_open_window(o, 1, y);
-        return;
-    }
-    int64_t n = o->win_n;
-    if (n < g->window_steps) return;
+static void fxp_judge(const fxp_params *g, fxp_state *o, int64_t dy, int64_t n, int64_t sf,
+                      int64_t sf2, int64_t sd, int64_t sd2)
+{ /* the sums are int64, bounded by WINDOW_CAP steps */
     int64_t allowed = g->f_tol * n;
-    int64_t mean_err = o->sf - (o->sd - mul(y - o->y_win, g->k_jr, 28));
-    int64_t swing_f = o->sf2 * n - o->sf * o->sf;
-    int64_t swing_d = o->sd2 * n - o->sd * o->sd;
+    int64_t mean_err = sf - (sd - mul(dy, g->k_jr, 28));
+    int64_t swing_f = sf2 * n - sf * sf;
+    int64_t swing_d = sd2 * n - sd * sd;
     if (absi(mean_err) <= allowed && swing_f <= 2 * (allowed * allowed + swing_d))
         o->converged = 1;
     else
         o->unconverged_for = g->reset_steps;
-    fxp_open_window(o, 1, y);
+}
+
+static void fxp_check_window(const fxp_params *g, fxp_state *o, int64_t y)
+{ /* FixedPointObserver._check_window */
+    if (!o->has_win || o->win_n > WINDOW_CAP) {
+        fxp_open_window(o, 1, y, 0);
+        return;
+    }
+    if (o->win_n >= g->window_steps) {
+        fxp_judge(g, o, y - o->y_win, o->win_n, o->sf, o->sf2, o->sd, o->sd2);
+        fxp_open_window(o, 1, y, 1);
+    } else if (o->has_prev) {
+        const int64_t *q = o->prev;
+        fxp_judge(g, o, y - q[0], q[1] + o->win_n, q[2] + o->sf, q[3] + o->sf2, q[4] + o->sd,
+                  q[5] + o->sd2);
+    }
 }
 
 static void fxp_substep(const fxp_params *g, fxp_state *o, int has_y, int64_t y)
@@ -394,7 +428,7 @@ static void fxp_substep(const fxp_params *g, fxp_state *o, int has_y, int64_t y)
     if (slow && !o->locked) {
         o->w = yl; o->v = mul(yl, g->r_q16, 16); o->f = 0; o->s = 0;
         o->converged = 0;
-        fxp_open_window(o, 0, 0);
+        fxp_open_window(o, 0, 0, 0);
         return;
     }
     if (has_y) fxp_check_window(g, o, y);
@@ -411,10 +445,11 @@ static void fxp_substep(const fxp_params *g, fxp_state *o, int has_y, int64_t y)
         o->w = clipi(w_pred + mul(s, g->k_w, 16), 0, g->w_max);
     }
     o->s = s;
+    if (has_y && absi(s) >= ONE_S) o->unconverged_for = maxi(o->unconverged_for, g->hold_steps[d]);
     if (o->locked) {
         o->f = o->f_held;
         o->converged = 0;
-        fxp_open_window(o, 0, 0);
+        fxp_open_window(o, 0, 0, 0);
         int64_t acc = mul(o->f, g->k_fm, 16) - mul(mul(v, v, 16), g->k_cx, 24);
         o->v = clipi(v + mul(clipi(acc, -g->a_max, g->a_max), g->h_q24, 24), 0, I32_MAX);
         return;
@@ -476,7 +511,7 @@ static void fxp_estimate(const fxp_params *g, const fxp_state *o, wheel_out *e)
 {
     double w = o->w / 65536.0, v = minf(o->v / 65536.0, MAX_SPEED), rw = g->radius * w;
     int h = 0;
-    if (o->v <= g->standstill_v && o->w < g->lock_w) h |= STANDSTILL;
+    if (o->v <= g->valid_v && o->w < g->valid_w) h |= STANDSTILL;
     if (o->locked) h |= LOCKED;
     if (o->since_meas > g->stale_steps[o->design]) h |= STALE;
     if (o->reset_for > 0) h |= RESET;

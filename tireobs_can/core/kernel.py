@@ -37,6 +37,11 @@ TABLES = {"l2": 3 * DESIGNS, "l3": 2 * DESIGNS, "layer": DESIGNS, "stale": DESIG
           "k_s": DESIGNS, "stale_steps": DESIGNS, "hold_steps": DESIGNS}
 
 
+def _int64s(n: int) -> type[ctypes.c_int64] | type[ctypes.Array[ctypes.c_int64]]:
+    """An int64, or an array of ``n`` (a table)."""
+    return I64 * n if n else I64
+
+
 class SmoParams(ctypes.Structure):
     _fields_ = [(n, D) for n in (
         "radius", "low_speed", "free_roll_force", "deep_slip", "lock_speed",
@@ -45,32 +50,31 @@ class SmoParams(ctypes.Structure):
         "inv_j", "fw", "r", "kappa", "lambda1", "e3_gain")] + [
         (n, D * TABLES[n]) for n in ("l2", "l3", "layer", "stale")] + [(n, D) for n in (
         "q1", "q2", "f_max", "a_max", "inv_m", "cx_over_m", "inv_hold", "inv_r", "j_over_r",
-        "f_tol")]
+        "f_tol", "valid_v", "valid_rw")]
 
 
 class SmoState(ctypes.Structure):
     _fields_ = [(n, D) for n in ("w", "v", "f", "f_held", "th1", "th2", "s", "torque",
                                  "since_meas", "saturated_for", "reset_for", "v_init",
                                  "y_last", "y_win", "win_t", "sf", "sf2", "sd", "sd2",
-                                 "unconverged_for")] + [
+                                 "unconverged_for")] + [("prev", D * 6)] + [
         (n, I64) for n in ("iv1", "iv2", "ema8")] + [
         (n, ctypes.c_int32) for n in ("initialised", "locked", "deep", "has_last", "has_win",
-                                      "converged", "design", "pad")]
+                                      "converged", "design", "has_prev")]
 
 
 class FxpParams(ctypes.Structure):  # FixedGains in its field order, then the boundary's values
-    _fields_ = [*((f.name, I64 * TABLES[f.name] if f.name in TABLES else I64)
-                  for f in fields(FixedGains)),
+    _fields_ = [*((f.name, _int64s(TABLES.get(f.name, 0))) for f in fields(FixedGains)),
                 ("th1_init", I64), ("th2_init", I64), ("radius", D), ("low_speed", D),
                 ("max_step", D)]
 
 
 class FxpState(ctypes.Structure):
-    _fields_ = [(n, I64) for n in (
+    _fields_ = [*((n, I64) for n in (
         "w", "v", "f", "f_held", "th1", "th2", "s", "torque", "since_meas", "saturated_for",
         "reset_for", "initialised", "locked", "deep", "y_last", "has_last", "y_win", "has_win",
         "win_n", "sf", "sf2", "sd", "sd2", "converged", "unconverged_for", "iv1", "iv2", "ema8",
-        "design")] + [("v_init", D)]
+        "design", "has_prev")), ("prev", _int64s(6)), ("v_init", D)]
 
 
 class VehicleParams(ctypes.Structure):

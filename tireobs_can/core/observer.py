@@ -69,6 +69,7 @@ class ObserverParams:
     deep_slip: float = 0.25  # |slip| beyond which the speed is dead-reckoned (past the peak)
     lock_speed: float = 0.3  # m/s: r*y below this while the car moves is a locked wheel
     standstill_speed: float = 0.3  # m/s: v^ and r*y below this is standstill
+    valid_speed: float = 1.5  # m/s: v^ and r*w below this are flagged STANDSTILL (not VALID)
     max_step: float = 0.001  # s: longer dt are integrated in sub-steps of at most this
     stale_after: float = 0.05  # s without a wheel speed before the estimate is flagged stale
     max_gap: float = 0.5  # s: a longer gap is not integrated; the observer re-initialises
@@ -125,6 +126,8 @@ class Gains:
     inv_r: float
     j_over_r: float
     f_tol: float  # consistency_force * Fz: allowed error of a window's mean force, N
+    valid_v: float  # STANDSTILL below this v^ ...
+    valid_rw: float  # ... and this r w
 
     @classmethod
     def from_params(cls, p: ObserverParams) -> Gains:
@@ -160,6 +163,8 @@ class Gains:
             inv_r=1.0 / p.radius,
             j_over_r=p.inertia / p.radius,
             f_tol=p.consistency_force * p.normal_load,
+            valid_v=max(p.valid_speed, p.standstill_speed),
+            valid_rw=max(p.valid_speed, p.lock_speed),
         )
 
 
@@ -185,7 +190,17 @@ def _clip(x: float, lo: float, hi: float) -> float:
 
 
 class SlidingModeObserver:
-    """One wheel's observer. ``step`` does bounded work and creates no containers."""
+    """One wheel's observer. ``step`` does bounded work and creates no containers (but one
+    tuple per consistency window)."""
+
+    # the consistency window (D15): first sample, length, sums of F, F^2, T/r, (T/r)^2
+    y_win: float | None
+    win_t: float
+    sf: float
+    sf2: float
+    sd: float
+    sd2: float
+    prev: tuple[float, float, float, float, float, float] | None
 
     def __init__(self, params: ObserverParams | None = None) -> None:
         self.p = params or ObserverParams()
@@ -223,7 +238,13 @@ class SlidingModeObserver:
             self.iv1 = self.iv2 = self.ema8 = 0
             self.design = 0
 
-    def _open_window(self, y: float | None) -> None:
+    def _open_window(self, y: float | None, keep: bool = False) -> None:
+        """A new window from sample ``y`` (None: none yet); ``keep`` keeps the one that just
+        closed, so that every sample until the next closes is judged over both."""
+        if keep:
+            self.prev = (self.y_win or 0.0, self.win_t, self.sf, self.sf2, self.sd, self.sd2)
+        else:
+            self.prev = None
         self.y_win = y  # the sample the consistency window starts at (None: none yet)
         self.win_t = self.sf = self.sf2 = self.sd = self.sd2 = 0.0
 
@@ -320,6 +341,8 @@ class SlidingModeObserver:
             s = _clip((y - w_pred) / (g.lambda1 * (g.layer[d] + h)), -1.0, 1.0)
             self.w = max(w_pred + h * g.lambda1 * s, 0.0)
         self.s = s
+        if y is not None and abs(s) >= 1.0:  # outside the boundary layer: sliding is lost
+            self.unconverged_for = max(self.unconverged_for, g.layer[d])
         if self.locked:
             # Hold the force from just before lock (sliding friction is close to it; the
             # low-passed value, because a tone wheel is coarse near zero speed) and dead-reckon
@@ -384,29 +407,37 @@ class SlidingModeObserver:
             self.converged = False
 
     def _check_window(self, y: float) -> None:
-        """Consistency monitor (docs/observer.md, D15), at a sample: over the window since its
-        first sample the wheel equation J (y_b - y_a) = int(T - fw w) - r int(F) gives the
-        mean force from measurements alone; the estimate's mean must agree with it within
-        f_tol, and the estimate must not swing more than the torque explains (the oscillation
-        of a loop too fast for the interval). A failed window latches UNCONVERGED."""
-        p, g = self.p, self.g
+        """Consistency monitor (docs/observer.md, D15), at every sample: over a window of at
+        least consistency_window the wheel equation J (y_b - y_a) = int(T - fw w) - r int(F)
+        gives the mean force from measurements alone; the estimate's mean must agree with it
+        within f_tol, and the estimate must not swing more than the torque explains (the
+        oscillation of a loop too fast for the interval). A failed window latches UNCONVERGED.
+        Windows tumble; a sample before the current one is long enough is judged over it and
+        the one before it, so a fault is seen at the first sample after it."""
+        p = self.p
         # (half a nominal step of slack: a sum of steps is not exact, and the fixed-point twin
         # counts whole steps)
         if self.y_win is None or self.win_t > (WINDOW_CAP + 0.5) * p.max_step:
             self._open_window(y)  # none yet, or one too long to judge (samples this slow
             return  # never converge: _learn_interval)
-        t = self.win_t
-        if t < p.consistency_window - 0.5 * p.max_step:
-            return
+        if self.win_t >= p.consistency_window - 0.5 * p.max_step:
+            self._judge(y - self.y_win, self.win_t, self.sf, self.sf2, self.sd, self.sd2)
+            self._open_window(y, keep=True)
+        elif self.prev is not None:
+            y0, t, sf, sf2, sd, sd2 = self.prev
+            self._judge(y - y0, t + self.win_t, sf + self.sf, sf2 + self.sf2, sd + self.sd,
+                        sd2 + self.sd2)
+
+    def _judge(self, dy: float, t: float, sf: float, sf2: float, sd: float, sd2: float) -> None:
+        g = self.g
         allowed = g.f_tol * t
-        mean_err = self.sf - (self.sd - g.j_over_r * (y - self.y_win))
-        swing_f = self.sf2 * t - self.sf * self.sf  # t^2 var(F^)
-        swing_d = self.sd2 * t - self.sd * self.sd  # t^2 var((T - fw w) / r)
+        mean_err = sf - (sd - g.j_over_r * dy)
+        swing_f = sf2 * t - sf * sf  # t^2 var(F^)
+        swing_d = sd2 * t - sd * sd  # t^2 var((T - fw w) / r)
         if abs(mean_err) <= allowed and swing_f <= 2.0 * (allowed * allowed + swing_d):
             self.converged = True
         else:
-            self.unconverged_for = p.reset_hold
-        self._open_window(y)
+            self.unconverged_for = self.p.reset_hold
 
     def _standstill(self, h: float, y: float) -> None:
         # Car stopped: no slip, no longitudinal force; keep the state at rest so the observer
@@ -451,7 +482,8 @@ class SlidingModeObserver:
         rw = p.radius * self.w
         v = self.v
         health = Health(0)
-        standstill = v <= p.standstill_speed and rw < p.lock_speed
+        # below valid_speed a tone wheel is too coarse and slip ill-defined: STANDSTILL
+        standstill = v <= self.g.valid_v and rw < self.g.valid_rw
         if standstill:
             health |= Health.STANDSTILL
         if self.locked:

@@ -98,6 +98,8 @@ class FixedGains:
     k_jr: int  # J/(r h), Q16 omega -> Q4 force x steps, shift 28
     window_steps: int  # consistency_window / h
     f_tol: int  # consistency_force Fz, Q4
+    valid_v: int  # STANDSTILL below this v^ (Q16) ...
+    valid_w: int  # ... and this w (Q16 omega)
 
     @classmethod
     def from_params(cls, p: ObserverParams) -> FixedGains:
@@ -143,11 +145,21 @@ class FixedGains:
             k_jr=q(p.inertia / (p.radius * h), 16),
             window_steps=round(p.consistency_window / h),
             f_tol=q(fg.f_tol, 4),
+            valid_v=q(fg.valid_v, 16),
+            valid_w=q(fg.valid_rw / p.radius, 16),
         )
 
 
 class FixedPointObserver:
     """Integer twin of :class:`SlidingModeObserver` (same interface, same decisions)."""
+
+    y_win: int | None
+    win_n: int
+    sf: int
+    sf2: int
+    sd: int
+    sd2: int
+    prev: tuple[int, int, int, int, int, int] | None
 
     def __init__(self, params: ObserverParams | None = None) -> None:
         self.p = params or ObserverParams()
@@ -182,7 +194,9 @@ class FixedPointObserver:
         self.unconverged_for = 0
         self._open_window(None)
 
-    def _open_window(self, y: int | None) -> None:
+    def _open_window(self, y: int | None, keep: bool = False) -> None:
+        self.prev = (self.y_win or 0, self.win_n, self.sf, self.sf2, self.sd, self.sd2) if keep \
+            else None
         self.y_win = y
         self.win_n = self.sf = self.sf2 = self.sd = self.sd2 = 0  # int64 in C
 
@@ -266,6 +280,8 @@ class FixedPointObserver:
             s = clip(mul(y - w_pred, g.k_s[d], 16), -ONE_S, ONE_S)
             self.w = clip(w_pred + mul(s, g.k_w, 16), 0, g.w_max)
         self.s = s
+        if y is not None and abs(s) >= ONE_S:  # outside the boundary layer: sliding is lost
+            self.unconverged_for = max(self.unconverged_for, g.hold_steps[d])
         if self.locked:
             self.f = self.f_held
             self.converged = False
@@ -331,18 +347,24 @@ class FixedPointObserver:
         if self.y_win is None or self.win_n > WINDOW_CAP:
             self._open_window(y)
             return
-        n = self.win_n
-        if n < g.window_steps:
-            return
+        if self.win_n >= g.window_steps:
+            self._judge(y - self.y_win, self.win_n, self.sf, self.sf2, self.sd, self.sd2)
+            self._open_window(y, keep=True)
+        elif self.prev is not None:
+            y0, n, sf, sf2, sd, sd2 = self.prev
+            self._judge(y - y0, n + self.win_n, sf + self.sf, sf2 + self.sf2, sd + self.sd,
+                        sd2 + self.sd2)
+
+    def _judge(self, dy: int, n: int, sf: int, sf2: int, sd: int, sd2: int) -> None:
+        g = self.g
         allowed = g.f_tol * n
-        mean_err = self.sf - (self.sd - mul(y - self.y_win, g.k_jr, 28))
-        swing_f = self.sf2 * n - self.sf * self.sf
-        swing_d = self.sd2 * n - self.sd * self.sd
+        mean_err = sf - (sd - mul(dy, g.k_jr, 28))
+        swing_f = sf2 * n - sf * sf
+        swing_d = sd2 * n - sd * sd
         if abs(mean_err) <= allowed and swing_f <= 2 * (allowed * allowed + swing_d):
             self.converged = True
         else:
             self.unconverged_for = g.reset_steps
-        self._open_window(y)
 
     def align_speed(self, v: float) -> None:
         if math.isfinite(v):
@@ -363,7 +385,7 @@ class FixedPointObserver:
         w, v, f = self.w / 65536.0, min(self.v / 65536.0, MAX_SPEED), self.f / 16.0
         rw = self.p.radius * w
         health = Health(0)
-        if self.v <= g.standstill_v and self.w < g.lock_w:
+        if self.v <= g.valid_v and self.w < g.valid_w:
             health |= Health.STANDSTILL
         if self.locked:
             health |= Health.LOCKED
