@@ -293,6 +293,11 @@ static void smo_align(smo_state *o, double v)
     if (isfinite(v)) o->v = clipf(v, 0.0, MAX_SPEED);
 }
 
+static void smo_pull(smo_state *o, double v, double gain)
+{
+    if (isfinite(v)) o->v = clipf(o->v + gain * (v - o->v), 0.0, MAX_SPEED);
+}
+
 /* ---- fixed-point observer ---------------------------------------------------------------- */
 
 typedef struct { /* FixedGains, then the float parameters the boundary needs */
@@ -561,9 +566,15 @@ static void fxp_align(fxp_state *o, double v)
     if (isfinite(v)) o->v = clipi(qf(v, 16), 0, I32_MAX);
 }
 
+static void fxp_pull(fxp_state *o, double v, double gain)
+{
+    if (isfinite(v)) o->v = clipi(o->v + mul(qf(v, 16) - o->v, qf(gain, 16), 16), 0, I32_MAX);
+}
+
 /* ---- four wheels and the fused speed (vehicle.py) ---------------------------------------- */
 
-typedef struct { double brake_gain, outlier_abs, outlier_rel; int64_t fixed; } vehicle_params;
+typedef struct { double brake_gain, outlier_abs, outlier_rel, speed_time; int64_t fixed; }
+    vehicle_params;
 
 typedef struct { double v, v_valid, wheels_used; wheel_out wheel[4]; } vehicle_out;
 
@@ -613,11 +624,18 @@ void vehicle_step(const vehicle_params *vp, const void *params, void *states, do
     out->v = fuse(speed, trusted, 4, vp->outlier_abs, vp->outlier_rel, &out->wheels_used);
     out->v_valid = trusted[0] || trusted[1] || trusted[2] || trusted[3];
     if (out->v_valid) {
-        for (int i = 0; i < 4; i++)
-            if (!trusted[i]) {
-                if (vp->fixed) fxp_align((fxp_state *)states + i, out->v);
-                else smo_align((smo_state *)states + i, out->v);
+        double pull = dt > 0.0 ? minf(1.0, dt / vp->speed_time) : 0.0;
+        for (int i = 0; i < 4; i++) {
+            if (vp->fixed) {
+                fxp_state *o = (fxp_state *)states + i;
+                if (!trusted[i]) fxp_align(o, out->v);
+                else fxp_pull(o, out->v, pull);
+            } else {
+                smo_state *o = (smo_state *)states + i;
+                if (!trusted[i]) smo_align(o, out->v);
+                else smo_pull(o, out->v, pull);
             }
+        }
     } else { /* dead-reckoned speed: vehicle.not_valid */
         for (int i = 0; i < 4; i++) out->wheel[i].health = (double)((int)out->wheel[i].health & ~VALID);
     }

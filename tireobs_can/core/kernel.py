@@ -78,7 +78,8 @@ class FxpState(ctypes.Structure):
 
 
 class VehicleParams(ctypes.Structure):
-    _fields_ = [("brake_gain", D), ("outlier_abs", D), ("outlier_rel", D), ("fixed", I64)]
+    _fields_ = [("brake_gain", D), ("outlier_abs", D), ("outlier_rel", D), ("speed_time", D),
+                ("fixed", I64)]
 
 
 WHEEL_OUT = 7  # omega, v, force, slip, theta1, theta2, health
@@ -159,7 +160,8 @@ class CompiledVehicle:
         self.params = params or ObserverParams()
         self.fixed = fixed
         fusion = fusion or FusionParams()
-        self.vp = VehicleParams(brake_gain, fusion.outlier_abs, fusion.outlier_rel, int(fixed))
+        self.vp = VehicleParams(brake_gain, fusion.outlier_abs, fusion.outlier_rel,
+                                fusion.speed_time, int(fixed))
         self.gains = fxp_params(self.params) if fixed else smo_params(self.params)
         self.states = ((FxpState if fixed else SmoState) * 4)()
         self.reset()

@@ -465,6 +465,11 @@ class SlidingModeObserver:
         if math.isfinite(v):
             self.v = _clip(v, 0.0, MAX_SPEED)
 
+    def pull_speed(self, v: float, gain: float) -> None:
+        """Move the vehicle speed estimate toward ``v`` (the fused speed) by ``gain`` (0..1)."""
+        if math.isfinite(v):
+            self.v = _clip(self.v + gain * (v - self.v), 0.0, MAX_SPEED)
+
     @property
     def speed_trusted(self) -> bool:
         """Whether this wheel's own speed estimate is informative (linear tire range, fresh)."""

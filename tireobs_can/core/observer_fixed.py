@@ -370,6 +370,10 @@ class FixedPointObserver:
         if math.isfinite(v):
             self.v = clip(q(v, 16), 0, I32_MAX)
 
+    def pull_speed(self, v: float, gain: float) -> None:
+        if math.isfinite(v):
+            self.v = clip(self.v + mul(q(v, 16) - self.v, q(gain, 16), 16), 0, I32_MAX)
+
     @property
     def speed_trusted(self) -> bool:
         return not (self.deep or self.locked or self.since_meas > self.g.stale_steps[self.design]

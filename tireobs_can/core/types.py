@@ -66,6 +66,9 @@ class WheelEstimator(Protocol):
     def align_speed(self, v: float) -> None:
         """Take the vehicle speed from outside (the fused speed) when the wheel lost it."""
 
+    def pull_speed(self, v: float, gain: float) -> None:
+        """Move the vehicle speed estimate toward the fused speed ``v`` by ``gain`` (0..1)."""
+
     @property
     def speed_trusted(self) -> bool:
         """Whether the wheel's own speed estimate is informative (linear range, fresh)."""

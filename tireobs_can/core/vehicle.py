@@ -30,6 +30,7 @@ DEFAULT_BRAKE_GAIN = 25.0  # N m per bar: the brake torque of a wheel per unit p
 class FusionParams:
     outlier_abs: float = 0.5  # m/s: a wheel further than this ...
     outlier_rel: float = 0.03  # ... or this fraction of the speed from the median is rejected
+    speed_time: float = 0.02  # s: time constant of a trusted wheel's speed toward the fused one
 
 
 def wheel_torque(drive_torque: float, brake_pressure: float, brake_gain: float) -> float:
@@ -110,9 +111,15 @@ class VehicleEstimator:
         v, used = fuse_speed(self._speeds, self._trusted, self.fusion)
         v_valid = any(self._trusted)
         if v_valid:
+            # One car, one speed: a trusted wheel's own estimate is pulled toward the fused one
+            # (from one wheel alone the split of the wheel's motion into slip and speed is weakly
+            # observable: a driven wheel's force came out 80 N low at 10 ms without it).
+            pull = min(1.0, dt / self.fusion.speed_time) if dt > 0.0 else 0.0
             for i, obs in enumerate(self.observers):
                 if not self._trusted[i]:
                     obs.align_speed(v)  # a locked/spinning wheel takes the car's speed
+                else:
+                    obs.pull_speed(v, pull)
         else:  # the speed is dead-reckoned: no wheel's slip, nor so its force, is known right
             est = [not_valid(e) for e in est]
         return VehicleEstimate(v, v_valid, used, tuple(est))
