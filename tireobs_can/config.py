@@ -87,7 +87,13 @@ def parse_config(raw: Any, source: str = "config") -> Config:
             raise ConfigError(f"{unknown[0]}: unknown key")
         obs = mapping(raw.get("observer") or {}, "observer", params_keys)
         top = {k: v for k, v in raw.items() if k in params_keys}
-        params = ObserverParams(**{**top, **obs})  # observer: wins over the top level
+        merged = {**top, **obs}  # observer: wins over the top level
+        if ("p1" in merged or "p2" in merged) and "pole_floor" not in merged:
+            # poles set by hand are used at every measured interval (docs/observer.md, D14)
+            d = ObserverParams()
+            merged["pole_floor"] = number(merged.get("p1", d.p1), "p1") + number(
+                merged.get("p2", d.p2), "p2")
+        params = ObserverParams(**merged)
         service = build(ServiceConfig, raw.get("service") or {}, "service")
         return Config(params, raw.get("brake_gain", DEFAULT_BRAKE_GAIN),
                       raw.get("fixed_point", False), service)

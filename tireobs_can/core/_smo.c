@@ -636,8 +636,9 @@ void vehicle_step(const vehicle_params *vp, const void *params, void *states, do
                 else smo_pull(o, out->v, pull);
             }
         }
-    } else { /* dead-reckoned speed: vehicle.not_valid */
-        for (int i = 0; i < 4; i++) out->wheel[i].health = (double)((int)out->wheel[i].health & ~VALID);
+    } else { /* no wheel supports the speed: vehicle.not_valid(e, DEAD_RECKONED) */
+        for (int i = 0; i < 4; i++)
+            out->wheel[i].health = (double)(((int)out->wheel[i].health & ~VALID) | DEAD_RECKONED);
     }
 }
 
@@ -663,7 +664,8 @@ void vehicle_run(const vehicle_params *vp, const void *params, void *states, int
                 smo_step(params, states, dt, omega[k], torque[k], &out.wheel[0]);
                 trusted = smo_trusted(params, states);
             }
-            if (!trusted) out.wheel[0].health = (double)((int)out.wheel[0].health & ~VALID);
+            if (!trusted) /* every reason has its own bit already */
+                out.wheel[0].health = (double)((int)out.wheel[0].health & ~VALID);
             out.v = out.wheel[0].v;
         } else {
             for (int i = 0; i < 4; i++) { ws[i] = omega[i * n + k]; tq[i] = torque[i * n + k]; }

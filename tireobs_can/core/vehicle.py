@@ -56,9 +56,10 @@ def fuse_speed(
     return total / len(kept), len(kept)
 
 
-def not_valid(e: WheelEstimate) -> WheelEstimate:
-    """The estimate with VALID cleared."""
-    return replace(e, health=e.health & ~Health.VALID) if e.health & Health.VALID else e
+def not_valid(e: WheelEstimate, reason: int = 0) -> WheelEstimate:
+    """The estimate with VALID cleared and the ``reason`` bits set."""
+    health = (e.health & ~Health.VALID) | reason
+    return e if health == e.health else replace(e, health=health)
 
 
 def run_columns(wheels: int, rows: int) -> dict[str, np.ndarray]:
@@ -120,8 +121,8 @@ class VehicleEstimator:
                     obs.align_speed(v)  # a locked/spinning wheel takes the car's speed
                 else:
                     obs.pull_speed(v, pull)
-        else:  # the speed is dead-reckoned: no wheel's slip, nor so its force, is known right
-            est = [not_valid(e) for e in est]
+        else:  # no wheel supports the speed: every wheel's slip is against a dead-reckoned one
+            est = [not_valid(e, Health.DEAD_RECKONED) for e in est]
         return VehicleEstimate(v, v_valid, used, tuple(est))
 
     def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray) -> dict[str, np.ndarray]:

@@ -76,7 +76,6 @@ class EstimatorService:
         self.estimate: VehicleEstimate | None = None
         self.mode = Mode.STARTING
         self.latency = Histogram(bin_width=10e-6, span=0.1)
-        self.window_late = 0.0  # largest tick lateness since the last status frame
         self.tx_errors = 0
         self.sent: dict[str, int] = {}
         # Transmit schedule: (codec, message object reused every send, period in ticks, phase)
@@ -201,11 +200,9 @@ class EstimatorService:
         if name == "VehicleSpeedEst":
             return payloads.vehicle_speed(est, valid, self.inputs.fresh("WheelSpeeds", now))
         if name == "EstimatorStatus":
-            out = payloads.status(health, est.v_valid, self.mode,
-                                  self.pacer.missed if self.pacer else 0,
-                                  self.inputs.rejected_total, self.window_late)
-            self.window_late = 0.0
-            return out
+            return payloads.status(health, est.v_valid, self.mode,
+                                   self.pacer.missed if self.pacer else 0,
+                                   self.inputs.rejected_total)
         return self._diag_page(page)
 
     def _diag_page(self, page: int | None) -> payloads.Values:
@@ -257,9 +254,6 @@ class EstimatorService:
         while not stop.is_set():
             now, dt = pacer.wait()
             self.tick_wall = time.time()  # the tick's start on the frames' timestamp clock
-            late = now - pacer.last_tick
-            if late > self.window_late:
-                self.window_late = late
             self.link.try_reopen(now)
             self.idle(0.0)
             self.tick(now, dt)

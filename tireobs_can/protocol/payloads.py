@@ -45,13 +45,12 @@ def vehicle_speed(est: VehicleEstimate, valid: Sequence[bool], speed_fresh: bool
 
 
 def status(health: Sequence[int], speed_valid: bool, mode: Mode, deadline_misses: int,
-           rejected_frames: int, worst_lateness: float) -> Values:
+           rejected_frames: int) -> Values:
     """Health bits per wheel, the daemon's mode, and its wrapping 8-bit counters."""
     out: Values = {sig: float(h) for sig, h in zip(wheel_signals("EstimatorStatus"), health)}
     out.update(SpeedValid=float(speed_valid), Mode=float(mode),
                DeadlineMisses=float(deadline_misses % 256),
-               RejectedFrames=float(rejected_frames % 256),
-               TickJitterMax=min(worst_lateness * 1e6, 2540.0))
+               RejectedFrames=float(rejected_frames % 256))
     return out
 
 
