@@ -106,6 +106,12 @@ def test_missing_samples_flag_stale_then_recover():
     e = obs.step(0.001, 60.0, 0.0)
     assert e.health & Health.VALID
     e = obs.step(0.2, 60.0, 0.0)  # a 200 ms gap is integrated in 1 ms sub-steps
+    assert abs(e.v - 18.0) < 0.5
+    # but an interval longer than any design is not known to be right: VALID again only once
+    # the samples come at a rate again
+    assert e.health & Health.UNCONVERGED and not e.health & Health.VALID
+    for _ in range(30):
+        e = obs.step(0.001, 60.0, 0.0)
     assert e.health & Health.VALID and abs(e.v - 18.0) < 0.5
 
 

@@ -64,12 +64,11 @@ def entry_point(name: str) -> str:
 
 
 def estimator_config(tmp: Path) -> Path:
-    """Below 1 kHz the slow-input poles (docs/can.md); in the VM, whose guest stalls for up to
-    100 ms at times, staleness budgets of 200 ms instead of 50 ms."""
+    """The default observer at every rate (it designs itself for the measured interval); in the
+    VM, whose guest stalls for up to 100 ms at times, staleness budgets of 200 ms, not 50 ms."""
     cfg = tmp / "estimator.yaml"
-    obs = "{p1: 200, p2: 120" + (", stale_after: 0.2}" if IN_VM else "}")
     svc = f"{{tick_rate: {RATE}, log_interval: 2.0{', stale_cycles: 200' if IN_VM else ''}}}"
-    cfg.write_text((f"observer: {obs}\n" if RATE < 1000 else "") + f"service: {svc}\n")
+    cfg.write_text(("observer: {stale_after: 0.2}\n" if IN_VM else "") + f"service: {svc}\n")
     return cfg
 
 

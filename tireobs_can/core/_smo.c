@@ -41,6 +41,7 @@ typedef struct {
     double prev[6]; /* the window that closed last: y_win, win_t, sf, sf2, sd, sd2 */
     int64_t iv1, iv2, ema8;
     int32_t initialised, locked, deep, has_last, has_win, converged, design, has_prev;
+    int32_t too_slow, pad;
 } smo_state;
 
 /* Outputs are all doubles (health too), so Python reads a tick's result in one tolist(). */
@@ -80,7 +81,7 @@ static void smo_reset(const smo_params *p, smo_state *o, double omega, double v,
     o->has_last = o->converged = 0;
     o->unconverged_for = 0.0;
     smo_open_window(o, 0, 0.0, 0);
-    if (!o->initialised) { o->iv1 = o->iv2 = o->ema8 = 0; o->design = 0; }
+    if (!o->initialised) { o->iv1 = o->iv2 = o->ema8 = 0; o->design = 0; o->too_slow = 0; }
 }
 
 void smo_init(const smo_params *p, smo_state *o) { smo_reset(p, o, NAN, NAN, 0.0); }
@@ -158,7 +159,7 @@ static void smo_substep(const smo_params *p, smo_state *o, double h, double y)
             learn_interval((int64_t)rint(interval / p->max_step), &o->iv1, &o->iv2, &o->ema8,
                            &design, &slower);
             o->design = (int32_t)design;
-            if (slower) o->converged = 0;
+            o->too_slow = slower;
         }
         o->y_last = y;
         o->has_last = 1;
@@ -237,7 +238,8 @@ static void smo_estimate(const smo_params *p, const smo_state *o, wheel_out *e)
     if (o->since_meas > p->stale[o->design]) h |= STALE;
     if (o->reset_for > 0.0) h |= RESET;
     if (fabs(o->f) >= p->f_max) h |= SATURATED;
-    if (!o->converged || o->unconverged_for > 0.5 * p->max_step) h |= UNCONVERGED;
+    if (!o->converged || o->unconverged_for > 0.5 * p->max_step
+             || o->too_slow) h |= UNCONVERGED;
     if (o->deep || o->locked) h |= DEAD_RECKONED;
     if (o->initialised && !(h & NOT_VALID)) h |= VALID;
     e->omega = o->w; e->v = v; e->force = o->f;
@@ -248,7 +250,8 @@ static void smo_estimate(const smo_params *p, const smo_state *o, wheel_out *e)
 static int smo_trusted(const smo_params *p, const smo_state *o)
 {
     return !(o->deep || o->locked || o->since_meas > p->stale[o->design] || o->reset_for > 0.0
-             || !o->converged || o->unconverged_for > 0.5 * p->max_step);
+             || !o->converged || o->unconverged_for > 0.5 * p->max_step
+             || o->too_slow);
 }
 
 void smo_step(const smo_params *p, smo_state *o, double dt, double y, double torque,
@@ -314,7 +317,7 @@ typedef struct {
     int64_t w, v, f, f_held, th1, th2, s, torque, since_meas, saturated_for, reset_for;
     int64_t initialised, locked, deep;
     int64_t y_last, has_last, y_win, has_win, win_n, sf, sf2, sd, sd2, converged;
-    int64_t unconverged_for, iv1, iv2, ema8, design, has_prev;
+    int64_t unconverged_for, iv1, iv2, ema8, design, has_prev, too_slow;
     int64_t prev[6]; /* the window that closed last: y_win, win_n, sf, sf2, sd, sd2 */
     double v_init;
 } fxp_state;
@@ -370,7 +373,7 @@ void fxp_init(const fxp_params *g, fxp_state *o)
     o->v_init = NAN;
     fxp_reset_q(g, o, 0, 0, 0);
     o->torque = o->since_meas = 0;
-    o->iv1 = o->iv2 = o->ema8 = o->design = 0;
+    o->iv1 = o->iv2 = o->ema8 = o->design = o->too_slow = 0;
 }
 
 static void fxp_judge(const fxp_params *g, fxp_state *o, int64_t dy, int64_t n, int64_t sf,
@@ -421,7 +424,7 @@ static void fxp_substep(const fxp_params *g, fxp_state *o, int has_y, int64_t y)
         if (o->has_last) {
             int slower;
             learn_interval(interval, &o->iv1, &o->iv2, &o->ema8, &o->design, &slower);
-            if (slower) o->converged = 0;
+            o->too_slow = slower;
         }
         o->y_last = y;
         o->has_last = 1;
@@ -521,7 +524,8 @@ static void fxp_estimate(const fxp_params *g, const fxp_state *o, wheel_out *e)
     if (o->since_meas > g->stale_steps[o->design]) h |= STALE;
     if (o->reset_for > 0) h |= RESET;
     if (absi(o->f) >= g->f_max) h |= SATURATED;
-    if (!o->converged || o->unconverged_for > 0) h |= UNCONVERGED;
+    if (!o->converged || o->unconverged_for > 0
+             || o->too_slow) h |= UNCONVERGED;
     if (o->deep || o->locked) h |= DEAD_RECKONED;
     if (o->initialised && !(h & NOT_VALID)) h |= VALID;
     e->omega = w; e->v = v; e->force = o->f / 16.0;
@@ -532,7 +536,8 @@ static void fxp_estimate(const fxp_params *g, const fxp_state *o, wheel_out *e)
 static int fxp_trusted(const fxp_params *g, const fxp_state *o)
 {
     return !(o->deep || o->locked || o->since_meas > g->stale_steps[o->design]
-             || o->reset_for > 0 || !o->converged || o->unconverged_for > 0);
+             || o->reset_for > 0 || !o->converged || o->unconverged_for > 0
+             || o->too_slow);
 }
 
 void fxp_step(const fxp_params *g, fxp_state *o, double dt, double wheel_speed, double torque,

@@ -60,7 +60,7 @@ class SmoState(ctypes.Structure):
                                  "unconverged_for")] + [("prev", D * 6)] + [
         (n, I64) for n in ("iv1", "iv2", "ema8")] + [
         (n, ctypes.c_int32) for n in ("initialised", "locked", "deep", "has_last", "has_win",
-                                      "converged", "design", "has_prev")]
+                                      "converged", "design", "has_prev", "too_slow", "pad")]
 
 
 class FxpParams(ctypes.Structure):  # FixedGains in its field order, then the boundary's values
@@ -74,7 +74,7 @@ class FxpState(ctypes.Structure):
         "w", "v", "f", "f_held", "th1", "th2", "s", "torque", "since_meas", "saturated_for",
         "reset_for", "initialised", "locked", "deep", "y_last", "has_last", "y_win", "has_win",
         "win_n", "sf", "sf2", "sd", "sd2", "converged", "unconverged_for", "iv1", "iv2", "ema8",
-        "design", "has_prev")), ("prev", _int64s(6)), ("v_init", D)]
+        "design", "has_prev", "too_slow")), ("prev", _int64s(6)), ("v_init", D)]
 
 
 class VehicleParams(ctypes.Structure):

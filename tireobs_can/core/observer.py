@@ -237,6 +237,7 @@ class SlidingModeObserver:
         if not self.initialised:  # the bus's rate outlives a divergence reset, not this one
             self.iv1 = self.iv2 = self.ema8 = 0
             self.design = 0
+            self.too_slow = False
 
     def _open_window(self, y: float | None, keep: bool = False) -> None:
         """A new window from sample ``y`` (None: none yet); ``keep`` keeps the one that just
@@ -403,8 +404,8 @@ class SlidingModeObserver:
         self.ema8 = steps << 8 if not self.iv1 else self.ema8 + (((steps << 8) - self.ema8) >> 2)
         self.iv1, self.iv2 = b, steps
         self.design = min(max(median, (self.ema8 + 128) >> 8, 1), DESIGNS) - 1
-        if steps > DESIGNS:  # slower than any design: the estimate is not known to be right
-            self.converged = False
+        # slower than any design: the estimate is not known to be right until a faster sample
+        self.too_slow = steps > DESIGNS
 
     def _check_window(self, y: float) -> None:
         """Consistency monitor (docs/observer.md, D15), at every sample: over a window of at
@@ -480,7 +481,8 @@ class SlidingModeObserver:
     def unconverged(self) -> bool:
         """Not known to be right: no consistency window passed yet, or one failed lately."""
         # (the latch counts down in steps that need not sum exactly: half a step of slack)
-        return not self.converged or self.unconverged_for > 0.5 * self.p.max_step
+        return (not self.converged or self.unconverged_for > 0.5 * self.p.max_step
+                or self.too_slow)
 
     def estimate(self) -> WheelEstimate:
         p = self.p

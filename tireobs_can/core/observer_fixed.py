@@ -176,6 +176,7 @@ class FixedPointObserver:
         self.since_meas = 0
         if not self.initialised:  # the bus's rate outlives a divergence reset, not this one
             self.iv1 = self.iv2 = self.ema8 = self.design = 0
+            self.too_slow = False
 
     def _reset_q(self, w: int, v: int, f: int) -> None:
         g = self.g
@@ -338,8 +339,7 @@ class FixedPointObserver:
         self.ema8 = steps << 8 if not self.iv1 else self.ema8 + (((steps << 8) - self.ema8) >> 2)
         self.iv1, self.iv2 = b, steps
         self.design = min(max(median, (self.ema8 + 128) >> 8, 1), DESIGNS) - 1
-        if steps > DESIGNS:
-            self.converged = False
+        self.too_slow = steps > DESIGNS
 
     def _check_window(self, y: int) -> None:
         """SlidingModeObserver._check_window in steps: sums in Q4 (Q8 squared) x steps."""
@@ -381,7 +381,7 @@ class FixedPointObserver:
 
     @property
     def unconverged(self) -> bool:
-        return not self.converged or self.unconverged_for > 0
+        return not self.converged or self.unconverged_for > 0 or self.too_slow
 
     def estimate(self) -> WheelEstimate:
         g = self.g
