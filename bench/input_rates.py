@@ -6,7 +6,8 @@ Every shipped scenario, default configuration, replayed the way the daemon sees 
 bus (tireobs_can.tools.bench.rates): wheel speeds, brake pressures and drive torques each every
 ``period`` ms with +-20 % timing jitter and the DBC's quantisation; the estimator still ticks at
 1 kHz, predicting between wheel-speed frames and holding the other inputs. Columns per period:
-F and v RMSE after 0.5 s, the share of wheel samples flagged VALID, and the false-valid share:
+F and v RMSE after 0.5 s (every sample), the F RMSE over the VALID samples (what a controller
+acting on VALID sees), the share of wheel samples flagged VALID, and the false-valid share:
 VALID samples whose force is off by more than 10 % of the wheel load or whose fused speed is off
 by more than 1 m/s (the worst defect this product can have).
 """
@@ -28,7 +29,7 @@ def main() -> None:
     ap.add_argument("--jitter", type=float, default=0.2, help="timing jitter, of the period")
     args = ap.parse_args()
     periods = [float(p) for p in args.periods.split(",")]
-    print("| scenario |" + "".join(f" {p:g} ms: F / v RMSE, VALID, false VALID |"
+    print("| scenario |" + "".join(f" {p:g} ms: F / v RMSE; F RMSE if VALID; VALID, false VALID |"
                                    for p in periods))
     print("|---|" + "---|" * len(periods))
     worst = 0.0
@@ -41,8 +42,8 @@ def main() -> None:
             est = estimate_columns(bus, None, sc.brake_gain)
             a, h = score(est, cols), honesty(est, cols, sc.vehicle.normal_load)
             worst = max(worst, h.false_valid_share)
-            cells.append(f" {a.f_rmse:.0f} N / {a.v_rmse:.2f} m/s, {100 * h.valid_share:.0f} %, "
-                         f"{100 * h.false_valid_share:.1f} % |")
+            cells.append(f" {a.f_rmse:.0f} N / {a.v_rmse:.2f} m/s; {h.f_rmse_valid:.0f} N; "
+                         f"{100 * h.valid_share:.0f} %, {100 * h.false_valid_share:.2f} % |")
         print(f"| {sc.name} |" + "".join(cells))
     print(f"\nworst false-valid share: {100 * worst:.2f} % (target <= 0.2 %)")
 

@@ -57,17 +57,21 @@ class Honesty:
 
     valid_share: float  # wheel samples flagged VALID after the settle time
     false_valid_share: float  # VALID samples whose force or speed is outside the bound
+    f_rmse_valid: float  # N: force error over the VALID samples (what a controller acts on)
 
 
 def honesty(est: dict[str, np.ndarray], truth: dict[str, np.ndarray], normal_load: float,
             settle: float = 0.5) -> Honesty:
     after = est["t"] >= settle
     v_err = np.abs(est["v_hat"] - truth["v_true"])[after]
-    valid, false = [], []
+    valid, false, sq = [], [], []
     for w in WHEELS:
         h = est[f"health_{w}"][after].astype(np.int64)
         ok = (h & Health.VALID) != 0
         f_err = np.abs(est[f"F_hat_{w}"] - truth[f"F_true_{w}"])[after]
         valid.append(ok)
         false.append(ok & ((f_err > FORCE_BOUND * normal_load) | (v_err > SPEED_BOUND)))
-    return Honesty(float(np.mean(valid)), float(np.mean(false)))
+        sq.append(f_err[ok] ** 2)
+    squares = np.concatenate(sq)
+    rmse = float(np.sqrt(np.mean(squares))) if squares.size else float("nan")
+    return Honesty(float(np.mean(valid)), float(np.mean(false)), rmse)
