@@ -95,6 +95,14 @@ def candump(seconds: float, name: str) -> int:
     return sum(1 for _ in path.open())
 
 
+def plant_sending(timeout: float = 180.0) -> float:
+    """Seconds until the plant's first WheelSpeeds frame (0x0A0) is on vcan0: the emulated CPU
+    takes a while to precompute its run, and the checks below need its frames."""
+    t0 = mono()
+    rc, _ = sh(f"timeout {timeout} candump -n 1 vcan0,0A0:7FF", timeout=timeout + 10)
+    return mono() - t0 if rc == 0 else -1.0
+
+
 def ready(p: dict[str, str]) -> bool:
     return p.get("ActiveState") in ("active", "failed", "inactive") and \
         p.get("SubState") != "start"
@@ -108,6 +116,10 @@ def exposure(args: str) -> str:
 
 def install() -> None:
     """docs/deploy.md, Install and Bench (the oneshot flavour), plus this VM's two drop-ins."""
+    # virtme-ng's init mounts a tmpfs of mode 1777 on /var/lib/private (made for a read-only
+    # host root); systemd wants that directory 0700 and fails every DynamicUser= unit with a
+    # StateDirectory= (status 238/STATE_DIRECTORY). The root here is a writable disk: unmount.
+    RESULTS["private_umount"] = sh("umount /var/lib/private")[0]
     cmds = [
         f"install -D -m 0644 {SRC}/estimator.yaml /etc/tireobs/estimator.yaml",
         f"install -m 0644 {SRC}/tireobs-estimator.service {ETC}/",
@@ -117,7 +129,7 @@ def install() -> None:
     RESULTS["install"] = [sh(c)[0] for c in cmds]
     # 100 Hz in the emulated CPU (see the docstring): the daemon's and the plant's rate.
     with open("/etc/tireobs/estimator.yaml", "a") as fh:
-        fh.write("observer: {p1: 200, p2: 120, stale_after: 0.2}\n")
+        fh.write("observer: {stale_after: 0.2}\n")  # the guest stalls: 200 ms budgets
     text = Path("/etc/tireobs/estimator.yaml").read_text()
     text = text.replace("tick_rate: 1000.0", "tick_rate: 100.0\n  stale_cycles: 200")
     Path("/etc/tireobs/estimator.yaml").write_text(text)
@@ -138,6 +150,7 @@ def stage_units() -> None:
     RESULTS["vcan_start"] = sh("systemctl start tireobs-vcan")[0]
     RESULTS["vcan_link"] = sh("ip -details link show vcan0")[1]
     RESULTS["plant_start"] = sh("systemctl start tireobs-plant")[0]
+    RESULTS["plant_first_frame"] = plant_sending()
     t0 = wall_usec()
     sh(f"systemctl start --no-block {UNIT}")
     states, p, took = watch(ready, 180)
@@ -221,12 +234,18 @@ def stage_units() -> None:
     trace('4')
     # 4. SIGTERM from outside systemd: STOPPING=1 makes the unit deactivating before the
     # process ends (only the notification can), then a clean exit 0, no restart.
+    # The emulated guest polls too slowly to see the short "deactivating" state every time:
+    # systemd's debug log names the notification it got.
     t0 = wall_usec()
+    sh("systemd-analyze log-level debug")
     sh(f"systemctl kill -s SIGTERM {UNIT}")
     states, p, took = watch(lambda q: q["ActiveState"] in ("inactive", "failed"), 60, 0.02)
+    sh("systemd-analyze log-level info")
+    lines = journal(t0)
     RESULTS["sigterm"] = {"states": states, "props": p, "seconds": took,
-                          "summary": [ln for ln in journal(t0) if "stopped: ticks" in ln],
-                          "left": sh("pgrep -af 'tireobs-can run'")[1]}
+                          "summary": [ln for ln in lines if "stopped: ticks" in ln],
+                          "stopping": [ln for ln in lines if "STOPPING=1" in ln][:3],
+                          "left": sh("pgrep -af '[t]ireobs-can run'")[1]}
     trace('4b')
     # 4b. systemctl stop, the usual way.
     sh(f"systemctl start {UNIT}")
@@ -234,7 +253,7 @@ def stage_units() -> None:
     rc = sh(f"systemctl stop {UNIT}")[0]
     RESULTS["stop"] = {"rc": rc, "props": show(),
                        "summary": [ln for ln in journal(t0) if "stopped: ticks" in ln],
-                       "left": sh("pgrep -af 'tireobs-can run'")[1]}
+                       "left": sh("pgrep -af '[t]ireobs-can run'")[1]}
     RESULTS["stats_file"] = sh("cat /var/lib/private/tireobs-estimator/last-run.json")[1][:2000]
     # For the next boot: vcan0 from systemd-networkd, as docs/deploy.md's Bench section says,
     # and the oneshot gone.
@@ -261,6 +280,8 @@ def stage_networkd() -> None:
     states, p, took = watch(lambda q: (q["ActiveState"] == "active" and q["SubState"] == "running")
                             or q["ActiveState"] == "failed", 180)
     RESULTS["start"] = {"states": states, "props": p, "seconds": took}
+    RESULTS["plant_first_frame"] = plant_sending()
+    time.sleep(2.0)  # the observers converge on the first frames
     RESULTS["frames"] = candump(5, "candump.log")
     RESULTS["stop_rc"] = sh(f"systemctl stop {UNIT} tireobs-plant")[0]
 
@@ -271,6 +292,10 @@ def main() -> None:
     RESULTS["stage"] = stage
     RESULTS["pid1"] = Path("/proc/1/comm").read_text().strip()
     RESULTS["system"] = sh("systemctl is-system-running")[1]
+    # Under virtme-ng's init, journald starts before the guest is set up and keeps nothing
+    # ("No journal files were found"); restarted with a persistent journal it records.
+    sh("mkdir -p /var/log/journal && systemd-tmpfiles --create --prefix /var/log/journal")
+    RESULTS["journald_restart"] = sh("systemctl restart systemd-journald")[0]
     try:
         {"units": stage_units, "networkd": stage_networkd}[stage]()
     except Exception as err:  # what happened so far still goes back, with the error

@@ -1,11 +1,18 @@
 """A small VM with systemd as PID 1, to run the daemon's units for real (CI has no systemd).
 
-Status: work in progress (the systemd-VM issue is open). Building the root and booting it with
-systemd as PID 1 work ("running" about 20 s into the guest under emulation). Started as
-``python3 -c`` from tests/systemd, guest.py ran and found the estimator failing at its first
-start with status 238/STATE_DIRECTORY (StateDirectory= with DynamicUser=: a real finding, not
-yet explained). Started through :func:`boot_twice` from the repository root, four boots stopped
-in the kernel's early start ("Probing EDD", no console after it). No test collects this yet.
+Status: work in progress (the systemd-VM issue is open). Both boots run and the guest checks
+come back; of the eight test cases (tests/systemd/test_systemd_vm.py, not yet in the tree),
+seven passed here: READY, the watchdog, kill -9, the bad key, the stop, the sandbox and the
+real-time drop-in, the networkd boot. The eighth found a real defect: in the emulated guest
+(frames late by up to 100 ms, bursts) the fused speed was 1.6-3 m/s above the plant's while
+flagged valid.
+
+What it took (each measured here): 2G of guest memory (with 1G and vng's initramfs the emulated
+boot stops before the kernel's first line), software emulation even where /dev/kvm exists (the
+guest hung on this machine's), /var/lib/private unmounted in the guest (virtme-ng's init puts a
+1777 tmpfs there, and systemd then fails every DynamicUser= unit with a StateDirectory= with
+status 238/STATE_DIRECTORY), a machine-id in the root and journald restarted in the guest (else
+it keeps no journal).
 
 The root is a Debian bookworm ``minbase`` built by mmdebstrap (systemd, udev, iproute2,
 can-utils, python3), with the project installed as docs/deploy.md tells a user to (a venv in
@@ -27,6 +34,7 @@ import os
 import shutil
 import subprocess
 import sys
+import uuid
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "vcan"))
@@ -108,6 +116,11 @@ def _install_project(root: Path) -> None:
         link.unlink(missing_ok=True)
         link.symlink_to(f"/opt/tireobs/bin/{exe}")
     shutil.rmtree(wheels, ignore_errors=True)
+    # minbase leaves /etc/machine-id empty: journald then keeps no journal at all (and the
+    # tests read the units' lines from it); a vehicle computer has one from its install.
+    machine_id = root / "etc" / "machine-id"
+    if not machine_id.read_text().strip():
+        machine_id.write_text(uuid.uuid4().hex + "\n")
     src = root / GUEST_SRC.lstrip("/")
     shutil.rmtree(src, ignore_errors=True)
     shutil.copytree(REPO / "systemd", src / "systemd")
@@ -136,7 +149,6 @@ def boot_twice(timeout: float = 420.0) -> dict[str, dict]:
     root = _base_root(version, modroot)
     _install_project(root)
     img = _image(root)
-    kvm = os.access("/dev/kvm", os.R_OK | os.W_OK)  # emulated where there is none (here)
     env = {**os.environ, "PATH": f"{bindir}:{os.environ.get('PATH', '')}"}
     out: dict[str, dict] = {}
     try:
@@ -146,7 +158,10 @@ def boot_twice(timeout: float = 420.0) -> dict[str, dict]:
             shared.mkdir(parents=True)
             cmd = [str(bindir / "vng"), "--run", str(vmlinuz), "--root-disk", str(img),
                    "--root-fstype", "ext4", "--rw", "--systemd", "--force-9p",
-                   *([] if kvm else ["--disable-kvm"]), "--memory", "1G", "--cpus", "2",
+                   # Emulated, as the vcan VM: this machine has a /dev/kvm on which the guest
+                   # stops before the kernel's first line. 1G with vng's initramfs did too;
+                   # 2G boots in about 25 s.
+                   "--disable-kvm", "--memory", "2G", "--cpus", "2",
                    "--verbose",
                    "--rwdir", f"{GUEST_OUT}={shared}",
                    "--exec", f"/usr/bin/python3 {GUEST_SRC}/guest.py {stage}"]
