@@ -140,7 +140,8 @@ def test_each_health_state_is_entered_and_left_as_documented(scenario_run):
     STANDSTILL and STALE on shipped runs at 10 ms."""
     cols = scenario_run("wet_lock")
     t = cols["t"]
-    h = estimate_columns(as_on_the_bus(cols, 10e-3))["health_fl"]
+    bus = as_on_the_bus(cols, 10e-3)
+    h = estimate_columns(bus)["health_fl"]
 
     def spans(bit: Health) -> list[tuple[float, float]]:
         idx = np.flatnonzero(h & bit)
@@ -160,7 +161,7 @@ def test_each_health_state_is_entered_and_left_as_documented(scenario_run):
     assert any(a <= release < b for a, b in spans(Health.UNCONVERGED))
     assert np.all(h[t > release + 0.5] & Health.VALID)
     # STALE when the wheel speeds stop (an outage of 0.2 s), left at the next frame
-    cut = as_on_the_bus(cols, 10e-3)
+    cut = {**bus, "omega_fl": bus["omega_fl"].copy()}
     gap = (t > 2.6) & (t < 2.8)
     cut["omega_fl"][gap] = np.nan
     hs = estimate_columns(cut)["health_fl"]

@@ -313,7 +313,7 @@ def test_vcan_bus_faults_and_a_stalled_daemon_are_survived(vcan, tmp_path):
                     time.sleep(2 * pause)
                     dump.send_signal(signal.SIGTERM)
                     dump.wait(timeout=10)
-                if _recovered(log) > 0.9:
+                if _recovered(_status(log)) > 0.9:
                     break
         finally:
             plant.send_signal(signal.SIGTERM)
@@ -331,7 +331,8 @@ def test_vcan_bus_faults_and_a_stalled_daemon_are_survived(vcan, tmp_path):
     forces = frames["TireForces"]
     assert len(forces["t_bus"]) > 0.5 * RATE * 2 * pause, "no estimates after the faults"
     assert np.all(forces["crc_ok"] == 1)
-    recovered, valid = _recovered(log), _valid_share(log)
+    status = frames["EstimatorStatus"]
+    recovered, valid = _recovered(status), _valid_share(status)
     print(f"status frames after the faults with fresh inputs and no reset: {100 * recovered:.1f} %,"
           f" every wheel VALID: {100 * valid:.1f} % (window {attempt + 1})")
     assert recovered > 0.9, "the inputs did not come back"
@@ -342,12 +343,11 @@ def _status(log: Path) -> dict[str, np.ndarray]:
     return estimate_frames(read_log(log), NET)["EstimatorStatus"]
 
 
-def _recovered(log: Path) -> float:
+def _recovered(status: dict[str, np.ndarray]) -> float:
     """Share of status frames with every wheel's input fresh (not STALE) and the observers not
     re-initialised (not RESET): what a bus fault leaves behind. The looped ABS stop itself
     clears VALID at each stop's end (STANDSTILL) and after each restart at 30 m/s (UNCONVERGED,
     DEAD_RECKONED) for a while, the more so in the VM's stalls, so VALID alone is not the test."""
-    status = _status(log)
     if not len(status.get("t_bus", ())):
         return 0.0
     bad = Health.STALE | Health.RESET
@@ -355,8 +355,7 @@ def _recovered(log: Path) -> float:
     return float(np.all(ok, axis=0).mean())
 
 
-def _valid_share(log: Path) -> float:
-    status = _status(log)
+def _valid_share(status: dict[str, np.ndarray]) -> float:
     if not len(status.get("t_bus", ())):
         return 0.0
     ok = [(status[f"Health_{w}"].astype(int) & Health.VALID) != 0 for w in ("FL", "FR", "RL", "RR")]

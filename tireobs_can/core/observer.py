@@ -134,13 +134,13 @@ class Gains:
         k = p.kappa
         base2 = p.inertia * p.lambda1 / (p.radius * p.mass**2 * k)
         base3 = p.inertia * p.lambda1 / (p.radius * p.mass)
+        intervals = [n * p.max_step for n in range(1, DESIGNS + 1)]
         l2: list[float] = []
         l3: list[float] = []
-        for p1, p2 in (design_poles(p, n * p.max_step) for n in range(1, DESIGNS + 1)):
+        for p1, p2 in (design_poles(p, t) for t in intervals):
             l2 += [base2 * (p.mass**2 * p1 * p2 - p.mass * k),
                    base2 * (-2.0 * p.mass * p.drag * (p1 + p2)), base2 * 4.0 * p.drag**2]
             l3 += [base3 * (-p.mass * (p1 + p2)), base3 * 2.0 * p.drag]
-        intervals = [n * p.max_step for n in range(1, DESIGNS + 1)]
         return cls(
             inv_j=1.0 / p.inertia,
             r_over_j=p.radius / p.inertia,
@@ -189,7 +189,34 @@ def _clip(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
-class SlidingModeObserver:
+class IntervalLearner:
+    """The wheel-speed interval, learned in whole nominal steps: the same integers in both
+    Python observers (and in the C kernel's learn_interval)."""
+
+    iv1: int  # the last two intervals, steps (0: none yet)
+    iv2: int
+    ema8: int  # their running mean, steps x 256
+    design: int  # the design in use: index of the learned interval, steps - 1
+    too_slow: bool  # the last interval was longer than any design
+
+    def _forget_interval(self) -> None:
+        self.iv1 = self.iv2 = self.ema8 = self.design = 0
+        self.too_slow = False
+
+    def _learn_interval(self, steps: int) -> None:
+        """The larger of the median of the last three intervals (a dropped or late frame does
+        not count) and their running mean (a slower bus does, at once)."""
+        steps = max(steps, 1)
+        a, b = (self.iv1, self.iv2) if self.iv1 else (steps, steps)
+        median = max(min(a, b), min(max(a, b), steps))
+        self.ema8 = steps << 8 if not self.iv1 else self.ema8 + (((steps << 8) - self.ema8) >> 2)
+        self.iv1, self.iv2 = b, steps
+        self.design = min(max(median, (self.ema8 + 128) >> 8, 1), DESIGNS) - 1
+        # slower than any design: the estimate is not known to be right until a faster sample
+        self.too_slow = steps > DESIGNS
+
+
+class SlidingModeObserver(IntervalLearner):
     """One wheel's observer. ``step`` does bounded work and creates no containers (but one
     tuple per consistency window)."""
 
@@ -235,9 +262,7 @@ class SlidingModeObserver:
         self.unconverged_for = 0.0
         self._open_window(None)
         if not self.initialised:  # the bus's rate outlives a divergence reset, not this one
-            self.iv1 = self.iv2 = self.ema8 = 0
-            self.design = 0
-            self.too_slow = False
+            self._forget_interval()
 
     def _open_window(self, y: float | None, keep: bool = False) -> None:
         """A new window from sample ``y`` (None: none yet); ``keep`` keeps the one that just
@@ -393,19 +418,6 @@ class SlidingModeObserver:
         if not self.deep:  # the force held at lock is the one from before the peak was passed
             self.f_held += h * g.inv_hold * (self.f - self.f_held)
         self._watch_divergence(h, s, y)
-
-    def _learn_interval(self, steps: int) -> None:
-        """The wheel-speed interval, learned in nominal steps (integer arithmetic, the same in
-        all four observers): the larger of the median of the last three intervals (a dropped
-        or late frame does not count) and their running mean (a slower bus does, at once)."""
-        steps = max(steps, 1)
-        a, b = (self.iv1, self.iv2) if self.iv1 else (steps, steps)
-        median = max(min(a, b), min(max(a, b), steps))
-        self.ema8 = steps << 8 if not self.iv1 else self.ema8 + (((steps << 8) - self.ema8) >> 2)
-        self.iv1, self.iv2 = b, steps
-        self.design = min(max(median, (self.ema8 + 128) >> 8, 1), DESIGNS) - 1
-        # slower than any design: the estimate is not known to be right until a faster sample
-        self.too_slow = steps > DESIGNS
 
     def _check_window(self, y: float) -> None:
         """Consistency monitor (docs/observer.md, D15), at every sample: over a window of at

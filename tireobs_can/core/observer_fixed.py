@@ -21,7 +21,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from tireobs_can.core.observer import DESIGNS, MAX_SPEED, WINDOW_CAP, Gains, ObserverParams
+from tireobs_can.core.observer import (
+    MAX_SPEED,
+    WINDOW_CAP,
+    Gains,
+    IntervalLearner,
+    ObserverParams,
+)
 from tireobs_can.core.types import NOT_VALID, Health, WheelEstimate
 
 I32_MAX = 2**31 - 1
@@ -150,7 +156,7 @@ class FixedGains:
         )
 
 
-class FixedPointObserver:
+class FixedPointObserver(IntervalLearner):
     """Integer twin of :class:`SlidingModeObserver` (same interface, same decisions)."""
 
     y_win: int | None
@@ -175,8 +181,7 @@ class FixedPointObserver:
         self.torque = 0
         self.since_meas = 0
         if not self.initialised:  # the bus's rate outlives a divergence reset, not this one
-            self.iv1 = self.iv2 = self.ema8 = self.design = 0
-            self.too_slow = False
+            self._forget_interval()
 
     def _reset_q(self, w: int, v: int, f: int) -> None:
         g = self.g
@@ -330,16 +335,6 @@ class FixedPointObserver:
         if self.saturated_for > g.divergence_steps and y is not None:
             self._reset_q(y, self.v, self.f_held)
             self.reset_for = g.reset_steps
-
-    def _learn_interval(self, steps: int) -> None:
-        """SlidingModeObserver._learn_interval, the same integers."""
-        steps = max(steps, 1)
-        a, b = (self.iv1, self.iv2) if self.iv1 else (steps, steps)
-        median = max(min(a, b), min(max(a, b), steps))
-        self.ema8 = steps << 8 if not self.iv1 else self.ema8 + (((steps << 8) - self.ema8) >> 2)
-        self.iv1, self.iv2 = b, steps
-        self.design = min(max(median, (self.ema8 + 128) >> 8, 1), DESIGNS) - 1
-        self.too_slow = steps > DESIGNS
 
     def _check_window(self, y: int) -> None:
         """SlidingModeObserver._check_window in steps: sums in Q4 (Q8 squared) x steps."""
