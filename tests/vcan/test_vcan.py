@@ -289,7 +289,16 @@ def test_vcan_bus_faults_and_a_stalled_daemon_are_survived(vcan, tmp_path):
         daemon = subprocess.Popen(daemon_command(vcan, cfg, stats), stderr=d_err)
         plant = subprocess.Popen(plant_cmd, stderr=p_err)
         try:
-            time.sleep(20.0 if IN_VM else 3.0)  # both up and running
+            # The plant's first wheel speeds (a precomputing plant in the VM's emulated guest
+            # takes a while), then the observers' convergence.
+            wheel_speeds = f"{vcan},{NET['WheelSpeeds'].frame_id:03X}:7FF"
+            wait = subprocess.run(["candump", "-n", "1", wheel_speeds], capture_output=True,
+                                  timeout=120)
+            assert wait.returncode == 0, wait.stderr
+            time.sleep(3.0)
+            # The baseline: what the looped stop gives on this machine before any fault (the
+            # VM's emulated guest stalls, and its inputs go STALE in them, faults or none).
+            baseline = _recovered(_status(_candump(vcan, tmp_path / "before.log", 2 * pause)))
             _ip("set", vcan, "down")
             time.sleep(pause)
             _ip("set", vcan, "up")
@@ -307,13 +316,8 @@ def test_vcan_bus_faults_and_a_stalled_daemon_are_survived(vcan, tmp_path):
             # What is on the bus now, in windows, until the estimates are valid again (one
             # window natively; the VM's guest is slow and its stalls vary, so up to five).
             for attempt in range(5 if IN_VM else 1):
-                log = tmp_path / f"after-{attempt}.log"
-                with open(log, "w") as out:
-                    dump = subprocess.Popen(["candump", "-L", vcan], stdout=out)
-                    time.sleep(2 * pause)
-                    dump.send_signal(signal.SIGTERM)
-                    dump.wait(timeout=10)
-                if _recovered(_status(log)) > 0.9:
+                log = _candump(vcan, tmp_path / f"after-{attempt}.log", 2 * pause)
+                if _recovered(_status(log)) > 0.9 * baseline:
                     break
         finally:
             plant.send_signal(signal.SIGTERM)
@@ -333,10 +337,21 @@ def test_vcan_bus_faults_and_a_stalled_daemon_are_survived(vcan, tmp_path):
     assert np.all(forces["crc_ok"] == 1)
     status = frames["EstimatorStatus"]
     recovered, valid = _recovered(status), _valid_share(status)
-    print(f"status frames after the faults with fresh inputs and no reset: {100 * recovered:.1f} %,"
-          f" every wheel VALID: {100 * valid:.1f} % (window {attempt + 1})")
-    assert recovered > 0.9, "the inputs did not come back"
+    print(f"status frames with fresh inputs and no reset: {100 * baseline:.1f} % before the "
+          f"faults, {100 * recovered:.1f} % after; every wheel VALID after: {100 * valid:.1f} % "
+          f"(window {attempt + 1})")
+    assert baseline > 0.5, "the looped stop itself is not running as it should"
+    assert recovered > 0.9 * baseline, "the inputs did not come back"
     assert valid > 0.3, "the estimates did not become valid again"
+
+
+def _candump(vcan: str, log: Path, seconds: float) -> Path:
+    with open(log, "w") as out:
+        dump = subprocess.Popen(["candump", "-L", vcan], stdout=out)
+        time.sleep(seconds)
+        dump.send_signal(signal.SIGTERM)
+        dump.wait(timeout=10)
+    return log
 
 
 def _status(log: Path) -> dict[str, np.ndarray]:
