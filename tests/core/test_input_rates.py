@@ -182,3 +182,70 @@ def test_hand_set_poles_are_used_at_every_interval():
     assert design_poles(default, 0.001) == (500.0, 300.0)  # 1 kHz: the paper's poles
     p1, p2 = design_poles(default, 0.01)
     assert p1 + p2 == pytest.approx(default.pole_floor)  # 10 ms: scaled to the floor
+
+
+def _looped(cols: dict[str, np.ndarray], times: int) -> dict[str, np.ndarray]:
+    """The run ``times`` over, end to start, as the plant's --loop sends it: from standstill
+    straight back to the start's speed (a restarted sensor or plant, D18)."""
+    out = {k: np.concatenate([v] * times) for k, v in cols.items()}
+    out["t"] = np.arange(len(out["t"])) * (cols["t"][1] - cols["t"][0])
+    return out
+
+
+@pytest.mark.parametrize("period", [10, 20, 50])
+def test_a_restart_from_standstill_to_speed_is_a_jump_and_the_speed_stays_right(
+        scenario_run, period):
+    """The looped ABS stop: at each restart the wheel speeds go from 0 to 100 rad/s between two
+    samples. Before D18 the fused speed came out 1-3 m/s high and VALID for the whole stop
+    after (23 % of the samples false-valid at 10 ms; 1.6-3 m/s on the systemd VM's bus)."""
+    one = scenario_run("abs_cycling")
+    cols = _looped(one, 3)
+    t = cols["t"]
+    est = estimate_columns(as_on_the_bus(cols, period * 1e-3))
+    restarts = [float(one["t"][-1] + one["t"][1]) * k for k in (1, 2)]
+    for r in restarts:  # every wheel re-initialised at the jump, not VALID across it
+        near = (t >= r) & (t < r + 2 * period * 1e-3 + 0.002)
+        for w in WHEELS:
+            assert np.any(est[f"health_{w}"][near] & Health.RESET), (w, r)
+    valid = np.all([est[f"health_{w}"] & Health.VALID != 0 for w in WHEELS], axis=0)
+    dv = np.abs(est["v_hat"] - cols["v_true"])
+    assert np.max(dv[valid & (t > 0.5)]) < SPEED_BOUND / 2, np.max(dv[valid])
+    longest = max(_false_valid_episodes(est, cols, t), default=0.0)
+    assert longest <= 1.2 * period * 1e-3 + 0.010, longest
+    for r in restarts:  # and VALID again once the stop's brakes are on (0.4 s in)
+        assert valid[(t > r + 0.5) & (t < r + 1.0)].mean() > (0.9 if period < 50 else 0.7)
+
+
+@pytest.mark.parametrize("kind", [SlidingModeObserver, FixedPointObserver])
+def test_a_one_sample_spike_resets_that_wheel_only_and_its_speed_is_kept(kind):
+    obs = kind(P)
+    e = _feed(obs, 0.010, 50)
+    v0 = e.v
+    e = _feed(obs, 0.010, 1, omega=160.0)  # 80 rad/s more in 10 ms: no torque, no road does it
+    assert e.health & Health.RESET and not e.health & Health.VALID
+    e = _feed(obs, 0.010, 1)  # and back: a jump again
+    assert e.health & Health.RESET
+    e = _feed(obs, 0.010, 40)
+    assert e.health & Health.VALID and abs(e.v - v0) < 0.1 and abs(e.force) < 200.0
+
+
+@pytest.mark.parametrize("kind", [SlidingModeObserver, FixedPointObserver])
+def test_a_speed_not_integrated_through_a_gap_is_dead_reckoned_until_free_rolling(kind):
+    """One step longer than max_gap while braking: the car moved on unobserved, so its speed is
+    not known (DEAD_RECKONED, not VALID, not trusted for the fusion) until the wheel rolls
+    freely again (or the car's trusted speed is handed to it: align_speed)."""
+    obs = kind(P)
+    e = _feed(obs, 0.010, 100, torque=-200.0)  # braking
+    assert e.health & Health.VALID and obs.speed_trusted
+    obs.step(0.8, 76.0, -200.0)  # the daemon stalled for 0.8 s
+    e = _feed(obs, 0.010, 100, omega=76.0, torque=-200.0)
+    assert e.health & Health.DEAD_RECKONED and not e.health & Health.VALID
+    assert not obs.speed_trusted
+    e = _feed(obs, 0.010, 100, omega=76.0, torque=0.0)  # brakes off: free rolling
+    assert e.health & Health.VALID and abs(e.v - P.radius * 76.0) < 0.1
+    obs.step(0.8, 76.0, -200.0)
+    _feed(obs, 0.010, 10, omega=76.0, torque=-200.0)
+    assert not obs.speed_trusted
+    obs.align_speed(22.9)  # the fused speed of the wheels that kept theirs
+    e = _feed(obs, 0.010, 100, omega=76.0, torque=-200.0)
+    assert obs.speed_trusted and e.health & Health.VALID

@@ -32,7 +32,7 @@ typedef struct { /* ObserverParams fields used in the loop, then Gains */
     double inv_j, fw, r, kappa, lambda1, e3_gain;
     double l2[3 * DESIGNS], l3[2 * DESIGNS], layer[DESIGNS], stale[DESIGNS];
     double q1, q2, f_max, a_max, inv_m, cx_over_m, inv_hold, inv_r, j_over_r, f_tol;
-    double valid_v, valid_rw;
+    double valid_v, valid_rw, jump_w, jump_f, jump_t, jump_v, jump_a, free_t, jump_k;
 } smo_params;
 
 typedef struct {
@@ -41,7 +41,7 @@ typedef struct {
     double prev[6]; /* the window that closed last: y_win, win_t, sf, sf2, sd, sd2 */
     int64_t iv1, iv2, ema8;
     int32_t initialised, locked, deep, has_last, has_win, converged, design, has_prev;
-    int32_t too_slow, pad;
+    int32_t too_slow, anchored;
 } smo_state;
 
 /* Outputs are all doubles (health too), so Python reads a tick's result in one tolist(). */
@@ -80,6 +80,7 @@ static void smo_reset(const smo_params *p, smo_state *o, double omega, double v,
     o->y_last = 0.0;
     o->has_last = o->converged = 0;
     o->unconverged_for = 0.0;
+    o->anchored = 1;
     smo_open_window(o, 0, 0.0, 0);
     if (!o->initialised) { o->iv1 = o->iv2 = o->ema8 = 0; o->design = 0; o->too_slow = 0; }
 }
@@ -119,6 +120,20 @@ static void smo_judge(const smo_params *p, smo_state *o, double dy, double t, do
         o->unconverged_for = p->reset_hold;
 }
 
+static int smo_unconverged(const smo_params *p, const smo_state *o)
+{ /* SlidingModeObserver.unconverged */
+    return !o->converged || o->unconverged_for > 0.5 * p->max_step || o->too_slow;
+}
+
+static int smo_jumped(const smo_params *p, const smo_state *o, double y, double T,
+                      double interval)
+{ /* SlidingModeObserver._jumped */
+    double dy = y - o->y_last;
+    return dy > p->jump_w + interval * (p->jump_f + maxf(T, 0.0) * p->jump_t)
+           || -dy > p->jump_w + interval * (p->jump_f + maxf(-T, 0.0) * p->jump_t)
+           || (T < p->free_t && p->jump_k * (p->r * y) > o->v + p->jump_v + interval * p->jump_a);
+}
+
 static void smo_check_window(const smo_params *p, smo_state *o, double y)
 {
     if (!o->has_win || o->win_t > (WINDOW_CAP + 0.5) * p->max_step) {
@@ -154,6 +169,11 @@ static void smo_substep(const smo_params *p, smo_state *o, double h, double y)
     }
     if (has_y) {
         if (o->has_last) {
+            if (smo_jumped(p, o, y, T, interval)) { /* _jump: start over, free rolling */
+                smo_reset(p, o, y, NAN, 0.0);
+                o->reset_for = p->reset_hold;
+                return;
+            }
             int64_t design = o->design;
             int slower;
             learn_interval((int64_t)rint(interval / p->max_step), &o->iv1, &o->iv2, &o->ema8,
@@ -166,9 +186,12 @@ static void smo_substep(const smo_params *p, smo_state *o, double h, double y)
     }
     double v = o->v, yl = o->y_last;
     d = o->design;
+    int was_locked = o->locked;
     int slow = o->has_last && p->radius * yl < p->lock_speed;
     o->locked = slow && v > p->standstill_speed;
+    if (o->locked && !was_locked && smo_unconverged(p, o)) o->anchored = 0;
     if (slow && !o->locked) {
+        o->anchored = 1;
         o->w = yl; o->v = p->radius * yl; o->f = 0.0; o->s = 0.0; o->locked = 0;
         o->converged = 0;
         smo_open_window(o, 0, 0.0, 0);
@@ -199,10 +222,13 @@ static void smo_substep(const smo_params *p, smo_state *o, double h, double y)
     }
     double rw = p->r * o->w;
     o->deep = fabs(rw - v) > p->deep_slip * maxf(maxf(v, rw), p->low_speed);
-    if (o->deep && fabs(o->f) < p->free_roll_force && fabs(T) < p->r * p->free_roll_force) {
+    if ((o->deep || !o->anchored) && fabs(o->f) < p->free_roll_force
+            && fabs(T) < p->r * p->free_roll_force) {
         o->v = v = rw;
         o->deep = 0;
+        o->anchored = 1;
     }
+    if (o->deep && smo_unconverged(p, o)) o->anchored = 0;
     double lam2 = o->deep ? 0.0 : p->l2[3 * d] + v * (p->l2[3 * d + 1] + v * p->l2[3 * d + 2]);
     double lam3 = p->l3[2 * d] + v * p->l3[2 * d + 1];
     double dv = clipf(o->f * p->inv_m - p->cx_over_m * v * v + lam2 * s, -p->a_max, p->a_max);
@@ -224,8 +250,10 @@ static void smo_substep(const smo_params *p, smo_state *o, double h, double y)
     o->saturated_for = fabs(s) >= 1.0 ? o->saturated_for + h : 0.0;
     o->reset_for = maxf(o->reset_for - h, 0.0);
     if (o->saturated_for > p->divergence_time && has_y) {
+        int32_t anchored = o->anchored;
         smo_reset(p, o, y, o->v, o->f_held);
         o->reset_for = p->reset_hold;
+        o->anchored = anchored;
     }
 }
 
@@ -238,10 +266,9 @@ static void smo_estimate(const smo_params *p, const smo_state *o, wheel_out *e)
     if (o->since_meas > p->stale[o->design]) h |= STALE;
     if (o->reset_for > 0.0) h |= RESET;
     if (fabs(o->f) >= p->f_max) h |= SATURATED;
-    if (!o->converged || o->unconverged_for > 0.5 * p->max_step
-             || o->too_slow) h |= UNCONVERGED;
-    if (o->deep || o->locked) h |= DEAD_RECKONED;
-    if (o->initialised && !(h & NOT_VALID)) h |= VALID;
+    if (smo_unconverged(p, o)) h |= UNCONVERGED;
+    if (o->deep || o->locked || !o->anchored) h |= DEAD_RECKONED;
+    if (o->initialised && o->anchored && !(h & NOT_VALID)) h |= VALID;
     e->omega = o->w; e->v = v; e->force = o->f;
     e->slip = (rw - v) / maxf(maxf(v, rw), p->low_speed);
     e->theta1 = o->th1; e->theta2 = o->th2; e->health = h;
@@ -250,8 +277,7 @@ static void smo_estimate(const smo_params *p, const smo_state *o, wheel_out *e)
 static int smo_trusted(const smo_params *p, const smo_state *o)
 {
     return !(o->deep || o->locked || o->since_meas > p->stale[o->design] || o->reset_for > 0.0
-             || !o->converged || o->unconverged_for > 0.5 * p->max_step
-             || o->too_slow);
+             || smo_unconverged(p, o) || !o->anchored);
 }
 
 void smo_step(const smo_params *p, smo_state *o, double dt, double y, double torque,
@@ -272,8 +298,10 @@ void smo_step(const smo_params *p, smo_state *o, double dt, double y, double tor
     y = has_y ? clipf(y, 0.0, MAX_SPEED / p->radius) : NAN;
     if (!(dt > 0.0) || !isfinite(dt)) dt = 0.0;
     if (dt > p->max_gap || (has_y && o->since_meas + dt > p->max_gap)) {
+        int32_t integrated = dt <= p->max_gap; /* else the car moved on unobserved */
         smo_reset(p, o, has_y ? y : o->w, o->v, o->f);
         o->reset_for = p->reset_hold;
+        o->anchored = integrated;
         dt = 0.0;
     }
     if (dt == 0.0) {
@@ -293,7 +321,7 @@ void smo_step(const smo_params *p, smo_state *o, double dt, double y, double tor
 
 static void smo_align(smo_state *o, double v)
 {
-    if (isfinite(v)) o->v = clipf(v, 0.0, MAX_SPEED);
+    if (isfinite(v)) { o->v = clipf(v, 0.0, MAX_SPEED); o->anchored = 1; }
 }
 
 static void smo_pull(smo_state *o, double v, double gain)
@@ -309,7 +337,8 @@ typedef struct { /* FixedGains, then the float parameters the boundary needs */
     int64_t k_q1, k_q2, k_hold, a_max, f_max, th1_lim, th2_min, th2_max, lock_w, standstill_v;
     int64_t low_v, deep_q16, free_f, free_t, w_max, stale_steps[DESIGNS], hold_steps[DESIGNS];
     int64_t divergence_steps, reset_steps, max_gap_steps, k_ir, k_fwr, k_jr, window_steps;
-    int64_t f_tol, valid_v, valid_w, th1_init, th2_init;
+    int64_t f_tol, valid_v, valid_w, jump_w, jump_f, jump_t, jump_v, jump_a, jump_k;
+    int64_t th1_init, th2_init;
     double radius, low_speed, max_step;
 } fxp_params;
 
@@ -317,7 +346,7 @@ typedef struct {
     int64_t w, v, f, f_held, th1, th2, s, torque, since_meas, saturated_for, reset_for;
     int64_t initialised, locked, deep;
     int64_t y_last, has_last, y_win, has_win, win_n, sf, sf2, sd, sd2, converged;
-    int64_t unconverged_for, iv1, iv2, ema8, design, has_prev, too_slow;
+    int64_t unconverged_for, iv1, iv2, ema8, design, has_prev, too_slow, anchored;
     int64_t prev[6]; /* the window that closed last: y_win, win_n, sf, sf2, sd, sd2 */
     double v_init;
 } fxp_state;
@@ -364,6 +393,7 @@ static void fxp_reset_q(const fxp_params *g, fxp_state *o, int64_t w, int64_t v,
     o->s = o->saturated_for = o->reset_for = 0;
     o->locked = o->deep = 0;
     o->y_last = o->has_last = o->converged = o->unconverged_for = 0;
+    o->anchored = 1;
     fxp_open_window(o, 0, 0, 0);
 }
 
@@ -387,6 +417,21 @@ static void fxp_judge(const fxp_params *g, fxp_state *o, int64_t dy, int64_t n, 
         o->converged = 1;
     else
         o->unconverged_for = g->reset_steps;
+}
+
+static int fxp_unconverged(const fxp_state *o)
+{
+    return !o->converged || o->unconverged_for > 0 || o->too_slow;
+}
+
+static int fxp_jumped(const fxp_params *g, const fxp_state *o, int64_t y, int64_t T,
+                      int64_t interval)
+{ /* FixedPointObserver._jumped */
+    int64_t dy = y - o->y_last;
+    return dy > g->jump_w + interval * (g->jump_f + mul(maxi(T, 0), g->jump_t, 24))
+           || -dy > g->jump_w + interval * (g->jump_f + mul(maxi(-T, 0), g->jump_t, 24))
+           || (T < g->free_t && mul(mul(g->r_q16, y, 16), g->jump_k, 16)
+                                > o->v + g->jump_v + interval * g->jump_a);
 }
 
 static void fxp_check_window(const fxp_params *g, fxp_state *o, int64_t y)
@@ -422,6 +467,11 @@ static void fxp_substep(const fxp_params *g, fxp_state *o, int has_y, int64_t y)
     }
     if (has_y) {
         if (o->has_last) {
+            if (fxp_jumped(g, o, y, T, interval)) {
+                fxp_reset_q(g, o, y, mul(y, g->r_q16, 16), 0);
+                o->reset_for = g->reset_steps;
+                return;
+            }
             int slower;
             learn_interval(interval, &o->iv1, &o->iv2, &o->ema8, &o->design, &slower);
             o->too_slow = slower;
@@ -430,10 +480,12 @@ static void fxp_substep(const fxp_params *g, fxp_state *o, int has_y, int64_t y)
         o->has_last = 1;
     }
     d = o->design;
-    int64_t v = o->v, yl = o->y_last;
+    int64_t v = o->v, yl = o->y_last, was_locked = o->locked;
     int slow = o->has_last && yl < g->lock_w;
     o->locked = slow && v > g->standstill_v;
+    if (o->locked && !was_locked && fxp_unconverged(o)) o->anchored = 0;
     if (slow && !o->locked) {
+        o->anchored = 1;
         o->w = yl; o->v = mul(yl, g->r_q16, 16); o->f = 0; o->s = 0;
         o->converged = 0;
         fxp_open_window(o, 0, 0, 0);
@@ -464,11 +516,13 @@ static void fxp_substep(const fxp_params *g, fxp_state *o, int has_y, int64_t y)
     }
     int64_t rw = mul(g->r_q16, o->w, 16), vs = rw - v;
     o->deep = absi(vs) > mul(g->deep_q16, maxi(maxi(v, rw), g->low_v), 16);
-    if (o->deep && absi(o->f) < g->free_f && absi(T) < g->free_t) {
+    if ((o->deep || !o->anchored) && absi(o->f) < g->free_f && absi(T) < g->free_t) {
         o->v = v = rw;
         vs = 0;
         o->deep = 0;
+        o->anchored = 1;
     }
+    if (o->deep && fxp_unconverged(o)) o->anchored = 0;
     int64_t lam2 = o->deep ? 0
         : sat32(g->l2[3 * d] + mul(v, g->l2[3 * d + 1], 24)
                 + mul(mul(v, v, 16), g->l2[3 * d + 2], 40));
@@ -495,8 +549,10 @@ static void fxp_substep(const fxp_params *g, fxp_state *o, int has_y, int64_t y)
     o->saturated_for = absi(s) >= ONE_S ? o->saturated_for + 1 : 0;
     o->reset_for = maxi(o->reset_for - 1, 0);
     if (o->saturated_for > g->divergence_steps && has_y) {
+        int64_t anchored = o->anchored;
         fxp_reset_q(g, o, y, o->v, o->f_held);
         o->reset_for = g->reset_steps;
+        o->anchored = anchored;
     }
 }
 
@@ -505,8 +561,10 @@ static void fxp_step_q(const fxp_params *g, fxp_state *o, int64_t n, int has_y, 
 {
     if (has_y) y = clipi(y, 0, g->w_max);
     if (n > g->max_gap_steps || (has_y && o->since_meas + n > g->max_gap_steps)) {
+        int64_t integrated = n <= g->max_gap_steps;
         fxp_reset_q(g, o, has_y ? y : o->w, o->v, o->f);
         o->reset_for = g->reset_steps;
+        o->anchored = integrated;
         n = 0;
     }
     for (int64_t k = 1; k < n; k++) fxp_substep(g, o, 0, 0);
@@ -524,10 +582,9 @@ static void fxp_estimate(const fxp_params *g, const fxp_state *o, wheel_out *e)
     if (o->since_meas > g->stale_steps[o->design]) h |= STALE;
     if (o->reset_for > 0) h |= RESET;
     if (absi(o->f) >= g->f_max) h |= SATURATED;
-    if (!o->converged || o->unconverged_for > 0
-             || o->too_slow) h |= UNCONVERGED;
-    if (o->deep || o->locked) h |= DEAD_RECKONED;
-    if (o->initialised && !(h & NOT_VALID)) h |= VALID;
+    if (fxp_unconverged(o)) h |= UNCONVERGED;
+    if (o->deep || o->locked || !o->anchored) h |= DEAD_RECKONED;
+    if (o->initialised && o->anchored && !(h & NOT_VALID)) h |= VALID;
     e->omega = w; e->v = v; e->force = o->f / 16.0;
     e->slip = (rw - v) / maxf(maxf(v, rw), g->low_speed);
     e->theta1 = o->th1 / 16.0; e->theta2 = o->th2 / 65536.0; e->health = h;
@@ -536,8 +593,7 @@ static void fxp_estimate(const fxp_params *g, const fxp_state *o, wheel_out *e)
 static int fxp_trusted(const fxp_params *g, const fxp_state *o)
 {
     return !(o->deep || o->locked || o->since_meas > g->stale_steps[o->design]
-             || o->reset_for > 0 || !o->converged || o->unconverged_for > 0
-             || o->too_slow);
+             || o->reset_for > 0 || fxp_unconverged(o) || !o->anchored);
 }
 
 void fxp_step(const fxp_params *g, fxp_state *o, double dt, double wheel_speed, double torque,
@@ -568,7 +624,7 @@ void fxp_step(const fxp_params *g, fxp_state *o, double dt, double wheel_speed, 
 
 static void fxp_align(fxp_state *o, double v)
 {
-    if (isfinite(v)) o->v = clipi(qf(v, 16), 0, I32_MAX);
+    if (isfinite(v)) { o->v = clipi(qf(v, 16), 0, I32_MAX); o->anchored = 1; }
 }
 
 static void fxp_pull(fxp_state *o, double v, double gain)

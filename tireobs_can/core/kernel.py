@@ -50,7 +50,8 @@ class SmoParams(ctypes.Structure):
         "inv_j", "fw", "r", "kappa", "lambda1", "e3_gain")] + [
         (n, D * TABLES[n]) for n in ("l2", "l3", "layer", "stale")] + [(n, D) for n in (
         "q1", "q2", "f_max", "a_max", "inv_m", "cx_over_m", "inv_hold", "inv_r", "j_over_r",
-        "f_tol", "valid_v", "valid_rw")]
+        "f_tol", "valid_v", "valid_rw", "jump_w", "jump_f", "jump_t", "jump_v", "jump_a", "free_t",
+        "jump_k")]
 
 
 class SmoState(ctypes.Structure):
@@ -60,7 +61,8 @@ class SmoState(ctypes.Structure):
                                  "unconverged_for")] + [("prev", D * 6)] + [
         (n, I64) for n in ("iv1", "iv2", "ema8")] + [
         (n, ctypes.c_int32) for n in ("initialised", "locked", "deep", "has_last", "has_win",
-                                      "converged", "design", "has_prev", "too_slow", "pad")]
+                                      "converged", "design", "has_prev", "too_slow",
+                                      "anchored")]
 
 
 class FxpParams(ctypes.Structure):  # FixedGains in its field order, then the boundary's values
@@ -74,7 +76,7 @@ class FxpState(ctypes.Structure):
         "w", "v", "f", "f_held", "th1", "th2", "s", "torque", "since_meas", "saturated_for",
         "reset_for", "initialised", "locked", "deep", "y_last", "has_last", "y_win", "has_win",
         "win_n", "sf", "sf2", "sd", "sd2", "converged", "unconverged_for", "iv1", "iv2", "ema8",
-        "design", "has_prev", "too_slow")), ("prev", _int64s(6)), ("v_init", D)]
+        "design", "has_prev", "too_slow", "anchored")), ("prev", _int64s(6)), ("v_init", D)]
 
 
 class VehicleParams(ctypes.Structure):

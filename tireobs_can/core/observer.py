@@ -83,6 +83,10 @@ class ObserverParams:
     # Consistency monitor (docs/observer.md, D15): the wheel equation over a window of samples
     consistency_window: float = 0.02  # s: shortest window between two samples
     consistency_force: float = 0.05  # fraction of Fz: allowed error of the window's mean force
+    # A wheel speed that moved more than twice what the torque and the road can explain since
+    # the last sample, or an undriven wheel faster than the car by more than deep_slip, by more
+    # than this, is a jump (a restarted sensor or plant): the observer starts over from it (D18)
+    jump_speed: float = 1.5  # m/s of r*omega
 
     def __post_init__(self) -> None:
         """Every value a finite number, positive unless it may be zero or signed: a bad value
@@ -128,6 +132,13 @@ class Gains:
     f_tol: float  # consistency_force * Fz: allowed error of a window's mean force, N
     valid_v: float  # STANDSTILL below this v^ ...
     valid_rw: float  # ... and this r w
+    jump_w: float  # jump_speed / r: the margin of the jump test, rad/s
+    jump_f: float  # 2 r f_max / J: twice the wheel's largest acceleration from the road
+    jump_t: float  # 2 / J: ... and from each N m of torque
+    jump_v: float  # jump_speed: an undriven wheel's margin above the car's speed, m/s
+    jump_a: float  # 2 a_max: twice the car's largest acceleration
+    jump_k: float  # 1 - deep_slip: an undriven wheel slower than the car by at most this share
+    free_t: float  # r free_roll_force: no more torque than this is no drive
 
     @classmethod
     def from_params(cls, p: ObserverParams) -> Gains:
@@ -165,6 +176,13 @@ class Gains:
             f_tol=p.consistency_force * p.normal_load,
             valid_v=max(p.valid_speed, p.standstill_speed),
             valid_rw=max(p.valid_speed, p.lock_speed),
+            jump_w=p.jump_speed / p.radius,
+            jump_f=2.0 * p.mu_max * p.normal_load * p.radius / p.inertia,
+            jump_t=2.0 / p.inertia,
+            jump_v=p.jump_speed,
+            jump_a=2.0 * p.mu_max * p.normal_load / p.mass,
+            free_t=p.radius * p.free_roll_force,
+            jump_k=1.0 - p.deep_slip,
         )
 
 
@@ -259,6 +277,10 @@ class SlidingModeObserver(IntervalLearner):
         self.deep = False
         self.y_last: float | None = None  # last sample since the reset (lock, standstill)
         self.converged = False  # a consistency window has passed since the reset
+        # the speed is supported by the measurements (D18): free rolling at the start, at
+        # standstill, or taken from the car's trusted speed since it was last dead-reckoned
+        # with a force not known to be right
+        self.anchored = True
         self.unconverged_for = 0.0
         self._open_window(None)
         if not self.initialised:  # the bus's rate outlives a divergence reset, not this one
@@ -296,8 +318,10 @@ class SlidingModeObserver(IntervalLearner):
         if dt > p.max_gap or (y is not None and self.since_meas + dt > p.max_gap):
             # A gap this long (one long step, or many steps without a measurement) cannot be
             # bridged by prediction: start over from the measurement.
+            integrated = dt <= p.max_gap  # (predicted through, sample by sample, until now)
             self.reset(y if y is not None else self.w, self.v, self.f)
             self.reset_for = p.reset_hold
+            self.anchored = integrated  # else the car moved on unobserved: speed unknown
             dt = 0.0
         if dt == 0.0:  # nothing to integrate (first sample, repeated time stamp)
             self.torque = torque
@@ -335,16 +359,22 @@ class SlidingModeObserver(IntervalLearner):
             self.sd2 += h * tr * tr
         if y is not None:
             if self.y_last is not None:
+                if self._jumped(y, self.y_last, T, interval):
+                    self._jump(y)
+                    return
                 self._learn_interval(round(interval / p.max_step))
             self.y_last = y
         d = self.design  # the sample's own interval counts at once
         v = self.v
+        was_locked = self.locked
         # Lock: the wheel stands while the car moves. The brake torque is then static friction,
         # not the commanded torque, so the wheel equation carries no force information. Between
         # samples the last one decides (a slow bus must not unlock the wheel every tick).
         yl = self.y_last
         slow = yl is not None and p.radius * yl < p.lock_speed
         self.locked = slow and v > p.standstill_speed
+        if self.locked and not was_locked and self.unconverged:
+            self.anchored = False  # the force held through the lock was never verified
         if slow and not self.locked:
             self._standstill(h, yl)  # type: ignore[arg-type]  # slow implies a sample
             return
@@ -384,11 +414,15 @@ class SlidingModeObserver(IntervalLearner):
         # F^/m and stop adapting the tire parameters until the wheel is back in the linear range.
         rw = g.r * self.w
         self.deep = abs(rw - v) > p.deep_slip * max(v, rw, p.low_speed)
-        if self.deep and abs(self.f) < p.free_roll_force and abs(T) < g.r * p.free_roll_force:
-            # A wheel with almost no torque and force rolls freely; deep slip is then impossible
-            # and means v^ is wrong (e.g. after a lock): re-anchor the speed on the wheel.
+        if (self.deep or not self.anchored) and abs(self.f) < p.free_roll_force \
+                and abs(T) < g.r * p.free_roll_force:
+            # A wheel with almost no torque and force rolls freely: no slip, so deep slip is
+            # impossible and v^ = r w (e.g. after a lock or a jump): re-anchor the speed on it.
             self.v = v = rw
             self.deep = False
+            self.anchored = True
+        if self.deep and self.unconverged:
+            self.anchored = False  # dead-reckoned with a force not known to be right
         lam2 = 0.0 if self.deep else g.l2[3 * d] + v * (g.l2[3 * d + 1] + v * g.l2[3 * d + 2])
         lam3 = g.l3[2 * d] + v * g.l3[2 * d + 1]
         # x2^' = -cx/m x2^^2 + x3^/m + lambda2 s                           (eq. 19, row 2)
@@ -452,9 +486,27 @@ class SlidingModeObserver(IntervalLearner):
         else:
             self.unconverged_for = self.p.reset_hold
 
+    def _jumped(self, y: float, y_last: float, torque: float, interval: float) -> bool:
+        """Whether the sample moved further than torque and road can move a wheel (twice their
+        bound, and the margin), or an undriven wheel turns faster than the car goes (with more
+        than deep slip: a slip of a few % is the speed estimate's to correct, not a jump)."""
+        g = self.g
+        dy = y - y_last
+        return (dy > g.jump_w + interval * (g.jump_f + max(torque, 0.0) * g.jump_t)
+                or -dy > g.jump_w + interval * (g.jump_f + max(-torque, 0.0) * g.jump_t)
+                or (torque < g.free_t
+                    and g.jump_k * (g.r * y) > self.v + g.jump_v + interval * g.jump_a))
+
+    def _jump(self, y: float) -> None:
+        """A sample no torque and no road explains (a restarted sensor, the plant's loop): start
+        over from it, free rolling, as from a first sample (D18)."""
+        self.reset(y, None, 0.0)
+        self.reset_for = self.p.reset_hold
+
     def _standstill(self, h: float, y: float) -> None:
         # Car stopped: no slip, no longitudinal force; keep the state at rest so the observer
         # starts cleanly when the wheel turns again (and proves itself again then).
+        self.anchored = True
         self.w = y
         self.v = self.p.radius * y
         self.f = 0.0
@@ -470,13 +522,16 @@ class SlidingModeObserver(IntervalLearner):
         if self.saturated_for > p.divergence_time and y is not None:
             # Sliding lost for too long (x1^ cannot follow y): start the wheel and force channels
             # again from the measurement; the speed estimate is kept (the wheel may be slipping).
+            anchored = self.anchored  # the speed is kept, and so is what supports it
             self.reset(y, self.v, self.f_held)
             self.reset_for = p.reset_hold
+            self.anchored = anchored
 
     def align_speed(self, v: float) -> None:
         """Take the vehicle speed from outside (the fused reference) when this wheel has lost it."""
         if math.isfinite(v):
             self.v = _clip(v, 0.0, MAX_SPEED)
+            self.anchored = True
 
     def pull_speed(self, v: float, gain: float) -> None:
         """Move the vehicle speed estimate toward ``v`` (the fused speed) by ``gain`` (0..1)."""
@@ -487,7 +542,7 @@ class SlidingModeObserver(IntervalLearner):
     def speed_trusted(self) -> bool:
         """Whether this wheel's own speed estimate is informative (linear tire range, fresh)."""
         return not (self.deep or self.locked or self.since_meas > self.g.stale[self.design]
-                    or self.reset_for > 0.0 or self.unconverged)
+                    or self.reset_for > 0.0 or self.unconverged or not self.anchored)
 
     @property
     def unconverged(self) -> bool:
@@ -515,9 +570,9 @@ class SlidingModeObserver(IntervalLearner):
             health |= Health.SATURATED
         if self.unconverged:
             health |= Health.UNCONVERGED
-        if self.deep or self.locked:
+        if self.deep or self.locked or not self.anchored:
             health |= Health.DEAD_RECKONED
-        if self.initialised and not health & NOT_VALID:
-            health |= Health.VALID
+        if self.initialised and self.anchored and not health & NOT_VALID:
+            health |= Health.VALID  # (an unanchored speed makes the slip unknown)
         slip = (rw - v) / max(v, rw, p.low_speed)
         return WheelEstimate(self.w, v, self.f, slip, self.th1, self.th2, health)

@@ -106,6 +106,12 @@ class FixedGains:
     f_tol: int  # consistency_force Fz, Q4
     valid_v: int  # STANDSTILL below this v^ (Q16) ...
     valid_w: int  # ... and this w (Q16 omega)
+    jump_w: int  # Q16 omega: the jump test's margin
+    jump_f: int  # Q16 omega per step: twice the road's largest wheel acceleration
+    jump_t: int  # 2 h / J, Q4 torque -> Q16 omega per step, shift 24
+    jump_v: int  # Q16 m/s
+    jump_a: int  # Q16 m/s per step: twice the car's largest acceleration
+    jump_k: int  # 1 - deep_slip, Q16
 
     @classmethod
     def from_params(cls, p: ObserverParams) -> FixedGains:
@@ -153,6 +159,12 @@ class FixedGains:
             f_tol=q(fg.f_tol, 4),
             valid_v=q(fg.valid_v, 16),
             valid_w=q(fg.valid_rw / p.radius, 16),
+            jump_w=q(fg.jump_w, 16),
+            jump_f=q(fg.jump_f * h, 16),
+            jump_t=q(2.0 * h / p.inertia * 2**12, 24),
+            jump_v=q(fg.jump_v, 16),
+            jump_a=q(fg.jump_a * h, 16),
+            jump_k=q(fg.jump_k, 16),
         )
 
 
@@ -198,6 +210,7 @@ class FixedPointObserver(IntervalLearner):
         self.y_last: int | None = None
         self.converged = False
         self.unconverged_for = 0
+        self.anchored = True  # SlidingModeObserver.anchored
         self._open_window(None)
 
     def _open_window(self, y: int | None, keep: bool = False) -> None:
@@ -230,8 +243,10 @@ class FixedPointObserver(IntervalLearner):
         if y is not None:
             y = clip(y, 0, g.w_max)
         if n > g.max_gap_steps or (y is not None and self.since_meas + n > g.max_gap_steps):
+            integrated = n <= g.max_gap_steps
             self._reset_q(y if y is not None else self.w, self.v, self.f)
             self.reset_for = g.reset_steps
+            self.anchored = integrated
             n = 0
         for _ in range(n - 1):
             self._substep(None)
@@ -258,15 +273,24 @@ class FixedPointObserver(IntervalLearner):
             self.sd2 += tr * tr
         if y is not None:
             if self.y_last is not None:
+                if self._jumped(y, self.y_last, T, interval):
+                    # a jump: start over from the sample, free rolling
+                    self._reset_q(y, mul(y, g.r_q16, 16), 0)
+                    self.reset_for = g.reset_steps
+                    return
                 self._learn_interval(interval)
             self.y_last = y
         d = self.design
         v = self.v
+        was_locked = self.locked
         yl = self.y_last  # between samples the last one decides lock and standstill
         slow = yl is not None and yl < g.lock_w
         self.locked = slow and v > g.standstill_v
+        if self.locked and not was_locked and self.unconverged:
+            self.anchored = False
         if slow and not self.locked:
             # standstill: w = y, v = r y, F = 0
+            self.anchored = True
             self.w, self.v, self.f, self.s = yl, mul(yl, g.r_q16, 16), 0, 0  # type: ignore
             self.converged = False
             self._open_window(None)
@@ -298,10 +322,13 @@ class FixedPointObserver(IntervalLearner):
         rw = mul(g.r_q16, self.w, 16)
         vs = rw - v
         self.deep = abs(vs) > mul(g.deep_q16, max(v, rw, g.low_v), 16)
-        if self.deep and abs(self.f) < g.free_f and abs(T) < g.free_t:
+        if (self.deep or not self.anchored) and abs(self.f) < g.free_f and abs(T) < g.free_t:
             self.v = v = rw  # free rolling: re-anchor the speed on the wheel
             vs = 0
             self.deep = False
+            self.anchored = True
+        if self.deep and self.unconverged:
+            self.anchored = False
         if self.deep:
             lam2 = 0
         else:
@@ -333,8 +360,19 @@ class FixedPointObserver(IntervalLearner):
         self.saturated_for = self.saturated_for + 1 if abs(s) >= ONE_S else 0
         self.reset_for = max(self.reset_for - 1, 0)
         if self.saturated_for > g.divergence_steps and y is not None:
+            anchored = self.anchored
             self._reset_q(y, self.v, self.f_held)
             self.reset_for = g.reset_steps
+            self.anchored = anchored
+
+    def _jumped(self, y: int, y_last: int, torque: int, interval: int) -> bool:
+        """SlidingModeObserver._jumped in Q16 (omega, m/s) per nominal step."""
+        g = self.g
+        dy = y - y_last
+        return (dy > g.jump_w + interval * (g.jump_f + mul(max(torque, 0), g.jump_t, 24))
+                or -dy > g.jump_w + interval * (g.jump_f + mul(max(-torque, 0), g.jump_t, 24))
+                or (torque < g.free_t and mul(mul(g.r_q16, y, 16), g.jump_k, 16)
+                    > self.v + g.jump_v + interval * g.jump_a))
 
     def _check_window(self, y: int) -> None:
         """SlidingModeObserver._check_window in steps: sums in Q4 (Q8 squared) x steps."""
@@ -364,6 +402,7 @@ class FixedPointObserver(IntervalLearner):
     def align_speed(self, v: float) -> None:
         if math.isfinite(v):
             self.v = clip(q(v, 16), 0, I32_MAX)
+            self.anchored = True
 
     def pull_speed(self, v: float, gain: float) -> None:
         if math.isfinite(v):
@@ -372,7 +411,7 @@ class FixedPointObserver(IntervalLearner):
     @property
     def speed_trusted(self) -> bool:
         return not (self.deep or self.locked or self.since_meas > self.g.stale_steps[self.design]
-                    or self.reset_for > 0 or self.unconverged)
+                    or self.reset_for > 0 or self.unconverged or not self.anchored)
 
     @property
     def unconverged(self) -> bool:
@@ -396,9 +435,9 @@ class FixedPointObserver(IntervalLearner):
             health |= Health.SATURATED
         if self.unconverged:
             health |= Health.UNCONVERGED
-        if self.deep or self.locked:
+        if self.deep or self.locked or not self.anchored:
             health |= Health.DEAD_RECKONED
-        if self.initialised and not health & NOT_VALID:
+        if self.initialised and self.anchored and not health & NOT_VALID:
             health |= Health.VALID
         slip = (rw - v) / max(v, rw, self.p.low_speed)
         return WheelEstimate(w, v, f, slip, self.th1 / 16.0, self.th2 / 65536.0, health)
