@@ -1,11 +1,11 @@
 """A small VM with systemd as PID 1, to run the daemon's units for real (CI has no systemd).
 
-Status: work in progress (the systemd-VM issue is open). Both boots run and the guest checks
-come back; of the eight test cases (tests/systemd/test_systemd_vm.py, not yet in the tree),
-seven passed here: READY, the watchdog, kill -9, the bad key, the stop, the sandbox and the
-real-time drop-in, the networkd boot. The eighth found a real defect: in the emulated guest
-(frames late by up to 100 ms, bursts) the fused speed was 1.6-3 m/s above the plant's while
-flagged valid.
+tests/systemd/test_systemd_vm.py boots it twice and checks, each as its own case, what the guest
+saw: READY and STATUS=, estimates on candump that match the plant, the watchdog, kill -9, a bad
+key, the stop, the sandbox and the real-time drop-in, and a boot with vcan0 from the networkd
+files alone (docs/deploy.md). Its first full run found a defect the offline tests had missed:
+the plant's looped stop restarts from standstill at 30 m/s, and the fused speed then came out
+1.6-3 m/s high while VALID (fixed: docs/observer.md, D18; 0.10 m/s RMSE in the guest since).
 
 What it took (each measured here): 2G of guest memory (with 1G and vng's initramfs the emulated
 boot stops before the kernel's first line), software emulation even where /dev/kvm exists (the
