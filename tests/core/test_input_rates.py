@@ -210,8 +210,10 @@ def test_a_restart_from_standstill_to_speed_is_a_jump_and_the_speed_stays_right(
     valid = np.all([est[f"health_{w}"] & Health.VALID != 0 for w in WHEELS], axis=0)
     dv = np.abs(est["v_hat"] - cols["v_true"])
     assert np.max(dv[valid & (t > 0.5)]) < SPEED_BOUND / 2, np.max(dv[valid])
-    longest = max(_false_valid_episodes(est, cols, t), default=0.0)
-    assert longest <= 1.2 * period * 1e-3 + 0.010, longest
+    episodes = _false_valid_episodes(est, cols, t)
+    assert max(episodes, default=0.0) <= 1.2 * period * 1e-3 + 0.010, episodes
+    # (at 50 ms only the brake ramps' first intervals: 0.70 % of the wheel samples, D19)
+    assert sum(episodes) / (4 * t[-1]) < (1e-3 if period < 50 else 8e-3), sum(episodes)
     for r in restarts:  # and VALID again once the stop's brakes are on (0.4 s in)
         assert valid[(t > r + 0.5) & (t < r + 1.0)].mean() > (0.9 if period < 50 else 0.7)
 

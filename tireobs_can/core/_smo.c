@@ -32,12 +32,12 @@ typedef struct { /* ObserverParams fields used in the loop, then Gains */
     double inv_j, fw, r, kappa, lambda1, e3_gain;
     double l2[3 * DESIGNS], l3[2 * DESIGNS], layer[DESIGNS], stale[DESIGNS];
     double q1, q2, f_max, a_max, inv_m, cx_over_m, inv_hold, inv_r, j_over_r, f_tol;
-    double valid_v, valid_rw, jump_w, jump_f, jump_t, jump_v, jump_a, free_t, jump_k;
+    double valid_v, valid_rw, jump_w, jump_f, jump_t, jump_v, jump_a, free_t, jump_k, f_slew;
 } smo_params;
 
 typedef struct {
     double w, v, f, f_held, th1, th2, s, torque, since_meas, saturated_for, reset_for, v_init;
-    double y_last, y_win, win_t, sf, sf2, sd, sd2, unconverged_for;
+    double y_last, y_win, win_t, sf, sf2, sd, sd2, unconverged_for, f_sample;
     double prev[6]; /* the window that closed last: y_win, win_t, sf, sf2, sd, sd2 */
     int64_t iv1, iv2, ema8;
     int32_t initialised, locked, deep, has_last, has_win, converged, design, has_prev;
@@ -72,7 +72,7 @@ static void smo_reset(const smo_params *p, smo_state *o, double omega, double v,
     v = isfinite(v) ? v : p->radius * o->w;
     o->v = clipf(v, 0.0, MAX_SPEED);
     o->f = clipf(isfinite(force) ? force : 0.0, -p->f_max, p->f_max);
-    o->f_held = o->f;
+    o->f_held = o->f_sample = o->f;
     o->th1 = p->theta1_init;
     o->th2 = p->theta2_init;
     o->s = o->torque = o->since_meas = o->saturated_for = o->reset_for = 0.0;
@@ -197,7 +197,12 @@ static void smo_substep(const smo_params *p, smo_state *o, double h, double y)
         smo_open_window(o, 0, 0.0, 0);
         return;
     }
-    if (has_y) smo_check_window(p, o, y);
+    if (has_y) {
+        smo_check_window(p, o, y);
+        if (fabs(o->f - o->f_sample) > p->f_slew) /* one interval behind (D19) */
+            o->unconverged_for = maxf(o->unconverged_for, interval);
+        o->f_sample = o->f;
+    }
     double w_pred = clipf(o->w + h * p->inv_j * (T - p->fw * o->w - p->r * o->f),
                           0.0, MAX_SPEED / p->radius);
     if (o->locked) {
@@ -337,7 +342,7 @@ typedef struct { /* FixedGains, then the float parameters the boundary needs */
     int64_t k_q1, k_q2, k_hold, a_max, f_max, th1_lim, th2_min, th2_max, lock_w, standstill_v;
     int64_t low_v, deep_q16, free_f, free_t, w_max, stale_steps[DESIGNS], hold_steps[DESIGNS];
     int64_t divergence_steps, reset_steps, max_gap_steps, k_ir, k_fwr, k_jr, window_steps;
-    int64_t f_tol, valid_v, valid_w, jump_w, jump_f, jump_t, jump_v, jump_a, jump_k;
+    int64_t f_tol, valid_v, valid_w, jump_w, jump_f, jump_t, jump_v, jump_a, jump_k, f_slew;
     int64_t th1_init, th2_init;
     double radius, low_speed, max_step;
 } fxp_params;
@@ -346,7 +351,7 @@ typedef struct {
     int64_t w, v, f, f_held, th1, th2, s, torque, since_meas, saturated_for, reset_for;
     int64_t initialised, locked, deep;
     int64_t y_last, has_last, y_win, has_win, win_n, sf, sf2, sd, sd2, converged;
-    int64_t unconverged_for, iv1, iv2, ema8, design, has_prev, too_slow, anchored;
+    int64_t unconverged_for, iv1, iv2, ema8, design, has_prev, too_slow, anchored, f_sample;
     int64_t prev[6]; /* the window that closed last: y_win, win_n, sf, sf2, sd, sd2 */
     double v_init;
 } fxp_state;
@@ -387,7 +392,7 @@ static void fxp_reset_q(const fxp_params *g, fxp_state *o, int64_t w, int64_t v,
 {
     o->w = w;
     o->v = clipi(v, 0, I32_MAX);
-    o->f = o->f_held = clipi(f, -g->f_max, g->f_max);
+    o->f = o->f_held = o->f_sample = clipi(f, -g->f_max, g->f_max);
     o->th1 = g->th1_init;
     o->th2 = g->th2_init;
     o->s = o->saturated_for = o->reset_for = 0;
@@ -491,7 +496,12 @@ static void fxp_substep(const fxp_params *g, fxp_state *o, int has_y, int64_t y)
         fxp_open_window(o, 0, 0, 0);
         return;
     }
-    if (has_y) fxp_check_window(g, o, y);
+    if (has_y) {
+        fxp_check_window(g, o, y);
+        if (absi(o->f - o->f_sample) > g->f_slew)
+            o->unconverged_for = maxi(o->unconverged_for, interval);
+        o->f_sample = o->f;
+    }
     int64_t w_pred = clipi(o->w + mul(T, g->k_tj, 24) - mul(o->f, g->k_fj, 24)
                            - mul(o->w, g->k_fw, 24), 0, g->w_max);
     if (o->locked) {

@@ -51,14 +51,14 @@ class SmoParams(ctypes.Structure):
         (n, D * TABLES[n]) for n in ("l2", "l3", "layer", "stale")] + [(n, D) for n in (
         "q1", "q2", "f_max", "a_max", "inv_m", "cx_over_m", "inv_hold", "inv_r", "j_over_r",
         "f_tol", "valid_v", "valid_rw", "jump_w", "jump_f", "jump_t", "jump_v", "jump_a", "free_t",
-        "jump_k")]
+        "jump_k", "f_slew")]
 
 
 class SmoState(ctypes.Structure):
     _fields_ = [(n, D) for n in ("w", "v", "f", "f_held", "th1", "th2", "s", "torque",
                                  "since_meas", "saturated_for", "reset_for", "v_init",
                                  "y_last", "y_win", "win_t", "sf", "sf2", "sd", "sd2",
-                                 "unconverged_for")] + [("prev", D * 6)] + [
+                                 "unconverged_for", "f_sample")] + [("prev", D * 6)] + [
         (n, I64) for n in ("iv1", "iv2", "ema8")] + [
         (n, ctypes.c_int32) for n in ("initialised", "locked", "deep", "has_last", "has_win",
                                       "converged", "design", "has_prev", "too_slow",
@@ -76,7 +76,8 @@ class FxpState(ctypes.Structure):
         "w", "v", "f", "f_held", "th1", "th2", "s", "torque", "since_meas", "saturated_for",
         "reset_for", "initialised", "locked", "deep", "y_last", "has_last", "y_win", "has_win",
         "win_n", "sf", "sf2", "sd", "sd2", "converged", "unconverged_for", "iv1", "iv2", "ema8",
-        "design", "has_prev", "too_slow", "anchored")), ("prev", _int64s(6)), ("v_init", D)]
+        "design", "has_prev", "too_slow", "anchored", "f_sample")), ("prev", _int64s(6)),
+               ("v_init", D)]
 
 
 class VehicleParams(ctypes.Structure):

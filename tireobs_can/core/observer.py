@@ -83,6 +83,7 @@ class ObserverParams:
     # Consistency monitor (docs/observer.md, D15): the wheel equation over a window of samples
     consistency_window: float = 0.02  # s: shortest window between two samples
     consistency_force: float = 0.05  # fraction of Fz: allowed error of the window's mean force
+    slew_force: float = 0.1  # fraction of Fz: an estimate moving more between two samples lags
     # A wheel speed that moved more than twice what the torque and the road can explain since
     # the last sample, or an undriven wheel faster than the car by more than deep_slip, by more
     # than this, is a jump (a restarted sensor or plant): the observer starts over from it (D18)
@@ -139,6 +140,7 @@ class Gains:
     jump_a: float  # 2 a_max: twice the car's largest acceleration
     jump_k: float  # 1 - deep_slip: an undriven wheel slower than the car by at most this share
     free_t: float  # r free_roll_force: no more torque than this is no drive
+    f_slew: float  # slew_force Fz, N
 
     @classmethod
     def from_params(cls, p: ObserverParams) -> Gains:
@@ -183,6 +185,7 @@ class Gains:
             jump_a=2.0 * p.mu_max * p.normal_load / p.mass,
             free_t=p.radius * p.free_roll_force,
             jump_k=1.0 - p.deep_slip,
+            f_slew=p.slew_force * p.normal_load,
         )
 
 
@@ -281,6 +284,7 @@ class SlidingModeObserver(IntervalLearner):
         # standstill, or taken from the car's trusted speed since it was last dead-reckoned
         # with a force not known to be right
         self.anchored = True
+        self.f_sample = self.f  # the force estimate at the last sample
         self.unconverged_for = 0.0
         self._open_window(None)
         if not self.initialised:  # the bus's rate outlives a divergence reset, not this one
@@ -380,6 +384,11 @@ class SlidingModeObserver(IntervalLearner):
             return
         if y is not None:
             self._check_window(y)
+            # The estimate is about one interval behind the force: moving more than this
+            # between two samples, it may be off by as much (a brake ramp on a slow bus, D19).
+            if abs(self.f - self.f_sample) > g.f_slew:
+                self.unconverged_for = max(self.unconverged_for, interval)
+            self.f_sample = self.f
         # x1^' = -fw/J y - r/J x3^ + T/J + lambda1 s                       (eq. 19, row 1)
         # and, as in the plant, a brake stops the wheel but never turns it backwards
         w_pred = _clip(self.w + h * g.inv_j * (T - g.fw * self.w - g.r * self.f),

@@ -112,6 +112,7 @@ class FixedGains:
     jump_v: int  # Q16 m/s
     jump_a: int  # Q16 m/s per step: twice the car's largest acceleration
     jump_k: int  # 1 - deep_slip, Q16
+    f_slew: int  # slew_force Fz, Q4
 
     @classmethod
     def from_params(cls, p: ObserverParams) -> FixedGains:
@@ -165,6 +166,7 @@ class FixedGains:
             jump_v=q(fg.jump_v, 16),
             jump_a=q(fg.jump_a * h, 16),
             jump_k=q(fg.jump_k, 16),
+            f_slew=q(fg.f_slew, 4),
         )
 
 
@@ -199,7 +201,7 @@ class FixedPointObserver(IntervalLearner):
         g = self.g
         self.w = w
         self.v = clip(v, 0, I32_MAX)
-        self.f = self.f_held = clip(f, -g.f_max, g.f_max)
+        self.f = self.f_held = self.f_sample = clip(f, -g.f_max, g.f_max)
         self.th1 = q(self.p.theta1_init, 4)
         self.th2 = q(self.p.theta2_init, 16)
         self.s = 0
@@ -297,6 +299,9 @@ class FixedPointObserver(IntervalLearner):
             return
         if y is not None:
             self._check_window(y)
+            if abs(self.f - self.f_sample) > g.f_slew:  # one interval behind (D19)
+                self.unconverged_for = max(self.unconverged_for, interval)
+            self.f_sample = self.f
         # x1^' = -fw/J y - r/J x3^ + T/J + lambda1 s
         w_pred = clip(self.w + mul(T, g.k_tj, 24) - mul(self.f, g.k_fj, 24)
                       - mul(self.w, g.k_fw, 24), 0, g.w_max)  # never backwards
