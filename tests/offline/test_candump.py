@@ -42,7 +42,7 @@ def _same(path):
 
 def test_clean_log_reads_alike(clean_log):
     cols, inputs = _same(clean_log)
-    assert len(cols["t"]) == 3000 and inputs.rejected_total == 0
+    assert cols["wheel_speed_row"].sum() == 3000 and inputs.rejected_total == 0
     assert np.isnan(cols["omega_fl"]).any()  # the dropouts came through as NaN
 
 
@@ -90,4 +90,4 @@ def test_other_lines_fall_back_to_python_can(clean_log, tmp_path):
     path.write_text(text + "(1800000099.000000) vcan0 0A0#R\n")
     assert candump_input_columns(path, NET) is None
     cols, _ = log_input_columns(path, NET)  # the general reader takes it
-    assert len(cols["t"]) == 3000
+    assert cols["wheel_speed_row"].sum() == 3000

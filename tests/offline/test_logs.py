@@ -70,7 +70,8 @@ def test_replay_of_the_log_in_every_format_gives_the_same_estimates(demo, tmp_pa
     # the replayed estimates match the plant's truth, like the daemon's own frames did
     cols, _ = input_columns(msgs)
     t = read_columns(truth)
-    f_true = np.interp(cols["t_bus"], t["t_bus"], t["F_true_fl"])
+    rows = cols["t_bus"][cols["wheel_speed_row"] == 1.0]
+    f_true = np.interp(rows, t["t_bus"], t["F_true_fl"])
     after = ref["t"] > 0.5
     assert np.sqrt(np.mean((ref["F_hat_fl"] - f_true)[after] ** 2)) < 30.0
 
@@ -86,3 +87,49 @@ def test_unreadable_logs_are_one_clear_error(tmp_path, capsys):
     assert "no such file" in err and "no valid WheelSpeeds frame" in err
     with pytest.raises(LogError):
         input_columns(read_log(bad))
+
+
+def test_a_log_at_production_rates_replays_each_input_at_its_own_frame_time(scenario_run):
+    """Wheel speeds every 10 ms, brake pressures every 10 ms 5 ms later, drive torques 2 ms after
+    the wheel speeds: the replay applies each at its own frame's time, as the daemon's 1 kHz tick
+    does (before, each pressure waited for the next wheel-speed frame: F RMSE 11.0 N from the log
+    against 6.6 N from the same frames on the daemon's 1 ms grid; now 6.6 N)."""
+    from tireobs_can.offline.replay import estimate_columns
+    from tireobs_can.protocol.network import Network
+
+    net = Network()
+    cols = scenario_run("paper_braking")
+    t, n = cols["t"], len(cols["t"])
+    wheels = ("FL", "FR", "RL", "RR")
+    plan = {"WheelSpeeds": ("omega", 0, "WheelSpeed"), "BrakePressures":
+            ("brake_pressure", 5, "BrakePressure"), "DriveTorque": ("drive_torque", 2,
+                                                                    "DriveTorque")}
+    frames, grid = [], {"t": t, "F_true_fl": cols["F_true_fl"]}
+    for name, (column, phase, signal) in plan.items():
+        rows = np.arange(phase, n, 10)
+        for k, row in enumerate(rows):
+            values = {f"{signal}_{w}": float(cols[f"{column}_{w.lower()}"][row]) for w in wheels}
+            data = net[name].encode(values, counter=k)
+            frames.append(can.Message(timestamp=1.8e9 + t[row], arbitration_id=net[name].frame_id,
+                                      is_extended_id=False, data=data))
+        for w in wheels:  # the daemon's view: each value at its own frame's 1 ms tick
+            col = np.full(n, np.nan)
+            col[rows] = [net[name].decode(f.data)[f"{signal}_{w}"] for f in frames[-len(rows):]]
+            grid[f"{column}_{w.lower()}"] = col
+    frames.sort(key=lambda m: m.timestamp)
+    log_cols, inputs = input_columns(frames, net)
+    assert inputs.rejected_total == 0 and log_cols["wheel_speed_row"].sum() == len(
+        np.arange(0, n, 10))
+
+    def f_rmse(est, truth_rows):
+        after = est["t"] > 0.5
+        return float(np.sqrt(np.mean((est["F_hat_fl"] - truth_rows)[after] ** 2)))
+
+    est_log = estimate_columns(log_cols)
+    ws = log_cols["wheel_speed_row"] == 1.0
+    truth_log = np.interp(log_cols["t_bus"] - 1.8e9, t, cols["F_true_fl"])
+    on_log = f_rmse({k: v[ws] for k, v in est_log.items()}, truth_log[ws])
+    est_grid = estimate_columns(grid)
+    at = np.arange(0, n, 10)
+    on_grid = f_rmse({k: v[at] for k, v in est_grid.items()}, cols["F_true_fl"][at])
+    assert on_log < 1.2 * on_grid + 1.0, (on_log, on_grid)

@@ -38,7 +38,8 @@ def _read_input(path: str, dbc: str | None) -> dict[str, np.ndarray]:
     if Path(path).suffix.lower() not in LOG_SUFFIXES:
         return read_columns(path)
     cols, inputs = log_input_columns(path, Network(load_database(dbc)))
-    print(f"{path}: {len(cols['t'])} WheelSpeeds frames decoded, rejected frames: "
+    print(f"{path}: {int(cols['wheel_speed_row'].sum())} WheelSpeeds frames decoded "
+          f"({len(cols['t'])} input frames), rejected frames: "
           f"{format_rejections(inputs.rejected)}")
     return cols
 
@@ -65,6 +66,10 @@ def run(args: argparse.Namespace) -> int:
     est = estimate_columns(cols, cfg.observer, cfg.brake_gain,
                            fixed=args.fixed or cfg.fixed_point)
     elapsed = time.perf_counter() - t0
+    if "wheel_speed_row" in cols:  # a bus log: one estimate row per wheel-speed frame
+        keep = cols["wheel_speed_row"] == 1.0
+        est = {k: v[keep] for k, v in est.items()}
+        cols = {k: v[keep] for k, v in cols.items()}
     write_columns(args.output, est)
     wheels = sum(1 for k in est if k.startswith("F_hat"))
     print(f"{args.input}: {len(est['t'])} rows x {wheels} wheel(s) in {elapsed:.2f} s "

@@ -88,23 +88,38 @@ def candump_input_columns(path: str | Path, network: Network | None = None
         pos = np.flatnonzero(frame_id == i)
         accepted[name] = _check_frames(inputs, net[name], pos, t_all[pos],
                                        [payloads[k] for k in pos.tolist()])
-    ws_pos, ws_t, ws_val = accepted["WheelSpeeds"]
+    return frame_columns(accepted), inputs
+
+
+def frame_columns(accepted: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
+                  ) -> dict[str, np.ndarray]:
+    """The replay's columns from each input message's accepted frames (positions in the log,
+    times, four wheel values): one row per frame in log order from the first wheel-speed frame
+    on, each message's values on its own rows and NaN on the others (the replay holds pressure
+    and torque between their frames, and the observer predicts between wheel speeds, as the
+    daemon does). A drive torque its sender marked not available counts as none (0 N m)."""
+    ws_pos = accepted["WheelSpeeds"][0]
     if not len(ws_pos):
         raise LogError("no valid WheelSpeeds frame in the log")
-    cols = {"t": ws_t - ws_t[0], "t_bus": ws_t}
-    for w, column in zip(WHEELS, ws_val.T):
-        cols[f"omega_{w}"] = column
-    for name in ("BrakePressures", "DriveTorque"):
-        prefix = INPUT_COLUMN[name]
-        p, _t, values = accepted[name]
-        j = np.searchsorted(p, ws_pos) - 1  # the freshest frame before each wheel-speed frame
-        fresh = (np.where(j[:, None] >= 0, values[np.maximum(j, 0)], np.nan) if len(p)
-                 else np.full((len(ws_pos), 4), np.nan))
-        if name == "DriveTorque":
-            fresh = np.nan_to_num(fresh, nan=0.0)
-        for w, column in zip(WHEELS, fresh.T):
-            cols[f"{prefix}_{w}"] = column
-    return cols, inputs
+    pos = np.concatenate([accepted[n][0] for n in INPUT_MESSAGES])
+    t = np.concatenate([accepted[n][1] for n in INPUT_MESSAGES])
+    order = np.argsort(pos, kind="stable")
+    order = order[pos[order] >= ws_pos[0]]  # nothing to estimate before the first wheel speed
+    cols = {"t": t[order] - t[order[0]], "t_bus": t[order]}
+    start = 0
+    for name in INPUT_MESSAGES:
+        n = len(accepted[name][0])
+        values = np.full((len(pos), 4), np.nan)
+        own = accepted[name][2]
+        values[start:start + n] = np.nan_to_num(own, nan=0.0) if name == "DriveTorque" else own
+        if name == "WheelSpeeds":
+            rows = np.arange(len(pos))
+            cols["wheel_speed_row"] = ((rows >= start) & (rows < start + n))[order].astype(
+                np.float64)
+        for w, column in zip(WHEELS, values[order].T):
+            cols[f"{INPUT_COLUMN[name]}_{w}"] = column
+        start += n
+    return cols
 
 
 def _check_frames(inputs: Inputs, codec: MessageCodec, pos: np.ndarray, t: np.ndarray,

@@ -1,26 +1,27 @@
 """Recorded bus logs (candump ``-L``, .asc, .blf, ... via python-can) as replay input (adapter).
 
 :func:`log_input_columns` decodes a log with the network's DBC, checks every frame as the daemon
-checks it, and gives one row per accepted ``WheelSpeeds`` frame with the freshest brake pressures
-and drive torques, i.e. the offline replay's input (``t`` from the first frame, ``t_bus`` the
-frame's timestamp: epoch seconds, as candump writes it). candump ``-L`` logs go through the
-vectorised reader (:mod:`~tireobs_can.offline.candump`), every other format through python-can.
+checks it, and gives one row per accepted input frame, each input at its own frame's time as the
+daemon applies it (``omega_*`` on the ``WheelSpeeds`` rows, NaN elsewhere: the observer predicts;
+``brake_pressure_*`` and ``drive_torque_*`` on their own rows, held in between), i.e. the offline
+replay's input: ``t`` from the first wheel-speed frame, ``t_bus`` the frame's timestamp (epoch
+seconds, as candump writes it), ``wheel_speed_row`` 1 on the rows of a wheel-speed frame (the
+rows a replay writes out). candump ``-L`` logs go through the vectorised reader
+(:mod:`~tireobs_can.offline.candump`), every other format through python-can.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import can
 import numpy as np
 
-from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.errors import LogError
-from tireobs_can.offline.candump import INPUT_COLUMN, candump_input_columns
+from tireobs_can.offline.candump import candump_input_columns, frame_columns
 from tireobs_can.protocol.inputs import Inputs
-from tireobs_can.protocol.network import Network
+from tireobs_can.protocol.network import INPUT_MESSAGES, Network
 
 
 def read_log(path: str | Path) -> Iterator[can.Message]:
@@ -45,27 +46,26 @@ def input_columns(messages: Iterable[can.Message], network: Network | None = Non
     """Replay input from the frames; the :class:`Inputs` holds the rejection counts."""
     net = network or Network()
     inputs = Inputs(net)
-    ws_id = net["WheelSpeeds"].frame_id
-    wanted = set(net.input_ids())
-    rows: list[tuple[float, ...]] = []
-    for msg in messages:
-        if msg.arbitration_id not in wanted or msg.is_extended_id:
+    name_of = {net[n].frame_id: n for n in INPUT_MESSAGES}
+    frames: dict[str, tuple[list[int], list[float], list[list[float]]]] = {
+        n: ([], [], []) for n in INPUT_MESSAGES}
+    latest = {"WheelSpeeds": inputs.wheel_speed, "BrakePressures": inputs.brake_pressure,
+              "DriveTorque": inputs.drive_torque}
+    for k, msg in enumerate(messages):
+        name = name_of.get(msg.arbitration_id)
+        if name is None or msg.is_extended_id:
             continue  # other nodes' traffic is not an input (the daemon's kernel filter)
         t = float(msg.timestamp)
         if inputs.receive(msg.arbitration_id, msg.data, t, is_remote=msg.is_remote_frame,
-                          is_error=msg.is_error_frame, is_fd=msg.is_fd) is None \
-                and msg.arbitration_id == ws_id:
-            rows.append((t, *inputs.wheel_speed, *inputs.brake_pressure,
-                         *[0.0 if math.isnan(d) else d for d in inputs.drive_torque]))
+                          is_error=msg.is_error_frame, is_fd=msg.is_fd) is None:
+            pos, stamps, values = frames[name]
+            pos.append(k)
+            stamps.append(t)
+            values.append(list(latest[name]))
             inputs.new_wheel_speed = False
-    if not rows:
-        raise LogError("no valid WheelSpeeds frame in the log")
-    data = np.array(rows)
-    cols = {"t": data[:, 0] - data[0, 0], "t_bus": data[:, 0]}
-    for j, name in enumerate(INPUT_COLUMN.values()):
-        for i, w in enumerate(WHEELS):
-            cols[f"{name}_{w}"] = data[:, 1 + 4 * j + i]
-    return cols, inputs
+    return frame_columns({n: (np.array(p, dtype=np.int64), np.array(t, dtype=np.float64),
+                              np.array(v, dtype=np.float64).reshape(-1, 4))
+                          for n, (p, t, v) in frames.items()}), inputs
 
 
 def log_input_columns(path: str | Path, network: Network | None = None

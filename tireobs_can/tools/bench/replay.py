@@ -61,8 +61,9 @@ def replay_figures(hours: float, tmp: Path, naive_seconds: float = 30.0) -> dict
     for label, read in (("python-can reader", lambda: input_columns(read_log(log))),
                         ("vectorised reader", lambda: log_input_columns(log))):
         t0 = time.perf_counter()
-        est = estimate_columns(read()[0])
-        out[f"candump log, {log_seconds:g} s, {label} (parse, check, estimate)"] = 4 * len(
-            est["t"]) / (time.perf_counter() - t0)
+        frames = read()[0]
+        estimate_columns(frames)
+        out[f"candump log, {log_seconds:g} s, {label} (parse, check, estimate)"] = 4 * float(
+            frames["wheel_speed_row"].sum()) / (time.perf_counter() - t0)
     log.unlink()
     return out
