@@ -262,7 +262,12 @@ def stage_units() -> None:
             f"install -m 0644 {SRC}/80-vcan0.netdev {SRC}/80-vcan0.network {SRC}/80-vcan0.link "
             "/etc/systemd/network/",
             f"install -m 0644 {SRC}/tireobs-vcan.conf /etc/modules-load.d/",
-            "systemctl enable systemd-networkd", f"systemctl enable {UNIT} tireobs-plant"]
+            "systemctl enable systemd-networkd", f"systemctl enable {UNIT} tireobs-plant",
+            # The next boot starts the enabled units before this script runs, with virtme-ng's
+            # tmpfs on /var/lib/private again: leave no state directory (nor its symlink, which
+            # would dangle into the empty tmpfs: "Failed at step STATE_DIRECTORY ... File
+            # exists", seen once in four boots), and systemd makes both afresh
+            f"rm -rf /var/lib/private/{UNIT} /var/lib/{UNIT}"]
     RESULTS["networkd_install"] = [sh(c)[0] for c in cmds]
 
 
@@ -277,6 +282,7 @@ def stage_networkd() -> None:
     RESULTS["networkd"] = sh("systemctl is-active systemd-networkd")[1]
     RESULTS["module"] = sh("lsmod")[1]
     RESULTS["oneshot"] = sh("systemctl cat tireobs-vcan")[0]  # not installed: non-zero
+    RESULTS["private_mounted"] = sh("findmnt /var/lib/private")[0] == 0
     states, p, took = watch(lambda q: (q["ActiveState"] == "active" and q["SubState"] == "running")
                             or q["ActiveState"] == "failed", 180)
     RESULTS["start"] = {"states": states, "props": p, "seconds": took}
