@@ -174,6 +174,11 @@ def stage_units() -> None:
         "exposure_running": exposure(UNIT),
         "exposure_offline": exposure(f"--offline=true {ETC}/{UNIT}.service"),
     }
+    # The probe has spoken; the restarts below time systemd and the daemon, not a second Python
+    # interpreter starting first in this slow guest (3.7 s from kill -9 to the new main process
+    # with it, once, against RestartSec=1 s)
+    (ETC / f"{UNIT}.service.d" / "probe.conf").unlink()
+    sh("systemctl daemon-reload")
     trace('2a')
     # 2a. SIGSTOP: the watchdog (WatchdogSec=2s) kills it, Restart= starts it again (1 s).
     before = show()
