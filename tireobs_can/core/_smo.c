@@ -227,8 +227,7 @@ static void smo_substep(const smo_params *p, smo_state *o, double h, double y)
     }
     double rw = p->r * o->w;
     o->deep = fabs(rw - v) > p->deep_slip * maxf(maxf(v, rw), p->low_speed);
-    if ((o->deep || !o->anchored) && fabs(o->f) < p->free_roll_force
-            && fabs(T) < p->r * p->free_roll_force) {
+    if ((o->deep || !o->anchored) && fabs(o->f) < p->free_roll_force && fabs(T) < p->free_t) {
         o->v = v = rw;
         o->deep = 0;
         o->anchored = 1;

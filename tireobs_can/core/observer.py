@@ -363,7 +363,7 @@ class SlidingModeObserver(IntervalLearner):
             self.sd2 += h * tr * tr
         if y is not None:
             if self.y_last is not None:
-                if self._jumped(y, self.y_last, T, interval):
+                if self._jumped(y, T, interval):
                     self._jump(y)
                     return
                 self._learn_interval(round(interval / p.max_step))
@@ -424,7 +424,7 @@ class SlidingModeObserver(IntervalLearner):
         rw = g.r * self.w
         self.deep = abs(rw - v) > p.deep_slip * max(v, rw, p.low_speed)
         if (self.deep or not self.anchored) and abs(self.f) < p.free_roll_force \
-                and abs(T) < g.r * p.free_roll_force:
+                and abs(T) < g.free_t:
             # A wheel with almost no torque and force rolls freely: no slip, so deep slip is
             # impossible and v^ = r w (e.g. after a lock or a jump): re-anchor the speed on it.
             self.v = v = rw
@@ -495,12 +495,12 @@ class SlidingModeObserver(IntervalLearner):
         else:
             self.unconverged_for = self.p.reset_hold
 
-    def _jumped(self, y: float, y_last: float, torque: float, interval: float) -> bool:
+    def _jumped(self, y: float, torque: float, interval: float) -> bool:
         """Whether the sample moved further than torque and road can move a wheel (twice their
         bound, and the margin), or an undriven wheel turns faster than the car goes (with more
         than deep slip: a slip of a few % is the speed estimate's to correct, not a jump)."""
         g = self.g
-        dy = y - y_last
+        dy = y - self.y_last  # type: ignore[operator]  # called with a last sample only
         return (dy > g.jump_w + interval * (g.jump_f + max(torque, 0.0) * g.jump_t)
                 or -dy > g.jump_w + interval * (g.jump_f + max(-torque, 0.0) * g.jump_t)
                 or (torque < g.free_t

@@ -275,7 +275,7 @@ class FixedPointObserver(IntervalLearner):
             self.sd2 += tr * tr
         if y is not None:
             if self.y_last is not None:
-                if self._jumped(y, self.y_last, T, interval):
+                if self._jumped(y, T, interval):
                     # a jump: start over from the sample, free rolling
                     self._reset_q(y, mul(y, g.r_q16, 16), 0)
                     self.reset_for = g.reset_steps
@@ -370,10 +370,10 @@ class FixedPointObserver(IntervalLearner):
             self.reset_for = g.reset_steps
             self.anchored = anchored
 
-    def _jumped(self, y: int, y_last: int, torque: int, interval: int) -> bool:
+    def _jumped(self, y: int, torque: int, interval: int) -> bool:
         """SlidingModeObserver._jumped in Q16 (omega, m/s) per nominal step."""
         g = self.g
-        dy = y - y_last
+        dy = y - self.y_last  # type: ignore[operator]  # called with a last sample only
         return (dy > g.jump_w + interval * (g.jump_f + mul(max(torque, 0), g.jump_t, 24))
                 or -dy > g.jump_w + interval * (g.jump_f + mul(max(-torque, 0), g.jump_t, 24))
                 or (torque < g.free_t and mul(mul(g.r_q16, y, 16), g.jump_k, 16)

@@ -103,22 +103,17 @@ def frame_columns(accepted: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
         raise LogError("no valid WheelSpeeds frame in the log")
     pos = np.concatenate([accepted[n][0] for n in INPUT_MESSAGES])
     t = np.concatenate([accepted[n][1] for n in INPUT_MESSAGES])
+    kind = np.concatenate([np.full(len(accepted[n][0]), i) for i, n in enumerate(INPUT_MESSAGES)])
     order = np.argsort(pos, kind="stable")
     order = order[pos[order] >= ws_pos[0]]  # nothing to estimate before the first wheel speed
-    cols = {"t": t[order] - t[order[0]], "t_bus": t[order]}
-    start = 0
-    for name in INPUT_MESSAGES:
-        n = len(accepted[name][0])
-        values = np.full((len(pos), 4), np.nan)
+    cols = {"t": t[order] - t[order[0]], "t_bus": t[order], "wheel_speed_row": (
+        kind[order] == INPUT_MESSAGES.index("WheelSpeeds")).astype(np.float64)}
+    for i, name in enumerate(INPUT_MESSAGES):
         own = accepted[name][2]
-        values[start:start + n] = np.nan_to_num(own, nan=0.0) if name == "DriveTorque" else own
-        if name == "WheelSpeeds":
-            rows = np.arange(len(pos))
-            cols["wheel_speed_row"] = ((rows >= start) & (rows < start + n))[order].astype(
-                np.float64)
+        values = np.full((len(pos), 4), np.nan)  # in the concatenation's order, as pos and t
+        values[kind == i] = np.nan_to_num(own, nan=0.0) if name == "DriveTorque" else own
         for w, column in zip(WHEELS, values[order].T):
             cols[f"{INPUT_COLUMN[name]}_{w}"] = column
-        start += n
     return cols
 
 
