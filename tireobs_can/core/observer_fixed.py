@@ -224,7 +224,8 @@ class FixedPointObserver(IntervalLearner):
     def step(self, dt: float, wheel_speed: float | None, torque: float) -> WheelEstimate:
         """Boundary: floats in, integers through the kernel, floats out."""
         y = q(wheel_speed, 16) if wheel_speed is not None and math.isfinite(wheel_speed) else None
-        n = round(dt / self.p.max_step) if dt > 0.0 and math.isfinite(dt) else 0
+        # bounded as in _smo.c (any n beyond the gap limit resets alike): 1e305 s is no overflow
+        n = round(min(dt / self.p.max_step, 1e15)) if dt > 0.0 and math.isfinite(dt) else 0
         t_q = q(max(min(torque, 1e5), -1e5), 4) if math.isfinite(torque) else self.torque
         if not self.initialised:
             if y is None:
