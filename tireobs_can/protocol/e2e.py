@@ -87,8 +87,9 @@ class CounterMonitor:
     """Alive-counter check of one received message."""
 
     def __init__(self, max_delta: int = 3, sync_frames: int = 2, timeout: float = 0.1,
-                 first_gap: float = 0.1) -> None:
-        self.max_delta = max_delta
+                 first_gap: float = 0.1, bits: int = 4) -> None:
+        self.mask = (1 << bits) - 1  # a car's counters are 2 to 4 bits wide (ours: 4)
+        self.max_delta = min(max_delta, self.mask)
         self.sync_frames = sync_frames
         self.timeout = timeout
         self.first_gap = first_gap
@@ -100,14 +101,15 @@ class CounterMonitor:
         self.interval = 0.0  # smoothed time between accepted frames (the sender's real rate)
 
     def check(self, counter: int, t: float) -> CounterStatus:
-        counter &= COUNTER_MASK
+        mask = self.mask
+        counter &= mask
         # After a silence of more than ten of the sender's periods the counter may have
         # wrapped (16 frames): the next frame starts a new sequence.
         # Before the period is known (one frame seen), any gap up to the timeout counts.
         limit = max(self.timeout, 10.0 * self.interval) if self.interval else self.first_gap
         if self.last is None or t - self.last_time > limit:
             return self._accept(counter, t, CounterStatus.INITIAL)
-        delta = (counter - self.last) & COUNTER_MASK
+        delta = (counter - self.last) & mask
         if delta == 0:
             return CounterStatus.REPEATED
         if delta <= self.max_delta:
@@ -116,7 +118,7 @@ class CounterMonitor:
                                 else CounterStatus.OK_SOME_LOST)
         # Out of sequence: reject, but follow it as a candidate new sequence (a restarted
         # sender); only after sync_frames frames continuing it does the receiver switch over.
-        if self.candidate is not None and (counter - self.candidate) & COUNTER_MASK == 1:
+        if self.candidate is not None and (counter - self.candidate) & mask == 1:
             self.candidate_run += 1
         else:
             self.candidate_run = 1

@@ -3,18 +3,40 @@
 Data path: frame -> checks (kind, length, CRC, range, alive counter) -> latest signals. A frame
 that fails any check is counted under one :class:`Reject` reason and nothing of it is used (no
 partial update). Time is an argument (the service's monotonic clock), never read here.
+
+The inputs come from :class:`InputSource` objects, one per message: the project's own network
+(:class:`OwnInput`, AUTOSAR E2E profile 2) or a car's messages mapped by a vehicle profile
+(:class:`~tireobs_can.protocol.vehicle_network.MappedInput`). Each fills one of the estimator's
+three slots (``wheel_speed``, ``brake_pressure``, ``drive_torque``); a slot no source fills is
+an input this car does not have (:meth:`Inputs.has`).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from typing import Protocol
 
 from tireobs_can.errors import FrameError, Reject
 from tireobs_can.protocol.e2e import CounterMonitor, CounterStatus
-from tireobs_can.protocol.network import INPUT_MESSAGES, Network, wheel_signals
+from tireobs_can.protocol.network import (
+    INPUT_MESSAGES,
+    MessageCodec,
+    Network,
+    wheel_signals,
+)
 
-__all__ = ["MIN_STALE_BUDGET", "Inputs", "Reject", "format_rejections"]
+__all__ = [
+    "MIN_STALE_BUDGET",
+    "SLOTS",
+    "InputSource",
+    "Inputs",
+    "OwnInput",
+    "Reject",
+    "format_rejections",
+]
+
+SLOTS = ("wheel_speed", "brake_pressure", "drive_torque")
 
 
 MIN_STALE_BUDGET = 0.05  # s: never flag an input stale sooner (production inputs come at 10-20 ms)
@@ -46,39 +68,84 @@ class RateMeter:
             self.interval + INTERVAL_GAIN * (med - self.interval))
 
 
+class InputSource(Protocol):
+    """One input message: which slot it fills, its checks, its values in estimator units."""
+
+    name: str
+    slot: str  # one of SLOTS
+    frame_id: int
+    cycle_time: float  # s, the DBC's (or the profile's); 0: measured on the bus
+    counter_bits: int  # 0: the message has no alive counter
+    reverse: bool  # the last decoded frame said the car reverses
+
+    def decode(self, data: bytes | bytearray) -> Sequence[float]:
+        """FL FR RL RR in the slot's unit (NaN: not available); FrameError if a check fails."""
+        ...
+
+    def counter_of(self, data: bytes | bytearray) -> int | None: ...
+
+
+class OwnInput:
+    """An input message of the project's own network (E2E profile 2, per-wheel signals)."""
+
+    counter_bits = 4
+    reverse = False  # the network's wheel speeds are unsigned
+
+    def __init__(self, codec: MessageCodec, slot: str) -> None:
+        self.codec = codec
+        self.name, self.frame_id, self.cycle_time = codec.name, codec.frame_id, codec.cycle_time
+        self.slot = slot
+        self.keys = wheel_signals(codec.name)
+        self.counter_of = codec.counter_of
+
+    def decode(self, data: bytes | bytearray) -> list[float]:
+        values = self.codec.decode(data)
+        return [values[k] for k in self.keys]
+
+
+def own_sources(network: Network) -> list[OwnInput]:
+    return [OwnInput(network[n], slot) for n, slot in zip(INPUT_MESSAGES, SLOTS)]
+
+
 class Inputs:
     """Freshest accepted inputs: wheel speeds (rad/s), brake pressures (bar), drive torques (N m).
 
-    A NaN value is a signal its sender marked not available.
+    A NaN value is a signal its sender marked not available. ``sources`` are the input
+    messages (a :class:`Network`: the project's own three). State is kept by message name.
     """
 
-    def __init__(self, network: Network, stale_cycles: float = 10.0,
+    def __init__(self, sources: Network | Sequence[InputSource], stale_cycles: float = 10.0,
                  min_budget: float = MIN_STALE_BUDGET) -> None:
-        self.network = network
-        self.codecs = {network[n].frame_id: network[n] for n in INPUT_MESSAGES}
+        srcs: Sequence[InputSource] = (own_sources(sources) if isinstance(sources, Network)
+                                       else sources)
+        self.sources = {s.frame_id: s for s in srcs}
+        self.name_of = {s.slot: s.name for s in srcs}  # slot -> message
+        names = [s.name for s in srcs]
+        self.reverse = False  # the car reverses (a wheel speed below zero, or a flag)
         self.wheel_speed = [math.nan] * 4
         self.brake_pressure = [math.nan] * 4
         self.drive_torque = [math.nan] * 4
         self.new_wheel_speed = False  # a WheelSpeeds frame arrived since take_wheel_speed()
         self.wheel_speed_time = -math.inf  # arrival of the freshest accepted WheelSpeeds
         self.wheel_speed_stamp: float | None = None  # and its driver timestamp (wall clock)
-        self.received_at = {n: -math.inf for n in INPUT_MESSAGES}
+        self.received_at = {n: -math.inf for n in names}
         # The DBC's budget; receive() raises it to STALE_INTERVALS measured intervals when the
         # message comes slower than the DBC says.
-        self.dbc_budget = {n: max(stale_cycles * network[n].cycle_time, min_budget)
-                           for n in INPUT_MESSAGES}
+        self.dbc_budget = {s.name: max(stale_cycles * s.cycle_time, min_budget) for s in srcs}
         self.budget = dict(self.dbc_budget)
-        self.rates = {n: RateMeter() for n in INPUT_MESSAGES}
+        self.rates = {n: RateMeter() for n in names}
         # A gap of more than a few cycles makes counter arithmetic meaningless: start over.
-        self.monitors = {c.frame_id: CounterMonitor(timeout=4 * max(c.cycle_time, 1e-3))
-                         for c in self.codecs.values()}
+        self.monitors = {s.frame_id: CounterMonitor(
+            timeout=4 * max(s.cycle_time, 1e-3), bits=s.counter_bits)
+            for s in srcs if s.counter_bits}
         self.rejected = [0] * len(Reject)
-        self.accepted = dict.fromkeys(INPUT_MESSAGES, 0)
+        self.accepted = dict.fromkeys(names, 0)
         self.superseded = 0  # wheel-speed frames replaced by a newer one before a tick used them
+        self.other = 0  # a log's frames of IDs that are no input (the car's other traffic)
         self.last_error = ""
-        self._names = {n: wheel_signals(n) for n in INPUT_MESSAGES}
-        self._targets = dict(zip(INPUT_MESSAGES,
-                                 (self.wheel_speed, self.brake_pressure, self.drive_torque)))
+        self._targets = {"wheel_speed": self.wheel_speed, "brake_pressure": self.brake_pressure,
+                         "drive_torque": self.drive_torque}
+        self._reversing: dict[str, bool] = {}
 
     @property
     def rejected_total(self) -> int:
@@ -98,30 +165,34 @@ class Inputs:
         as the bus driver stamped it, if any: the counter check times gaps with it, so that a
         receiver that read a backlog late still sees the gaps as they were on the bus.
         """
-        codec = self.codecs.get(frame_id)
-        if codec is None or is_remote or is_error or is_fd:
+        src = self.sources.get(frame_id)
+        if src is None or is_remote or is_error or is_fd:
             self.last_error = f"frame 0x{frame_id:03X}: unknown, remote, error or FD frame"
             return self.reject(Reject.OTHER)
         try:
-            values = codec.decode(data)
+            values = src.decode(data)
         except FrameError as err:
             self.last_error = str(err)
             return self.reject(err.reason)
-        status = self.monitors[frame_id].check(codec.counter_of(data),
-                                               t if stamp is None else stamp)
-        if status in (CounterStatus.REPEATED, CounterStatus.WRONG_SEQUENCE):
-            self.last_error = f"counter: {codec.name}: {status.name.lower()}"
-            return self.reject(Reject.COUNTER)
-        target = self._targets[codec.name]
-        for i, key in enumerate(self._names[codec.name]):
-            target[i] = values[key]
-        self.received_at[codec.name] = t
-        self.accepted[codec.name] += 1
-        meter = self.rates[codec.name]
+        monitor = self.monitors.get(frame_id)
+        if monitor is not None:
+            status = monitor.check(src.counter_of(data) or 0, t if stamp is None else stamp)
+            if status in (CounterStatus.REPEATED, CounterStatus.WRONG_SEQUENCE):
+                self.last_error = f"counter: {src.name}: {status.name.lower()}"
+                return self.reject(Reject.COUNTER)
+        target = self._targets[src.slot]
+        for i in range(4):  # backwards is not forwards: the magnitude, flagged (reverse)
+            target[i] = abs(values[i]) if src.slot == "wheel_speed" else values[i]
+        if src.reverse or self._reversing:
+            self._reversing[src.name] = src.reverse
+            self.reverse = any(self._reversing.values())
+        name = src.name
+        self.received_at[name] = t
+        self.accepted[name] += 1
+        meter = self.rates[name]
         meter.arrived(t if stamp is None else stamp)
-        self.budget[codec.name] = max(self.dbc_budget[codec.name],
-                                      STALE_INTERVALS * meter.interval)
-        if codec.name == "WheelSpeeds":
+        self.budget[name] = max(self.dbc_budget[name], STALE_INTERVALS * meter.interval)
+        if src.slot == "wheel_speed":
             if self.new_wheel_speed:
                 self.superseded += 1
             self.new_wheel_speed = True
@@ -142,6 +213,15 @@ class Inputs:
 
     def fresh(self, name: str, t: float) -> bool:
         return t - self.received_at[name] <= self.budget[name]
+
+    def has(self, slot: str) -> bool:
+        """Whether some message of this car fills ``slot`` (else that input does not exist)."""
+        return slot in self.name_of
+
+    def fresh_slot(self, slot: str, t: float) -> bool:
+        """The slot's message is fresh; False for a slot this car does not have."""
+        name = self.name_of.get(slot)
+        return name is not None and self.fresh(name, t)
 
     def started(self) -> bool:
         """Every input message has been received at least once."""

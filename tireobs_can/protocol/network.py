@@ -14,7 +14,7 @@ gives the same bytes in less time (``tireobs-can bench``); other messages are pa
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cache
 from importlib import resources
@@ -159,10 +159,16 @@ class MessageCodec:
 
 
 class Network:
-    """All messages of the tireobs network, by name and by frame ID."""
+    """All messages of the tireobs network, by name and by frame ID.
 
-    def __init__(self, db: Database | None = None) -> None:
+    ``base_id`` moves the estimator's own messages (every message but the inputs) so that the
+    first of them has that frame ID: on a car's bus, where the default IDs may be taken.
+    """
+
+    def __init__(self, db: Database | None = None, base_id: int | None = None) -> None:
         self.db = db or load_database()
+        if base_id is not None:
+            self.db = relocated(self.db, base_id)
         names = {m.name for m in self.db.messages}
         missing = [n for n in (*INPUT_MESSAGES, *OUTPUT_MESSAGES) if n not in names]
         if missing:
@@ -179,3 +185,28 @@ class Network:
 
     def input_ids(self) -> list[int]:
         return [self.codecs[n].frame_id for n in INPUT_MESSAGES]
+
+
+def relocated(db: Database, base_id: int) -> Database:
+    """A copy of the network with the estimate messages moved to start at ``base_id`` (the
+    inputs and the test bench's truth frame keep theirs)."""
+    import copy
+
+    out = copy.deepcopy(db)
+    own = [m for m in out.messages if m.name in OUTPUT_MESSAGES]
+    shift = base_id - min(m.frame_id for m in own)
+    for m in own:
+        m.frame_id = m.frame_id + shift
+        if not 0 <= m.frame_id <= 0x7FF:
+            raise DbcError(f"base ID 0x{base_id:X} puts {m.name} outside the standard IDs")
+    out.refresh()
+    return out
+
+
+def id_collisions(net: Network, other: Database, skip: Sequence[str] = INPUT_MESSAGES
+                  ) -> list[str]:
+    """One line for each of the estimator's messages whose ID a message of ``other`` uses."""
+    theirs = {m.frame_id: m.name for m in other.messages if not m.is_extended_frame}
+    return [f"estimate message {c.name} (0x{c.frame_id:03X}) collides with the vehicle's "
+            f"{theirs[c.frame_id]} (0x{c.frame_id:03X})"
+            for c in net.codecs.values() if c.name not in skip and c.frame_id in theirs]

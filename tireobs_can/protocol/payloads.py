@@ -35,11 +35,13 @@ def tire_forces(est: VehicleEstimate, valid: Sequence[bool]) -> Values:
             for sig, e, ok in zip(wheel_signals("TireForces"), est.wheels, valid)}
 
 
-def vehicle_speed(est: VehicleEstimate, valid: Sequence[bool], speed_fresh: bool) -> Values:
-    """The fused speed when a wheel's own speed was trusted and the wheel speeds are fresh;
-    each wheel's slip when that wheel is valid."""
-    out: Values = {"VehicleSpeed": est.v if est.v_valid and speed_fresh else None}
-    for sig, e, ok in zip(wheel_signals("VehicleSpeedEst"), est.wheels, valid):
+def vehicle_speed(est: VehicleEstimate, valid: Sequence[bool], speed_valid: bool,
+                  slip_valid: Sequence[bool] | None = None) -> Values:
+    """The fused speed when ``speed_valid`` (a trusted wheel, fresh wheel speeds, forwards);
+    each wheel's slip when that wheel is valid (or as ``slip_valid`` says)."""
+    out: Values = {"VehicleSpeed": est.v if speed_valid else None}
+    for sig, e, ok in zip(wheel_signals("VehicleSpeedEst"), est.wheels,
+                          valid if slip_valid is None else slip_valid):
         out[sig] = e.slip if ok else None
     return out
 

@@ -1,0 +1,406 @@
+"""A car's own messages as the estimator's inputs: a profile bound to the car's DBC (adapter).
+
+:class:`VehicleNetwork` loads the profile's DBC (a file, or an opendbc DBC by name: opendbc
+composes its ``*_generated`` DBCs itself), checks that every message and signal the profile names
+exists, and builds one :class:`MappedInput` per input. A mapped input decodes a frame in this
+order: length, the make's checksum (opendbc's own implementation, from opendbc's DBC parser, which
+marks each make's CHECKSUM and COUNTER signals), not-available flags and raw values, plausibility
+(a wheel faster than 500 km/h is a RANGE reject); the alive counter is the receiver's
+(:class:`~tireobs_can.protocol.inputs.Inputs`). Values come out in the estimator's units: wheel
+speeds in rad/s of the observers' rolling radius, brake inputs as the pressure per wheel that
+the estimator's brake gain turns into the wheel's brake torque, drive torques in N m.
+
+Signals are read as bit fields of the frame taken as one integer (little- or big-endian: the
+DBC's Intel and Motorola byte orders), with cantools' scale and offset: decoding a foreign frame
+costs about what decoding one of ours does (``tireobs-can bench``).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cantools
+from cantools.database.can import Database, Message, Signal
+
+from tireobs_can.errors import DbcError, FrameError, Reject
+from tireobs_can.protocol.network import (
+    INPUT_MESSAGES,
+    TRUTH_MESSAGE,
+    Network,
+    id_collisions,
+    load_database,
+)
+from tireobs_can.protocol.profile import (
+    ANGULAR_UNITS,
+    PRESSURE_TO_BAR,
+    SPEED_UNITS,
+    InputMap,
+    ProfileError,
+    VehicleProfile,
+)
+
+OMEGA_MAX = 500.0 / 3.6 / 0.2  # rad/s: 500 km/h on a 0.2 m wheel; faster is not a wheel speed
+TORQUE_MAX = 1e5  # N m
+PRESSURE_MAX = 1000.0  # bar
+# The estimator's input slots, and the kind of each mapped input that fills it.
+SLOT_OF = {"wheel_speed": "wheel_speed", "brake_pressure": "brake_pressure",
+           "brake_torque": "brake_pressure", "drive_torque": "drive_torque"}
+_COMMENT = re.compile(r'(?ms)^CM_\s.*?";[ \t]*$')  # opendbc comments cantools cannot all parse
+EXTRA = "pip install 'tireobs-can[vehicles]'"
+
+
+def opendbc_text(name: str) -> str | None:
+    """The text of an opendbc DBC by name (generated or shipped); None if opendbc has none."""
+    try:
+        import opendbc
+    except ImportError:
+        raise ProfileError(f"DBC {name!r} comes from opendbc, which is not installed "
+                           f"({EXTRA})") from None
+    generated = opendbc.get_generated_dbcs()
+    if name in generated:
+        return generated[name]
+    path = Path(opendbc.DBC_PATH) / f"{name}.dbc"
+    return path.read_text() if path.is_file() else None
+
+
+def load_vehicle_dbc(dbc: str) -> tuple[Database, str]:
+    """The car's DBC loaded by cantools, and its text; ``dbc`` is a path or an opendbc name."""
+    path = Path(dbc)
+    if path.suffix.lower() == ".dbc" or path.is_file():
+        try:
+            text = path.read_text()
+        except OSError as err:
+            raise DbcError(f"{dbc}: cannot read DBC ({err.strerror})") from err
+    else:
+        found = opendbc_text(dbc)
+        if found is None:
+            raise DbcError(f"{dbc}: no such DBC file, and not a DBC opendbc has")
+        text = found
+    try:  # comments carry nothing the estimator needs, and some of opendbc's are malformed
+        db = cantools.database.load_string(_COMMENT.sub("", text), "dbc", strict=False)
+    except Exception as err:  # cantools raises its own parse errors
+        raise DbcError(f"{dbc}: not a usable DBC ({str(err).splitlines()[0]})") from err
+    if not isinstance(db, Database):
+        raise DbcError(f"{dbc}: not a CAN database")
+    return db, text
+
+
+@dataclass(frozen=True, slots=True)
+class BitField:
+    """One signal as a bit field of the frame integer: little-endian for Intel signals,
+    big-endian for Motorola ones (whose start bit is their most significant bit)."""
+
+    name: str
+    big: bool
+    shift: int
+    mask: int
+    sign_bit: int
+
+    @classmethod
+    def of(cls, sig: Signal, length: int) -> BitField:
+        if sig.byte_order == "little_endian":
+            shift = sig.start
+        else:  # the MSB's place in the big-endian frame integer, and the bits below it
+            shift = 8 * (length - 1 - sig.start // 8) + sig.start % 8 - sig.length + 1
+        if shift < 0 or shift + sig.length > 8 * length:
+            raise DbcError(f"signal {sig.name} does not fit in its {length}-byte message")
+        return cls(sig.name, sig.byte_order != "little_endian", shift, (1 << sig.length) - 1,
+                   1 << (sig.length - 1) if sig.is_signed else 0)
+
+    def get(self, little: int, big: int) -> int:
+        raw = ((big if self.big else little) >> self.shift) & self.mask
+        return raw - (self.sign_bit << 1) if raw & self.sign_bit else raw
+
+    def put(self, frame: bytearray, raw: int) -> None:
+        """Write ``raw`` into the field of ``frame`` (in place)."""
+        order: Any = "big" if self.big else "little"
+        word = int.from_bytes(frame, order)
+        word = (word & ~(self.mask << self.shift)) | ((raw & self.mask) << self.shift)
+        frame[:] = word.to_bytes(len(frame), order)
+
+
+Checksum = Callable[[bytearray], int]
+
+
+class MappedInput:
+    """One input of the estimator from one of the car's messages: checks and conversion."""
+
+    def __init__(self, spec: InputMap, message: Message, checksum: Checksum | None,
+                 checksum_field: BitField | None, counter: Sequence[BitField],
+                 radius: tuple[float, float], obs_radius: float, brake_gain: float) -> None:
+        self.spec = spec
+        self.kind = spec.kind
+        self.slot = SLOT_OF[spec.kind]
+        self.message = message
+        self.name = message.name
+        self.frame_id = message.frame_id
+        self.length = message.length
+        dbc_cycle = (message.cycle_time or 0) / 1000.0
+        self.cycle_time = spec.cycle_time or dbc_cycle  # s; 0: measured on the bus
+        length = message.length
+        sigs = [message.get_signal_by_name(s) for s in spec.signals]
+        self.fields = tuple(BitField.of(s, length) for s in sigs)
+        self.conv = tuple((float(s.conversion.scale), float(s.conversion.offset)) for s in sigs)
+        self.checksum, self.checksum_field = checksum, checksum_field
+        self.counter_fields = tuple(counter)
+        self.counter_bits = sum(f.mask.bit_length() for f in counter)
+        self.invalid = tuple((BitField.of(message.get_signal_by_name(n), length), v)
+                             for n, v in spec.invalid_when)
+        self.reverse_flags = tuple((BitField.of(message.get_signal_by_name(n), length), v)
+                                   for n, v in spec.reverse_when)
+        self.invalid_raw = frozenset(spec.invalid_raw)
+        self.need_big = any(f.big for f in (*self.fields, *self.counter_fields,
+                                            *(f for f, _ in self.invalid),
+                                            *(f for f, _ in self.reverse_flags),
+                                            *((checksum_field,) if checksum_field else ())))
+        self.gain = self._gains(spec, radius, obs_radius, brake_gain)
+        self.limit = {"wheel_speed": OMEGA_MAX, "drive_torque": TORQUE_MAX}.get(
+            self.slot, PRESSURE_MAX)
+        self.reverse = False  # the last accepted frame said the car reverses
+        self.values = [math.nan] * 4
+
+    @staticmethod
+    def _gains(spec: InputMap, radius: tuple[float, float], obs_radius: float,
+               brake_gain: float) -> tuple[float, float, float, float]:
+        """Physical signal value to the estimator's unit, per wheel FL FR RL RR."""
+        axle = (radius[0], radius[0], radius[1], radius[1])
+        if spec.kind == "wheel_speed":
+            if spec.unit in SPEED_UNITS:  # a linear wheel speed: omega of the observers' radius
+                return tuple(SPEED_UNITS[spec.unit] / obs_radius for _ in axle)  # type: ignore
+            k = ANGULAR_UNITS[spec.unit]  # an angular one: the axle's rolling radius first
+            return tuple(k * r / obs_radius for r in axle)  # type: ignore[return-value]
+        if spec.kind == "brake_pressure":
+            bar = PRESSURE_TO_BAR[spec.unit]
+            if spec.shared:  # N m per bar of the axle, as a pressure for the estimator's gain
+                return tuple(bar * g / brake_gain for g in spec.share)  # type: ignore
+            return (bar, bar, bar, bar)
+        if spec.kind == "brake_torque":  # N m of brake torque, as a pressure
+            return tuple(s / brake_gain for s in spec.share)  # type: ignore[return-value]
+        return spec.share  # drive torque: the split (and ratio) of a shared signal, else 1
+
+    def decode(self, data: bytes | bytearray) -> list[float]:
+        """The four values of a frame in the estimator's units (NaN: not available);
+        FrameError if it fails a check. Sets :attr:`reverse`."""
+        if len(data) != self.length:
+            raise FrameError(Reject.LENGTH, f"{self.name}: {len(data)} bytes, "
+                             f"expected {self.length}")
+        little = int.from_bytes(data, "little")
+        big = int.from_bytes(data, "big") if self.need_big else 0
+        if self.checksum is not None and self.checksum_field is not None and \
+                self.checksum_field.get(little, big) != self.checksum(bytearray(data)):
+            raise FrameError(Reject.CRC, f"{self.name}: checksum mismatch")
+        available = all(f.get(little, big) != v for f, v in self.invalid)
+        out = self.values
+        shared = len(self.fields) == 1
+        for i in range(4):
+            f = self.fields[0 if shared else i]
+            raw = f.get(little, big)
+            if not available or raw in self.invalid_raw:
+                out[i] = math.nan
+                continue
+            scale, offset = self.conv[0 if shared else i]
+            x = (raw * scale + offset) * self.gain[i]
+            if not abs(x) <= self.limit:
+                raise FrameError(Reject.RANGE, f"{self.name}.{f.name} = "
+                                 f"{raw * scale + offset:g} is not a possible {self.kind}")
+            out[i] = x
+        self.reverse = any(f.get(little, big) == v for f, v in self.reverse_flags) or (
+            self.slot == "wheel_speed" and any(x < -REVERSE_OMEGA for x in out))
+        return out
+
+    def counter_of(self, data: bytes | bytearray) -> int | None:
+        if not self.counter_fields:
+            return None
+        little, big = int.from_bytes(data, "little"), int.from_bytes(data, "big")
+        value, bits = 0, 0
+        for f in self.counter_fields:
+            value |= (f.get(little, big) & f.mask) << bits
+            bits += f.mask.bit_length()
+        return value
+
+    # -- transmit side (the plant emulator speaking this car's format) -------------------------
+
+    def encode(self, values: Sequence[float], counter: int, flags: dict[str, int] | None = None
+               ) -> bytearray:
+        """A frame of ``values`` (estimator units, FL FR RL RR; NaN: the first invalid raw
+        value) with ``counter`` and the make's checksum written."""
+        frame = bytearray(self.length)
+        for n, v in (flags or {}).items():
+            BitField.of(self.message.get_signal_by_name(n), self.length).put(frame, v)
+        shared = len(self.fields) == 1
+        for i, f in enumerate(self.fields):
+            scale, offset = self.conv[i]
+            x = values[i] if not shared else _shared_value(values, self.gain)
+            if not math.isfinite(x):
+                if not self.invalid_raw:
+                    raise ValueError(f"{self.name}: no invalid raw value for {x!r}")
+                raw = min(self.invalid_raw)
+            else:
+                phys = x / self.gain[i] if not shared else x
+                raw = round((phys - offset) / scale)
+                lo = -(f.sign_bit or 0)
+                raw = min(max(raw, lo), (f.mask >> 1) if f.sign_bit else f.mask)
+            f.put(frame, raw)
+        bits = 0
+        for f in self.counter_fields:
+            f.put(frame, (counter >> bits) & f.mask)
+            bits += f.mask.bit_length()
+        self.protect(frame)
+        return frame
+
+    def corrupt_checksum(self, frame: bytes) -> bytes:
+        """The frame with a wrong checksum (the plant's fault injection)."""
+        if self.checksum_field is None:
+            raise ValueError(f"{self.name} has no checksum to corrupt")
+        bad = bytearray(frame)
+        f = self.checksum_field
+        f.put(bad, (f.get(int.from_bytes(bad, "little"), int.from_bytes(bad, "big")) ^ 0x5)
+              & f.mask)
+        return bytes(bad)
+
+    def skip_counter(self, frame: bytes) -> bytes:
+        """The frame with a counter the receiver must reject (checksum made right again): 5
+        ahead, or for a 2-bit counter the previous frame's value (a repeat)."""
+        if not self.counter_fields:
+            raise ValueError(f"{self.name} has no counter to break")
+        now = self.counter_of(frame) or 0
+        bad = bytearray(frame)
+        value = now + 5 if self.counter_bits >= 3 else now - 1
+        bits = 0
+        for f in self.counter_fields:
+            f.put(bad, (value >> bits) & f.mask)
+            bits += f.mask.bit_length()
+        self.protect(bad)
+        return bytes(bad)
+
+    def protect(self, frame: bytearray) -> None:
+        """Write the make's checksum into a frame (after any change of its bytes)."""
+        if self.checksum is not None and self.checksum_field is not None:
+            self.checksum_field.put(frame, self.checksum(frame))
+
+
+REVERSE_OMEGA = 0.5  # rad/s backwards (0.15 m/s): below it a wheel speed is noise about zero
+
+
+def _shared_value(values: Sequence[float], gain: Sequence[float]) -> float:
+    """The one signal value the wheels' values stand for (their mean, in the signal's unit)."""
+    xs = [v / g for v, g in zip(values, gain) if g > 0 and math.isfinite(v)]
+    return sum(xs) / len(xs) if xs else math.nan
+
+
+def _opendbc_checks(dbc: str, message: str) -> tuple[Any, Any] | None:
+    """opendbc's checksum and counter signals of a message: (checksum sig, counter sig)."""
+    try:
+        from opendbc.can.dbc import DBC
+    except ImportError:
+        raise ProfileError(f"the make's checksum comes from opendbc, which is not installed "
+                           f"({EXTRA})") from None
+    try:
+        msg = DBC(dbc).name_to_msg.get(message)
+    except FileNotFoundError:
+        return None
+    if msg is None:
+        return None
+    chk = next((s for s in msg.sigs.values() if s.calc_checksum is not None), None)
+    cnt = next((s for s in msg.sigs.values() if s.type == 1), None)  # SignalType.COUNTER
+    return chk, cnt
+
+
+class VehicleNetwork:
+    """A profile bound to its DBC: one :class:`MappedInput` per available input."""
+
+    def __init__(self, profile: VehicleProfile, obs_radius: float, brake_gain: float,
+                 db: Database | None = None) -> None:
+        self.profile = profile
+        if db is None:
+            db, _ = load_vehicle_dbc(profile.dbc)
+        self.db = db
+        self.inputs: dict[str, MappedInput] = {}
+        for kind, spec in profile.inputs.items():
+            self.inputs[kind] = self._bind(kind, spec, obs_radius, brake_gain)
+        ids = [m.frame_id for m in self.inputs.values()]
+        if len(set(ids)) != len(ids):
+            raise ProfileError(f"{profile.name}: two inputs in one message; map each message "
+                               "once")
+
+    def _bind(self, kind: str, spec: InputMap, obs_radius: float, brake_gain: float
+              ) -> MappedInput:
+        key = f"{self.profile.name}: inputs.{kind}"
+        try:
+            msg = self.db.get_message_by_name(spec.message)
+        except KeyError:
+            raise ProfileError(f"{key}.message: {spec.message} is not in DBC "
+                               f"{self.profile.dbc}") from None
+        names = {s.name for s in msg.signals}
+        for sig in (*spec.signals, *spec.counter, *(n for n, _ in spec.invalid_when),
+                    *(n for n, _ in spec.reverse_when)):
+            if sig not in names:
+                raise ProfileError(f"{key}: signal {sig} is not in message {msg.name}")
+        checksum: Checksum | None = None
+        checksum_field = None
+        counter_names = list(spec.counter)
+        if "checksum" in spec.checks or ("counter" in spec.checks and not counter_names):
+            found = _opendbc_checks(self.profile.dbc, msg.name)
+            chk, cnt = found if found else (None, None)
+            if "checksum" in spec.checks:
+                if chk is None:
+                    raise ProfileError(f"{key}.checks: opendbc has no checksum for "
+                                       f"{msg.name} of {self.profile.dbc}")
+                calc, address = chk.calc_checksum, msg.frame_id
+                checksum = lambda d, c=calc, s=chk, a=address: int(c(a, s, d))  # noqa: E731
+                checksum_field = BitField.of(msg.get_signal_by_name(chk.name), msg.length)
+            if "counter" in spec.checks and not counter_names:
+                if cnt is None:
+                    raise ProfileError(f"{key}.counter: {msg.name} has no COUNTER signal in "
+                                       "opendbc; name the counter signal(s)")
+                counter_names = [cnt.name]
+        if "counter" not in spec.checks:
+            counter_names = []
+        counter = [BitField.of(msg.get_signal_by_name(n), msg.length) for n in counter_names]
+        return MappedInput(spec, msg, checksum, checksum_field, counter,
+                           self.profile.vehicle.rolling_radius, obs_radius, brake_gain)
+
+    def input_ids(self) -> list[int]:
+        return [m.frame_id for m in self.inputs.values()]
+
+
+@dataclass(frozen=True)
+class Binding:
+    """A profile ready to run: its input sources, the estimator's own network (outputs, on IDs
+    checked against the car's DBC) and, for a car, the car's network."""
+
+    profile: VehicleProfile
+    sources: list[Any]  # InputSource: OwnInput or MappedInput
+    network: Network
+    vehicle: VehicleNetwork | None
+
+    @property
+    def has_torque(self) -> bool:
+        return self.profile.has_torque
+
+    def input_ids(self) -> list[int]:
+        return [s.frame_id for s in self.sources]
+
+
+def bind_profile(profile: VehicleProfile, obs_radius: float, brake_gain: float,
+                 dbc: str | None = None, base_id: int | None = None) -> Binding:
+    """Load and check everything a profile needs; ``dbc`` overrides the estimator's own DBC,
+    ``base_id`` the profile's estimates_base_id. A collision of an estimate message's ID with
+    one of the car's messages is a DbcError naming both."""
+    from tireobs_can.protocol.inputs import own_sources  # inputs builds on this module's peers
+
+    base = base_id if base_id is not None else profile.estimates_base_id
+    net = Network(load_database(dbc), base)
+    if profile.own_network:
+        return Binding(profile, list(own_sources(net)), net, None)
+    vnet = VehicleNetwork(profile, obs_radius, brake_gain)
+    clashes = id_collisions(net, vnet.db, skip=(*INPUT_MESSAGES, TRUTH_MESSAGE))
+    if clashes:
+        raise DbcError(f"{profile.name}: {clashes[0]}; set estimates_base_id in the profile "
+                       "(or --base-id)")
+    return Binding(profile, list(vnet.inputs.values()), net, vnet)
