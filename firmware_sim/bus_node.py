@@ -19,6 +19,7 @@ import math
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
+from typing import Any
 
 import can
 import numpy as np
@@ -28,6 +29,7 @@ from firmware_sim.scenario import WHEELS, Scenario
 from firmware_sim.simulate import Sample, Simulation
 from tireobs_can.errors import ConfigError
 from tireobs_can.protocol.network import TRUTH_MESSAGE, Network, wheel_signals
+from tireobs_can.protocol.vehicle_network import Binding, MappedInput
 from tireobs_can.runtime.bus import BusLink, ReopenPolicy
 from tireobs_can.runtime.timing import Pacer
 
@@ -46,34 +48,61 @@ class PlantNode:
     def __init__(self, bus: can.BusABC, scenario: Scenario, network: Network | None = None,
                  faults: FaultInjector | None = None, periods: Mapping[str, float] | None = None,
                  loop: bool = False, truth: bool = True, precompute: bool = False,
-                 record: bool = True, opener: Callable[[], can.BusABC] | None = None) -> None:
+                 record: bool = True, opener: Callable[[], can.BusABC] | None = None,
+                 vehicle: Binding | None = None, all_traffic: bool = False) -> None:
         # opener: reopens the bus when sending fails (interface deleted and back)
+        # vehicle: a car's profile: its input messages instead of the project's (the truth
+        # frame stays the project's)
         self.link = BusLink(bus, opener, REOPEN, "plant bus")
         self.sc = scenario
-        self.net = network or Network()
+        self.net = vehicle.network if vehicle is not None else network or Network()
+        self.mapped: dict[str, MappedInput] = {
+            m.name: m for m in (vehicle.sources if vehicle and vehicle.vehicle else ())}
         self.faults = faults
         self.loop = loop
         self.precompute = precompute
         self.record = record  # keep every sample's truth (off for endless runs without --truth)
         self.samples = 0
         self._lap: list[Sample] | None = None
-        self.messages = PLANT_MESSAGES if truth else PLANT_MESSAGES[:-1]
+        inputs = tuple(self.mapped) or PLANT_MESSAGES[:-1]
+        self.messages = (*inputs, TRUTH_MESSAGE) if truth else inputs
         h = scenario.sample_period
         periods = dict(periods or {})
         unknown = set(periods) - set(self.messages)
         if unknown:
             raise ConfigError(f"no plant message named {', '.join(sorted(unknown))}")
         # Send every n-th sample: the message's cycle time, never faster than the plant samples.
-        self.every = {n: max(1, round(periods.get(n, self.net[n].cycle_time) / h))
+        self.every = {n: max(1, round(periods.get(n, self._cycle(n)) / h))
                       for n in self.messages}
+        self.counters = dict.fromkeys(self.mapped, 0)
+        # The rest of the car's bus: every other message of its DBC at its cycle time (100 ms
+        # when the DBC has none), zero payload, to load the receiver as a real bus does.
+        self.traffic: list[tuple[can.Message, int]] = []
+        if all_traffic and vehicle is not None and vehicle.vehicle is not None:
+            mapped_ids = {m.frame_id for m in self.mapped.values()}
+            for m in vehicle.vehicle.db.messages:
+                if m.frame_id in mapped_ids or m.is_extended_frame or m.length > 8:
+                    continue
+                every = max(1, round((m.cycle_time or 100) / 1e3 / h))
+                self.traffic.append((can.Message(arbitration_id=m.frame_id, is_extended_id=False,
+                                                 data=bytearray(m.length)), every))
+        self.traffic_sent = 0
         self.sent = dict.fromkeys(self.messages, 0)
         self.frames_on_bus = dict.fromkeys(self.messages, 0)  # including duplicates and bursts
         self.tx_errors = 0
         self.rows: list[tuple[float, ...]] = []  # truth and measurements of every sample
         self.t_offset = 0.0
         self.latest: Sample | None = None  # the last Sample, for live displays
-        self._msgs = {n: can.Message(arbitration_id=self.net[n].frame_id, is_extended_id=False)
+        self._msgs = {n: can.Message(arbitration_id=self._frame_id(n), is_extended_id=False)
                       for n in self.messages}
+
+    def _cycle(self, name: str) -> float:
+        if name in self.mapped:  # a car's message without a cycle time: a typical 10 ms
+            return self.mapped[name].cycle_time or 0.01
+        return self.net[name].cycle_time
+
+    def _frame_id(self, name: str) -> int:
+        return self.mapped[name].frame_id if name in self.mapped else self.net[name].frame_id
 
     def prepare(self) -> None:
         """Compute the precomputed lap now (else the first ``run`` step does)."""
@@ -102,32 +131,72 @@ class PlantNode:
                 break
             now, _dt = pacer.wait()
             self.link.try_reopen(now)
-            self.latest = sample
-            t_bus = time.time()
-            quiet = end - t < QUIET_END  # no new fault in the last frames of a run
-            for name in self.messages:
-                if k % self.every[name] == 0:
-                    self._send(name, self._values(name, sample), quiet)
-            self.samples += 1
-            if self.record:
-                self.rows.append((t, t_bus, sample.v, *sample.omega, *sample.force,
-                                  *sample.slip, *sample.mu, *sample.wheel_speed,
-                                  *sample.brake_pressure, *sample.drive_torque))
+            self._emit_sample(k, t, sample, end - t < QUIET_END, time.time())
         self.missed = pacer.missed
         self.lateness = pacer.lateness
+
+    def _emit_sample(self, k: int, t: float, sample: Sample, quiet: bool, t_bus: float) -> None:
+        """Send the frames due at sample ``k`` (``quiet``: no new fault) and keep its truth."""
+        self.latest = sample
+        for name in self.messages:
+            if k % self.every[name] == 0:
+                self._send(name, self._values(name, sample), quiet)
+        for j, (msg, every) in enumerate(self.traffic):
+            if (k + j) % every == 0 and self.link.up:  # spread over the period
+                try:
+                    self.link.bus.send(msg, timeout=0.001)
+                    self.traffic_sent += 1
+                except (can.CanError, OSError):
+                    self.tx_errors += 1
+        self.samples += 1
+        if self.record:
+            self.rows.append((t, t_bus, sample.v, *sample.omega, *sample.force,
+                              *sample.slip, *sample.mu, *sample.wheel_speed,
+                              *sample.brake_pressure, *sample.drive_torque))
+
+    def record_offline(self, t0: float = 1.7e9) -> list[can.Message]:
+        """The frames of a whole run without the clock (bus time ``t0`` + sample time), as
+        the bus would carry them: a log to replay, in the car's format with ``vehicle``."""
+        capture = _Capture()
+        self.link = BusLink(capture, None, REOPEN, "offline")  # type: ignore[arg-type]
+        end = self.sc.duration
+        for k, sample in self._samples():
+            capture.t = t0 + self.t_offset + sample.t
+            self._emit_sample(k, self.t_offset + sample.t, sample,
+                              end - sample.t < QUIET_END, capture.t)
+        self.missed = 0
+        return capture.frames
+
 
     def _values(self, name: str, sample: Sample) -> dict[str, float | None]:
         if name == TRUTH_MESSAGE:
             return {"VehicleSpeedTrue": sample.v}
+        if name in self.mapped:
+            slot = self.mapped[name].slot
+            vals = {"wheel_speed": sample.wheel_speed, "brake_pressure": sample.brake_pressure,
+                    "drive_torque": sample.drive_torque}[slot]
+            return dict(zip(("FL", "FR", "RL", "RR"), vals))
         vals = {"WheelSpeeds": sample.wheel_speed, "BrakePressures": sample.brake_pressure,
                 "DriveTorque": sample.drive_torque}[name]
         return {sig: _na(x) for sig, x in zip(wheel_signals(name), vals)}
 
     def _send(self, name: str, values: dict[str, float | None], quiet: bool = False) -> None:
-        codec = self.net[name]
-        frame = bytes(codec.encode(values))
+        mapped = self.mapped.get(name)
+        if mapped is not None:  # the car's format: its layout, units, counter and checksum
+            counter = self.counters[name]
+            self.counters[name] = (counter + 1) % (1 << max(mapped.counter_bits, 1))
+            xs = [math.nan if v is None else v for v in values.values()]
+            if not mapped.invalid_raw and not all(math.isfinite(x) for x in xs):
+                self.sent[name] += 1  # a dropped sensor sample: the frame is lost on the bus
+                return
+            frame = bytes(mapped.encode(xs, counter))
+            protection: Any = mapped
+        else:
+            codec = self.net[name]
+            frame = bytes(codec.encode(values))
+            protection = codec.data_ids
         self.sent[name] += 1
-        frames = (self.faults.process(name, frame, codec.data_ids, quiet, time.time())
+        frames = (self.faults.process(name, frame, protection, quiet, time.time())
                   if self.faults else [frame])
         msg = self._msgs[name]
         link = self.link
@@ -159,3 +228,19 @@ class PlantNode:
 
 def _na(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
+
+
+class _Capture:
+    """Stands for the bus in :meth:`PlantNode.record_offline`: keeps each frame, stamped."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+        self.frames: list[can.Message] = []
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.frames.append(can.Message(timestamp=self.t, arbitration_id=msg.arbitration_id,
+                                       is_extended_id=False, data=bytes(msg.data),
+                                       channel="vcan0"))
+
+    def shutdown(self) -> None:
+        pass

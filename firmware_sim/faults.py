@@ -22,6 +22,7 @@ import random
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Protocol
 
 from tireobs_can.errors import ConfigError
 from tireobs_can.protocol import e2e
@@ -79,6 +80,30 @@ class _Lane:
     outage_left: int = 0
 
 
+class Protection(Protocol):
+    """How a message's frames are protected, for the faults that break a check: a car's
+    message (the make's checksum and counter) as well as ours (:class:`E2EProtection`)."""
+
+    def corrupt_checksum(self, frame: bytes) -> bytes: ...
+
+    def skip_counter(self, frame: bytes) -> bytes: ...
+
+
+class E2EProtection:
+    """The project's network: AUTOSAR E2E profile 2 with the message's Data IDs."""
+
+    def __init__(self, data_ids: Sequence[int]) -> None:
+        self.data_ids = data_ids
+
+    def corrupt_checksum(self, frame: bytes) -> bytes:
+        return bytes([frame[0] ^ 0x5A]) + frame[1:]
+
+    def skip_counter(self, frame: bytes) -> bytes:
+        bad = bytearray(frame)
+        e2e.protect(bad, (frame[1] + 5) & e2e.COUNTER_MASK, self.data_ids)
+        return bytes(bad)
+
+
 class FaultInjector:
     def __init__(self, specs: Sequence[FaultSpec], seed: int = 1, spacing: int = 8,
                  delay_frames: int = 3, burst_frames: int = 10, outage_frames: int = 100) -> None:
@@ -93,8 +118,8 @@ class FaultInjector:
         self.lanes: dict[str, _Lane] = {}
         self.injected: dict[str, dict[str, int]] = {}  # message -> kind -> count
 
-    def process(self, name: str, frame: bytes, data_ids: Sequence[int], quiet: bool = False,
-                t: float = 0.0) -> list[bytes]:
+    def process(self, name: str, frame: bytes, data_ids: Sequence[int] | Protection,
+                quiet: bool = False, t: float = 0.0) -> list[bytes]:
         """The frames to put on the bus now for one frame the plant wants to send.
 
         No fault hits the first ``spacing`` frames of a message (the receiver needs a sequence
@@ -105,7 +130,9 @@ class FaultInjector:
         if quiet and not lane.burst_left:
             lane.cooldown = max(lane.cooldown, 1)
         self._now = t
-        out = self._decide(name, lane, frame, data_ids)
+        prot: Protection = (E2EProtection(data_ids) if isinstance(data_ids, Sequence)
+                            else data_ids)
+        out = self._decide(name, lane, frame, prot)
         released = []
         for i, (left, held) in enumerate(lane.held):
             lane.held[i] = (left - 1, held)
@@ -114,8 +141,7 @@ class FaultInjector:
         lane.held = [h for h in lane.held if h[0] > 0]
         return out + released
 
-    def _decide(self, name: str, lane: _Lane, frame: bytes, data_ids: Sequence[int]
-                ) -> list[bytes]:
+    def _decide(self, name: str, lane: _Lane, frame: bytes, prot: Protection) -> list[bytes]:
         if lane.outage_left:
             lane.outage_left -= 1
             return []
@@ -135,10 +161,10 @@ class FaultInjector:
                 counts = self.injected.setdefault(name, {})
                 counts[spec.kind.value] = counts.get(spec.kind.value, 0) + 1
                 self.events.append((self._now, name, spec.kind.value))
-                return self._apply(spec.kind, lane, frame, data_ids)
+                return self._apply(spec.kind, lane, frame, prot)
         return [frame]
 
-    def _apply(self, kind: FaultKind, lane: _Lane, frame: bytes, data_ids: Sequence[int]
+    def _apply(self, kind: FaultKind, lane: _Lane, frame: bytes, prot: Protection
                ) -> list[bytes]:
         if kind is FaultKind.DROP:
             return []
@@ -148,11 +174,9 @@ class FaultInjector:
         if kind is FaultKind.DUPLICATE:
             return [frame, frame]
         if kind is FaultKind.CRC:
-            return [bytes([frame[0] ^ 0x5A]) + frame[1:]]
+            return [prot.corrupt_checksum(frame)]
         if kind is FaultKind.COUNTER:
-            bad = bytearray(frame)
-            e2e.protect(bad, (frame[1] + 5) & e2e.COUNTER_MASK, data_ids)
-            return [bytes(bad)]
+            return [prot.skip_counter(frame)]
         if kind is FaultKind.DLC:
             return [frame[:-1]]
         if kind is FaultKind.OUTAGE:

@@ -8,7 +8,8 @@ that name the key.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +19,7 @@ from tireobs_can.core.observer import ObserverParams
 from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN
 from tireobs_can.errors import ConfigError, TireobsError
 from tireobs_can.fields import build, field_names, mapping, number
+from tireobs_can.protocol.profile import ProfileError, VehicleProfile, parse_profile
 
 # ServiceConfig numbers that may be zero; every other one must be positive.
 _MAY_BE_ZERO = frozenset({"spin", "phase_margin"})
@@ -30,6 +32,8 @@ class ServiceConfig:
     interface: str = "socketcan"  # any python-can interface ("virtual" for in-process use)
     channel: str = "vcan0"
     dbc: str | None = None  # None: the DBC shipped with the package
+    vehicle: str | None = None  # vehicle profile, shipped name or YAML file; None: our network
+    base_id: int | None = None  # first estimate frame ID; None: the profile's (else the DBC's)
     tick_rate: float = 1000.0  # Hz
     rt_priority: int = 50  # SCHED_FIFO priority asked for (0: do not ask)
     lock_memory: bool = True  # mlockall when permitted
@@ -55,6 +59,10 @@ class ServiceConfig:
             elif f.type == "int":
                 if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 99:
                     raise ConfigError(f"{key}: expected an integer 0..99, got {value!r}")
+            elif f.type == "int | None":
+                if value is not None and (isinstance(value, bool) or not isinstance(value, int)
+                                          or not 0 <= value <= 0x7F0):
+                    raise ConfigError(f"{key}: expected a standard frame ID, got {value!r}")
             else:
                 x = number(value, key, 0.0, positive=key not in _MAY_BE_ZERO)
                 object.__setattr__(self, key, x)
@@ -117,3 +125,41 @@ def load_config(path: str | Path | None) -> Config:
     if path is None:
         return Config()
     return parse_config(read_yaml(path, "config"), str(path))
+
+
+DEFAULT_PROFILE = "tireobs"
+
+
+def shipped_profiles() -> dict[str, Path]:
+    """The vehicle profiles shipped with the package, by name."""
+    folder = Path(str(resources.files("tireobs_can") / "vehicles"))
+    return {p.stem: p for p in sorted(folder.glob("*.yaml"))}
+
+
+def load_profile(name_or_path: str | None) -> VehicleProfile:
+    """A shipped profile by name, or a profile file (YAML); None: the project's own network.
+    A DBC path in a profile file is taken relative to that file."""
+    name = name_or_path or DEFAULT_PROFILE
+    shipped = shipped_profiles()
+    path = shipped.get(name) or Path(name)
+    if name not in shipped and not path.is_file():
+        raise ProfileError(f"{name}: no shipped vehicle profile of that name "
+                           f"({', '.join(shipped)}) and no such file")
+    profile = parse_profile(read_yaml(path, "vehicle profile", ProfileError), str(path))
+    dbc = Path(profile.dbc)
+    if profile.own_network and name in shipped:
+        return profile
+    if dbc.suffix.lower() == ".dbc" and not dbc.is_absolute():
+        return replace(profile, dbc=str(path.parent / dbc))
+    return profile
+
+
+def observer_params(params: ObserverParams, profile: VehicleProfile) -> ObserverParams:
+    """The observers' parameters for a car: the profile's wheel (one set for the four
+    wheels: the mean of the axles)."""
+    if profile.own_network:
+        return params
+    v = profile.vehicle
+    load = sum(v.wheel_load) / 2
+    return replace(params, radius=sum(v.rolling_radius) / 2, normal_load=load,
+                   mass=load / 9.81, inertia=v.wheel_inertia)

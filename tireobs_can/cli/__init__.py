@@ -12,10 +12,10 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from tireobs_can.cli import bench, busload, demo, replay, run, simulate
+from tireobs_can.cli import bench, busload, demo, replay, run, simulate, vehicles
 from tireobs_can.cli.common import run_main
 
-SUBCOMMANDS = (simulate, bench, replay, demo, run, busload)
+SUBCOMMANDS = (simulate, bench, replay, demo, run, busload, vehicles)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -23,6 +23,8 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
                    help="plant fault injection, as tireobs-plant --fault (repeatable)")
     p.add_argument("--input-period", type=float, metavar="MS",
                    help="send WheelSpeeds and BrakePressures every MS ms (default: DBC, 1 ms)")
+    p.add_argument("--vehicle", metavar="NAME|FILE",
+                   help="plant and estimator speak this car's frames (tireobs-can vehicles)")
     p.add_argument("--config")
     p.add_argument("--fixed", action="store_true", help="use the fixed-point observer")
     p.set_defaults(func=run)
@@ -45,6 +47,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     if args.fixed:
         cfg = replace(cfg, fixed_point=True)
+    if args.vehicle:
+        cfg = replace(cfg, service=replace(cfg.service, vehicle=args.vehicle))
     sc = load_scenario(args.scenario)
     faults = FaultInjector([parse_fault(f) for f in args.fault]) if args.fault else None
     periods = parse_periods([], args.input_period)
@@ -63,6 +67,8 @@ def run(args: argparse.Namespace) -> int:
           f"[{s.lateness.summary()}], frame-to-estimate latency us [{s.latency.summary()}]")
     print(f"inputs accepted {sum(s.accepted.values())}, rejected "
           f"{sum(s.rejected.values())}, lost {s.lost}; estimate frames sent {sum(s.sent.values())}")
+    if args.vehicle:
+        print(f"vehicle {args.vehicle}: the plant sent {res.plant_sent}")
     print(f"accuracy of the estimate frames after 0.5 s: F RMSE {a.f_rmse:.1f} N "
           f"(max {a.f_max:.0f} N), v RMSE {a.v_rmse:.3f} m/s (max {a.v_max:.2f} m/s), "
           f"{100 * res.valid_fraction:.1f} % of frames valid")

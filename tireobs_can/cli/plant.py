@@ -24,9 +24,11 @@ from firmware_sim.faults import FaultInjector, parse_fault
 from firmware_sim.scenario import load_scenario, shipped_scenarios
 from firmware_sim.simulate import run
 from tireobs_can.cli.common import add_bus_arguments, parse_periods, run_main
+from tireobs_can.config import load_profile
 from tireobs_can.errors import writing
 from tireobs_can.offline.columns import write_columns
 from tireobs_can.protocol.network import Network, load_database
+from tireobs_can.protocol.vehicle_network import bind_profile
 from tireobs_can.runtime.bus import open_bus
 
 log = logging.getLogger("firmware_sim")
@@ -39,13 +41,18 @@ def run_on_bus(args: argparse.Namespace) -> int:
         period = args.sample_period / 1e3
         sc = replace(sc, sample_period=period, substeps=max(1, round(period / h)))
     net = Network(load_database(args.dbc))
+    vehicle = None
+    if args.vehicle:  # the car's frames; its wheel as the plant's (speeds stay linear speeds)
+        profile = load_profile(args.vehicle)
+        vehicle = bind_profile(profile, sc.vehicle.radius, sc.brake_gain, args.dbc)
     faults = FaultInjector([parse_fault(f) for f in args.fault], seed=args.seed)
     bus = open_bus(args.interface, args.channel)
     node = PlantNode(bus, sc, net, faults if args.fault else None,
                      parse_periods(args.period, args.input_period),
                      loop=args.loop, truth=not args.no_truth_frame, precompute=args.precompute,
                      record=bool(args.truth),
-                     opener=lambda: open_bus(args.interface, args.channel))
+                     opener=lambda: open_bus(args.interface, args.channel), vehicle=vehicle,
+                     all_traffic=args.all_traffic)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
@@ -58,6 +65,7 @@ def run_on_bus(args: argparse.Namespace) -> int:
     if args.truth:
         write_columns(args.truth, node.truth_columns())
     report = {"scenario": sc.name, "samples": node.samples, "sent": node.sent,
+              "vehicle": args.vehicle or "tireobs", "other_traffic_sent": node.traffic_sent,
               "reopens": node.link.reopens,
               "frames_on_bus": node.frames_on_bus, "faults": faults.injected,
               "deadline_misses": node.missed, "tx_errors": node.tx_errors,
@@ -85,6 +93,10 @@ def build_parser() -> argparse.ArgumentParser:
     bus.add_argument("--fault", action="append", default=[], metavar="KIND:RATE[:MSGS]",
                      help="inject faults: drop, delay, duplicate, crc, counter, dlc, burst; "
                      "RATE per frame; MSGS default WheelSpeeds,BrakePressures (repeatable)")
+    bus.add_argument("--vehicle", metavar="NAME|FILE",
+                     help="send the car's own frames (a vehicle profile: tireobs-can vehicles)")
+    bus.add_argument("--all-traffic", action="store_true",
+                     help="with --vehicle: also send every other message of the car's DBC")
     bus.add_argument("--seed", type=int, default=1, help="seed of the fault injector")
     bus.add_argument("--period", action="append", default=[], metavar="NAME=MS",
                      help="send message NAME every MS ms instead of its DBC cycle time")

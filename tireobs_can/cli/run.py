@@ -17,9 +17,8 @@ from tireobs_can.cli.common import add_bus_arguments
 from tireobs_can.config import load_config
 from tireobs_can.daemon.realtime import request_realtime
 from tireobs_can.daemon.sdnotify import SystemdNotifier
-from tireobs_can.daemon.service import EstimatorService, open_estimator_bus
+from tireobs_can.daemon.service import EstimatorService, bind, open_estimator_bus
 from tireobs_can.errors import writing
-from tireobs_can.protocol.network import Network, load_database
 
 log = logging.getLogger("tireobs_can")
 
@@ -30,6 +29,8 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
                       default_interface=None)
     p.add_argument("--config", help="YAML: observer parameters and the service: section")
     p.add_argument("--fixed", action="store_true", help="use the fixed-point observer")
+    p.add_argument("--vehicle", metavar="NAME|FILE",
+                   help="read a car's own frames: a vehicle profile (tireobs-can vehicles)")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--stats", help="write the run's counters and timing to this JSON at exit")
     p.set_defaults(func=run)
@@ -38,11 +39,11 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     over = {k: v for k, v in (("interface", args.interface), ("channel", args.channel),
-                              ("dbc", args.dbc)) if v is not None}
+                              ("dbc", args.dbc), ("vehicle", args.vehicle)) if v is not None}
     cfg = replace(cfg, service=replace(cfg.service, **over),
                   fixed_point=cfg.fixed_point or args.fixed)
     scfg = cfg.service
-    net = Network(load_database(scfg.dbc))
+    net = bind(cfg)  # the profile and its DBC are checked before the bus is opened
     bus = open_estimator_bus(scfg.interface, scfg.channel, net)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
@@ -56,8 +57,8 @@ def run(args: argparse.Namespace) -> int:
                            opener=lambda: open_estimator_bus(scfg.interface, scfg.channel, net))
     try:
         rt = request_realtime(scfg.rt_priority, scfg.lock_memory)
-        log.info("estimating on %s %s at %g Hz (%s); %s%s", scfg.interface,
-                 scfg.channel, scfg.tick_rate, svc.kernel_name(), rt,
+        log.info("estimating on %s %s at %g Hz (%s; vehicle %s); %s%s", scfg.interface,
+                 scfg.channel, scfg.tick_rate, svc.kernel_name(), net.profile.name, rt,
                  f"; systemd watchdog every {notifier.watchdog_interval:g} s"
                  if notifier.watchdog_interval else "")
         svc.run(stop, notifier=notifier)

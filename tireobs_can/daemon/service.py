@@ -22,20 +22,23 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import replace
+from typing import Any
 
 import can
 
-from tireobs_can.config import Config
+from tireobs_can.config import Config, load_profile, observer_params
 from tireobs_can.core.estimator import make_estimator
 from tireobs_can.core.kernel import WHY_NOT
+from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
 from tireobs_can.core.types import Health, VehicleEstimate
 from tireobs_can.daemon.phase import PhaseLock
 from tireobs_can.daemon.sdnotify import SystemdNotifier
 from tireobs_can.daemon.telemetry import TickStats
 from tireobs_can.protocol import payloads
-from tireobs_can.protocol.inputs import Inputs, Reject
+from tireobs_can.protocol.inputs import Inputs, Reject, own_sources
 from tireobs_can.protocol.network import MessageCodec, Network
 from tireobs_can.protocol.payloads import Mode
+from tireobs_can.protocol.vehicle_network import Binding, bind_profile
 from tireobs_can.runtime.bus import BusLink, ReopenPolicy, open_bus
 from tireobs_can.runtime.ratelimit import RateLimitedLog
 from tireobs_can.runtime.timing import Histogram, Pacer
@@ -48,15 +51,26 @@ REOPEN = (0.05, 2.0)  # s: first and longest wait between attempts to reopen the
 VALID, STALE = int(Health.VALID), int(Health.STALE)  # plain ints: IntFlag operators are slow
 
 
-def open_estimator_bus(interface: str, channel: str, network: Network) -> can.BusABC:
-    """The estimator's bus, receiving its input IDs only."""
+def open_estimator_bus(interface: str, channel: str, network: Network | Binding
+                       ) -> can.BusABC:
+    """The estimator's bus, receiving its input IDs only (a kernel filter: the rest of a car's
+    traffic never reaches the process)."""
     return open_bus(interface, channel, network.input_ids())
+
+
+def bind(cfg: Config) -> Binding:
+    """The configured vehicle profile (service.vehicle; the project's network by default)
+    bound to its DBC, with the estimate messages on IDs checked against it."""
+    profile = load_profile(cfg.service.vehicle)
+    params = observer_params(cfg.observer, profile)
+    return bind_profile(profile, params.radius, cfg.brake_gain, cfg.service.dbc,
+                        cfg.service.base_id)
 
 
 class EstimatorService:
     """The estimator node on a python-can bus."""
 
-    def __init__(self, cfg: Config, bus: can.BusABC, network: Network | None = None,
+    def __init__(self, cfg: Config, bus: can.BusABC, network: Network | Binding | None = None,
                  clock: Callable[[], float] = time.monotonic,
                  opener: Callable[[], can.BusABC] | None = None) -> None:
         self.cfg = cfg
@@ -64,15 +78,30 @@ class EstimatorService:
         # opener: opens the bus again after a bus fault (None: never reopen)
         self.link = BusLink(bus, opener, ReopenPolicy(*REOPEN, cfg.service.bus_give_up),
                             cfg.service.channel, self.warn)
-        self.net = network or Network()
+        if isinstance(network, Binding):
+            self.binding = network
+        elif network is not None:
+            self.binding = Binding(load_profile(None), own_sources(network), network, None)
+        else:
+            self.binding = bind(cfg)
+        self.net = self.binding.network
         self.clock = clock
         self.period = 1.0 / cfg.service.tick_rate
-        self.inputs = Inputs(self.net, cfg.service.stale_cycles, cfg.observer.stale_after)
+        self.inputs = Inputs(self.binding.sources, cfg.service.stale_cycles,
+                             cfg.observer.stale_after)
         # The observers flag a wheel stale on the same budget as the receiver: derived from the
-        # WheelSpeeds cycle time (service.stale_cycles of them), never below stale_after.
-        params = replace(cfg.observer, stale_after=self.inputs.budget["WheelSpeeds"])
-        self.vehicle = make_estimator(params, fixed=cfg.fixed_point, brake_gain=cfg.brake_gain,
-                                      backend="auto" if cfg.service.compiled_kernel else "python")
+        # wheel-speed message's cycle time (service.stale_cycles of them), never below
+        # stale_after.
+        params = replace(observer_params(cfg.observer, self.binding.profile),
+                         stale_after=self.inputs.budget[self.inputs.name_of["wheel_speed"]])
+        # Without the wheel torque on the bus the observers have nothing to work with: the
+        # speed comes from the wheel speeds alone and no force is estimated (docs/vehicles.md).
+        self.has_torque = self.binding.has_torque
+        self.vehicle: Any = make_estimator(
+            params, fixed=cfg.fixed_point, brake_gain=cfg.brake_gain,
+            backend="auto" if cfg.service.compiled_kernel else "python") if self.has_torque \
+            else WheelSpeedReference(ReferenceParams(radius=params.radius))
+        self._speed_name = self.inputs.name_of["wheel_speed"]
         self.estimate: VehicleEstimate | None = None
         self.mode = Mode.STARTING
         self.latency = Histogram(bin_width=10e-6, span=0.1)
@@ -147,8 +176,10 @@ class EstimatorService:
         est = self.vehicle.step(dt, speeds if speeds is not None else (None,) * 4,
                                 inp.brake_pressure, inp.drive_torque)
         self.estimate = est
-        torque_ok = inp.fresh("BrakePressures", now) and inp.fresh("DriveTorque", now)
+        torque_ok = inp.fresh_slot("brake_pressure", now) and inp.fresh_slot("drive_torque", now)
         health = [self._health(int(e.health), i, torque_ok) for i, e in enumerate(est.wheels)]
+        if inp.reverse:  # the car reverses: nothing here holds backwards (docs/vehicles.md)
+            health = [(h & ~VALID) | STALE for h in health]
         valid = [h & VALID != 0 for h in health]
         if not inp.started():
             self.mode = Mode.STARTING
@@ -198,12 +229,20 @@ class EstimatorService:
         if name == "TireForces":
             return payloads.tire_forces(est, valid)
         if name == "VehicleSpeedEst":
-            return payloads.vehicle_speed(est, valid, self.inputs.fresh("WheelSpeeds", now))
+            speed_ok = self.speed_valid(est, now)
+            # without torque the slips are against the reference speed: valid with it
+            return payloads.vehicle_speed(est, valid, speed_ok,
+                                          None if self.has_torque else [speed_ok] * 4)
         if name == "EstimatorStatus":
-            return payloads.status(health, est.v_valid, self.mode,
+            return payloads.status(health, self.speed_valid(est, now), self.mode,
                                    self.pacer.missed if self.pacer else 0,
                                    self.inputs.rejected_total)
         return self._diag_page(page)
+
+    def speed_valid(self, est: VehicleEstimate, now: float) -> bool:
+        """The fused speed may be used: trusted, fresh wheel speeds, the car not reversing."""
+        return est.v_valid and self.inputs.fresh(self._speed_name, now) and \
+            not self.inputs.reverse
 
     def _diag_page(self, page: int | None) -> payloads.Values:
         if page == 0:
@@ -312,6 +351,8 @@ class EstimatorService:
 
     def kernel_name(self) -> str:
         """Which observers tick, for the start-up log line."""
+        if not self.has_torque:
+            return f"{self.binding.profile.name}: {self.vehicle.description}"
         if self.vehicle.backend == "c" or not self.cfg.service.compiled_kernel:
             return self.vehicle.description
         return f"{self.vehicle.description}; compiled kernel {WHY_NOT}"

@@ -13,6 +13,8 @@ import numpy as np
 
 from tireobs_can.core.estimator import Backend, make_estimator
 from tireobs_can.core.observer import ObserverParams
+from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
+from tireobs_can.core.types import Health
 from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN, WHEELS
 from tireobs_can.errors import ColumnsError
 
@@ -51,10 +53,13 @@ def wheel_layout(cols: dict[str, np.ndarray]) -> tuple[str, ...]:
 
 def estimate_columns(cols: dict[str, np.ndarray], params: ObserverParams | None = None,
                      brake_gain: float = DEFAULT_BRAKE_GAIN, *, fixed: bool = False,
-                     backend: Backend = "auto") -> dict[str, np.ndarray]:
-    """Estimates for every input row: ``t, v_hat`` and per wheel ``F_hat, v_hat, slip_hat,
-    health`` (suffixed for four wheels), from a fresh estimator (:func:`make_estimator`'s
-    ``fixed`` and ``backend``: the compiled kernel when built, the same numbers bit for bit)."""
+                     backend: Backend = "auto", torque: bool = True) -> dict[str, np.ndarray]:
+    """Estimates for every input row: ``t, v_hat, v_valid`` and per wheel ``F_hat, v_hat,
+    slip_hat, health`` (suffixed for four wheels), from a fresh estimator
+    (:func:`make_estimator`'s ``fixed`` and ``backend``: the compiled kernel when built, the
+    same numbers bit for bit). ``torque=False``: the input has no wheel torque (a car whose bus
+    carries none): the speed from the wheel speeds alone, no force (F_hat NaN, health STALE).
+    A ``reverse`` column (1: the car reverses) takes VALID and v_valid away on its rows."""
     suffixes = wheel_layout(cols)
     t = cols["t"]
     if len(t) == 0:
@@ -62,10 +67,22 @@ def estimate_columns(cols: dict[str, np.ndarray], params: ObserverParams | None 
     if not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
         raise ColumnsError("column t must be finite and non-decreasing")
     omega = np.array([cols[f"omega{s}"] for s in suffixes], dtype=np.float64)
-    torque = np.array([_torque(cols, s, brake_gain) for s in suffixes], dtype=np.float64)
-    est = make_estimator(params, fixed=fixed, backend=backend, brake_gain=brake_gain)
-    res = est.run(t, omega, torque)
-    out = {"t": t, "v_hat": res["v_hat"]}
+    if torque:
+        wheel_torque = np.array([_torque(cols, s, brake_gain) for s in suffixes],
+                                dtype=np.float64)
+        est = make_estimator(params, fixed=fixed, backend=backend, brake_gain=brake_gain)
+        res = est.run(t, omega, wheel_torque)
+        # the fused speed is trusted unless every wheel is dead-reckoned (vehicle.step)
+        res["v_valid"] = ~np.all(res["health"] & int(Health.DEAD_RECKONED) != 0, axis=0)
+    else:
+        radius = (params or ObserverParams()).radius
+        res = WheelSpeedReference(ReferenceParams(radius=radius)).run(t, omega)
+    if "reverse" in cols:  # backwards: nothing is VALID (the wheel speeds' magnitude was used)
+        back = cols["reverse"] == 1.0
+        res["v_valid"] = res["v_valid"] & ~back
+        res["health"] = np.where(back, (res["health"] & ~int(Health.VALID))
+                                 | int(Health.STALE), res["health"])
+    out = {"t": t, "v_hat": res["v_hat"], "v_valid": res["v_valid"].astype(np.float64)}
     for i, s in enumerate(suffixes):
         if s:
             out[f"v_hat{s}"] = res["v_wheel"][i]

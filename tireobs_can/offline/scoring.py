@@ -58,6 +58,8 @@ def score_frames(frames: dict[str, dict[str, np.ndarray]], truth: dict[str, np.n
     if not len(forces.get("t_bus", ())) or not len(speed.get("t_bus", ())):
         raise LogError("no TireForces / VehicleSpeedEst frames to score")
     t0 = truth["t_bus"][0]
+    if not any(np.isfinite(forces[f"TireForce_{s}"]).any() for s in WHEEL_SUFFIXES):
+        return _score_speed(speed, truth, settle)  # a car without torque: no force at all
     tf = forces["t_bus"]
     est = {"t": tf - t0}
     tr: dict[str, np.ndarray] = {}
@@ -75,3 +77,17 @@ def score_frames(frames: dict[str, dict[str, np.ndarray]], truth: dict[str, np.n
     acc = score({k: v[keep] for k, v in est.items()}, {k: v[keep] for k, v in tr.items()},
                 settle)
     return acc, frac
+
+
+def _score_speed(speed: dict[str, np.ndarray], truth: dict[str, np.ndarray], settle: float
+                 ) -> tuple[Accuracy, float]:
+    """The speed frames alone (the forces NaN): accuracy over the frames sent valid."""
+    ts = speed["t_bus"]
+    inside = (ts >= truth["t_bus"][0]) & (ts <= truth["t_bus"][-1])
+    after = inside & (ts - truth["t_bus"][0] >= settle)
+    ok = after & np.isfinite(speed["VehicleSpeed"])
+    err = speed["VehicleSpeed"][ok] - np.interp(ts[ok], truth["t_bus"], truth["v_true"])
+    nan = float("nan")
+    acc = Accuracy(nan, nan, float(np.sqrt(np.mean(err ** 2))) if err.size else nan,
+                   float(np.max(np.abs(err))) if err.size else nan, nan)
+    return acc, float(np.mean(ok[after])) if np.any(after) else 0.0

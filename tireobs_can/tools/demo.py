@@ -23,12 +23,12 @@ from firmware_sim.bus_node import PlantNode
 from firmware_sim.faults import FaultInjector
 from firmware_sim.scenario import Scenario
 from tireobs_can.config import Config
-from tireobs_can.daemon.service import EstimatorService, open_estimator_bus
+from tireobs_can.daemon.service import EstimatorService, bind, open_estimator_bus
 from tireobs_can.daemon.telemetry import TickStats
 from tireobs_can.offline.frames import estimate_frames
 from tireobs_can.offline.logs import read_log
 from tireobs_can.offline.scoring import Accuracy, score_frames
-from tireobs_can.protocol.network import Network
+from tireobs_can.protocol.vehicle_network import bind_profile
 
 
 @dataclass
@@ -49,10 +49,14 @@ def run_demo(sc: Scenario, cfg: Config, log_path: Path, duration: float | None =
              periods: Mapping[str, float] | None = None) -> DemoResult:
     """Run the scenario (or its first ``duration`` s); ``faults`` and ``periods`` (s, by message
     name) go to the plant node."""
-    net = Network()
+    binding = bind(cfg)  # service.vehicle: the car's frames (the project's network by default)
+    net = binding.network
+    # the plant's wheel is the scenario's: the car's linear wheel speeds stay the true ones
+    plant_side = bind_profile(binding.profile, sc.vehicle.radius, sc.brake_gain,
+                              cfg.service.dbc, cfg.service.base_id)
     stop = threading.Event()
     plant_bus = can.Bus(interface="virtual", channel=channel)
-    est_bus = open_estimator_bus("virtual", channel, net)
+    est_bus = open_estimator_bus("virtual", channel, binding)
     rec_bus = can.Bus(interface="virtual", channel=channel)
     writer = can.Logger(str(log_path))
     recording = threading.Event()
@@ -63,8 +67,9 @@ def run_demo(sc: Scenario, cfg: Config, log_path: Path, duration: float | None =
             if msg is not None:
                 writer.on_message_received(msg)
 
-    svc = EstimatorService(cfg, est_bus, net)
-    plant = PlantNode(plant_bus, sc, net, faults, periods, precompute=True)
+    svc = EstimatorService(cfg, est_bus, binding)
+    plant = PlantNode(plant_bus, sc, net, faults, periods, precompute=True,
+                      vehicle=plant_side if binding.vehicle is not None else None)
     plant.prepare()  # the lap is computed before any clock starts
     # Three threads share the GIL: hand it over often, or a waiting tick is late by the
     # interpreter's default 5 ms switch interval.
