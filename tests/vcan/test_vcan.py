@@ -375,3 +375,119 @@ def _valid_share(status: dict[str, np.ndarray]) -> float:
         return 0.0
     ok = [(status[f"Health_{w}"].astype(int) & Health.VALID) != 0 for w in ("FL", "FR", "RL", "RR")]
     return float(np.all(ok, axis=0).mean())
+
+
+# -- a car's own network: the plant and the daemon in that car's format --------------------------
+
+VEHICLE_FAULTS = {  # what each format can detect: VW's ESP_05 has a checksum and a counter
+    "vw_mqb": ("crc:0.03:ESP_05", "counter:0.03:ESP_05", "dlc:0.02:ESP_19"),
+    "toyota": ("dlc:0.02:WHEEL_SPEEDS",),  # WHEEL_SPEEDS has neither: only its length
+}
+
+
+class VehicleRun:
+    """candump, ``tireobs-can run --vehicle`` and ``tireobs-plant --vehicle`` on the bus."""
+
+    def __init__(self, tmp: Path, channel: str, vehicle: str, all_traffic: bool,
+                 duration: float = 4.0) -> None:
+        self.log, self.truth = tmp / "candump.log", tmp / "truth.csv"
+        self.stats, self.report = tmp / "stats.json", tmp / "report.json"
+        cfg = estimator_config(tmp)
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        daemon_log = tmp / "daemon.log"
+        with open(self.log, "w") as dump, open(daemon_log, "w") as err:
+            candump = subprocess.Popen(["candump", "-L", channel], stdout=dump)
+            daemon = subprocess.Popen([*daemon_command(channel, cfg, self.stats), "--vehicle",
+                                       vehicle], stderr=err, env=env)
+            end = time.monotonic() + 120
+            while "estimating on" not in daemon_log.read_text():
+                assert daemon.poll() is None and time.monotonic() < end, daemon_log.read_text()
+                time.sleep(0.05)
+            plant = [*plant_command(channel, "traction_dry"), "--vehicle", vehicle,
+                     "--truth", str(self.truth), "--report", str(self.report), "--seed", "7",
+                     "--duration", str(duration)]
+            plant += [a for f in VEHICLE_FAULTS[vehicle] for a in ("--fault", f)]
+            if all_traffic:
+                plant.append("--all-traffic")
+            self.plant = subprocess.run(plant, capture_output=True, text=True,
+                                        timeout=duration * 20 + 120, env=env)
+            time.sleep(0.5 if not IN_VM else 2.0)
+            daemon.send_signal(signal.SIGTERM)
+            self.daemon_rc = daemon.wait(timeout=60)
+            time.sleep(0.3)
+            candump.send_signal(signal.SIGTERM)
+            candump.wait(timeout=10)
+        self.daemon_log = daemon_log.read_text()
+
+
+@pytest.fixture(scope="module", params=["vw_mqb", "toyota"])
+def vehicle_runs(request, vcan, tmp_path_factory) -> tuple[str, VehicleRun, VehicleRun]:
+    """The same run twice: the car's inputs alone, then with the rest of its DBC's traffic."""
+    car = request.param
+    quiet = VehicleRun(tmp_path_factory.mktemp(f"{car}-quiet"), vcan, car, False)
+    loaded = VehicleRun(tmp_path_factory.mktemp(f"{car}-loaded"), vcan, car, True)
+    return car, quiet, loaded
+
+
+def test_vcan_in_a_cars_format_checks_estimates_and_load(vehicle_runs):
+    from opendbc.can.dbc import DBC
+    from opendbc.can.parser import get_raw_value
+
+    from tireobs_can.config import load_profile
+    from tireobs_can.protocol.vehicle_network import bind_profile
+
+    car, quiet, loaded = vehicle_runs
+    binding = bind_profile(load_profile(car), 0.3, 25.0)
+    mapped = {m.frame_id: m for m in binding.sources}
+    od = DBC(binding.profile.dbc)
+    figures = []
+    for run in (quiet, loaded):
+        assert run.plant.returncode == 0, run.plant.stderr[-2000:]
+        assert run.daemon_rc == 0, run.daemon_log[-2000:]
+        report, stats = json.loads(run.report.read_text()), json.loads(run.stats.read_text())
+        injected: dict[str, int] = {}
+        for counts in report["faults"].values():
+            for k, n in counts.items():
+                injected[k] = injected.get(k, 0) + n
+        # every frame of the car's format on the bus passes opendbc's own checksum, except
+        # exactly the ones the plant corrupted
+        bad_checksum, on_bus, other = 0, dict.fromkeys(mapped, 0), 0
+        for msg in read_log(run.log):
+            m = mapped.get(msg.arbitration_id)
+            if m is None:
+                other += 1
+                continue
+            on_bus[m.frame_id] += 1
+            data = bytearray(msg.data)
+            if len(data) != m.length:
+                continue
+            for sig in od.addr_to_msg[m.frame_id].sigs.values():
+                if sig.calc_checksum is not None and \
+                        get_raw_value(data, sig) != sig.calc_checksum(m.frame_id, sig, data):
+                    bad_checksum += 1
+        assert bad_checksum == injected.get("crc", 0)
+        rej = stats["rejected"]
+        assert rej["CRC"] == injected.get("crc", 0) and rej["LENGTH"] == injected.get("dlc", 0)
+        assert rej["COUNTER"] == injected.get("counter", 0)
+        assert rej["RANGE"] == 0 and rej["OTHER"] == 0  # the kernel filter kept the rest out
+        # no mapped frame lost: every one on the bus was taken or rejected for its fault
+        for fid, m in mapped.items():
+            assert stats["accepted"][m.name] + sum(
+                report["faults"].get(m.name, {}).get(k, 0) for k in ("crc", "counter", "dlc")
+            ) == on_bus[fid] == report["frames_on_bus"][m.name], m.name
+        if run is loaded:
+            assert report["other_traffic_sent"] > 0 and other >= report["other_traffic_sent"]
+        frames = estimate_frames(read_log(run.log), binding.network)
+        acc, valid = score_frames(frames, read_columns(run.truth))
+        assert not any(np.isfinite(frames["TireForces"][f"TireForce_{w}"]).any()
+                       for w in ("FL", "FR", "RL", "RR")), "a force without torque"
+        # the VM's guest stalls for up to 100 ms: a frame then carries a speed that old
+        assert acc.v_rmse < 0.1 and acc.v_max < (0.3 if IN_VM else 0.15) and valid > 0.6, \
+            (acc, valid)
+        figures.append(f"{'with' if run is loaded else 'without'} the car's other traffic "
+                       f"({report['other_traffic_sent']} frames): v RMSE {acc.v_rmse:.3f} m/s "
+                       f"on {100 * valid:.0f} % valid, CPU {stats['cpu_load_percent']:.1f} %, "
+                       f"misses {stats['deadline_misses']} of {stats['ticks']}, lateness us "
+                       f"{stats['tick_lateness_us']}, latency us {stats['latency_us']}")
+    print(f"\n{car} on {CHANNEL} at {RATE:g} Hz{' in the VM' if IN_VM else ''}:\n  "
+          + "\n  ".join(figures))

@@ -1,0 +1,254 @@
+"""Vehicle profiles: a car's own DBC (opendbc's, or one of our making) as the estimator's inputs.
+
+The plant emulator speaks each shipped profile's format; its frames must pass opendbc's own
+checks, decode with cantools to what was sent, and replay to estimates that match the plant's
+truth, with no force VALID where the bus carries no torque.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import cantools
+import numpy as np
+import pytest
+
+from firmware_sim.bus_node import PlantNode
+from firmware_sim.faults import FaultInjector, parse_fault
+from firmware_sim.scenario import load_scenario
+from tireobs_can.cli import main
+from tireobs_can.config import load_profile, observer_params, shipped_profiles
+from tireobs_can.core.observer import ObserverParams
+from tireobs_can.core.vehicle import WHEELS
+from tireobs_can.errors import DbcError, Reject
+from tireobs_can.offline.logs import input_columns
+from tireobs_can.offline.replay import estimate_columns
+from tireobs_can.protocol.profile import ProfileError, parse_profile
+from tireobs_can.protocol.vehicle_network import Binding, bind_profile
+
+pytest.importorskip("opendbc")
+from opendbc.can.dbc import DBC
+from opendbc.can.parser import get_raw_value
+
+CARS = ["toyota", "vw_mqb", "honda", "ford", "hyundai"]
+MY_CAR = Path(__file__).parents[1] / "data" / "vehicles" / "my_car.yaml"
+
+
+def _sides(name: str | Path, scenario: str, faults: FaultInjector | None = None
+           ) -> tuple[list, dict, Binding, ObserverParams]:
+    """The plant's frames of a scenario in a car's format, its truth, and the estimator's
+    binding of the same profile."""
+    profile = load_profile(str(name))
+    sc = load_scenario(scenario)
+    node = PlantNode(None, sc, faults=faults,  # type: ignore[arg-type]
+                     vehicle=bind_profile(profile, sc.vehicle.radius, sc.brake_gain))
+    frames = node.record_offline()
+    params = observer_params(ObserverParams(), profile)
+    return frames, node.truth_columns(), bind_profile(profile, params.radius, 25.0), params
+
+
+def _replay(frames: list, binding: Binding, params: ObserverParams
+            ) -> tuple[dict, dict, object]:
+    cols, inputs = input_columns(frames, binding)
+    est = estimate_columns(cols, params, torque=binding.has_torque)
+    keep = cols["wheel_speed_row"] == 1.0
+    return ({k: v[keep] for k, v in est.items()}, {k: v[keep] for k, v in cols.items()},
+            inputs)
+
+
+def test_every_shipped_profile_loads_and_binds_to_its_dbc() -> None:
+    assert set(CARS) | {"tireobs"} <= set(shipped_profiles())
+    for name in shipped_profiles():
+        p = load_profile(name)
+        b = bind_profile(p, observer_params(ObserverParams(), p).radius, 25.0)
+        assert b.input_ids() and len(set(b.input_ids())) == len(b.input_ids())
+        assert p.has_torque == (name == "tireobs")  # no shipped car's bus has the wheel torque
+
+
+@pytest.mark.parametrize("car", CARS)
+def test_plant_frames_pass_opendbc_checks_and_decode_to_what_was_sent(car: str) -> None:
+    frames, truth, binding, _ = _sides(car, "paper_braking")
+    od = DBC(binding.profile.dbc)
+    by_id = {m.frame_id: m for m in binding.sources}
+    seen = dict.fromkeys(by_id, 0)
+    last_counter: dict[int, int] = {}
+    for msg in frames:
+        m = by_id.get(msg.arbitration_id)
+        if m is None:
+            continue
+        seen[m.frame_id] += 1
+        data = bytearray(msg.data)
+        for sig in od.addr_to_msg[m.frame_id].sigs.values():
+            if sig.calc_checksum is not None:  # opendbc's own checksum of the make
+                assert get_raw_value(data, sig) == sig.calc_checksum(m.frame_id, sig, data)
+        c = m.counter_of(data)
+        if c is not None and m.frame_id in last_counter:
+            assert c == (last_counter[m.frame_id] + 1) % (1 << m.counter_bits)
+        if c is not None:
+            last_counter[m.frame_id] = c
+    assert all(n > 0 for n in seen.values())
+    ws = binding.vehicle.inputs["wheel_speed"]  # type: ignore[union-attr]
+    dt = ws.cycle_time or 0.01
+    assert seen[ws.frame_id] == pytest.approx(load_scenario("paper_braking").duration / dt,
+                                              rel=0.05)
+    # cantools decodes the car's frame to the plant's wheel speed, within one resolution step
+    first = next(f for f in frames if f.arbitration_id == ws.frame_id)
+    phys = ws.message.decode(bytes(first.data), decode_choices=False)
+    sc = load_scenario("paper_braking")
+    r = sc.vehicle.radius
+    # a linear speed in km/h; an angular one of the car's own (front) wheel
+    unit = {"km/h": 3.6, "rad/s": 1.0 / binding.profile.vehicle.rolling_radius[0]}[ws.spec.unit]
+    got = phys[ws.spec.signals[0]]
+    assert got == pytest.approx(truth["omega_fl"][0] * r * unit,
+                                abs=abs(ws.conv[0][0]) + 1e-9)
+
+
+@pytest.mark.parametrize("car", ["toyota", "vw_mqb", "honda", "ford", "hyundai"])
+def test_replay_in_a_cars_format_speed_valid_is_right_and_no_force_is_valid(car: str) -> None:
+    for scenario, least_valid in (("traction_dry", 0.85), ("paper_braking", 0.05),
+                                  ("wet_lock", 0.0), ("noisy_dropouts", 0.0),
+                                  ("abs_cycling", 0.0)):
+        frames, truth, binding, params = _sides(car, scenario)
+        est, cols, inputs = _replay(frames, binding, params)
+        assert sum(inputs.rejected) == 0
+        v_true = np.interp(cols["t_bus"], truth["t_bus"], truth["v_true"])
+        valid = est["v_valid"] == 1.0
+        assert valid.mean() >= least_valid, scenario
+        # VALID is a promise: within 0.15 m/s or 1 % of the truth wherever it is given
+        # (the wheel-speed reference's tolerance, docs/vehicles.md)
+        bound = np.maximum(0.15, 0.01 * v_true)
+        assert np.all((np.abs(est["v_hat"] - v_true) <= bound)[valid]), scenario
+        for w in WHEELS:
+            assert not np.any(est[f"health_{w}"].astype(int) & 1), "a force VALID without torque"
+
+
+def test_a_car_of_our_own_making_with_torque_gives_forces_and_moves_its_estimates() -> None:
+    frames, truth, binding, params = _sides(MY_CAR, "paper_braking")
+    assert binding.has_torque
+    assert binding.network["TireForces"].frame_id == 0x600  # 0x0C0 is the car's BrakeInfo
+    est, cols, _ = _replay(frames, binding, params)
+    errs = []
+    for w in WHEELS:
+        ok = est[f"health_{w}"].astype(int) & 1 != 0
+        f_true = np.interp(cols["t_bus"], truth["t_bus"], truth[f"F_true_{w}"])
+        errs.append((est[f"F_hat_{w}"] - f_true)[ok])
+    e = np.concatenate(errs)
+    assert len(e) > 0.8 * 4 * len(est["t"])
+    assert np.sqrt(np.mean(e ** 2)) < 80.0  # measured 58.8 N at 10 ms frames (docs)
+
+
+def test_an_estimate_id_taken_by_the_car_is_one_line_naming_both(tmp_path: Path) -> None:
+    text = MY_CAR.read_text().replace("estimates_base_id: 0x600", "")
+    (tmp_path / "car.yaml").write_text(text)
+    (tmp_path / "my_car.dbc").write_text((MY_CAR.parent / "my_car.dbc").read_text())
+    profile = load_profile(str(tmp_path / "car.yaml"))
+    with pytest.raises(DbcError, match=r"TireForces \(0x0C0\) collides with the vehicle's "
+                       r"BrakeInfo"):
+        bind_profile(profile, 0.3, 25.0)
+    assert bind_profile(profile, 0.3, 25.0, base_id=0x640).network["TireForces"].frame_id \
+        == 0x640
+
+
+def test_faults_in_vw_format_are_rejected_exactly() -> None:
+    faults = FaultInjector([parse_fault("crc:0.05:ESP_05"), parse_fault("counter:0.05:ESP_05"),
+                            parse_fault("dlc:0.05:ESP_19")], seed=3)
+    frames, _, binding, params = _sides("vw_mqb", "paper_braking", faults)
+    _, _, inputs = _replay(frames, binding, params)
+    inj = faults.injected
+    assert inj["ESP_05"].get("crc", 0) > 0 and inj["ESP_19"].get("dlc", 0) > 0
+    assert inputs.rejected[Reject.CRC] == inj["ESP_05"].get("crc", 0)
+    assert inputs.rejected[Reject.COUNTER] == inj["ESP_05"].get("counter", 0)
+    assert inputs.rejected[Reject.LENGTH] == inj["ESP_19"].get("dlc", 0)
+
+
+def test_reverse_driving_is_never_valid() -> None:
+    """Toyota's offset of -67.67 km/h carries reverse: a negative wheel speed. The estimator
+    uses the magnitude and flags everything not valid while the car reverses."""
+    binding = bind_profile(load_profile("toyota"), 0.355, 25.0)
+    ws = binding.vehicle.inputs["wheel_speed"]  # type: ignore[union-attr]
+    frames = []
+    import can
+
+    for k in range(300):  # 1.5 s forwards at 3 m/s, then 2 s backwards at 2 m/s
+        v = 3.0 if k < 120 else -2.0
+        omega = v / 0.355
+        frames.append(can.Message(timestamp=1.0 + 0.012 * k, arbitration_id=ws.frame_id,
+                                  is_extended_id=False, data=ws.encode([omega] * 4, 0)))
+    cols, _ = input_columns(frames, binding)
+    est = estimate_columns(cols, observer_params(ObserverParams(), binding.profile),
+                           torque=False)
+    back = cols["reverse"] == 1.0
+    assert back.sum() == 180
+    assert est["v_valid"][:120].mean() > 0.7  # forwards: valid once settled
+    assert not np.any(est["v_valid"][back] == 1.0)
+    assert not any(np.any(est[f"health_{w}"][back].astype(int) & 1) for w in WHEELS)
+
+
+def test_profile_errors_name_the_key(tmp_path: Path) -> None:
+    good = {"name": "x", "dbc": "x.dbc", "inputs": {"wheel_speed": {
+        "message": "M", "signals": {w: f"S{w}" for w in ("FL", "FR", "RL", "RR")},
+        "unit": "km/h"}}}
+    parse_profile(good, "x.yaml")
+    cases = [
+        ({**good, "inputs": {}}, "inputs.wheel_speed: missing"),
+        ({**good, "colour": 1}, "profile.colour: unknown key"),
+        ({**good, "inputs": {"wheel_speed": {**good["inputs"]["wheel_speed"], "unit": "knots"}}},
+         "inputs.wheel_speed.unit: 'knots'"),
+        ({**good, "inputs": {**good["inputs"], "brake_pressure": {
+            "message": "B", "signal": "P", "unit": "bar"}}}, "inputs.brake_pressure.brake_gain"),
+        ({**good, "vehicle": {"rolling_radius": -1}}, "vehicle.rolling_radius"),
+    ]
+    for raw, msg in cases:
+        with pytest.raises(ProfileError, match=f"x.yaml: {msg}"):
+            parse_profile(raw, "x.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\ndbc: nosuch.dbc\ninputs: {wheel_speed: {message: M}}\n")
+    assert main(["replay", "some.log", "--vehicle", str(bad), "-o", str(tmp_path / "e.csv")]) == 3
+    assert main(["run", "--vehicle", "nosuch", "--interface", "virtual"]) == 3
+
+
+def test_without_opendbc_the_error_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "opendbc", None)
+    with pytest.raises(ProfileError, match=r"tireobs-can\[vehicles\]"):
+        bind_profile(load_profile("toyota"), 0.355, 25.0)
+
+
+def test_merged_dbc_decodes_the_cars_signals_and_the_estimates(tmp_path: Path,
+                                                               capsys: pytest.CaptureFixture
+                                                               ) -> None:
+    out = tmp_path / "merged.dbc"
+    assert main(["dbc", "--vehicle", "vw_mqb", "-o", str(out)]) == 0
+    db = cantools.database.load_file(str(out), strict=False)
+    binding = bind_profile(load_profile("vw_mqb"), 0.316, 25.0)
+    ws = binding.vehicle.inputs["wheel_speed"]  # type: ignore[union-attr]
+    frame = ws.encode([30.0, 30.0, 30.0, 30.0], 0)
+    decoded = db.decode_message(ws.frame_id, bytes(frame))
+    assert decoded["ESP_VL_Radgeschw_02"] == pytest.approx(30.0 * 0.316 * 3.6, abs=0.01)
+    tf = binding.network["TireForces"]
+    data = tf.encode({f"TireForce_{w}": -1000.0 for w in ("FL", "FR", "RL", "RR")})
+    assert db.decode_message(tf.frame_id, bytes(data))["TireForce_FL"] == -1000.0
+    assert main(["vehicles"]) == 0
+    listing = capsys.readouterr().out
+    for car in CARS:
+        assert f"{car}:" in listing
+    assert "tire forces (no drive torque" in listing
+
+
+def test_demo_in_vw_format_scores_the_speed_and_sends_no_force(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from tireobs_can.config import Config, ServiceConfig
+    from tireobs_can.tools.demo import run_demo
+
+    cfg = Config(service=replace(ServiceConfig(), rt_priority=0, lock_memory=False,
+                                 vehicle="vw_mqb"))
+    res = run_demo(load_scenario("traction_dry"), cfg, tmp_path / "d.log", duration=2.0,
+                   live=None)
+    assert res.plant_sent["ESP_19"] > 150 and res.plant_sent["ESP_05"] > 75
+    assert res.accuracy.v_rmse < 0.1 and res.valid_fraction > 0.8
+    assert math.isnan(res.accuracy.f_rmse)
+    forces = res.frames["TireForces"]
+    assert not any(np.isfinite(forces[f"TireForce_{w}"]).any() for w in ("FL", "FR", "RL",
+                                                                         "RR"))
