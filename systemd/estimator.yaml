@@ -6,6 +6,8 @@ service:
   interface: socketcan
   channel: vcan0        # can0 on a vehicle
   # dbc: /etc/tireobs/tireobs.dbc   # default: the DBC shipped with the package
+  # vehicle: vw_mqb     # read a car's own frames (tireobs-can vehicles; docs/vehicles.md)
+  # base_id: 0x600      # the estimate frames' first ID, where the car uses 0x0C0-0x0C9
   tick_rate: 1000.0     # Hz
   rt_priority: 50       # SCHED_FIFO priority, granted with the realtime.conf drop-in
   lock_memory: true

@@ -252,3 +252,26 @@ def test_demo_in_vw_format_scores_the_speed_and_sends_no_force(tmp_path: Path) -
     forces = res.frames["TireForces"]
     assert not any(np.isfinite(forces[f"TireForce_{w}"]).any() for w in ("FL", "FR", "RL",
                                                                          "RR"))
+
+
+@pytest.mark.parametrize("suffix", [".log", ".asc", ".blf"])
+def test_plant_log_in_a_cars_format_replays_from_every_log_format(tmp_path: Path,
+                                                                  suffix: str,
+                                                                  capsys: pytest.CaptureFixture
+                                                                  ) -> None:
+    from tireobs_can.cli.plant import main as plant_main
+    from tireobs_can.offline.columns import read_columns
+
+    log, truth, out = tmp_path / f"drive{suffix}", tmp_path / "truth.csv", tmp_path / "e.csv"
+    assert plant_main(["--scenario", "traction_dry", "--vehicle", "toyota", "--all-traffic",
+                       "--log", str(log), "--truth", str(truth)]) == 0
+    assert main(["replay", str(log), "--vehicle", "toyota", "-o", str(out),
+                 "--truth", str(truth)]) == 0
+    text = capsys.readouterr().out
+    assert "rejected frames: none" in text and "frames of other IDs ignored" in text
+    est = read_columns(out)
+    assert {"t", "v_hat", "v_valid", "F_hat_fl", "slip_hat_rr", "health_fl"} <= set(est)
+    assert est["v_valid"].mean() > 0.85
+    assert np.all(np.isnan(est["F_hat_fl"]))
+    line = next(ln for ln in text.splitlines() if ln.startswith("accuracy"))
+    assert float(line.split("v RMSE ")[1].split()[0]) < 0.05

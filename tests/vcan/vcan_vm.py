@@ -30,7 +30,9 @@ APT_PACKAGES = ["qemu-system-x86", "can-utils", "kmod", "busybox-static", "file"
                 "e2fsprogs"]
 NEEDED_TOOLS = ["qemu-system-x86_64", "candump", "modprobe", "depmod", "busybox", "file", "ip",
                 "mke2fs"]
-VENV_PACKAGES = ["numpy", "python-can", "cantools", "pyyaml", "pytest"]
+# opendbc: the vehicle profiles' DBCs and checksums (the vcan runs in a car's format)
+VENV_PACKAGES = ["numpy", "python-can", "cantools", "pyyaml",
+                 *(["opendbc"] if sys.version_info >= (3, 11) else []), "pytest"]
 VIRTME = "virtme-ng==1.42"
 
 

@@ -83,6 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="tireobs-plant", description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="paper_braking", help="YAML file or shipped name")
     ap.add_argument("-o", "--output", help="offline: CSV for measurements and truth")
+    ap.add_argument("--log", help="offline: the frames of the run as a bus log (.log candump "
+                    "-L, .asc, .blf), in the car's format with --vehicle; --truth beside it")
     ap.add_argument("--list", action="store_true", help="list the shipped scenarios")
     add_bus_arguments(ap, channel_help="run in real time on this CAN channel (e.g. vcan0)")
     bus = ap.add_argument_group("in real time on the bus")
@@ -120,12 +122,44 @@ def run_offline(args: argparse.Namespace) -> int:
         return 0
     if args.channel:
         return run_on_bus(args)
+    if args.log:
+        return write_log(args)
     sc = load_scenario(args.scenario)
     cols = run(sc)
     if args.output:
         write_columns(args.output, cols)
     print(f"{sc.name}: {len(cols['t'])} samples, final speed {cols['v_true'][-1]:.2f} m/s"
           + (f" -> {args.output}" if args.output else ""))
+    return 0
+
+
+def write_log(args: argparse.Namespace) -> int:
+    """Offline: the frames a run puts on the bus (in a car's format with --vehicle), with the
+    bus time of each, as a log python-can writes by its suffix (.log candump -L, .asc, .blf)."""
+    import can
+
+    sc = load_scenario(args.scenario)
+    vehicle = None
+    if args.vehicle:
+        vehicle = bind_profile(load_profile(args.vehicle), sc.vehicle.radius, sc.brake_gain,
+                               args.dbc)
+    faults = FaultInjector([parse_fault(f) for f in args.fault], seed=args.seed)
+    node = PlantNode(None, sc, Network(load_database(args.dbc)),  # type: ignore[arg-type]
+                     faults if args.fault else None,
+                     parse_periods(args.period, args.input_period), vehicle=vehicle,
+                     all_traffic=args.all_traffic)
+    frames = node.record_offline()
+    with writing(args.log):
+        writer = can.Logger(args.log)
+        try:
+            for msg in frames:
+                writer.on_message_received(msg)
+        finally:
+            writer.stop()
+    if args.truth:
+        write_columns(args.truth, node.truth_columns())
+    print(f"{sc.name}: {len(frames)} frames ({args.vehicle or 'tireobs'} format"
+          f"{', faults ' + str(faults.totals()) if args.fault else ''}) -> {args.log}")
     return 0
 
 

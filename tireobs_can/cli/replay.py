@@ -59,6 +59,9 @@ def _accuracy_line(est: dict[str, np.ndarray], cols: dict[str, np.ndarray]) -> s
         a = score(est, cols)
     except ValueError:  # no truth in the input
         return None
+    if np.isnan(a.f_rmse):  # no force estimated (a car without torque)
+        return (f"accuracy after 0.5 s: v RMSE {a.v_rmse:.3f} m/s (max {a.v_max:.2f} m/s); "
+                "no force estimated")
     return (f"accuracy after 0.5 s: F RMSE {a.f_rmse:.1f} N (max {a.f_max:.0f} N), "
             f"v RMSE {a.v_rmse:.3f} m/s (max {a.v_max:.2f} m/s), "
             f"within 10 % of peak |F| from {a.t_band:.3f} s")
@@ -75,7 +78,13 @@ def run(args: argparse.Namespace) -> int:
     if args.truth:
         truth = read_columns(args.truth)
         if "t_bus" in cols and "t_bus" in truth:  # a bus log: align the truth on bus time
-            cols.update({k: np.interp(cols["t_bus"], truth["t_bus"], v)
+            t_bus = cols["t_bus"]
+            if t_bus[-1] < truth["t_bus"][0] or t_bus[0] > truth["t_bus"][-1]:
+                # a format with times from the log's start (.asc): align the first frames
+                t_bus = t_bus - t_bus[0] + truth["t_bus"][0]
+                print(f"{args.input}: its times are not the truth's bus times; aligned on the "
+                      "first frame")
+            cols.update({k: np.interp(t_bus, truth["t_bus"], v)
                          for k, v in truth.items() if "_true" in k})
     t0 = time.perf_counter()
     est = estimate_columns(cols, params, cfg.brake_gain, fixed=args.fixed or cfg.fixed_point,

@@ -79,7 +79,8 @@ class InputSource(Protocol):
     reverse: bool  # the last decoded frame said the car reverses
 
     def decode(self, data: bytes | bytearray) -> Sequence[float]:
-        """FL FR RL RR in the slot's unit (NaN: not available); FrameError if a check fails."""
+        """FL FR RL RR in the slot's unit (NaN: not available); FrameError if a check fails.
+        Wheel speeds come as magnitudes, ``reverse`` set when the car goes backwards."""
         ...
 
     def counter_of(self, data: bytes | bytearray) -> int | None: ...
@@ -97,10 +98,13 @@ class OwnInput:
         self.slot = slot
         self.keys = wheel_signals(codec.name)
         self.counter_of = codec.counter_of
+        self.values = [math.nan] * 4  # reused: the tick path allocates no list per frame
 
     def decode(self, data: bytes | bytearray) -> list[float]:
-        values = self.codec.decode(data)
-        return [values[k] for k in self.keys]
+        values, out = self.codec.decode(data), self.values
+        k = self.keys
+        out[0], out[1], out[2], out[3] = values[k[0]], values[k[1]], values[k[2]], values[k[3]]
+        return out
 
 
 def own_sources(network: Network) -> list[OwnInput]:
@@ -180,9 +184,7 @@ class Inputs:
             if status in (CounterStatus.REPEATED, CounterStatus.WRONG_SEQUENCE):
                 self.last_error = f"counter: {src.name}: {status.name.lower()}"
                 return self.reject(Reject.COUNTER)
-        target = self._targets[src.slot]
-        for i in range(4):  # backwards is not forwards: the magnitude, flagged (reverse)
-            target[i] = abs(values[i]) if src.slot == "wheel_speed" else values[i]
+        self._targets[src.slot][:] = values
         if src.reverse or self._reversing:
             self._reversing[src.name] = src.reverse
             self.reverse = any(self._reversing.values())

@@ -209,8 +209,12 @@ class MappedInput:
                 raise FrameError(Reject.RANGE, f"{self.name}.{f.name} = "
                                  f"{raw * scale + offset:g} is not a possible {self.kind}")
             out[i] = x
-        self.reverse = any(f.get(little, big) == v for f, v in self.reverse_flags) or (
-            self.slot == "wheel_speed" and any(x < -REVERSE_OMEGA for x in out))
+        self.reverse = any(f.get(little, big) == v for f, v in self.reverse_flags)
+        if self.slot == "wheel_speed":  # backwards is not forwards: the magnitude, flagged
+            for i in range(4):
+                if out[i] < 0.0:
+                    self.reverse = self.reverse or out[i] < -REVERSE_OMEGA
+                    out[i] = -out[i]
         return out
 
     def counter_of(self, data: bytes | bytearray) -> int | None:
