@@ -252,6 +252,10 @@ def test_demo_in_vw_format_scores_the_speed_and_sends_no_force(tmp_path: Path) -
     forces = res.frames["TireForces"]
     assert not any(np.isfinite(forces[f"TireForce_{w}"]).any() for w in ("FL", "FR", "RL",
                                                                          "RR"))
+    # Running: all this car's bus allows (the speed) is valid; every wheel's health STALE
+    status = res.frames["EstimatorStatus"]
+    assert np.mean(status["Mode"] == 1) > 0.7
+    assert np.all(status["Health_FL"][:-1].astype(int) & 2)  # the last: Stopping, 0
 
 
 @pytest.mark.parametrize("suffix", [".log", ".asc", ".blf"])

@@ -88,22 +88,27 @@ def daemon_command(channel: str, cfg: Path, stats: Path) -> list[str]:
 class Run:
     """candump, the daemon and the plant on the bus, stopped the way a user stops them."""
 
-    def __init__(self, tmp: Path, channel: str, duration: float, faults: tuple[str, ...] = ()):
+    def __init__(self, tmp: Path, channel: str, duration: float, faults: tuple[str, ...] = (),
+                 vehicle: str | None = None, scenario: str = "paper_braking",
+                 plant_args: tuple[str, ...] = ()):
+        """``faults``: fault specs (a bare kind: at 0.02 per frame); ``vehicle``: plant and
+        daemon in that car's format."""
         self.tmp, self.channel = tmp, channel
         self.log, self.truth = tmp / "candump.log", tmp / "truth.csv"
         self.stats, self.report = tmp / "stats.json", tmp / "report.json"
         cfg = estimator_config(tmp)
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         daemon_log = tmp / "daemon.log"
+        car = ("--vehicle", vehicle) if vehicle else ()
         with open(self.log, "w") as dump, open(daemon_log, "w") as daemon_err:
             self.candump = subprocess.Popen(["candump", "-L", channel], stdout=dump)
-            self.daemon = subprocess.Popen(daemon_command(channel, cfg, self.stats),
+            self.daemon = subprocess.Popen([*daemon_command(channel, cfg, self.stats), *car],
                                            stderr=daemon_err, env=env)
             self._wait_for(daemon_log, "estimating on", 120.0)
-            plant = [*plant_command(channel, "paper_braking"), "--truth", str(self.truth),
-                     "--report", str(self.report), "--seed", "5"]
+            plant = [*plant_command(channel, scenario), "--truth", str(self.truth),
+                     "--report", str(self.report), "--seed", "5", *car, *plant_args]
             for f in faults:
-                plant += ["--fault", f"{f}:0.02"]
+                plant += ["--fault", f if ":" in f else f"{f}:0.02"]
             if faults:  # a fixed length: no fault in the last frames, so each one is observable
                 self.plant = subprocess.run([*plant, "--duration", str(duration)],
                                             capture_output=True, text=True,
@@ -385,48 +390,14 @@ VEHICLE_FAULTS = {  # what each format can detect: VW's ESP_05 has a checksum an
 }
 
 
-class VehicleRun:
-    """candump, ``tireobs-can run --vehicle`` and ``tireobs-plant --vehicle`` on the bus."""
-
-    def __init__(self, tmp: Path, channel: str, vehicle: str, all_traffic: bool,
-                 duration: float = 4.0) -> None:
-        self.log, self.truth = tmp / "candump.log", tmp / "truth.csv"
-        self.stats, self.report = tmp / "stats.json", tmp / "report.json"
-        cfg = estimator_config(tmp)
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        daemon_log = tmp / "daemon.log"
-        with open(self.log, "w") as dump, open(daemon_log, "w") as err:
-            candump = subprocess.Popen(["candump", "-L", channel], stdout=dump)
-            daemon = subprocess.Popen([*daemon_command(channel, cfg, self.stats), "--vehicle",
-                                       vehicle], stderr=err, env=env)
-            end = time.monotonic() + 120
-            while "estimating on" not in daemon_log.read_text():
-                assert daemon.poll() is None and time.monotonic() < end, daemon_log.read_text()
-                time.sleep(0.05)
-            plant = [*plant_command(channel, "traction_dry"), "--vehicle", vehicle,
-                     "--truth", str(self.truth), "--report", str(self.report), "--seed", "7",
-                     "--duration", str(duration)]
-            plant += [a for f in VEHICLE_FAULTS[vehicle] for a in ("--fault", f)]
-            if all_traffic:
-                plant.append("--all-traffic")
-            self.plant = subprocess.run(plant, capture_output=True, text=True,
-                                        timeout=duration * 20 + 120, env=env)
-            time.sleep(0.5 if not IN_VM else 2.0)
-            daemon.send_signal(signal.SIGTERM)
-            self.daemon_rc = daemon.wait(timeout=60)
-            time.sleep(0.3)
-            candump.send_signal(signal.SIGTERM)
-            candump.wait(timeout=10)
-        self.daemon_log = daemon_log.read_text()
-
-
 @pytest.fixture(scope="module", params=["vw_mqb", "toyota"])
-def vehicle_runs(request, vcan, tmp_path_factory) -> tuple[str, VehicleRun, VehicleRun]:
+def vehicle_runs(request, vcan, tmp_path_factory) -> tuple[str, Run, Run]:
     """The same run twice: the car's inputs alone, then with the rest of its DBC's traffic."""
     car = request.param
-    quiet = VehicleRun(tmp_path_factory.mktemp(f"{car}-quiet"), vcan, car, False)
-    loaded = VehicleRun(tmp_path_factory.mktemp(f"{car}-loaded"), vcan, car, True)
-    return car, quiet, loaded
+    runs = [Run(tmp_path_factory.mktemp(f"{car}-{kind}"), vcan, 4.0, VEHICLE_FAULTS[car],
+                vehicle=car, scenario="traction_dry", plant_args=extra)
+            for kind, extra in (("quiet", ()), ("loaded", ("--all-traffic",)))]
+    return car, runs[0], runs[1]
 
 
 def test_vcan_in_a_cars_format_checks_estimates_and_load(vehicle_runs):

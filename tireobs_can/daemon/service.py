@@ -22,12 +22,11 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import replace
-from typing import Any
 
 import can
 
 from tireobs_can.config import Config, load_profile, observer_params
-from tireobs_can.core.estimator import make_estimator
+from tireobs_can.core.estimator import Estimator, make_estimator
 from tireobs_can.core.kernel import WHY_NOT
 from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
 from tireobs_can.core.types import Health, VehicleEstimate
@@ -97,7 +96,7 @@ class EstimatorService:
         # Without the wheel torque on the bus the observers have nothing to work with: the
         # speed comes from the wheel speeds alone and no force is estimated (docs/vehicles.md).
         self.has_torque = self.binding.has_torque
-        self.vehicle: Any = make_estimator(
+        self.vehicle: Estimator | WheelSpeedReference = make_estimator(
             params, fixed=cfg.fixed_point, brake_gain=cfg.brake_gain,
             backend="auto" if cfg.service.compiled_kernel else "python") if self.has_torque \
             else WheelSpeedReference(ReferenceParams(radius=params.radius))
@@ -184,7 +183,9 @@ class EstimatorService:
         if not inp.started():
             self.mode = Mode.STARTING
         elif self.mode != Mode.STOPPING:
-            self.mode = Mode.RUNNING if all(valid) else Mode.DEGRADED
+            # Running: everything this car's bus allows is valid (without torque: the speed)
+            full = all(valid) if self.has_torque else self.speed_valid(est, now)
+            self.mode = Mode.RUNNING if full else Mode.DEGRADED
         k = self.pacer.ticks if self.pacer else 0
         for codec, msg, every, phase in self.schedule:
             if k % every != phase:
