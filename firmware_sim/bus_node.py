@@ -57,7 +57,8 @@ class PlantNode:
         self.sc = scenario
         self.net = vehicle.network if vehicle is not None else network or Network()
         self.mapped: dict[str, MappedInput] = {
-            m.name: m for m in (vehicle.sources if vehicle and vehicle.vehicle else ())}
+            m.name: m for m in (vehicle.vehicle.inputs.values()
+                                if vehicle is not None and vehicle.vehicle else ())}
         self.faults = faults
         self.loop = loop
         self.precompute = precompute

@@ -114,9 +114,11 @@ def _names(value: Any, key: str) -> tuple[str, ...]:
 
 
 def _flags(value: Any, key: str) -> tuple[tuple[str, int], ...]:
-    raw = mapping(value, key, set(value) if isinstance(value, dict) else set())
+    """``{signal: raw value}``: the flag signals and the raw value that raises each."""
+    if not isinstance(value, dict):
+        raise ConfigError(f"{key}: expected a mapping of signal: raw value")
     out = []
-    for sig, v in raw.items():
+    for sig, v in value.items():
         if isinstance(v, bool) or not isinstance(v, int):
             raise ConfigError(f"{key}.{sig}: expected an integer raw value, got {v!r}")
         out.append((str(sig), v))

@@ -28,6 +28,7 @@ import cantools
 from cantools.database.can import Database, Message, Signal
 
 from tireobs_can.errors import DbcError, FrameError, Reject
+from tireobs_can.protocol.inputs import InputSource, own_sources
 from tireobs_can.protocol.network import (
     INPUT_MESSAGES,
     TRUTH_MESSAGE,
@@ -379,7 +380,7 @@ class Binding:
     checked against the car's DBC) and, for a car, the car's network."""
 
     profile: VehicleProfile
-    sources: list[Any]  # InputSource: OwnInput or MappedInput
+    sources: Sequence[InputSource]  # OwnInput (ours) or MappedInput (a car's)
     network: Network
     vehicle: VehicleNetwork | None
 
@@ -396,8 +397,6 @@ def bind_profile(profile: VehicleProfile, obs_radius: float, brake_gain: float,
     """Load and check everything a profile needs; ``dbc`` overrides the estimator's own DBC,
     ``base_id`` the profile's estimates_base_id. A collision of an estimate message's ID with
     one of the car's messages is a DbcError naming both."""
-    from tireobs_can.protocol.inputs import own_sources  # inputs builds on this module's peers
-
     base = base_id if base_id is not None else profile.estimates_base_id
     net = Network(load_database(dbc), base)
     if profile.own_network:
