@@ -199,6 +199,8 @@ def test_profile_errors_name_the_key(tmp_path: Path) -> None:
         ({**good, "inputs": {**good["inputs"], "brake_pressure": {
             "message": "B", "signal": "P", "unit": "bar"}}}, "inputs.brake_pressure.brake_gain"),
         ({**good, "vehicle": {"rolling_radius": -1}}, "vehicle.rolling_radius"),
+        ({**good, "inputs": {"wheel_speed": {**good["inputs"]["wheel_speed"],
+                                             "checks": ["e2e"]}}}, "inputs.wheel_speed.checks"),
     ]
     for raw, msg in cases:
         with pytest.raises(ProfileError, match=f"x.yaml: {msg}"):

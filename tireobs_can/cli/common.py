@@ -51,6 +51,11 @@ def run_main(prog: str, parser: argparse.ArgumentParser, argv: Sequence[str] | N
                         format="%(levelname)s %(name)s: %(message)s")
     try:
         return int(args.func(args))
+    except BrokenPipeError:  # the reader went away (| head): not an error of ours
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except TireobsError as err:
         if debug:
             raise

@@ -215,6 +215,10 @@ def parse_profile(raw: Any, source: str) -> VehicleProfile:
         own = raw.get("own_network", False)
         if not isinstance(own, bool):
             raise ConfigError(f"own_network: expected true or false, got {own!r}")
+        for kind, m in inputs.items():
+            if ("e2e" in m.checks) != own:
+                raise ConfigError(f"inputs.{kind}.checks: e2e (AUTOSAR profile 2) is the "
+                                  "project's own network's, and always checked there")
         return VehicleProfile(raw["name"], str(raw.get("description", "")), raw["dbc"], inputs,
                               params, base, own)
     except ProfileError:
