@@ -391,13 +391,15 @@ VEHICLE_FAULTS = {  # what each format can detect: VW's ESP_05 has a checksum an
 
 
 @pytest.fixture(scope="module", params=["vw_mqb", "toyota"])
-def vehicle_runs(request, vcan, tmp_path_factory) -> tuple[str, Run, Run]:
-    """The same run twice: the car's inputs alone, then with the rest of its DBC's traffic."""
+def vehicle_runs(request, vcan, tmp_path_factory) -> tuple[str, list[Run]]:
+    """The car's frames with the rest of its DBC's traffic; for VW also the same run without
+    it, to compare the daemon's figures (each run costs about a minute in the VM)."""
     car = request.param
-    runs = [Run(tmp_path_factory.mktemp(f"{car}-{kind}"), vcan, 4.0, VEHICLE_FAULTS[car],
-                vehicle=car, scenario="traction_dry", plant_args=extra)
-            for kind, extra in (("quiet", ()), ("loaded", ("--all-traffic",)))]
-    return car, runs[0], runs[1]
+    kinds = (("quiet", ()), ("loaded", ("--all-traffic",))) if car == "vw_mqb" else (
+        ("loaded", ("--all-traffic",)),)
+    return car, [Run(tmp_path_factory.mktemp(f"{car}-{kind}"), vcan, 3.0, VEHICLE_FAULTS[car],
+                     vehicle=car, scenario="traction_dry", plant_args=extra)
+                 for kind, extra in kinds]
 
 
 def test_vcan_in_a_cars_format_checks_estimates_and_load(vehicle_runs):
@@ -407,12 +409,12 @@ def test_vcan_in_a_cars_format_checks_estimates_and_load(vehicle_runs):
     from tireobs_can.config import load_profile
     from tireobs_can.protocol.vehicle_network import bind_profile
 
-    car, quiet, loaded = vehicle_runs
+    car, runs = vehicle_runs
     binding = bind_profile(load_profile(car), 0.3, 25.0)
     mapped = {m.frame_id: m for m in binding.sources}
     od = DBC(binding.profile.dbc)
     figures = []
-    for run in (quiet, loaded):
+    for run in runs:
         assert run.plant.returncode == 0, run.plant.stderr[-2000:]
         assert run.daemon_rc == 0, run.daemon_log[-2000:]
         report, stats = json.loads(run.report.read_text()), json.loads(run.stats.read_text())
@@ -446,7 +448,8 @@ def test_vcan_in_a_cars_format_checks_estimates_and_load(vehicle_runs):
             assert stats["accepted"][m.name] + sum(
                 report["faults"].get(m.name, {}).get(k, 0) for k in ("crc", "counter", "dlc")
             ) == on_bus[fid] == report["frames_on_bus"][m.name], m.name
-        if run is loaded:
+        loaded = "--all-traffic" in " ".join(map(str, run.plant.args))
+        if loaded:
             assert report["other_traffic_sent"] > 0 and other >= report["other_traffic_sent"]
         frames = estimate_frames(read_log(run.log), binding.network)
         acc, valid = score_frames(frames, read_columns(run.truth))
@@ -455,7 +458,7 @@ def test_vcan_in_a_cars_format_checks_estimates_and_load(vehicle_runs):
         # the VM's guest stalls for up to 100 ms: a frame then carries a speed that old
         assert acc.v_rmse < 0.1 and acc.v_max < (0.3 if IN_VM else 0.15) and valid > 0.6, \
             (acc, valid)
-        figures.append(f"{'with' if run is loaded else 'without'} the car's other traffic "
+        figures.append(f"{'with' if loaded else 'without'} the car's other traffic "
                        f"({report['other_traffic_sent']} frames): v RMSE {acc.v_rmse:.3f} m/s "
                        f"on {100 * valid:.0f} % valid, CPU {stats['cpu_load_percent']:.1f} %, "
                        f"misses {stats['deadline_misses']} of {stats['ticks']}, lateness us "
