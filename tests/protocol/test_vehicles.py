@@ -7,6 +7,7 @@ truth, with no force VALID where the bus carries no torque.
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 from pathlib import Path
@@ -18,6 +19,7 @@ import pytest
 from firmware_sim.bus_node import PlantNode
 from firmware_sim.faults import FaultInjector, parse_fault
 from firmware_sim.scenario import load_scenario
+from firmware_sim.simulate import Simulation
 from tireobs_can.cli import main
 from tireobs_can.config import load_profile, observer_params, shipped_profiles
 from tireobs_can.core.observer import ObserverParams
@@ -36,14 +38,20 @@ CARS = ["toyota", "vw_mqb", "honda", "ford", "hyundai"]
 MY_CAR = Path(__file__).parents[1] / "data" / "vehicles" / "my_car.yaml"
 
 
+@functools.cache
+def _lap(scenario: str) -> list:
+    return list(Simulation(load_scenario(scenario)))
+
+
 def _sides(name: str | Path, scenario: str, faults: FaultInjector | None = None
            ) -> tuple[list, dict, Binding, ObserverParams]:
     """The plant's frames of a scenario in a car's format, its truth, and the estimator's
     binding of the same profile."""
     profile = load_profile(str(name))
     sc = load_scenario(scenario)
-    node = PlantNode(None, sc, faults=faults,  # type: ignore[arg-type]
+    node = PlantNode(None, sc, faults=faults, precompute=True,  # type: ignore[arg-type]
                      vehicle=bind_profile(profile, sc.vehicle.radius, sc.brake_gain))
+    node._lap = _lap(scenario)  # the plant is open loop: one simulation serves every car
     frames = node.record_offline()
     params = observer_params(ObserverParams(), profile)
     return frames, node.truth_columns(), bind_profile(profile, params.radius, 25.0), params

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -69,11 +70,21 @@ def run(args: argparse.Namespace) -> int:
           f"{sum(s.rejected.values())}, lost {s.lost}; estimate frames sent {sum(s.sent.values())}")
     if args.vehicle:
         print(f"vehicle {args.vehicle}: the plant sent {res.plant_sent}")
-    print(f"accuracy of the estimate frames after 0.5 s: F RMSE {a.f_rmse:.1f} N "
-          f"(max {a.f_max:.0f} N), v RMSE {a.v_rmse:.3f} m/s (max {a.v_max:.2f} m/s), "
-          f"{100 * res.valid_fraction:.1f} % of frames valid")
+    if math.isnan(a.f_rmse):  # a car without torque: the speed alone
+        print(f"accuracy of the speed frames sent valid after 0.5 s: v RMSE {a.v_rmse:.3f} m/s "
+              f"(max {a.v_max:.2f} m/s), {100 * res.valid_fraction:.1f} % of frames valid; "
+              "no force (this car's bus carries no wheel torque; on wheel speeds alone the "
+              "speed is valid only while no wheel slips: docs/vehicles.md)")
+    else:
+        print(f"accuracy of the estimate frames after 0.5 s: F RMSE {a.f_rmse:.1f} N "
+              f"(max {a.f_max:.0f} N), v RMSE {a.v_rmse:.3f} m/s (max {a.v_max:.2f} m/s), "
+              f"{100 * res.valid_fraction:.1f} % of frames valid")
     print(f"bus log ({res.frames_logged} frames, candump -L format): {log_path}")
-    print(f"  decode it: cantools decode {_dbc_hint()} < {log_path}")
+    if args.vehicle:  # the car's frames and the estimates: one DBC holds both
+        print(f"  decode it: tireobs-can dbc --vehicle {args.vehicle} -o merged.dbc && "
+              f"cantools decode --no-strict merged.dbc < {log_path}")
+    else:
+        print(f"  decode it: cantools decode {_dbc_hint()} < {log_path}")
     if args.truth:
         write_columns(args.truth, res.truth)
         print(f"plant truth: {args.truth}")

@@ -1,7 +1,8 @@
 """One DBC holding a car's network and the estimator's messages (adapter, cantools).
 
-``tireobs-can dbc --vehicle NAME -o merged.dbc`` writes it, so that ``cantools monitor`` and
-``cantools decode`` show the car's signals and the estimates together.
+``tireobs-can dbc --vehicle NAME -o merged.dbc`` writes it, so that ``cantools monitor
+--no-strict`` and ``cantools decode --no-strict`` show the car's signals and the estimates
+together.
 """
 
 from __future__ import annotations
@@ -10,17 +11,18 @@ import copy
 
 from cantools.database.can import Database
 
-from tireobs_can.protocol.network import OUTPUT_MESSAGES, Network
+from tireobs_can.protocol.network import OUTPUT_MESSAGES, TRUTH_MESSAGE, Network
 
 
 def merged_database(vehicle: Database, network: Network) -> Database:
-    """The car's database with the estimate messages (on the network's IDs) added, their
-    nodes, value tables and attribute definitions with them."""
+    """The car's database with the estimate messages (on the network's IDs) and the test
+    bench's truth frame added, their nodes and attribute definitions with them. opendbc's
+    DBCs have overlapping signals: cantools reads them (and this) with ``--no-strict``."""
     out = copy.deepcopy(vehicle)
     ours = network.db
     taken = {m.frame_id for m in out.messages}
     for m in ours.messages:
-        if m.name in OUTPUT_MESSAGES and m.frame_id not in taken:
+        if (m.name in OUTPUT_MESSAGES or m.name == TRUTH_MESSAGE) and m.frame_id not in taken:
             out.messages.append(copy.deepcopy(m))
     names = {n.name for n in out.nodes}
     out.nodes.extend(copy.deepcopy(n) for n in ours.nodes if n.name not in names)
