@@ -158,7 +158,8 @@ def write_log(args: argparse.Namespace) -> int:
             writer.stop()
     if args.truth:
         write_columns(args.truth, node.truth_columns())
-    print(f"{sc.name}: {len(frames)} frames ({args.vehicle or 'tireobs'} format"
+    name = vehicle.profile.name if vehicle is not None else "tireobs"
+    print(f"{sc.name}: {len(frames)} frames ({name} format"
           f"{', faults ' + str(faults.totals()) if args.fault else ''}) -> {args.log}")
     return 0
 
