@@ -289,3 +289,29 @@ def test_plant_log_in_a_cars_format_replays_from_every_log_format(tmp_path: Path
     assert np.all(np.isnan(est["F_hat_fl"]))
     line = next(ln for ln in text.splitlines() if ln.startswith("accuracy"))
     assert float(line.split("v RMSE ")[1].split()[0]) < 0.05
+
+
+def test_random_frames_of_every_profile_are_counted_never_raise_never_nan() -> None:
+    """Bad input gets a count, not a crash: random payloads of random lengths on every mapped
+    ID, at random times, and the wheel-speed reference at absurd steps, stay finite."""
+    import random
+
+    from tireobs_can.core.reference import WheelSpeedReference
+    from tireobs_can.protocol.inputs import Inputs
+
+    rng = random.Random(3)
+    for name in shipped_profiles():
+        p = load_profile(name)
+        b = bind_profile(p, observer_params(ObserverParams(), p).radius, 25.0)
+        inputs, ref, t = Inputs(b.sources), WheelSpeedReference(), 0.0
+        for _ in range(3000):
+            src = rng.choice(b.sources)
+            data = bytes(rng.getrandbits(8) for _ in range(rng.choice([0, 1, 7, 8, 8, 9, 64])))
+            t += rng.choice([0.0, 1e-3, 0.01, 0.5, 1e5])
+            inputs.receive(src.frame_id, data, t)
+            speeds = inputs.take_wheel_speed()
+            e = ref.step(rng.choice([0.0, 1e-3, -1.0, math.inf, math.nan, 1e300]),
+                         speeds if speeds else (None,) * 4)
+            assert math.isfinite(e.v) and all(math.isfinite(w.slip) for w in e.wheels)
+        assert sum(inputs.rejected) + sum(inputs.accepted.values()) == 3000, name
+        assert inputs.rejected[Reject.LENGTH] > 0, name
