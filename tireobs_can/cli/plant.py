@@ -21,17 +21,25 @@ from pathlib import Path
 
 from firmware_sim.bus_node import PlantNode
 from firmware_sim.faults import FaultInjector, parse_fault
-from firmware_sim.scenario import load_scenario, shipped_scenarios
+from firmware_sim.scenario import Scenario, load_scenario, shipped_scenarios
 from firmware_sim.simulate import run
 from tireobs_can.cli.common import add_bus_arguments, parse_periods, run_main
 from tireobs_can.config import load_profile
 from tireobs_can.errors import writing
 from tireobs_can.offline.columns import write_columns
 from tireobs_can.protocol.network import Network, load_database
-from tireobs_can.protocol.vehicle_network import bind_profile
+from tireobs_can.protocol.vehicle_network import Binding, bind_profile
 from tireobs_can.runtime.bus import open_bus
 
 log = logging.getLogger("firmware_sim")
+
+
+def plant_vehicle(args: argparse.Namespace, sc: Scenario) -> Binding | None:
+    """``--vehicle``: the car's profile bound for the plant, with the scenario's wheel (the
+    car's linear wheel speeds stay the plant's true ones)."""
+    if not args.vehicle:
+        return None
+    return bind_profile(load_profile(args.vehicle), sc.vehicle.radius, sc.brake_gain, args.dbc)
 
 
 def run_on_bus(args: argparse.Namespace) -> int:
@@ -41,10 +49,7 @@ def run_on_bus(args: argparse.Namespace) -> int:
         period = args.sample_period / 1e3
         sc = replace(sc, sample_period=period, substeps=max(1, round(period / h)))
     net = Network(load_database(args.dbc))
-    vehicle = None
-    if args.vehicle:  # the car's frames; its wheel as the plant's (speeds stay linear speeds)
-        profile = load_profile(args.vehicle)
-        vehicle = bind_profile(profile, sc.vehicle.radius, sc.brake_gain, args.dbc)
+    vehicle = plant_vehicle(args, sc)
     faults = FaultInjector([parse_fault(f) for f in args.fault], seed=args.seed)
     bus = open_bus(args.interface, args.channel)
     node = PlantNode(bus, sc, net, faults if args.fault else None,
@@ -139,10 +144,7 @@ def write_log(args: argparse.Namespace) -> int:
     import can
 
     sc = load_scenario(args.scenario)
-    vehicle = None
-    if args.vehicle:
-        vehicle = bind_profile(load_profile(args.vehicle), sc.vehicle.radius, sc.brake_gain,
-                               args.dbc)
+    vehicle = plant_vehicle(args, sc)
     faults = FaultInjector([parse_fault(f) for f in args.fault], seed=args.seed)
     node = PlantNode(None, sc, Network(load_database(args.dbc)),  # type: ignore[arg-type]
                      faults if args.fault else None,

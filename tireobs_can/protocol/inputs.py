@@ -8,7 +8,7 @@ The inputs come from :class:`InputSource` objects, one per message: the project'
 (:class:`OwnInput`, AUTOSAR E2E profile 2) or a car's messages mapped by a vehicle profile
 (:class:`~tireobs_can.protocol.vehicle_network.MappedInput`). Each fills one of the estimator's
 three slots (``wheel_speed``, ``brake_pressure``, ``drive_torque``); a slot no source fills is
-an input this car does not have (:meth:`Inputs.has`).
+an input this car does not have (:meth:`Inputs.fresh_slot` is then False).
 """
 
 from __future__ import annotations
@@ -215,10 +215,6 @@ class Inputs:
 
     def fresh(self, name: str, t: float) -> bool:
         return t - self.received_at[name] <= self.budget[name]
-
-    def has(self, slot: str) -> bool:
-        """Whether some message of this car fills ``slot`` (else that input does not exist)."""
-        return slot in self.name_of
 
     def fresh_slot(self, slot: str, t: float) -> bool:
         """The slot's message is fresh; False for a slot this car does not have."""

@@ -69,8 +69,8 @@ def opendbc_text(name: str) -> str | None:
     return path.read_text() if path.is_file() else None
 
 
-def load_vehicle_dbc(dbc: str) -> tuple[Database, str]:
-    """The car's DBC loaded by cantools, and its text; ``dbc`` is a path or an opendbc name."""
+def load_vehicle_dbc(dbc: str) -> Database:
+    """The car's DBC loaded by cantools; ``dbc`` is a path or an opendbc name."""
     path = Path(dbc)
     if path.suffix.lower() == ".dbc" or path.is_file():
         try:
@@ -88,7 +88,7 @@ def load_vehicle_dbc(dbc: str) -> tuple[Database, str]:
         raise DbcError(f"{dbc}: not a usable DBC ({str(err).splitlines()[0]})") from err
     if not isinstance(db, Database):
         raise DbcError(f"{dbc}: not a CAN database")
-    return db, text
+    return db
 
 
 @dataclass(frozen=True, slots=True)
@@ -150,6 +150,7 @@ class MappedInput:
         self.checksum, self.checksum_field = checksum, checksum_field
         self.counter_fields = tuple(counter)
         self.counter_bits = sum(f.mask.bit_length() for f in counter)
+        self.counter_big = any(f.big for f in counter)
         self.invalid = tuple((BitField.of(message.get_signal_by_name(n), length), v)
                              for n, v in spec.invalid_when)
         self.reverse_flags = tuple((BitField.of(message.get_signal_by_name(n), length), v)
@@ -221,7 +222,8 @@ class MappedInput:
     def counter_of(self, data: bytes | bytearray) -> int | None:
         if not self.counter_fields:
             return None
-        little, big = int.from_bytes(data, "little"), int.from_bytes(data, "big")
+        little = int.from_bytes(data, "little")
+        big = int.from_bytes(data, "big") if self.counter_big else 0
         value, bits = 0, 0
         for f in self.counter_fields:
             value |= (f.get(little, big) & f.mask) << bits
@@ -230,13 +232,10 @@ class MappedInput:
 
     # -- transmit side (the plant emulator speaking this car's format) -------------------------
 
-    def encode(self, values: Sequence[float], counter: int, flags: dict[str, int] | None = None
-               ) -> bytearray:
+    def encode(self, values: Sequence[float], counter: int) -> bytearray:
         """A frame of ``values`` (estimator units, FL FR RL RR; NaN: the first invalid raw
         value) with ``counter`` and the make's checksum written."""
         frame = bytearray(self.length)
-        for n, v in (flags or {}).items():
-            BitField.of(self.message.get_signal_by_name(n), self.length).put(frame, v)
         shared = len(self.fields) == 1
         for i, f in enumerate(self.fields):
             scale, offset = self.conv[i]
@@ -251,12 +250,16 @@ class MappedInput:
                 lo = -(f.sign_bit or 0)
                 raw = min(max(raw, lo), (f.mask >> 1) if f.sign_bit else f.mask)
             f.put(frame, raw)
-        bits = 0
-        for f in self.counter_fields:
-            f.put(frame, (counter >> bits) & f.mask)
-            bits += f.mask.bit_length()
+        self._put_counter(frame, counter)
         self.protect(frame)
         return frame
+
+    def _put_counter(self, frame: bytearray, value: int) -> None:
+        """Write the counter into its field(s), low bits first (as :meth:`counter_of` reads)."""
+        bits = 0
+        for f in self.counter_fields:
+            f.put(frame, (value >> bits) & f.mask)
+            bits += f.mask.bit_length()
 
     def corrupt_checksum(self, frame: bytes) -> bytes:
         """The frame with a wrong checksum (the plant's fault injection)."""
@@ -275,11 +278,7 @@ class MappedInput:
             raise ValueError(f"{self.name} has no counter to break")
         now = self.counter_of(frame) or 0
         bad = bytearray(frame)
-        value = now + 5 if self.counter_bits >= 3 else now - 1
-        bits = 0
-        for f in self.counter_fields:
-            f.put(bad, (value >> bits) & f.mask)
-            bits += f.mask.bit_length()
+        self._put_counter(bad, now + 5 if self.counter_bits >= 3 else now - 1)
         self.protect(bad)
         return bytes(bad)
 
@@ -323,7 +322,7 @@ class VehicleNetwork:
                  db: Database | None = None) -> None:
         self.profile = profile
         if db is None:
-            db, _ = load_vehicle_dbc(profile.dbc)
+            db = load_vehicle_dbc(profile.dbc)
         self.db = db
         self.inputs: dict[str, MappedInput] = {}
         for kind, spec in profile.inputs.items():
