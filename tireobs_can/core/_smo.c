@@ -3,12 +3,14 @@
  * The Python classes are the reference; this file is their twin for the 1 kHz tick and the
  * offline replay (loaded with ctypes by kernel.py; no Python API, no allocation, no globals).
  * Float: the same IEEE double operations in the same order (compiled without FMA contraction),
- * so the results are bit for bit those of SlidingModeObserver. Fixed: the same int32 Q formats
- * with int64 products, so the results are bit for bit those of FixedPointObserver.
+ * so the results are bit for bit those of SlidingModeObserver. Fixed: the integer step of
+ * fxp.c, the MCU firmware's own source, behind the floats of FixedPointObserver.step.
  * Every comment on the physics is in the Python files; this one only says where C differs.
  */
 #include <math.h>
 #include <stdint.h>
+
+#include "fxp.h"
 
 #define MAX_SPEED 150.0
 #define STEP_SLACK 0.1 /* observer.STEP_SLACK */
@@ -39,7 +41,7 @@ typedef struct {
     double w, v, f, f_held, th1, th2, s, torque, since_meas, saturated_for, reset_for, v_init;
     double y_last, y_win, win_t, sf, sf2, sd, sd2, unconverged_for, f_sample;
     double prev[6]; /* the window that closed last: y_win, win_t, sf, sf2, sd, sd2 */
-    int64_t iv1, iv2, ema8;
+    int32_t iv1, iv2, ema8;
     int32_t initialised, locked, deep, has_last, has_win, converged, design, has_prev;
     int32_t too_slow, anchored;
 } smo_state;
@@ -86,26 +88,6 @@ static void smo_reset(const smo_params *p, smo_state *o, double omega, double v,
 }
 
 void smo_init(const smo_params *p, smo_state *o) { smo_reset(p, o, NAN, NAN, 0.0); }
-
-/* SlidingModeObserver._learn_interval and the integers of FixedPointObserver's */
-static void learn_interval(int64_t steps, int64_t *iv1, int64_t *iv2, int64_t *ema8,
-                           int64_t *design, int *slower_than_designs)
-{
-    if (steps < 1) steps = 1;
-    int64_t a = *iv1 ? *iv1 : steps, b = *iv1 ? *iv2 : steps;
-    int64_t lo = a < b ? a : b, hi = a < b ? b : a;
-    int64_t median = hi < steps ? hi : steps;
-    if (lo > median) median = lo;
-    *ema8 = !*iv1 ? steps << 8 : *ema8 + (((steps << 8) - *ema8) >> 2);
-    *iv1 = b;
-    *iv2 = steps;
-    int64_t n = (*ema8 + 128) >> 8;
-    if (median > n) n = median;
-    if (n < 1) n = 1;
-    if (n > DESIGNS) n = DESIGNS;
-    *design = n - 1;
-    *slower_than_designs = steps > DESIGNS;
-}
 
 static void smo_judge(const smo_params *p, smo_state *o, double dy, double t, double sf,
                       double sf2, double sd, double sd2)
@@ -174,12 +156,8 @@ static void smo_substep(const smo_params *p, smo_state *o, double h, double y)
                 o->reset_for = p->reset_hold;
                 return;
             }
-            int64_t design = o->design;
-            int slower;
-            learn_interval((int64_t)rint(interval / p->max_step), &o->iv1, &o->iv2, &o->ema8,
-                           &design, &slower);
-            o->design = (int32_t)design;
-            o->too_slow = slower;
+            fxp_learn_interval((int64_t)rint(interval / p->max_step), &o->iv1, &o->iv2,
+                               &o->ema8, &o->design, &o->too_slow);
         }
         o->y_last = y;
         o->has_last = 1;
@@ -333,318 +311,52 @@ static void smo_pull(smo_state *o, double v, double gain)
     if (isfinite(v)) o->v = clipf(o->v + gain * (v - o->v), 0.0, MAX_SPEED);
 }
 
-/* ---- fixed-point observer ---------------------------------------------------------------- */
+/* ---- fixed-point observer: fxp.c behind FixedPointObserver.step's float boundary ---------- */
 
-typedef struct { /* FixedGains, then the float parameters the boundary needs */
-    int64_t h_q24, k_tj, k_fj, k_fw, k_s[DESIGNS], k_w, r_q16, k_fm, k_cx;
-    int64_t l2[3 * DESIGNS], l3[2 * DESIGNS], k_kappa, k_e3;
-    int64_t k_q1, k_q2, k_hold, a_max, f_max, th1_lim, th2_min, th2_max, lock_w, standstill_v;
-    int64_t low_v, deep_q16, free_f, free_t, w_max, stale_steps[DESIGNS], hold_steps[DESIGNS];
-    int64_t divergence_steps, reset_steps, max_gap_steps, k_ir, k_fwr, k_jr, window_steps;
-    int64_t f_tol, valid_v, valid_w, jump_w, jump_f, jump_t, jump_v, jump_a, jump_k, f_slew;
-    int64_t th1_init, th2_init;
-    double radius, low_speed, max_step;
-} fxp_params;
+typedef struct { fxp_gains g; double radius, low_speed, max_step; } fxp_params;
 
-typedef struct {
-    int64_t w, v, f, f_held, th1, th2, s, torque, since_meas, saturated_for, reset_for;
-    int64_t initialised, locked, deep;
-    int64_t y_last, has_last, y_win, has_win, win_n, sf, sf2, sd, sd2, converged;
-    int64_t unconverged_for, iv1, iv2, ema8, design, has_prev, too_slow, anchored, f_sample;
-    int64_t prev[6]; /* the window that closed last: y_win, win_n, sf, sf2, sd, sd2 */
-    double v_init;
-} fxp_state;
-
-static int64_t sat32(int64_t x) { return x < I32_MIN ? I32_MIN : x > I32_MAX ? I32_MAX : x; }
-static int64_t clipi(int64_t x, int64_t lo, int64_t hi) { return x < lo ? lo : x > hi ? hi : x; }
-static int64_t maxi(int64_t a, int64_t b) { return b > a ? b : a; }
-static int64_t mini(int64_t a, int64_t b) { return b < a ? b : a; }
-static int64_t absi(int64_t a) { return a < 0 ? -a : a; }
-
-static int64_t mul(int64_t a, int64_t b, int shift)
-{ /* (a * b) >> shift with rounding (arithmetic shift, as Python's), saturated */
-    return sat32((a * b + (1LL << (shift - 1))) >> shift);
-}
-
-static int64_t qf(double x, int frac)
+static int32_t qf(double x, int frac)
 { /* observer_fixed.q: rint is Python's round (ties to even) */
     if (!isfinite(x)) return 0;
     x = x * (double)(1LL << frac);
-    x = x < 2147483648.0 ? x : 2147483648.0;
+    x = x < 2147483647.0 ? x : 2147483647.0;
     x = x > -2147483648.0 ? x : -2147483648.0;
-    return sat32((int64_t)rint(x));
+    return (int32_t)rint(x);
 }
 
-static void fxp_open_window(fxp_state *o, int64_t has, int64_t y, int keep)
-{
-    o->has_prev = keep;
-    if (keep) {
-        o->prev[0] = o->y_win; o->prev[1] = o->win_n; o->prev[2] = o->sf;
-        o->prev[3] = o->sf2; o->prev[4] = o->sd; o->prev[5] = o->sd2;
-    }
-    o->has_win = has;
-    o->y_win = y;
-    o->win_n = o->sf = o->sf2 = o->sd = o->sd2 = 0;
+static int32_t steps_of(double dt, double h)
+{ /* observer_fixed.steps_of */
+    return dt > 0.0 && isfinite(dt) ? (int32_t)minf(rint(minf(dt / h, 1e15)), FXP_STEP_CAP) : 0;
 }
 
-static void fxp_reset_q(const fxp_params *g, fxp_state *o, int64_t w, int64_t v, int64_t f)
-{
-    o->w = w;
-    o->v = clipi(v, 0, I32_MAX);
-    o->f = o->f_held = o->f_sample = clipi(f, -g->f_max, g->f_max);
-    o->th1 = g->th1_init;
-    o->th2 = g->th2_init;
-    o->s = o->saturated_for = o->reset_for = 0;
-    o->locked = o->deep = 0;
-    o->y_last = o->has_last = o->converged = o->unconverged_for = 0;
-    o->anchored = 1;
-    fxp_open_window(o, 0, 0, 0);
-}
+void fxp_host_init(const fxp_params *p, fxp_state *o) { fxp_init(&p->g, o); }
 
-void fxp_init(const fxp_params *g, fxp_state *o)
-{ /* FixedPointObserver.reset(None) */
-    o->initialised = 0;
-    o->v_init = NAN;
-    fxp_reset_q(g, o, 0, 0, 0);
-    o->torque = o->since_meas = 0;
-    o->iv1 = o->iv2 = o->ema8 = o->design = o->too_slow = 0;
-}
-
-static void fxp_judge(const fxp_params *g, fxp_state *o, int64_t dy, int64_t n, int64_t sf,
-                      int64_t sf2, int64_t sd, int64_t sd2)
-{ /* the sums are int64, bounded by WINDOW_CAP steps */
-    int64_t allowed = g->f_tol * n;
-    int64_t mean_err = sf - (sd - mul(dy, g->k_jr, 28));
-    int64_t swing_f = sf2 * n - sf * sf;
-    int64_t swing_d = sd2 * n - sd * sd;
-    if (absi(mean_err) <= allowed && swing_f <= 2 * (allowed * allowed + swing_d))
-        o->converged = 1;
-    else
-        o->unconverged_for = g->reset_steps;
-}
-
-static int fxp_unconverged(const fxp_state *o)
-{
-    return !o->converged || o->unconverged_for > 0 || o->too_slow;
-}
-
-static int fxp_jumped(const fxp_params *g, const fxp_state *o, int64_t y, int64_t T,
-                      int64_t interval)
-{ /* FixedPointObserver._jumped */
-    int64_t dy = y - o->y_last;
-    return dy > g->jump_w + interval * (g->jump_f + mul(maxi(T, 0), g->jump_t, 24))
-           || -dy > g->jump_w + interval * (g->jump_f + mul(maxi(-T, 0), g->jump_t, 24))
-           || (T < g->free_t && mul(mul(g->r_q16, y, 16), g->jump_k, 16)
-                                > o->v + g->jump_v + interval * g->jump_a);
-}
-
-static void fxp_check_window(const fxp_params *g, fxp_state *o, int64_t y)
-{ /* FixedPointObserver._check_window */
-    if (!o->has_win || o->win_n > WINDOW_CAP) {
-        fxp_open_window(o, 1, y, 0);
-        return;
-    }
-    if (o->win_n >= g->window_steps) {
-        fxp_judge(g, o, y - o->y_win, o->win_n, o->sf, o->sf2, o->sd, o->sd2);
-        fxp_open_window(o, 1, y, 1);
-    } else if (o->has_prev) {
-        const int64_t *q = o->prev;
-        fxp_judge(g, o, y - q[0], q[1] + o->win_n, q[2] + o->sf, q[3] + o->sf2, q[4] + o->sd,
-                  q[5] + o->sd2);
-    }
-}
-
-static void fxp_substep(const fxp_params *g, fxp_state *o, int has_y, int64_t y)
-{
-    int64_t T = o->torque, s, d = o->design;
-    int held = !has_y && o->since_meas < g->hold_steps[d];
-    int64_t interval = o->since_meas + 1;
-    o->since_meas = has_y ? 0 : interval;
-    o->unconverged_for = maxi(o->unconverged_for - 1, 0);
-    if (o->has_win) {
-        int64_t tr = mul(T, g->k_ir, 16) - mul(o->w, g->k_fwr, 28);
-        o->win_n += 1;
-        o->sf += o->f;
-        o->sf2 += o->f * o->f;
-        o->sd += tr;
-        o->sd2 += tr * tr;
-    }
-    if (has_y) {
-        if (o->has_last) {
-            if (fxp_jumped(g, o, y, T, interval)) {
-                fxp_reset_q(g, o, y, mul(y, g->r_q16, 16), 0);
-                o->reset_for = g->reset_steps;
-                return;
-            }
-            int slower;
-            learn_interval(interval, &o->iv1, &o->iv2, &o->ema8, &o->design, &slower);
-            o->too_slow = slower;
-        }
-        o->y_last = y;
-        o->has_last = 1;
-    }
-    d = o->design;
-    int64_t v = o->v, yl = o->y_last, was_locked = o->locked;
-    int slow = o->has_last && yl < g->lock_w;
-    o->locked = slow && v > g->standstill_v;
-    if (o->locked && !was_locked && fxp_unconverged(o)) o->anchored = 0;
-    if (slow && !o->locked) {
-        o->anchored = 1;
-        o->w = yl; o->v = mul(yl, g->r_q16, 16); o->f = 0; o->s = 0;
-        o->converged = 0;
-        fxp_open_window(o, 0, 0, 0);
-        return;
-    }
-    if (has_y) {
-        fxp_check_window(g, o, y);
-        if (absi(o->f - o->f_sample) > g->f_slew)
-            o->unconverged_for = maxi(o->unconverged_for, interval);
-        o->f_sample = o->f;
-    }
-    int64_t w_pred = clipi(o->w + mul(T, g->k_tj, 24) - mul(o->f, g->k_fj, 24)
-                           - mul(o->w, g->k_fw, 24), 0, g->w_max);
-    if (o->locked) {
-        s = 0;
-        o->w = has_y ? y : w_pred;
-    } else if (!has_y) {
-        s = held ? o->s : 0;
-        o->w = clipi(w_pred + mul(s, g->k_w, 16), 0, g->w_max);
-    } else {
-        s = clipi(mul(y - w_pred, g->k_s[d], 16), -ONE_S, ONE_S);
-        o->w = clipi(w_pred + mul(s, g->k_w, 16), 0, g->w_max);
-    }
-    o->s = s;
-    if (has_y && absi(s) >= ONE_S) o->unconverged_for = maxi(o->unconverged_for, g->hold_steps[d]);
-    if (o->locked) {
-        o->f = o->f_held;
-        o->converged = 0;
-        fxp_open_window(o, 0, 0, 0);
-        int64_t acc = mul(o->f, g->k_fm, 16) - mul(mul(v, v, 16), g->k_cx, 24);
-        o->v = clipi(v + mul(clipi(acc, -g->a_max, g->a_max), g->h_q24, 24), 0, I32_MAX);
-        return;
-    }
-    int64_t rw = mul(g->r_q16, o->w, 16), vs = rw - v;
-    o->deep = absi(vs) > mul(g->deep_q16, maxi(maxi(v, rw), g->low_v), 16);
-    if ((o->deep || !o->anchored) && absi(o->f) < g->free_f && absi(T) < g->free_t) {
-        o->v = v = rw;
-        vs = 0;
-        o->deep = 0;
-        o->anchored = 1;
-    }
-    if (o->deep && fxp_unconverged(o)) o->anchored = 0;
-    int64_t lam2 = o->deep ? 0
-        : sat32(g->l2[3 * d] + mul(v, g->l2[3 * d + 1], 24)
-                + mul(mul(v, v, 16), g->l2[3 * d + 2], 40));
-    int64_t lam3 = g->l3[2 * d] + mul(v, g->l3[2 * d + 1], 32);
-    int64_t acc = mul(o->f, g->k_fm, 16) - mul(mul(v, v, 16), g->k_cx, 24) + mul(lam2, s, 15);
-    int64_t v_new = clipi(v + mul(clipi(acc, -g->a_max, g->a_max), g->h_q24, 24), 0, I32_MAX);
-    int64_t inj = mul(lam3 * s, g->h_q24, 35), f_new;
-    if (o->deep) {
-        f_new = o->f + inj;
-    } else {
-        int64_t num = o->f + mul(vs, g->k_kappa, 16) + mul(mul(o->th1, v, 16), g->h_q24, 24)
-                      + inj;
-        int64_t den = (1LL << 16) + mul(mul(o->th2, v, 20), g->h_q24, 20);
-        f_new = (num * 65536) / den; /* C division truncates toward zero: div_trunc */
-    }
-    int64_t e3 = o->deep ? 0 : -mul(g->k_e3, s, 15);
-    int64_t th1 = o->th1 + mul(mul(v, e3, 16), g->k_q1, 24);
-    int64_t th2 = o->th2 - mul(mul(mul(v, o->f, 16), e3, 8), g->k_q2, 24);
-    o->th2 = th2 = clipi(th2, g->th2_min, g->th2_max);
-    o->v = v_new;
-    int64_t f = o->f = clipi(sat32(f_new), -g->f_max, g->f_max);
-    o->th1 = clipi(th1, mul(th2, mini(f, 0), 16), mul(th2, maxi(f, 0), 16));
-    if (!o->deep) o->f_held = sat32(o->f_held + mul(o->f - o->f_held, g->k_hold, 16));
-    o->saturated_for = absi(s) >= ONE_S ? o->saturated_for + 1 : 0;
-    o->reset_for = maxi(o->reset_for - 1, 0);
-    if (o->saturated_for > g->divergence_steps && has_y) {
-        int64_t anchored = o->anchored;
-        fxp_reset_q(g, o, y, o->v, o->f_held);
-        o->reset_for = g->reset_steps;
-        o->anchored = anchored;
-    }
-}
-
-static void fxp_step_q(const fxp_params *g, fxp_state *o, int64_t n, int has_y, int64_t y,
-                       int64_t torque_q4)
-{
-    if (has_y) y = clipi(y, 0, g->w_max);
-    if (n > g->max_gap_steps || (has_y && o->since_meas + n > g->max_gap_steps)) {
-        int64_t integrated = n <= g->max_gap_steps;
-        fxp_reset_q(g, o, has_y ? y : o->w, o->v, o->f);
-        o->reset_for = g->reset_steps;
-        o->anchored = integrated;
-        n = 0;
-    }
-    for (int64_t k = 1; k < n; k++) fxp_substep(g, o, 0, 0);
-    if (n > 0) fxp_substep(g, o, has_y, y);
-    else if (has_y) o->since_meas = 0;
-    o->torque = torque_q4;
-}
-
-static void fxp_estimate(const fxp_params *g, const fxp_state *o, wheel_out *e)
-{
-    double w = o->w / 65536.0, v = minf(o->v / 65536.0, MAX_SPEED), rw = g->radius * w;
-    int h = 0;
-    if (o->v <= g->valid_v && o->w < g->valid_w) h |= STANDSTILL;
-    if (o->locked) h |= LOCKED;
-    if (o->since_meas > g->stale_steps[o->design]) h |= STALE;
-    if (o->reset_for > 0) h |= RESET;
-    if (absi(o->f) >= g->f_max) h |= SATURATED;
-    if (fxp_unconverged(o)) h |= UNCONVERGED;
-    if (o->deep || o->locked || !o->anchored) h |= DEAD_RECKONED;
-    if (o->initialised && o->anchored && !(h & NOT_VALID)) h |= VALID;
+static void fxp_estimate(const fxp_params *p, const fxp_state *o, wheel_out *e)
+{ /* FixedPointObserver.estimate */
+    double w = o->w / 65536.0, v = minf(o->v / 65536.0, MAX_SPEED), rw = p->radius * w;
     e->omega = w; e->v = v; e->force = o->f / 16.0;
-    e->slip = (rw - v) / maxf(maxf(v, rw), g->low_speed);
-    e->theta1 = o->th1 / 16.0; e->theta2 = o->th2 / 65536.0; e->health = h;
+    e->slip = (rw - v) / maxf(maxf(v, rw), p->low_speed);
+    e->theta1 = o->th1 / 16.0; e->theta2 = o->th2 / 65536.0;
+    e->health = fxp_health(&p->g, o);
 }
 
-static int fxp_trusted(const fxp_params *g, const fxp_state *o)
-{
-    return !(o->deep || o->locked || o->since_meas > g->stale_steps[o->design]
-             || o->reset_for > 0 || fxp_unconverged(o) || !o->anchored);
-}
-
-void fxp_step(const fxp_params *g, fxp_state *o, double dt, double wheel_speed, double torque,
-              wheel_out *e)
-{ /* FixedPointObserver.step: floats at the boundary, integers through the kernel */
+static void fxp_step(const fxp_params *p, fxp_state *o, double dt, double wheel_speed,
+                     double torque, wheel_out *e)
+{ /* FixedPointObserver.step: floats at the boundary, integers through fxp.c */
     int has_y = isfinite(wheel_speed);
-    int64_t y = has_y ? qf(wheel_speed, 16) : 0;
-    /* round(dt / max_step); bounded first (any n beyond max_gap_steps resets the same way) */
-    double nd = dt > 0.0 && isfinite(dt) ? rint(minf(dt / g->max_step, 1e15)) : 0.0;
-    int64_t n = (int64_t)nd;
-    int64_t t_q = isfinite(torque) ? qf(maxf(minf(torque, 1e5), -1e5), 4) : o->torque;
-    if (!o->initialised) {
-        if (!has_y) {
-            o->torque = t_q;
-            o->since_meas += n;
-            fxp_estimate(g, o, e);
-            return;
-        }
-        o->initialised = 1;
-        int64_t w = clipi(y, 0, g->w_max);
-        fxp_reset_q(g, o, w, isfinite(o->v_init) ? qf(o->v_init, 16) : mul(w, g->r_q16, 16),
-                    o->f);
-        n = 0;
-    }
-    fxp_step_q(g, o, n, has_y, y, t_q);
-    fxp_estimate(g, o, e);
-}
-
-static void fxp_align(fxp_state *o, double v)
-{
-    if (isfinite(v)) { o->v = clipi(qf(v, 16), 0, I32_MAX); o->anchored = 1; }
-}
-
-static void fxp_pull(fxp_state *o, double v, double gain)
-{
-    if (isfinite(v)) o->v = clipi(o->v + mul(qf(v, 16) - o->v, qf(gain, 16), 16), 0, I32_MAX);
+    int32_t y = has_y ? qf(wheel_speed, 16) : 0;
+    int32_t t_q = isfinite(torque) ? qf(maxf(minf(torque, 1e5), -1e5), 4) : o->torque;
+    fxp_step_n(&p->g, o, steps_of(dt, p->max_step), has_y, y, t_q);
+    fxp_estimate(p, o, e);
 }
 
 /* ---- four wheels and the fused speed (vehicle.py) ---------------------------------------- */
 
-typedef struct { double brake_gain, outlier_abs, outlier_rel, speed_time; int64_t fixed; }
-    vehicle_params;
+typedef struct {
+    double brake_gain, outlier_abs, outlier_rel, speed_time;
+    int64_t fixed;
+    fxp_fusion fusion_q; /* the fixed observers' fusion (vehicle.FixedFusion) */
+} vehicle_params;
 
 typedef struct { double v, v_valid, wheels_used; wheel_out wheel[4]; } vehicle_out;
 
@@ -683,7 +395,8 @@ void vehicle_step(const vehicle_params *vp, const void *params, void *states, do
         if (vp->fixed) {
             fxp_state *o = (fxp_state *)states + i;
             fxp_step(params, o, dt, wheel_speed[i], torque, e);
-            trusted[i] = fxp_trusted(params, o) && ((int)e->health & (VALID | STANDSTILL));
+            trusted[i] = fxp_trusted(&((const fxp_params *)params)->g, o)
+                         && ((int)e->health & (VALID | STANDSTILL));
         } else {
             smo_state *o = (smo_state *)states + i;
             smo_step(params, o, dt, wheel_speed[i], torque, e);
@@ -691,22 +404,27 @@ void vehicle_step(const vehicle_params *vp, const void *params, void *states, do
         }
         speed[i] = e->v;
     }
-    out->v = fuse(speed, trusted, 4, vp->outlier_abs, vp->outlier_rel, &out->wheels_used);
-    out->v_valid = trusted[0] || trusted[1] || trusted[2] || trusted[3];
-    if (out->v_valid) {
+    if (vp->fixed) { /* the integer fusion: vehicle.fuse_fixed */
+        int32_t v, used;
+        int valid;
+        fxp_fuse(&vp->fusion_q, states, trusted,
+                 steps_of(dt, ((const fxp_params *)params)->max_step), &v, &used, &valid);
+        out->v = v / 65536.0;
+        out->wheels_used = used;
+        out->v_valid = valid;
+    } else {
+        out->v = fuse(speed, trusted, 4, vp->outlier_abs, vp->outlier_rel, &out->wheels_used);
+        out->v_valid = trusted[0] || trusted[1] || trusted[2] || trusted[3];
+    }
+    if (out->v_valid && !vp->fixed) {
         double pull = dt > 0.0 ? minf(1.0, dt / vp->speed_time) : 0.0;
         for (int i = 0; i < 4; i++) {
-            if (vp->fixed) {
-                fxp_state *o = (fxp_state *)states + i;
-                if (!trusted[i]) fxp_align(o, out->v);
-                else fxp_pull(o, out->v, pull);
-            } else {
-                smo_state *o = (smo_state *)states + i;
-                if (!trusted[i]) smo_align(o, out->v);
-                else smo_pull(o, out->v, pull);
-            }
+            smo_state *o = (smo_state *)states + i;
+            if (!trusted[i]) smo_align(o, out->v);
+            else smo_pull(o, out->v, pull);
         }
-    } else { /* no wheel supports the speed: vehicle.not_valid(e, DEAD_RECKONED) */
+    }
+    if (!out->v_valid) { /* no wheel supports the speed: vehicle.not_valid(e, DEAD_RECKONED) */
         for (int i = 0; i < 4; i++)
             out->wheel[i].health = (double)(((int)out->wheel[i].health & ~VALID) | DEAD_RECKONED);
     }
@@ -729,7 +447,7 @@ void vehicle_run(const vehicle_params *vp, const void *params, void *states, int
             int trusted;
             if (vp->fixed) {
                 fxp_step(params, states, dt, omega[k], torque[k], &out.wheel[0]);
-                trusted = fxp_trusted(params, states);
+                trusted = fxp_trusted(&((const fxp_params *)params)->g, states);
             } else {
                 smo_step(params, states, dt, omega[k], torque[k], &out.wheel[0]);
                 trusted = smo_trusted(params, states);

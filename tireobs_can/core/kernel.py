@@ -1,7 +1,8 @@
 """The compiled observer kernel (``_smo.c``, loaded with ctypes): the 1 kHz tick and the replay.
 
 ``_smo.c`` is observer.py and observer_fixed.py written again in C, line by line, with the
-four-wheel fusion of vehicle.py. The Python classes stay the reference: the tests check that the
+four-wheel fusion of vehicle.py; its fixed-point step is ``fxp.c``, which the MCU firmware builds
+too. The Python classes stay the reference: the tests check that the
 kernel gives the same numbers bit for bit, float and fixed point. The kernel is optional: a
 machine without a C compiler at install time runs the Python observers, with the same results,
 about 20 times slower (``available()`` says which).
@@ -27,9 +28,9 @@ import numpy as np
 from tireobs_can.core.observer import DESIGNS, Gains, ObserverParams
 from tireobs_can.core.observer_fixed import FixedGains, q
 from tireobs_can.core.types import Health, VehicleEstimate, WheelEstimate
-from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN, FusionParams, run_columns
+from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN, FixedFusion, FusionParams, run_columns
 
-D, I64 = ctypes.c_double, ctypes.c_int64
+D, I64, I32 = ctypes.c_double, ctypes.c_int64, ctypes.c_int32
 
 
 # the per-design tables (one entry per learned interval), float and fixed
@@ -37,9 +38,9 @@ TABLES = {"l2": 3 * DESIGNS, "l3": 2 * DESIGNS, "layer": DESIGNS, "stale": DESIG
           "k_s": DESIGNS, "stale_steps": DESIGNS, "hold_steps": DESIGNS}
 
 
-def _int64s(n: int) -> type[ctypes.c_int64] | type[ctypes.Array[ctypes.c_int64]]:
-    """An int64, or an array of ``n`` (a table)."""
-    return I64 * n if n else I64
+def _int32s(n: int) -> type[ctypes.c_int32] | type[ctypes.Array[ctypes.c_int32]]:
+    """An int32, or an array of ``n`` (a table)."""
+    return I32 * n if n else I32
 
 
 class SmoParams(ctypes.Structure):
@@ -59,30 +60,29 @@ class SmoState(ctypes.Structure):
                                  "since_meas", "saturated_for", "reset_for", "v_init",
                                  "y_last", "y_win", "win_t", "sf", "sf2", "sd", "sd2",
                                  "unconverged_for", "f_sample")] + [("prev", D * 6)] + [
-        (n, I64) for n in ("iv1", "iv2", "ema8")] + [
-        (n, ctypes.c_int32) for n in ("initialised", "locked", "deep", "has_last", "has_win",
-                                      "converged", "design", "has_prev", "too_slow",
-                                      "anchored")]
+        (n, I32) for n in ("iv1", "iv2", "ema8", "initialised", "locked", "deep", "has_last",
+                           "has_win", "converged", "design", "has_prev", "too_slow", "anchored")]
 
 
-class FxpParams(ctypes.Structure):  # FixedGains in its field order, then the boundary's values
-    _fields_ = [*((f.name, _int64s(TABLES.get(f.name, 0))) for f in fields(FixedGains)),
-                ("th1_init", I64), ("th2_init", I64), ("radius", D), ("low_speed", D),
+class FxpParams(ctypes.Structure):  # fxp_gains (FixedGains in its field order), then floats
+    _fields_ = [*((f.name, _int32s(TABLES.get(f.name, 0))) for f in fields(FixedGains)),
+                ("th1_init", I32), ("th2_init", I32), ("radius", D), ("low_speed", D),
                 ("max_step", D)]
 
 
-class FxpState(ctypes.Structure):
-    _fields_ = [*((n, I64) for n in (
-        "w", "v", "f", "f_held", "th1", "th2", "s", "torque", "since_meas", "saturated_for",
-        "reset_for", "initialised", "locked", "deep", "y_last", "has_last", "y_win", "has_win",
-        "win_n", "sf", "sf2", "sd", "sd2", "converged", "unconverged_for", "iv1", "iv2", "ema8",
-        "design", "has_prev", "too_slow", "anchored", "f_sample")), ("prev", _int64s(6)),
-               ("v_init", D)]
+class FxpState(ctypes.Structure):  # fxp.h's fxp_state
+    _fields_ = [*((n, I64) for n in ("sf", "sf2", "sd", "sd2", "psf", "psf2", "psd", "psd2")),
+                *((n, I32) for n in (
+                    "w", "v", "f", "f_held", "th1", "th2", "s", "torque", "since_meas",
+                    "saturated_for", "reset_for", "y_last", "y_win", "win_n", "unconverged_for",
+                    "f_sample", "prev_y", "prev_n", "v_init", "iv1", "iv2", "ema8", "design",
+                    "initialised", "locked", "deep", "has_last", "has_win", "converged",
+                    "has_prev", "too_slow", "anchored", "has_v_init"))]
 
 
 class VehicleParams(ctypes.Structure):
     _fields_ = [("brake_gain", D), ("outlier_abs", D), ("outlier_rel", D), ("speed_time", D),
-                ("fixed", I64)]
+                ("fixed", I64), ("outlier_abs_q", I32), ("outlier_rel_q", I32), ("k_pull", I32)]
 
 
 WHEEL_OUT = 7  # omega, v, force, slip, theta1, theta2, health
@@ -98,11 +98,12 @@ def _load() -> tuple[ctypes.CDLL | None, str]:
     if spec is None or not spec.origin:
         return None, "not built (no C compiler at install?)"
     built = Path(spec.origin)
-    source = built.with_name("_smo.c")
-    if source.exists() and source.stat().st_mtime > built.stat().st_mtime:
-        # an editable install whose C source changed since the build: the library may compute
-        # something else than the Python reference now
-        return None, f"{built.name} is older than _smo.c: rebuild with pip install -e ."
+    for name in ("_smo.c", "fxp.c", "fxp.h"):
+        source = built.with_name(name)
+        if source.exists() and source.stat().st_mtime > built.stat().st_mtime:
+            # an editable install whose C source changed since the build: the library may
+            # compute something else than the Python reference now
+            return None, f"{built.name} is older than {name}: rebuild with pip install -e ."
     lib = ctypes.CDLL(str(built))
     lib.smo_sizeof.restype = I64
     lib.smo_sizeof.argtypes = [ctypes.c_int]
@@ -112,10 +113,10 @@ def _load() -> tuple[ctypes.CDLL | None, str]:
     if lib.smo_sizeof(5) != OUT_LEN * 8:
         return None, "_smo.c and kernel.py disagree on vehicle_out"
     vp = ctypes.c_void_p
-    lib.smo_init.argtypes = lib.fxp_init.argtypes = [vp, vp]
+    lib.smo_init.argtypes = lib.fxp_host_init.argtypes = [vp, vp]
     lib.vehicle_step.argtypes = [vp, vp, vp, D, vp, vp, vp, vp]
     lib.vehicle_run.argtypes = [vp, vp, vp, I64, I64, *[vp] * 8]
-    for fn in (lib.smo_init, lib.fxp_init, lib.vehicle_step, lib.vehicle_run):
+    for fn in (lib.smo_init, lib.fxp_host_init, lib.vehicle_step, lib.vehicle_run):
         fn.restype = None
     return lib, ""
 
@@ -142,7 +143,7 @@ def fxp_params(p: ObserverParams) -> FxpParams:
     out = FxpParams()
     for f in fields(FixedGains):
         value = getattr(g, f.name)
-        setattr(out, f.name, (I64 * len(value))(*value) if isinstance(value, tuple) else value)
+        setattr(out, f.name, (I32 * len(value))(*value) if isinstance(value, tuple) else value)
     out.th1_init, out.th2_init = q(p.theta1_init, 4), q(p.theta2_init, 16)
     out.radius, out.low_speed, out.max_step = p.radius, p.low_speed, p.max_step
     return out
@@ -163,8 +164,10 @@ class CompiledVehicle:
         self.params = params or ObserverParams()
         self.fixed = fixed
         fusion = fusion or FusionParams()
+        fq = FixedFusion.from_params(fusion, self.params.max_step)
         self.vp = VehicleParams(brake_gain, fusion.outlier_abs, fusion.outlier_rel,
-                                fusion.speed_time, int(fixed))
+                                fusion.speed_time, int(fixed), fq.outlier_abs, fq.outlier_rel,
+                                fq.k_pull)
         self.gains = fxp_params(self.params) if fixed else smo_params(self.params)
         self.states = ((FxpState if fixed else SmoState) * 4)()
         self.reset()
@@ -176,7 +179,7 @@ class CompiledVehicle:
         self._io = (a(self._in), a(self._in) + 32, a(self._in) + 64, a(self._out))
 
     def reset(self) -> None:
-        init = self.lib.fxp_init if self.fixed else self.lib.smo_init
+        init = self.lib.fxp_host_init if self.fixed else self.lib.smo_init
         for s in self.states:
             init(ctypes.addressof(self.gains), ctypes.addressof(s))
 

@@ -191,6 +191,7 @@ class Gains:
 
 DESIGNS = 64  # gain designs, for measured intervals of 1..64 nominal steps (max_step)
 WINDOW_CAP = 256  # nominal steps: a longer consistency window is dropped (bounds its sums)
+LEARN_CAP = 1 << 22  # steps: a longer interval is learned as this (keeps ema8 an int32)
 
 
 def design_poles(p: ObserverParams, interval: float) -> tuple[float, float]:
@@ -227,7 +228,7 @@ class IntervalLearner:
     def _learn_interval(self, steps: int) -> None:
         """The larger of the median of the last three intervals (a dropped or late frame does
         not count) and their running mean (a slower bus does, at once)."""
-        steps = max(steps, 1)
+        steps = min(max(steps, 1), LEARN_CAP)
         a, b = (self.iv1, self.iv2) if self.iv1 else (steps, steps)
         median = max(min(a, b), min(max(a, b), steps))
         self.ema8 = steps << 8 if not self.iv1 else self.ema8 + (((steps << 8) - self.ema8) >> 2)

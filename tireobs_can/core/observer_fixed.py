@@ -1,10 +1,13 @@
 """Fixed-point sliding-mode observer: the float reference (observer.py) in integer arithmetic.
 
-Written to port line by line to C on a microcontroller: every quantity is an int32 in a fixed Q
-format, products are formed in int64 and shifted back, every result saturates to int32, the one
-division is an integer division truncating toward zero (C semantics), and all gains are integers
-precomputed once from :class:`ObserverParams` for the nominal step h. Nothing is allocated per
-step. Only the interface wrapper (``step``/``estimate``) converts floats at the boundary.
+Ported line by line to C for a microcontroller (``fxp.c``, the firmware's step and the host
+kernel's): every state is an int32 in a fixed Q format but the consistency window's four sums
+(int64 accumulators of products over at most WINDOW_CAP steps); products are formed in int64 and
+shifted back, every result saturates to int32; there is no division: the implicit relaxation
+term multiplies by a Newton reciprocal (:func:`ratio`). All gains are int32 precomputed once from
+:class:`ObserverParams` for the nominal step h. Nothing is allocated per step. Only the interface
+wrapper (``step``/``estimate``) converts floats at the boundary; the ECU's boundary, raw DBC
+integers in and out, is :mod:`tireobs_can.core.ecu`.
 
 Q formats (value = integer / 2^Q):
     omega, v, r*omega, slip velocity ......... Q16   (rad/s, m/s; range +-32768)
@@ -33,6 +36,10 @@ from tireobs_can.core.types import NOT_VALID, Health, WheelEstimate
 I32_MAX = 2**31 - 1
 I32_MIN = -(2**31)
 ONE_S = 1 << 15  # s = 1.0 in Q15
+STEP_CAP = 1 << 30  # steps: longer intervals count as this (any beyond max_gap resets alike)
+# Newton's first guess of 1/d on [0.5, 1): 48/17 - 32/17 d, Q29 (error below 1/17)
+RECIP_C1 = 1515870810
+RECIP_C2 = 1010580540
 
 
 def sat32(x: int) -> int:
@@ -44,10 +51,20 @@ def mul(a: int, b: int, shift: int) -> int:
     return sat32((a * b + (1 << (shift - 1))) >> shift) if shift > 0 else sat32(a * b)
 
 
-def div_trunc(a: int, b: int) -> int:
-    """C integer division (truncates toward zero)."""
-    q = abs(a) // abs(b)
-    return q if (a >= 0) == (b > 0) else -q
+def ratio(a: int, d: int, shift: int) -> int:
+    """round(a * 2^shift / d) for 0 < d < 2^31, saturated, without a division.
+
+    d is normalised to dn = d 2^k in [2^30, 2^31); x ~ 2^60 / dn (1/d' in Q29, at most 2^30)
+    from the linear guess and three Newton steps x += x (1 - d' x) (error 17^-8, below the Q29
+    LSB); then a / d = a x 2^(k-60). Every product is int32 x int32 (one SMULL on a Cortex-M4).
+    Requires 60 - k - shift >= 1 (every caller's range does: see fxp.c)."""
+    k = 31 - d.bit_length()
+    dn = d << k
+    x = RECIP_C1 - ((RECIP_C2 * dn) >> 31)
+    for _ in range(3):
+        x += (x * ((1 << 29) - ((dn * x) >> 31))) >> 29
+    s = 60 - k - shift
+    return sat32((a * x + (1 << (s - 1))) >> s)
 
 
 def clip(x: int, lo: int, hi: int) -> int:
@@ -59,6 +76,12 @@ def q(x: float, frac: int) -> int:
     if not math.isfinite(x):
         return 0
     return sat32(round(max(min(x * (1 << frac), 2.0**31), -(2.0**31))))
+
+
+def steps_of(dt: float, h: float) -> int:
+    """round(dt / h) nominal steps, 0..STEP_CAP (any n beyond the gap limit resets alike, so
+    1e305 s is no overflow): the float boundary's step count, as _smo.c's."""
+    return min(round(min(dt / h, 1e15)), STEP_CAP) if dt > 0.0 and math.isfinite(dt) else 0
 
 
 @dataclass(frozen=True)
@@ -224,21 +247,25 @@ class FixedPointObserver(IntervalLearner):
     def step(self, dt: float, wheel_speed: float | None, torque: float) -> WheelEstimate:
         """Boundary: floats in, integers through the kernel, floats out."""
         y = q(wheel_speed, 16) if wheel_speed is not None and math.isfinite(wheel_speed) else None
-        # bounded as in _smo.c (any n beyond the gap limit resets alike): 1e305 s is no overflow
-        n = round(min(dt / self.p.max_step, 1e15)) if dt > 0.0 and math.isfinite(dt) else 0
+        n = steps_of(dt, self.p.max_step)
         t_q = q(max(min(torque, 1e5), -1e5), 4) if math.isfinite(torque) else self.torque
+        self.step_n(n, y, t_q)
+        return self.estimate()
+
+    def step_n(self, n: int, y: int | None, torque_q4: int) -> None:
+        """One call in integers: ``n`` (0..STEP_CAP) nominal steps since the last call, the wheel
+        speed (Q16) or None, the wheel torque (Q4). The first sample initialises the wheel."""
         if not self.initialised:
             if y is None:
-                self.torque = t_q
-                self.since_meas += n
-                return self.estimate()
+                self.torque = torque_q4
+                self.since_meas = min(self.since_meas + n, STEP_CAP)
+                return
             self.initialised = True
             v0 = self.v_init
             w = clip(y, 0, self.g.w_max)
             self._reset_q(w, q(v0, 16) if v0 is not None else mul(w, self.g.r_q16, 16), self.f)
             n = 0
-        self.step_q(n, y, t_q)
-        return self.estimate()
+        self.step_q(n, y, torque_q4)
 
     def step_q(self, n: int, y: int | None, torque_q4: int) -> None:
         """Integer kernel: ``n`` nominal steps (prediction), the measurement at the last one."""
@@ -265,7 +292,7 @@ class FixedPointObserver(IntervalLearner):
         d = self.design
         held = y is None and self.since_meas < g.hold_steps[d]  # s held between samples (D12)
         interval = self.since_meas + 1
-        self.since_meas = 0 if y is not None else interval
+        self.since_meas = 0 if y is not None else min(interval, STEP_CAP)
         self.unconverged_for = max(self.unconverged_for - 1, 0)
         if self.y_win is not None:  # the wheel equation's terms over the window (D15)
             tr = mul(T, g.k_ir, 16) - mul(self.w, g.k_fwr, 28)
@@ -349,10 +376,11 @@ class FixedPointObserver(IntervalLearner):
         if self.deep:
             f_new = self.f + inj
         else:
-            num = (self.f + mul(vs, g.k_kappa, 16) + mul(mul(self.th1, v, 16), g.h_q24, 24)
-                   + inj)
-            den = (1 << 16) + mul(mul(self.th2, v, 20), g.h_q24, 20)  # th2 v in Q12
-            f_new = div_trunc(num << 16, den)
+            # implicit in F: (1 + h theta2 v) F+ = F + h kappa vs + h theta1 v + inj
+            num = sat32(self.f + mul(vs, g.k_kappa, 16) + mul(mul(self.th1, v, 16), g.h_q24, 24)
+                        + inj)
+            den = min((1 << 16) + mul(mul(self.th2, v, 20), g.h_q24, 20), I32_MAX)  # Q16, >= 1
+            f_new = ratio(num, den, 16)
         # theta^' = Q Psi^T x3~, x3~ = -(J lambda1/r) s
         e3 = 0 if self.deep else -mul(g.k_e3, s, 15)
         th1 = self.th1 + mul(mul(v, e3, 16), g.k_q1, 24)
@@ -407,12 +435,20 @@ class FixedPointObserver(IntervalLearner):
 
     def align_speed(self, v: float) -> None:
         if math.isfinite(v):
-            self.v = clip(q(v, 16), 0, I32_MAX)
-            self.anchored = True
+            self.align_q(q(v, 16))
 
     def pull_speed(self, v: float, gain: float) -> None:
         if math.isfinite(v):
-            self.v = clip(self.v + mul(q(v, 16) - self.v, q(gain, 16), 16), 0, I32_MAX)
+            self.pull_q(q(v, 16), q(gain, 16))
+
+    def align_q(self, v: int) -> None:
+        """Take the car's speed (Q16): this wheel's own is not trusted."""
+        self.v = clip(v, 0, I32_MAX)
+        self.anchored = True
+
+    def pull_q(self, v: int, gain: int) -> None:
+        """Move the speed toward the car's (Q16) by ``gain`` (Q16, 0..1)."""
+        self.v = clip(self.v + mul(v - self.v, gain, 16), 0, I32_MAX)
 
     @property
     def speed_trusted(self) -> bool:
@@ -423,27 +459,38 @@ class FixedPointObserver(IntervalLearner):
     def unconverged(self) -> bool:
         return not self.converged or self.unconverged_for > 0 or self.too_slow
 
-    def estimate(self) -> WheelEstimate:
+    def health_bits(self) -> int:
+        """The health bits (types.Health) as an integer: fxp_health."""
         g = self.g
+        h = 0
+        if self.v <= g.valid_v and self.w < g.valid_w:
+            h |= Health.STANDSTILL
+        if self.locked:
+            h |= Health.LOCKED
+        if self.since_meas > g.stale_steps[self.design]:
+            h |= Health.STALE
+        if self.reset_for > 0:
+            h |= Health.RESET
+        if abs(self.f) >= g.f_max:
+            h |= Health.SATURATED
+        if self.unconverged:
+            h |= Health.UNCONVERGED
+        if self.deep or self.locked or not self.anchored:
+            h |= Health.DEAD_RECKONED
+        if self.initialised and self.anchored and not h & NOT_VALID:
+            h |= Health.VALID
+        return int(h)
+
+    def slip_q15(self) -> int:
+        """Slip (r w - v) / max(v, r w, low_speed) in Q15, without a division."""
+        g = self.g
+        rw = mul(g.r_q16, self.w, 16)
+        return ratio(sat32(rw - self.v), max(self.v, rw, g.low_v), 15)
+
+    def estimate(self) -> WheelEstimate:
         # Q16 rounding of r*w may put v a few LSB above the bound; the output keeps the bound.
         w, v, f = self.w / 65536.0, min(self.v / 65536.0, MAX_SPEED), self.f / 16.0
         rw = self.p.radius * w
-        health = Health(0)
-        if self.v <= g.valid_v and self.w < g.valid_w:
-            health |= Health.STANDSTILL
-        if self.locked:
-            health |= Health.LOCKED
-        if self.since_meas > g.stale_steps[self.design]:
-            health |= Health.STALE
-        if self.reset_for > 0:
-            health |= Health.RESET
-        if abs(self.f) >= g.f_max:
-            health |= Health.SATURATED
-        if self.unconverged:
-            health |= Health.UNCONVERGED
-        if self.deep or self.locked or not self.anchored:
-            health |= Health.DEAD_RECKONED
-        if self.initialised and self.anchored and not health & NOT_VALID:
-            health |= Health.VALID
         slip = (rw - v) / max(v, rw, self.p.low_speed)
-        return WheelEstimate(w, v, f, slip, self.th1 / 16.0, self.th2 / 65536.0, health)
+        return WheelEstimate(w, v, f, slip, self.th1 / 16.0, self.th2 / 65536.0,
+                             Health(self.health_bits()))
