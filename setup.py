@@ -9,6 +9,6 @@ No FMA contraction, so the float kernel rounds exactly like the Python reference
 from setuptools import Extension, setup
 
 setup(ext_modules=[Extension(
-    "tireobs_can.core._smo", ["tireobs_can/core/_smo.c", "tireobs_can/core/fxp.c"],
-    depends=["tireobs_can/core/fxp.h"], libraries=["m"], optional=True,
+    "tireobs_can.core._smo", ["tireobs_can/core/_smo.c"],
+    depends=["tireobs_can/core/fxp.c", "tireobs_can/core/fxp.h"], libraries=["m"], optional=True,
     extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math", "-std=c99"])])

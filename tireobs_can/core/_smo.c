@@ -10,15 +10,12 @@
 #include <math.h>
 #include <stdint.h>
 
-#include "fxp.h"
+#include "fxp.c" /* one translation unit: the compiler inlines across the two */
 
 #define MAX_SPEED 150.0
 #define STEP_SLACK 0.1 /* observer.STEP_SLACK */
-#define I32_MAX 2147483647LL
-#define I32_MIN (-2147483647LL - 1)
-#define ONE_S (1LL << 15)
-#define DESIGNS 64     /* observer.DESIGNS: gain designs for intervals of 1..64 steps */
-#define WINDOW_CAP 256 /* observer.WINDOW_CAP */
+#define DESIGNS FXP_DESIGNS
+#define WINDOW_CAP FXP_WINDOW_CAP
 
 enum { VALID = 1, STALE = 2, LOCKED = 4, STANDSTILL = 8, RESET = 16, SATURATED = 32,
        UNCONVERGED = 64, DEAD_RECKONED = 128 };

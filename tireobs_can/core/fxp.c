@@ -128,8 +128,8 @@ RARE static void judge(const fxp_gains *g, fxp_state *o, int64_t dy, int64_t n, 
                   int64_t sf2, int64_t sd, int64_t sd2)
 { /* FixedPointObserver._judge; int64 holds these: |F| <= f_max, |T| <= 1e5 N m, n <= 514 */
     int64_t allowed = g->f_tol * n;
-    /* mean error: sum F - (sum (T - fw w)/r - J/(r h) dy) */
-    int64_t mean_err = sf - (sd - mul((int32_t)dy, g->k_jr, 28) /* |dy| <= w_max */);
+    /* mean error: sum F - (sum (T - fw w)/r - J/(r h) dy), |dy| <= w_max */
+    int64_t mean_err = sf - (sd - mul((int32_t)dy, g->k_jr, 28));
     int64_t swing_f = sf2 * n - sf * sf;
     int64_t swing_d = sd2 * n - sd * sd;
     if (abs64(mean_err) <= allowed && swing_f <= 2 * (allowed * allowed + swing_d))

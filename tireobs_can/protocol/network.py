@@ -24,6 +24,7 @@ from typing import cast
 import cantools
 from cantools.database.can import Database, Message, Signal
 
+from tireobs_can.core.ecu import EcuScaling, RawSignal
 from tireobs_can.errors import DbcError, FrameError, Reject
 from tireobs_can.protocol import e2e
 from tireobs_can.protocol.layout import FrameLayout
@@ -210,3 +211,22 @@ def id_collisions(net: Network, other: Database, skip: Sequence[str] = INPUT_MES
     return [f"estimate message {c.name} (0x{c.frame_id:03X}) collides with the vehicle's "
             f"{theirs[c.frame_id]} (0x{c.frame_id:03X})"
             for c in net.codecs.values() if c.name not in skip and c.frame_id in theirs]
+
+
+def ecu_scaling(network: Network | None = None) -> EcuScaling:
+    """The raw encodings of the ECU step's signals (:class:`~tireobs_can.core.ecu.EcuScaling`)
+    as the network's DBC defines them: its factors, ranges and invalid raw values."""
+    network = network or Network()
+
+    def raw(message: str, signal: str) -> RawSignal:
+        spec = network[message].specs[signal]
+        if spec.invalid is None:
+            raise DbcError(f"{message}.{signal}: the ECU step needs an InvalidRawValue")
+        return RawSignal(spec.scale, round((spec.minimum - spec.offset) / spec.scale),
+                         round((spec.maximum - spec.offset) / spec.scale),
+                         round((spec.invalid - spec.offset) / spec.scale))
+
+    return EcuScaling(raw("WheelSpeeds", "WheelSpeed_FL"),
+                      raw("BrakePressures", "BrakePressure_FL"),
+                      raw("DriveTorque", "DriveTorque_FL"), raw("TireForces", "TireForce_FL"),
+                      raw("VehicleSpeedEst", "VehicleSpeed"), raw("VehicleSpeedEst", "Slip_FL"))
