@@ -429,13 +429,14 @@ void vehicle_step(const vehicle_params *vp, const void *params, void *states, do
 
 /* The offline replay (replay.estimate_columns): ``n`` rows of ``nw`` (1 or 4) wheels.
  * Inputs are row-major per wheel: omega[i * n + k]; outputs likewise. One wheel has no fusion
- * partner: its own speed is the vehicle speed. */
+ * partner: its own speed is the vehicle speed. ``t_prev`` is the time of the row before the
+ * first (a run fed in chunks), NaN for none: the first row's dt is then 0. */
 void vehicle_run(const vehicle_params *vp, const void *params, void *states, int64_t nw,
-                 int64_t n, const double *t, const double *omega, const double *torque,
+                 int64_t n, double t_prev, const double *t, const double *omega, const double *torque,
                  double *v_hat, double *f_hat, double *v_wheel, double *slip, int64_t *health)
 {
     static const double zero[4] = {0.0, 0.0, 0.0, 0.0};
-    double ws[4], tq[4], prev = n > 0 ? t[0] : 0.0;
+    double ws[4], tq[4], prev = isfinite(t_prev) ? t_prev : n > 0 ? t[0] : 0.0;
     vehicle_out out;
     for (int64_t k = 0; k < n; k++) {
         double dt = t[k] - prev;

@@ -34,8 +34,8 @@ class _Vehicle(Protocol):
              brake_pressure: Sequence[float], drive_torque: Sequence[float]
              ) -> VehicleEstimate: ...
 
-    def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray
-            ) -> dict[str, np.ndarray]: ...
+    def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray,
+            t_prev: float | None = None) -> dict[str, np.ndarray]: ...
 
 
 class Estimator:
@@ -46,7 +46,8 @@ class Estimator:
     ``run`` is a whole recorded run: ``t`` (rows), wheel speed and wheel torque (N m, braking
     negative) as (wheels, rows) arrays with 1 or 4 wheels; it returns ``v_hat`` (rows) and
     ``F_hat``, ``v_wheel``, ``slip_hat``, ``health`` (wheels, rows), and leaves the estimator
-    where the run ended.
+    where the run ended: a run fed in chunks passes each chunk's ``t_prev``, the last time of
+    the one before, and gets the numbers of the whole run.
     """
 
     def __init__(self, impl: _Vehicle, params: ObserverParams, brake_gain: float,
@@ -61,13 +62,14 @@ class Estimator:
              brake_pressure: Sequence[float], drive_torque: Sequence[float]) -> VehicleEstimate:
         return self._impl.step(dt, wheel_speed, brake_pressure, drive_torque)
 
-    def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray) -> dict[str, np.ndarray]:
+    def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray,
+            t_prev: float | None = None) -> dict[str, np.ndarray]:
         omega, torque = np.atleast_2d(omega), np.atleast_2d(torque)
         if omega.shape[0] not in (1, 4) or omega.shape != torque.shape or \
                 omega.shape[1] != len(t):
             raise ValueError(f"run: omega {omega.shape} and torque {torque.shape} must be "
                              f"(1 or 4 wheels, {len(t)} rows)")
-        return self._impl.run(np.asarray(t, dtype=np.float64), omega, torque)
+        return self._impl.run(np.asarray(t, dtype=np.float64), omega, torque, t_prev)
 
     def reset(self) -> None:
         """Every wheel back to waiting for its first wheel speed."""

@@ -115,7 +115,7 @@ def _load() -> tuple[ctypes.CDLL | None, str]:
     vp = ctypes.c_void_p
     lib.smo_init.argtypes = lib.fxp_host_init.argtypes = [vp, vp]
     lib.vehicle_step.argtypes = [vp, vp, vp, D, vp, vp, vp, vp]
-    lib.vehicle_run.argtypes = [vp, vp, vp, I64, I64, *[vp] * 8]
+    lib.vehicle_run.argtypes = [vp, vp, vp, I64, I64, D, *[vp] * 8]
     for fn in (lib.smo_init, lib.fxp_host_init, lib.vehicle_step, lib.vehicle_run):
         fn.restype = None
     return lib, ""
@@ -204,7 +204,8 @@ class CompiledVehicle:
                   WheelEstimate(o[24], o[25], o[26], o[27], o[28], o[29], h[int(o[30])]))
         return VehicleEstimate(o[0], o[1] != 0.0, int(o[2]), wheels)
 
-    def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray) -> dict[str, np.ndarray]:
+    def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray,
+            t_prev: float | None = None) -> dict[str, np.ndarray]:
         """:meth:`VehicleEstimator.run` in one C call: ``omega`` and ``torque`` are
         (wheels, rows) with 1 or 4 wheels; the same numbers, bit for bit."""
         nw, n = omega.shape
@@ -213,7 +214,7 @@ class CompiledVehicle:
         torque = np.ascontiguousarray(torque, dtype=np.float64)
         out = run_columns(nw, n)
         vp, gains, states = self._args
-        self.lib.vehicle_run(vp, gains, states, nw, n,
+        self.lib.vehicle_run(vp, gains, states, nw, n, math.nan if t_prev is None else t_prev,
                              *(a.ctypes.data for a in (t, omega, torque, out["v_hat"],
                                                        out["F_hat"], out["v_wheel"],
                                                        out["slip_hat"], out["health"])))

@@ -146,15 +146,15 @@ class WheelSpeedReference:
         self.v = v
         self.valid = stopped or (self.ok_for >= p.settle and not standing)
 
-    def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray | None = None
-            ) -> dict[str, np.ndarray]:
+    def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray | None = None,
+            t_prev: float | None = None) -> dict[str, np.ndarray]:
         """Every row of a run, as :meth:`Estimator.run` gives them (four wheels)."""
         nw, n = omega.shape
         if nw != 4:
             raise ValueError("the wheel-speed reference needs four wheels")
         out = run_columns(4, n)
         out["v_valid"] = np.zeros(n, dtype=bool)
-        prev = t[0] if n else 0.0
+        prev = t_prev if t_prev is not None else t[0] if n else 0.0
         for k in range(n):
             est = self.step(float(t[k] - prev), omega[:, k].tolist())
             prev = t[k]

@@ -177,14 +177,15 @@ class VehicleEstimator:
             est = [not_valid(e, Health.DEAD_RECKONED) for e in est]
         return VehicleEstimate(v, v_valid, used, tuple(est))
 
-    def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray) -> dict[str, np.ndarray]:
+    def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray,
+            t_prev: float | None = None) -> dict[str, np.ndarray]:
         """Every row of a run: ``omega`` and ``torque`` are (wheels, rows) with 1 or 4 wheels
         (wheel torque in N m); one wheel has no fusion partner, its own speed is the speed.
         Returns ``v_hat`` (rows) and ``F_hat, v_wheel, slip_hat, health`` (wheels, rows)."""
         nw, n = omega.shape
         out = run_columns(nw, n)
         zeros = [0.0] * nw
-        prev = t[0] if n else 0.0
+        prev = t_prev if t_prev is not None else t[0] if n else 0.0
         wheels: tuple[WheelEstimate, ...]
         for k in range(n):
             dt = float(t[k] - prev)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tireobs_can.core.estimator import Backend, make_estimator
+from tireobs_can.core.estimator import Backend, Estimator, make_estimator
 from tireobs_can.core.observer import ObserverParams
 from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
 from tireobs_can.core.types import Health
@@ -19,25 +19,14 @@ from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN, WHEELS
 from tireobs_can.errors import ColumnsError
 
 
-def held(col: np.ndarray) -> np.ndarray:
+def held(col: np.ndarray, last: float = 0.0) -> np.ndarray:
     """Each missing (NaN) value replaced by the last one before it (zero-order hold, as the
-    daemon holds its freshest inputs between frames); 0 before the first."""
+    daemon holds its freshest inputs between frames); ``last`` before the first."""
     ok = np.isfinite(col)
     if ok.all():
         return col
     idx = np.maximum.accumulate(np.where(ok, np.arange(len(col)), -1))
-    return np.where(idx >= 0, col[np.maximum(idx, 0)], 0.0)
-
-
-def _torque(cols: dict[str, np.ndarray], suffix: str, brake_gain: float) -> np.ndarray:
-    if f"torque{suffix}" in cols:
-        return held(cols[f"torque{suffix}"])
-    if f"brake_pressure{suffix}" in cols:
-        drive = cols.get(f"drive_torque{suffix}", np.zeros_like(cols["t"]))
-        p = held(cols[f"brake_pressure{suffix}"])
-        # wheel_torque() on every row: max(p, 0.0) is 0.0 only where p < 0.0
-        return held(drive) - brake_gain * np.where(p < 0.0, 0.0, p)
-    raise ColumnsError(f"missing column torque{suffix} (or brake_pressure{suffix})")
+    return np.where(idx >= 0, col[np.maximum(idx, 0)], last)
 
 
 def wheel_layout(cols: dict[str, np.ndarray]) -> tuple[str, ...]:
@@ -51,6 +40,77 @@ def wheel_layout(cols: dict[str, np.ndarray]) -> tuple[str, ...]:
     raise ColumnsError("missing column omega (or omega_fl, omega_fr, omega_rl, omega_rr)")
 
 
+class StreamEstimator:
+    """:func:`estimate_columns` chunk by chunk: a long run is fed in pieces of rows, in order, and
+    gives the estimates of the whole run, bit for bit (the estimator, the held inputs and the
+    time carry over from one chunk to the next)."""
+
+    def __init__(self, params: ObserverParams | None = None,
+                 brake_gain: float = DEFAULT_BRAKE_GAIN, *, fixed: bool = False,
+                 backend: Backend = "auto", torque: bool = True) -> None:
+        self.params, self.brake_gain, self.torque = params, brake_gain, torque
+        self.fixed, self.backend = fixed, backend
+        self._est: Estimator | None = None
+        self._ref: WheelSpeedReference | None = None
+        self._held: dict[str, float] = {}  # each held column's last value
+        self._t_prev: float | None = None
+
+    def _hold(self, cols: dict[str, np.ndarray], name: str) -> np.ndarray:
+        out = held(cols[name], self._held.get(name, 0.0))
+        if len(out):
+            self._held[name] = float(out[-1])
+        return out
+
+    def _wheel_torque(self, cols: dict[str, np.ndarray], suffix: str) -> np.ndarray:
+        if f"torque{suffix}" in cols:
+            return self._hold(cols, f"torque{suffix}")
+        if f"brake_pressure{suffix}" in cols:
+            drive = self._hold(cols, f"drive_torque{suffix}") \
+                if f"drive_torque{suffix}" in cols else np.zeros_like(cols["t"])
+            p = self._hold(cols, f"brake_pressure{suffix}")
+            # wheel_torque() on every row: max(p, 0.0) is 0.0 only where p < 0.0
+            return drive - self.brake_gain * np.where(p < 0.0, 0.0, p)
+        raise ColumnsError(f"missing column torque{suffix} (or brake_pressure{suffix})")
+
+    def feed(self, cols: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The estimates of the next rows (see :func:`estimate_columns`)."""
+        suffixes = wheel_layout(cols)
+        t = np.asarray(cols["t"], dtype=np.float64)
+        if not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0) or (
+                len(t) and self._t_prev is not None and t[0] < self._t_prev):
+            raise ColumnsError("column t must be finite and non-decreasing")
+        omega = np.array([cols[f"omega{s}"] for s in suffixes], dtype=np.float64)
+        if self.torque:
+            if self._est is None:
+                self._est = make_estimator(self.params, fixed=self.fixed, backend=self.backend,
+                                           brake_gain=self.brake_gain)
+            wheel_torque = np.array([self._wheel_torque(cols, s) for s in suffixes],
+                                    dtype=np.float64)
+            res = self._est.run(t, omega, wheel_torque, self._t_prev)
+            # the fused speed is trusted unless every wheel is dead-reckoned (vehicle.step)
+            res["v_valid"] = ~np.all(res["health"] & int(Health.DEAD_RECKONED) != 0, axis=0)
+        else:
+            if self._ref is None:
+                radius = (self.params or ObserverParams()).radius
+                self._ref = WheelSpeedReference(ReferenceParams(radius=radius))
+            res = self._ref.run(t, omega, t_prev=self._t_prev)
+        if len(t):
+            self._t_prev = float(t[-1])
+        if "reverse" in cols:  # backwards: nothing is VALID (the wheel speeds' magnitude was used)
+            back = cols["reverse"] == 1.0
+            res["v_valid"] = res["v_valid"] & ~back
+            res["health"] = np.where(back, (res["health"] & ~int(Health.VALID))
+                                     | int(Health.STALE), res["health"])
+        out = {"t": t, "v_hat": res["v_hat"], "v_valid": res["v_valid"].astype(np.float64)}
+        for i, s in enumerate(suffixes):
+            if s:
+                out[f"v_hat{s}"] = res["v_wheel"][i]
+            out[f"F_hat{s}"] = res["F_hat"][i]
+            out[f"slip_hat{s}"] = res["slip_hat"][i]
+            out[f"health{s}"] = res["health"][i]
+        return out
+
+
 def estimate_columns(cols: dict[str, np.ndarray], params: ObserverParams | None = None,
                      brake_gain: float = DEFAULT_BRAKE_GAIN, *, fixed: bool = False,
                      backend: Backend = "auto", torque: bool = True) -> dict[str, np.ndarray]:
@@ -60,33 +120,8 @@ def estimate_columns(cols: dict[str, np.ndarray], params: ObserverParams | None 
     same numbers bit for bit). ``torque=False``: the input has no wheel torque (a car whose bus
     carries none): the speed from the wheel speeds alone, no force (F_hat NaN, health STALE).
     A ``reverse`` column (1: the car reverses) takes VALID and v_valid away on its rows."""
-    suffixes = wheel_layout(cols)
-    t = cols["t"]
-    if len(t) == 0:
+    wheel_layout(cols)
+    if len(cols["t"]) == 0:
         raise ColumnsError("no rows")
-    if not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
-        raise ColumnsError("column t must be finite and non-decreasing")
-    omega = np.array([cols[f"omega{s}"] for s in suffixes], dtype=np.float64)
-    if torque:
-        wheel_torque = np.array([_torque(cols, s, brake_gain) for s in suffixes],
-                                dtype=np.float64)
-        est = make_estimator(params, fixed=fixed, backend=backend, brake_gain=brake_gain)
-        res = est.run(t, omega, wheel_torque)
-        # the fused speed is trusted unless every wheel is dead-reckoned (vehicle.step)
-        res["v_valid"] = ~np.all(res["health"] & int(Health.DEAD_RECKONED) != 0, axis=0)
-    else:
-        radius = (params or ObserverParams()).radius
-        res = WheelSpeedReference(ReferenceParams(radius=radius)).run(t, omega)
-    if "reverse" in cols:  # backwards: nothing is VALID (the wheel speeds' magnitude was used)
-        back = cols["reverse"] == 1.0
-        res["v_valid"] = res["v_valid"] & ~back
-        res["health"] = np.where(back, (res["health"] & ~int(Health.VALID))
-                                 | int(Health.STALE), res["health"])
-    out = {"t": t, "v_hat": res["v_hat"], "v_valid": res["v_valid"].astype(np.float64)}
-    for i, s in enumerate(suffixes):
-        if s:
-            out[f"v_hat{s}"] = res["v_wheel"][i]
-        out[f"F_hat{s}"] = res["F_hat"][i]
-        out[f"slip_hat{s}"] = res["slip_hat"][i]
-        out[f"health{s}"] = res["health"][i]
-    return out
+    return StreamEstimator(params, brake_gain, fixed=fixed, backend=backend,
+                           torque=torque).feed(cols)
