@@ -3,9 +3,13 @@ nothing of a rejected frame used."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
+import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from firmware_sim.faults import FaultInjector, FaultKind, FaultSpec, parse_fault
 from tireobs_can.protocol.e2e import CounterMonitor, CounterStatus
@@ -173,3 +177,28 @@ def test_an_outage_is_not_taken_for_the_rate():
         fid, data = frame("BrakePressures", k % 16)
         inp.receive(fid, data, t)
     assert inp.rates["BrakePressures"].interval == pytest.approx(0.02)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from([1, 1, 1, 1, 2, 3, 0, 5, 15]),
+                          st.sampled_from([0.001, 0.001, 0.01, 0.0, 0.05, 0.2, 1.5, -0.001])),
+                max_size=80),
+       st.integers(0, 15), st.integers(0, 3))
+def test_counter_check_by_arrays_is_the_frame_by_frame_check(steps, start, split):
+    """check_many over runs of frames (plain ones by arrays) gives the statuses, the lost count
+    and the state of check() frame by frame."""
+    counters, stamps, c, t = [], [], start, 100.0
+    for dc, dt in steps:
+        c, t = (c + dc) & 15, t + dt
+        counters.append(c)
+        stamps.append(t)
+    one, many = CounterMonitor(), CounterMonitor()
+    expected = [one.check(x, s) for x, s in zip(counters, stamps)]
+    cut = [0, *sorted({min(len(counters), k * 7 + split) for k in range(4)}), len(counters)]
+    got: list[int] = []
+    for a, b in itertools.pairwise(cut):
+        got += many.check_many(np.array(counters[a:b]), np.array(stamps[a:b])).tolist()
+    assert got == [int(s) for s in expected]
+    assert (many.lost, many.last, many.last_time, many.candidate) == \
+        (one.lost, one.last, one.last_time, one.candidate)
+    assert many.interval == one.interval

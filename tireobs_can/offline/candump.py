@@ -8,8 +8,7 @@ frames a run's columns stand for.
 from __future__ import annotations
 
 import math
-import re
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -26,19 +25,131 @@ INPUT_COLUMN = {"WheelSpeeds": "omega", "BrakePressures": "brake_pressure",
                 "DriveTorque": "drive_torque"}
 
 
-# One candump -L line of a classic frame: "(1797136714.822148) vcan0 0C0#3100000120000480",
-# possibly followed by python-can's direction flag. Anything else (FD "##", remote "#R", error
-# frames, comments) sends the whole log to the general reader.
-_ANY_LINE = re.compile(
-    rb"^\([0-9]+\.[0-9]+\) \S+ [0-9A-Fa-f]+#[0-9A-Fa-f]*(?: [RT])?\r?$", re.M)
 _CHUNK = 1 << 23  # bytes of log text parsed at a time
 
 
-def _input_line(ids: Iterable[int]) -> re.Pattern[bytes]:
-    """The lines of the input frames, by standard ID (hex digits in either case)."""
-    alts = b"|".join(f"{i:03X}".encode() for i in ids)
-    return re.compile(rb"^\(([0-9]+\.[0-9]+)\) \S+ (?i:(" + alts +
-                      rb"))#([0-9A-Fa-f]*)(?: [RT])?\r?$", re.M)
+Accepted = dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]  # positions, times, values
+
+
+def fast_readable(network: Network) -> bool:
+    """Whether every input message packs by bit fields (the vectorised checks need that)."""
+    return all(network[n].layout is not None for n in INPUT_MESSAGES)
+
+
+_HEX = np.full(256, 255, dtype=np.uint8)  # hex digit -> value; 255: not a hex digit
+for _k, _c in enumerate(b"0123456789abcdef"):
+    _HEX[_c] = _HEX[ord(chr(_c).upper())] = _k
+_DIGIT = np.zeros(256, dtype=bool)
+_DIGIT[ord("0"):ord("9") + 1] = True
+
+
+def _digits(buf: np.ndarray, start: np.ndarray, width: int) -> np.ndarray:
+    """The ``width`` bytes from each start, as a (lines, width) matrix."""
+    return buf[start[:, None] + np.arange(width)[None, :]]
+
+
+def parse_lines(text: bytes, wanted: Iterable[int]
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """The frames of the ``wanted`` standard IDs in candump ``-L`` text, by whole arrays: their
+    positions among the lines, IDs, times, payloads (frames, 8) and payload lengths. None if a line
+    is not a classic frame's (FD "##", a comment, a blank) or an input frame's fields are not
+    what candump writes (remote "#R", odd hex): the general reader takes those logs. The time
+    is parsed exactly as ``float()`` parses it: the digits as one integer over 10^decimals."""
+    if not text:
+        z = np.zeros(0, dtype=np.int64)
+        return z, z, z.astype(np.float64), np.zeros((0, 8), np.uint8), z
+    if not text.endswith(b"\n"):
+        text += b"\n"
+    buf = np.frombuffer(text, dtype=np.uint8)
+    ends = np.flatnonzero(buf == 10)
+    starts = np.concatenate([[0], ends[:-1] + 1])
+    stop = ends - (buf[np.maximum(ends - 1, 0)] == 13)  # a line's end before any \r
+    close, hashes = np.flatnonzero(buf == 41), np.flatnonzero(buf == 35)  # ")" and "#"
+    if len(close) != len(ends) or len(hashes) != len(ends) or np.any(buf[starts] != 40) \
+            or np.any(close <= starts + 1) or np.any(hashes >= stop) or np.any(close >= hashes) \
+            or np.any(buf[close + 1] != 32):
+        return None  # a line without "(t) ", ")" and one "#": FD, comments, blanks
+    # "(t) iface ID#DATA[ R|T]": an input's ID is the three hex digits before "#" (an
+    # extended ID's eight digits, another node's frame, is no input)
+    h = np.minimum(hashes, len(buf) - 1)
+    ident = np.full(len(ends), -1, dtype=np.int64)
+    three = (hashes - 3 > close + 2) & (buf[np.maximum(hashes - 4, 0)] == 32)
+    digits = [_HEX[buf[np.maximum(h - k, 0)]].astype(np.int64) for k in (3, 2, 1)]
+    ok = three & (digits[0] < 16) & (digits[1] < 16) & (digits[2] < 16)
+    ident[ok] = (digits[0] << 8 | digits[1] << 4 | digits[2])[ok]
+    pos = np.flatnonzero(np.isin(ident, list(wanted)))
+    if not len(pos):
+        return pos, pos, np.zeros(0), np.zeros((0, 8), np.uint8), pos
+    hs, st, sp, cl = hashes[pos], stop[pos], starts[pos], close[pos]
+    # the payload up to the line's end, or to a direction flag " R" / " T"
+    flag = (st - hs >= 3) & (buf[st - 2] == 32) & np.isin(buf[st - 1], (82, 84))
+    d_len = np.where(flag, st - 2, st) - hs - 1
+    if np.any((d_len % 2 == 1) | (d_len > 16) | (d_len < 0)):
+        return None
+    width = int(d_len.max()) if len(d_len) else 0
+    dval = _HEX[_digits(buf, hs + 1, width)] if width else np.zeros((len(pos), 0), np.uint8)
+    inside = np.arange(width)[None, :] < d_len[:, None]
+    if np.any((dval == 255) & inside):
+        return None  # remote ("#R") and error frames, not hex
+    dval = np.where(inside, dval, 0)
+    data = np.zeros((len(pos), 8), dtype=np.uint8)
+    data[:, :width // 2] = dval[:, 0::2] << 4 | dval[:, 1::2]
+    # times: one layout (the usual candump -L, "%10d.%06d") at once, others line by line
+    t_len = cl - sp - 1
+    tw = int(t_len[0])
+    tch = _digits(buf, sp + 1, tw) if np.all(t_len == tw) else None
+    if tch is not None:
+        point = np.flatnonzero(tch[0] == 46)
+        plain = len(point) == 1 and 0 < point[0] < tw - 1 and np.all(tch[:, point[0]] == 46)
+        body = np.delete(tch, point, axis=1) if plain else tch
+        if plain and tw <= 18 and np.all(_DIGIT[body]):
+            number = np.zeros(len(pos), dtype=np.int64)
+            for j in range(body.shape[1]):
+                number = number * 10 + (body[:, j] - 48)
+            t = number / 10.0 ** (tw - 1 - point[0])
+            return pos, ident[pos], t, data, d_len // 2
+    try:
+        t = np.array([float(text[a + 1:b]) for a, b in zip(sp.tolist(), cl.tolist())])
+    except ValueError:
+        return None
+    return pos, ident[pos], t, data, d_len // 2
+
+
+def candump_blocks(path: str | Path, network: Network, inputs: Inputs,
+                   block: int = _CHUNK) -> Iterator[tuple[Accepted, int] | int]:
+    """The accepted input frames of a candump ``-L`` log a block of text at a time, checked
+    into ``inputs`` (its counts and alive-counter histories carry over); positions count from
+    the log's first frame. A block with a line this reader does not take (FD, remote and error
+    frames, comments) ends the iteration with its byte offset: the general reader goes on from
+    there. Each block comes with the byte offset it ends at."""
+    wanted = {network[n].frame_id: n for n in INPUT_MESSAGES}
+    first = 0  # position of the block's first frame in the log
+    offset = 0  # byte offset of the block's text
+    with open(path, "rb") as fh:
+        rest = b""
+        while True:
+            chunk = fh.read(block)
+            text = rest + chunk
+            if chunk:
+                cut = text.rfind(b"\n") + 1
+                text, rest = text[:cut], text[cut:]
+            parsed = parse_lines(text, wanted)
+            if parsed is None:
+                yield offset
+                return
+            line, ident, t_all, data, length = parsed
+            if len(t_all):
+                accepted: Accepted = {}
+                for i, name in wanted.items():
+                    pos = np.flatnonzero(ident == i)
+                    p, t, v = _check_frames(inputs, network[name], line[pos], t_all[pos],
+                                            data[pos], length[pos])
+                    accepted[name] = (p + first, t, v)
+                first += text.count(b"\n")
+                yield accepted, offset + len(text)
+            offset += len(text)
+            if not chunk:
+                return
 
 
 def candump_input_columns(path: str | Path, network: Network | None = None
@@ -47,66 +158,42 @@ def candump_input_columns(path: str | Path, network: Network | None = None
     it does not read (then :func:`input_columns` over :func:`read_log` gives the answer).
 
     Same checks, same order, same counts: length, CRC, range and invalid values over whole
-    arrays; only the alive counter, which needs each frame's history, is checked frame by frame.
+    arrays, the alive counter over runs of frames in sequence (:func:`_counter_checks`).
     """
     net = network or Network()
-    wanted = {net[n].frame_id: n for n in INPUT_MESSAGES}
-    if any(net.codecs[n].layout is None for n in wanted.values()):
+    if not fast_readable(net):
         return None
-    pattern = _input_line(wanted)
-    stamps: list[bytes] = []
-    ids: list[bytes] = []
-    payloads: list[bytes] = []
-    with open(path, "rb") as fh:
-        rest = b""
-        while True:
-            block = fh.read(_CHUNK)
-            text = rest + block
-            if block:
-                cut = text.rfind(b"\n") + 1
-                text, rest = text[:cut], text[cut:]
-            lines = text.count(b"\n") + (0 if not text or text.endswith(b"\n") else 1)
-            if len(_ANY_LINE.findall(text)) != lines:
-                return None
-            found = pattern.findall(text)
-            if found:
-                ts, frame_ids, data = zip(*found)
-                stamps += ts
-                ids += frame_ids
-                payloads += data
-            if not block:
-                break
-    if any(len(d) % 2 for d in payloads):
-        return None
-    id_of = np.array([int(i, 16) for i in dict.fromkeys(ids)] or [0])
-    spelled = {i: k for k, i in enumerate(dict.fromkeys(ids))}
-    frame_id = id_of[np.array([spelled[i] for i in ids], dtype=np.int64)] if ids else id_of[:0]
-    t_all = np.array(stamps, dtype=np.bytes_).astype(np.float64) if stamps else np.zeros(0)
     inputs = Inputs(net)
-    accepted: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-    for i, name in wanted.items():
-        pos = np.flatnonzero(frame_id == i)
-        accepted[name] = _check_frames(inputs, net[name], pos, t_all[pos],
-                                       [payloads[k] for k in pos.tolist()])
-    return frame_columns(accepted), inputs
+    parts: list[Accepted] = []
+    for item in candump_blocks(path, net, inputs):
+        if isinstance(item, int):
+            return None
+        parts.append(item[0])
+    accepted = {n: tuple(np.concatenate([p[n][j] for p in parts]) if parts else
+                         (np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 4)))[j]
+                         for j in range(3)) for n in INPUT_MESSAGES}
+    return frame_columns(accepted), inputs  # type: ignore[arg-type]
 
 
-def frame_columns(accepted: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
-                  ) -> dict[str, np.ndarray]:
+def frame_columns(accepted: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
+                  t0: float | None = None) -> dict[str, np.ndarray]:
     """The replay's columns from each input message's accepted frames (positions in the log,
     times, four wheel values): one row per frame in log order from the first wheel-speed frame
     on, each message's values on its own rows and NaN on the others (the replay holds pressure
     and torque between their frames, and the observer predicts between wheel speeds, as the
-    daemon does). A drive torque its sender marked not available counts as none (0 N m)."""
+    daemon does). A drive torque its sender marked not available counts as none (0 N m).
+    ``t0``: a later chunk of a log, whose first wheel-speed frame came at bus time ``t0``."""
     ws_pos = accepted["WheelSpeeds"][0]
-    if not len(ws_pos):
+    if t0 is None and not len(ws_pos):
         raise LogError("no valid WheelSpeeds frame in the log")
     pos = np.concatenate([accepted[n][0] for n in INPUT_MESSAGES])
     t = np.concatenate([accepted[n][1] for n in INPUT_MESSAGES])
     kind = np.concatenate([np.full(len(accepted[n][0]), i) for i, n in enumerate(INPUT_MESSAGES)])
     order = np.argsort(pos, kind="stable")
-    order = order[pos[order] >= ws_pos[0]]  # nothing to estimate before the first wheel speed
-    cols = {"t": t[order] - t[order[0]], "t_bus": t[order], "wheel_speed_row": (
+    if t0 is None:
+        order = order[pos[order] >= ws_pos[0]]  # nothing to estimate before the first wheel speed
+        t0 = float(t[order[0]])
+    cols = {"t": t[order] - t0, "t_bus": t[order], "wheel_speed_row": (
         kind[order] == INPUT_MESSAGES.index("WheelSpeeds")).astype(np.float64)}
     for i, name in enumerate(INPUT_MESSAGES):
         own = accepted[name][2]
@@ -118,16 +205,13 @@ def frame_columns(accepted: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
 def _check_frames(inputs: Inputs, codec: MessageCodec, pos: np.ndarray, t: np.ndarray,
-                  hexdata: list[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  data: np.ndarray, length: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(positions, times, wheel values) of the frames of one message that pass every check;
     the rejections are counted in ``inputs`` as :meth:`Inputs.receive` counts them."""
     n = len(pos)
-    good_len = np.array([len(d) == 2 * codec.length for d in hexdata], dtype=bool)
-    raw = np.zeros((n, codec.length), dtype=np.uint8)
-    if good_len.any():
-        raw[good_len] = np.frombuffer(bytes.fromhex(b"".join(
-            d for d, ok in zip(hexdata, good_len) if ok).decode()), dtype=np.uint8
-        ).reshape(-1, codec.length)
+    good_len = length == codec.length
+    raw = np.where(good_len[:, None], data[:, :codec.length], 0).astype(np.uint8)
     inputs.rejected[Reject.LENGTH] += int(n - good_len.sum())
     crc = e2e.crc_array(raw, codec.data_ids)
     crc_ok = good_len & (crc == raw[:, 0])
@@ -148,16 +232,12 @@ def _check_frames(inputs: Inputs, codec: MessageCodec, pos: np.ndarray, t: np.nd
             values[:, names.index(name)] = np.where(invalid, np.nan, x)
     checked = crc_ok & in_range
     inputs.rejected[Reject.RANGE] += int((crc_ok & ~in_range).sum())
-    check = inputs.monitors[codec.frame_id].check
     keep = np.zeros(n, dtype=bool)
     idx = np.flatnonzero(checked)
-    bad = (CounterStatus.REPEATED, CounterStatus.WRONG_SEQUENCE)
-    for k, counter, stamp in zip(idx.tolist(), (raw[idx, 1] & e2e.COUNTER_MASK).tolist(),
-                                 t[idx].tolist()):
-        if check(counter, stamp) in bad:
-            inputs.rejected[Reject.COUNTER] += 1
-        else:
-            keep[k] = True
+    status = inputs.monitors[codec.frame_id].check_many(raw[idx, 1] & e2e.COUNTER_MASK, t[idx])
+    ok = (status != CounterStatus.REPEATED) & (status != CounterStatus.WRONG_SEQUENCE)
+    keep[idx[ok]] = True
+    inputs.rejected[Reject.COUNTER] += int(np.count_nonzero(~ok))
     inputs.accepted[codec.name] += int(keep.sum())
     return pos[keep], t[keep], values[keep]
 

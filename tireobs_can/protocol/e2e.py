@@ -127,6 +127,43 @@ class CounterMonitor:
             return self._accept(counter, t, CounterStatus.INITIAL)
         return CounterStatus.WRONG_SEQUENCE
 
+    def check_many(self, counters: np.ndarray, stamps: np.ndarray) -> np.ndarray:
+        """:meth:`check` of a run of frames in order, by whole arrays where the run is plain
+        (every frame one to max_delta counts on within the timeout, no candidate sequence
+        pending): the same statuses, lost count and state as frame by frame, which the other
+        runs (a repeat, a jump, a silence) still go through."""
+        n = len(counters)
+        c = np.asarray(counters, dtype=np.int64) & self.mask
+        t = np.asarray(stamps, dtype=np.float64)
+        if n == 0:
+            return np.zeros(0, dtype=np.uint8)
+        first = self.last is None
+        prev_c = np.concatenate([[0 if first else self.last], c[:-1]])
+        prev_t = np.concatenate([[self.last_time], t[:-1]])
+        delta = (c - prev_c) & self.mask
+        gap = t - prev_t
+        body = slice(1, None) if first else slice(None)
+        plain = (self.candidate is None and bool(np.all((delta[body] >= 1)
+                 & (delta[body] <= self.max_delta) & (gap[body] <= self.timeout))))
+        if not plain:
+            return np.array([self.check(int(x), float(s)) for x, s in zip(c, t)], dtype=np.uint8)
+        status = np.where(delta == 1, CounterStatus.OK, CounterStatus.OK_SOME_LOST).astype(np.uint8)
+        if first:
+            status[0] = CounterStatus.INITIAL
+        self.lost += int(np.sum(delta[body] - 1))
+        # the sender's period (_accept), over the frames that update it, in order
+        update = (status != CounterStatus.OK_SOME_LOST) & (gap >= 0) & (gap < 1)
+        if first:
+            update[0] = False
+        interval = self.interval
+        for g in gap[update].tolist():
+            rate = 1.0 if not interval else 0.2 if g > interval else 0.02
+            interval += rate * (g - interval)
+        self.interval = interval
+        self.last, self.last_time = int(c[-1]), float(t[-1])
+        self.candidate, self.candidate_run = None, 0
+        return status
+
     def _accept(self, counter: int, t: float, status: CounterStatus) -> CounterStatus:
         gap = t - self.last_time
         if self.last is not None and status is not CounterStatus.OK_SOME_LOST and 0 <= gap < 1:
