@@ -14,7 +14,7 @@ def _run(name: str) -> dict[str, np.ndarray]:
     return run(load_scenario(name))
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def scenario_run():
     """Simulated columns of a shipped scenario (cached: each scenario is simulated once)."""
     return _run

@@ -80,15 +80,15 @@ def test_replay_output_and_daemon_stats_that_cannot_be_written_exit_3(tmp_path, 
 
 
 def test_a_bug_exits_4_with_one_line(tmp_path, capsys, monkeypatch, scenario_run):
-    from tireobs_can.cli import replay
     from tireobs_can.offline.columns import write_columns
+    from tireobs_can.offline.replay import StreamEstimator
 
     def broken(*_args, **_kwargs):
         raise ZeroDivisionError("a bug")
 
     src = tmp_path / "run.csv"
     write_columns(src, scenario_run("paper_braking"))
-    monkeypatch.setattr(replay, "estimate_columns", broken)
+    monkeypatch.setattr(StreamEstimator, "feed", broken)
     assert main(["replay", str(src), "-o", str(tmp_path / "e.csv")]) == 4
     line = _one_line(capsys)
     assert "internal error: ZeroDivisionError" in line and "--debug" in line

@@ -3,115 +3,244 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import sys
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
-from tireobs_can.config import Config, load_config, load_profile, observer_params
-from tireobs_can.errors import UsageError
-from tireobs_can.offline.columns import read_columns, write_columns
-from tireobs_can.offline.logs import log_input_columns
-from tireobs_can.offline.replay import estimate_columns
-from tireobs_can.offline.scoring import score
+from tireobs_can.errors import EXIT_INPUT, UsageError, writing
+from tireobs_can.offline.campaign import (
+    Replayed,
+    ReplayOptions,
+    discover,
+    format_table,
+    merge_previous,
+    output_paths,
+    replay_stream,
+    write_summary,
+)
+from tireobs_can.offline.columns import read_columns
+from tireobs_can.offline.formats import ESTIMATE_SUFFIXES
 from tireobs_can.protocol.inputs import format_rejections
-from tireobs_can.protocol.network import Network, load_database
-from tireobs_can.protocol.vehicle_network import Binding, bind_profile
-
-LOG_SUFFIXES = (".log", ".asc", ".blf", ".trc", ".mf4", ".db")
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("replay", help="run the estimator over a recorded CSV or bus log")
-    p.add_argument("input", help="CSV (or .npz) with t, omega[_w], torque[_w] or "
-                   "brake_pressure[_w], or a bus log: candump -L .log, .asc, .blf (any "
-                   "python-can format)")
-    p.add_argument("-o", "--output", required=True,
-                   help="estimates to write: CSV, or .npz (fastest, for long runs)")
+    p = sub.add_parser("replay", help="run the estimator over recorded runs: one file, or a "
+                       "campaign of many on Dask")
+    p.add_argument("inputs", nargs="+", metavar="PATH",
+                   help="CSV, .npz or Parquet columns (t, omega[_w], torque[_w] or "
+                   "brake_pressure[_w]), or bus logs: candump -L .log, .asc, .blf, .mf4 (any "
+                   "python-can format); several files, directories or globs make a campaign")
+    p.add_argument("-o", "--output", required=True, metavar="FILE|OUTDIR",
+                   help="one input: the estimates' file (.parquet, .csv, .npz, .mf4); a "
+                   "campaign: the directory of one estimate file a log and the summary")
     p.add_argument("--config", help="YAML overriding observer parameters")
     p.add_argument("--fixed", action="store_true", help="use the fixed-point observer")
     p.add_argument("--dbc", help="DBC to decode a bus log with (default: the shipped one)")
     p.add_argument("--vehicle", metavar="NAME|FILE",
-                   help="a car's log: the vehicle profile that maps its frames "
+                   help="a car's logs: the vehicle profile that maps its frames "
                    "(tireobs-can vehicles lists the shipped ones)")
     p.add_argument("--truth", help="plant truth CSV to score a bus log against (t_bus column)")
-    p.add_argument("--plot", help="PNG of estimates against the truth (needs matplotlib)")
+    p.add_argument("--plot", nargs="?", const="", metavar="PNG",
+                   help="figures (needs matplotlib): one input, its estimates against the truth "
+                   "(default <output>.png); a campaign, one beside each log's estimates and "
+                   "the campaign's overview (default OUTDIR/campaign.png)")
+    c = p.add_argument_group("campaign (several inputs, or -o a directory)")
+    c.add_argument("--format", choices=[s[1:] for s in ESTIMATE_SUFFIXES], default="parquet",
+                   help="the estimate files' format (default parquet)")
+    c.add_argument("--workers", type=int, metavar="N",
+                   help="worker processes of the local Dask cluster (default: one a core)")
+    c.add_argument("--scheduler", metavar="ADDRESS",
+                   help="an existing Dask cluster's scheduler (tcp://host:8786) instead")
+    c.add_argument("--force", action="store_true",
+                   help="redo logs whose outputs are newer than their inputs")
+    c.add_argument("--quiet", action="store_true", help="no progress bar: one line a log")
     p.set_defaults(func=run)
 
 
-def _read_input(path: str, dbc: str | None, vehicle: Binding | None) -> dict[str, np.ndarray]:
-    if Path(path).suffix.lower() not in LOG_SUFFIXES:
-        if vehicle is not None:
-            raise UsageError(f"{path}: --vehicle maps a bus log's frames, not columns")
-        return read_columns(path)
-    network = vehicle if vehicle is not None else Network(load_database(dbc))
-    cols, inputs = log_input_columns(path, network)
-    speed = inputs.name_of["wheel_speed"]
-    print(f"{path}: {int(cols['wheel_speed_row'].sum())} {speed} frames decoded "
-          f"({len(cols['t'])} input frames), rejected frames: "
-          f"{format_rejections(inputs.rejected)}"
-          + (f", {inputs.other} frames of other IDs ignored" if vehicle is not None else ""))
-    return cols
+def _options(args: argparse.Namespace) -> ReplayOptions:
+    return ReplayOptions(config=args.config, fixed=args.fixed, dbc=args.dbc,
+                         vehicle=args.vehicle, fmt=args.format, force=args.force)
 
 
-def _accuracy_line(est: dict[str, np.ndarray], cols: dict[str, np.ndarray]) -> str | None:
-    try:
-        a = score(est, cols)
-    except ValueError:  # no truth in the input
+def _accuracy_line(rep: Replayed) -> str | None:
+    a = rep.accuracy
+    if not a.scored:  # no truth in the input
         return None
     if np.isnan(a.f_rmse):  # no force estimated (a car without torque)
         return (f"accuracy after 0.5 s: v RMSE {a.v_rmse:.3f} m/s (max {a.v_max:.2f} m/s); "
                 "no force estimated")
     return (f"accuracy after 0.5 s: F RMSE {a.f_rmse:.1f} N (max {a.f_max:.0f} N), "
-            f"v RMSE {a.v_rmse:.3f} m/s (max {a.v_max:.2f} m/s), "
-            f"within 10 % of peak |F| from {a.t_band:.3f} s")
+            f"v RMSE {a.v_rmse:.3f} m/s (max {a.v_max:.2f} m/s)")
+
+
+def _campaign_mode(args: argparse.Namespace) -> bool:
+    out = Path(args.output)
+    return (len(args.inputs) > 1 or out.is_dir() or out.suffix.lower() not in ESTIMATE_SUFFIXES
+            or any(Path(p).is_dir() or any(ch in p for ch in "*?[") for p in args.inputs))
 
 
 def run(args: argparse.Namespace) -> int:
-    cfg: Config = load_config(args.config)
-    vehicle, params = None, cfg.observer
-    if args.vehicle:
-        profile = load_profile(args.vehicle)
-        params = observer_params(cfg.observer, profile)
-        vehicle = bind_profile(profile, params.radius, cfg.brake_gain, args.dbc)
-    cols = _read_input(args.input, args.dbc or cfg.service.dbc, vehicle)
-    if args.truth:
-        truth = read_columns(args.truth)
-        if "t_bus" in cols and "t_bus" in truth:  # a bus log: align the truth on bus time
-            t_bus = cols["t_bus"]
-            if t_bus[-1] < truth["t_bus"][0] or t_bus[0] > truth["t_bus"][-1]:
-                # a format with times from the log's start (.asc): align the first frames
-                t_bus = t_bus - t_bus[0] + truth["t_bus"][0]
-                print(f"{args.input}: its times are not the truth's bus times; aligned on the "
-                      "first frame")
-            cols.update({k: np.interp(t_bus, truth["t_bus"], v)
-                         for k, v in truth.items() if "_true" in k})
-    t0 = time.perf_counter()
-    est = estimate_columns(cols, params, cfg.brake_gain, fixed=args.fixed or cfg.fixed_point,
-                           torque=vehicle is None or vehicle.has_torque)
-    elapsed = time.perf_counter() - t0
-    if "wheel_speed_row" in cols:  # a bus log: one estimate row per wheel-speed frame
-        keep = cols["wheel_speed_row"] == 1.0
-        est = {k: v[keep] for k, v in est.items()}
-        cols = {k: v[keep] for k, v in cols.items()}
-    if vehicle is None:  # the columns as before vehicle profiles; a car's log adds v_valid
-        est.pop("v_valid")
-    write_columns(args.output, est)
-    wheels = sum(1 for k in est if k.startswith("F_hat"))
-    print(f"{args.input}: {len(est['t'])} rows x {wheels} wheel(s) in {elapsed:.2f} s "
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers {args.workers}: at least 1")
+    if _campaign_mode(args):
+        return run_campaign_command(args)
+    path = args.inputs[0]
+    truth = read_columns(args.truth) if args.truth else None
+    bar = LogBar(Path(path).name, quiet=args.quiet)
+    try:
+        rep = replay_stream(path, args.output, _options(args), progress=bar.update, truth=truth,
+                            sample=args.plot is not None)
+    finally:
+        bar.close()
+    if rep.frames:
+        print(f"{path}: {rep.samples} wheel-speed frames decoded, rejected frames: "
+              f"{format_rejections({k.upper(): v for k, v in rep.rejected.items()})}"
+              + (f", {rep.other} frames of other IDs ignored" if args.vehicle else ""))
+    if getattr(rep, "shift", None):
+        print(f"{path}: its times are not the truth's bus times; aligned on the first frame")
+    print(f"{path}: {rep.samples} rows x {rep.wheels} wheel(s) in {rep.seconds:.2f} s "
           f"-> {args.output}")
-    line = _accuracy_line(est, cols)
+    line = _accuracy_line(rep)
     if line:
         print(line)
-    if vehicle is not None:
-        print(f"vehicle speed VALID {100 * est['v_valid'].mean():.1f} % of the wheel-speed "
-              "frames" + ("" if vehicle.has_torque else
+    if args.vehicle:
+        print(f"vehicle speed VALID {100 * rep.v_valid / rep.samples:.1f} % of the wheel-speed "
+              "frames" + ("" if rep.torque else
                           "; forces: none (this bus carries no wheel torque)"))
-    if args.plot:
-        from tireobs_can.errors import writing
+    if args.plot is not None and rep.plot is not None:
         from tireobs_can.offline.plot import plot_run
 
-        with writing(args.plot):
-            plot_run(est, cols, args.plot, title=Path(args.input).name)
-        print(f"plot -> {args.plot}")
+        figure = args.plot or str(Path(args.output).with_suffix(".png"))
+        cols = rep.plot.columns()
+        with writing(figure):
+            plot_run(cols, cols, figure, title=Path(path).name)
+        print(f"plot -> {figure}")
     return 0
+
+
+def run_campaign_command(args: argparse.Namespace) -> int:
+    """Every log to OUTDIR on Dask, the summary printed and written; exit 3 if any failed."""
+    from tireobs_can.offline.fleet import run_campaign
+
+    outdir = Path(args.output)
+    with writing(outdir):
+        outdir.mkdir(parents=True, exist_ok=True)
+        probe = outdir / ".tireobs-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    logs = discover(args.inputs)
+    outputs = output_paths(logs, outdir, args.format)
+    show = Progress(len(logs), args.quiet, outdir)
+    t0 = time.perf_counter()
+    try:
+        rows = run_campaign(logs, outputs, _options(args), workers=args.workers,
+                            scheduler=args.scheduler, on_row=show.row,
+                            plot=args.plot is not None)
+    finally:
+        show.close()
+        with contextlib.suppress(OSError):
+            (outdir / ".progress").rmdir()  # empty once every worker is done
+    rows = merge_previous(rows, outdir)
+    summary = write_summary(rows, outdir)
+    print(format_table(rows))
+    if args.plot is not None:
+        from tireobs_can.offline.plot import plot_campaign
+
+        overview = Path(args.plot or outdir / "campaign.png")
+        with writing(overview):
+            plot_campaign(rows, overview)
+        print(f"figures -> {overview} and one beside each log's estimates")
+    failed = sum(r["status"] == "failed" for r in rows)
+    steps = sum(int(r["samples"]) * 4 for r in rows if r["status"] == "ok")
+    elapsed = time.perf_counter() - t0
+    print(f"{len(rows)} logs: {len(rows) - failed} replayed or up to date, {failed} failed; "
+          f"{steps / 1e6:.2f} M wheel-steps in {elapsed:.1f} s, the cluster's start included; "
+          f"summary -> {summary[0]}, {summary[1].name}")
+    return EXIT_INPUT if failed else 0
+
+
+def _bars(quiet: bool) -> bool:
+    """Progress bars on a terminal (tqdm), unless --quiet."""
+    return not quiet and sys.stderr.isatty()
+
+
+class LogBar:
+    """One replay's bar: the share of its file read, shown once it has run two seconds."""
+
+    def __init__(self, name: str, quiet: bool, position: int = 0, leave: bool = True) -> None:
+        self.bar = None
+        if _bars(quiet):
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=100, desc=name[-32:], position=position, leave=leave,
+                            delay=2.0, file=sys.stderr, bar_format=BAR)
+
+    def update(self, share: float) -> None:
+        if self.bar is not None:
+            self.bar.n = round(100 * share, 1)
+            self.bar.refresh()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+BAR = "{desc:32s} {percentage:3.0f}%|{bar}| {elapsed}<{remaining}"
+
+
+class Progress:
+    """A campaign's bars on a terminal: one over its logs and one for each log a worker is
+    replaying (the share the worker leaves in OUTDIR/.progress, polled); one line a log
+    otherwise (or with --quiet)."""
+
+    def __init__(self, total: int, quiet: bool, outdir: Path) -> None:
+        self.bar = None
+        self.logs: dict[str, LogBar] = {}
+        self.marks = outdir / ".progress"
+        self.stop = threading.Event()
+        self.thread: threading.Thread | None = None
+        if _bars(quiet):
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit="log", desc="campaign", delay=2.0,
+                            file=sys.stderr, position=0)
+            self.thread = threading.Thread(target=self._poll, name="tireobs-progress",
+                                           daemon=True)
+            self.thread.start()
+
+    def _poll(self) -> None:
+        while not self.stop.wait(0.5):
+            live = set()
+            for mark in sorted(self.marks.glob("*")):
+                try:
+                    share = float(mark.read_text().split()[0])
+                except (OSError, ValueError, IndexError):
+                    continue  # written or removed just now
+                live.add(mark.name)
+                if mark.name not in self.logs:
+                    self.logs[mark.name] = LogBar(mark.name.split(".est.")[0], False,
+                                                  position=len(self.logs) + 1, leave=False)
+                self.logs[mark.name].update(share)
+            for name in set(self.logs) - live:
+                self.logs.pop(name).close()
+
+    def row(self, row: dict) -> None:
+        if self.bar is not None:
+            self.bar.update(1)
+            return
+        detail = row["error"] if row["status"] != "ok" else \
+            f"{int(row['samples'])} samples in {row['seconds']:.2f} s -> {row['output']}"
+        print(f"{row['log']}: {row['status']}: {detail}", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        self.stop.set()
+        if self.thread is not None:
+            self.thread.join()
+        for bar in self.logs.values():
+            bar.close()
+        if self.bar is not None:
+            self.bar.close()

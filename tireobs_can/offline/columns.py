@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import ctypes
+import importlib.util
 import io
 import math
 import warnings
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 
@@ -146,3 +149,107 @@ def _fmt(a: np.ndarray) -> str | None:
 def _number(x: float) -> str:
     # 6 significant digits, but epoch timestamps (bus times) keep their microseconds
     return f"{x:.6f}" if abs(x) >= 1e5 else f"{x:.6g}"
+
+
+def append_columns(fh: IO[str], cols: dict[str, np.ndarray]) -> None:
+    """Rows of columns appended to an open CSV file, formatted by whole columns (the estimate
+    writer's CSV: ten times faster than a format per value). Each column has a fixed count of
+    decimals: ``t`` and ``t_bus`` 6 (microseconds), integers none, others the fewest that keep
+    7 significant digits of the chunk's largest value (at most 9); NaN is an empty cell."""
+    fh.write(format_rows(cols).decode("ascii"))
+
+
+def _decimals(name: str, a: np.ndarray) -> int:
+    if a.dtype.kind in "iub":
+        return 0
+    finite = a[np.isfinite(a)]
+    biggest = float(np.max(np.abs(finite))) if finite.size else 0.0
+    if name in ("t", "t_bus"):
+        d = 6
+    elif biggest == 0.0 or bool(np.all(finite == np.rint(finite))):
+        d = 0
+    else:
+        d = int(np.clip(6 - math.floor(math.log10(biggest)), 0, 9))
+    while d and biggest * 10.0**d >= 2.0**62:
+        d -= 1
+    if biggest >= 2.0**62:
+        raise ValueError(f"column {name!r}: {biggest:g} is too large for the CSV formatter")
+    return d
+
+
+def format_rows(cols: dict[str, np.ndarray]) -> bytes:
+    """The CSV rows of columns (no header), by the compiled formatter when it was built."""
+    arrays = [np.asarray(a) for a in cols.values()]
+    n = len(arrays[0]) if arrays else 0
+    if not n:
+        return b""
+    decimals = [_decimals(k, a) for k, a in zip(cols, arrays)]
+    if _CSVFMT is None:
+        return _format_rows_numpy(arrays, decimals)
+    data = np.ascontiguousarray(np.stack([a.astype(np.float64, copy=False) for a in arrays]))
+    dec = np.array(decimals, dtype=np.int32)
+    out = np.empty(n * (len(arrays) * 22 + 1), dtype=np.uint8)
+    size = _CSVFMT.csv_format(data.ctypes.data, len(arrays), n, dec.ctypes.data,
+                              out.ctypes.data)
+    return out[:size].tobytes()
+
+
+def _format_rows_numpy(arrays: list[np.ndarray], decimals: list[int]) -> bytes:
+    n = len(arrays[0])
+    sep = np.full((n, 1), ord(","), dtype=np.uint8)
+    end = np.full((n, 1), ord("\n"), dtype=np.uint8)
+    parts, keeps = [], []
+    for k, (a, d) in enumerate(zip(arrays, decimals)):
+        chars, keep = _format_cells(a, d)
+        parts += [chars, sep if k < len(arrays) - 1 else end]
+        keeps += [keep, np.ones((n, 1), dtype=bool)]
+    return np.concatenate(parts, axis=1)[np.concatenate(keeps, axis=1)].tobytes()
+
+
+def _format_cells(a: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray]:
+    """A column as a character matrix (rows, width) and the mask of the characters to keep:
+    csv_format's characters (``_csvfmt.c``), by whole arrays."""
+    n = len(a)
+    finite = np.isfinite(a) if a.dtype.kind == "f" else np.ones(n, dtype=bool)
+    x = np.where(finite, a, 0).astype(np.float64)
+    scaled = np.rint(np.abs(x) * 10.0**d).astype(np.uint64)
+    ndig = max(len(str(int(scaled.max()))), d + 1)
+    digits = np.empty((n, ndig), dtype=np.uint8)
+    rest = scaled.copy()
+    for j in range(ndig - 1, -1, -1):
+        digits[:, j] = rest % 10 + ord("0")
+        rest //= 10
+    whole = ndig - d  # digits before the point; the leading zeros but the last are dropped
+    lead = np.cumsum(digits[:, :whole - 1] != ord("0"), axis=1) > 0
+    keep_digits = np.concatenate([lead, np.ones((n, ndig - whole + 1), dtype=bool)], axis=1)
+    sign = np.full((n, 1), ord("-"), dtype=np.uint8)
+    negative = ((x < 0) & (scaled != 0))[:, None]
+    if d:
+        chars = np.concatenate([sign, digits[:, :whole], np.full((n, 1), ord("."), np.uint8),
+                                digits[:, whole:]], axis=1)
+        keep = np.concatenate([negative, keep_digits[:, :whole], np.ones((n, 1), bool),
+                               keep_digits[:, whole:]], axis=1)
+    else:
+        chars = np.concatenate([sign, digits], axis=1)
+        keep = np.concatenate([negative, keep_digits], axis=1)
+    keep &= finite[:, None]
+    return chars, keep
+
+
+def _load_formatter() -> ctypes.CDLL | None:
+    """The compiled formatter, or None (the numpy one then formats: the same characters)."""
+    spec = importlib.util.find_spec("tireobs_can.offline._csvfmt")
+    if spec is None or not spec.origin:
+        return None
+    built = Path(spec.origin)
+    source = built.with_name("_csvfmt.c")
+    if source.exists() and source.stat().st_mtime > built.stat().st_mtime:
+        return None  # an editable install whose source changed since the build
+    lib = ctypes.CDLL(str(built))
+    lib.csv_format.restype = ctypes.c_int64
+    lib.csv_format.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64,
+                               ctypes.c_void_p, ctypes.c_void_p]
+    return lib
+
+
+_CSVFMT = _load_formatter()

@@ -91,3 +91,41 @@ def _score_speed(speed: dict[str, np.ndarray], truth: dict[str, np.ndarray], set
     acc = Accuracy(nan, nan, float(np.sqrt(np.mean(err ** 2))) if err.size else nan,
                    float(np.max(np.abs(err))) if err.size else nan, nan)
     return acc, float(np.mean(ok[after])) if np.any(after) else 0.0
+
+
+class RunningScore:
+    """:func:`score`'s RMSEs and maxima accumulated chunk by chunk (a log longer than memory);
+    ``t_band`` needs the whole run and is not kept."""
+
+    def __init__(self, settle: float = 0.5) -> None:
+        self.settle = settle
+        self.f_sq = self.v_sq = 0.0
+        self.f_n = self.v_n = 0
+        self.f_max = self.v_max = 0.0
+        self.scored = False
+
+    def add(self, est: dict[str, np.ndarray], truth: dict[str, np.ndarray]) -> None:
+        pairs = [(est[k], truth[k.replace("F_hat", "F_true")]) for k in est
+                 if k.startswith("F_hat") and k.replace("F_hat", "F_true") in truth]
+        if not pairs or "v_true" not in truth:
+            return
+        self.scored = True
+        after = est["t"] >= self.settle
+        if not after.any():
+            return
+        f_err = np.stack([fh[after] - ft[after] for fh, ft in pairs])
+        v_err = est["v_hat"][after] - truth["v_true"][after]
+        self.f_sq += float(np.sum(f_err**2))
+        self.v_sq += float(np.sum(v_err**2))
+        self.f_n += f_err.size
+        self.v_n += v_err.size
+        self.f_max = max(self.f_max, float(np.max(np.abs(f_err))))
+        self.v_max = max(self.v_max, float(np.max(np.abs(v_err))))
+
+    @property
+    def f_rmse(self) -> float:
+        return float(np.sqrt(self.f_sq / self.f_n)) if self.f_n else float("nan")
+
+    @property
+    def v_rmse(self) -> float:
+        return float(np.sqrt(self.v_sq / self.v_n)) if self.v_n else float("nan")
