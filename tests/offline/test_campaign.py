@@ -145,6 +145,9 @@ def test_unreachable_scheduler_and_unwritable_outdir_are_one_line_each(logs, tmp
     assert rc == 3 and len(err) == 1 and "cannot write" in err[0]
     rc = main(["replay", str(tmp_path / "nothing-*.log"), "-o", str(tmp_path / "o2")])
     assert rc == 2 and "no logs" in capsys.readouterr().err
+    rc = main(["replay", str(logs / "abs_cycling.csv"), "-o", str(tmp_path / "est.txt")])
+    assert rc == 2 and "unknown output format .txt" in capsys.readouterr().err
+    assert not (tmp_path / "est.txt").exists()
 
 
 def test_discover_and_name_the_outputs(logs, tmp_path):
@@ -188,3 +191,26 @@ def test_options_reach_the_workers(logs, tmp_path, scenario_run):
     ref = estimate_columns(read_table(logs / "paper_braking.csv"), fixed=True)
     np.testing.assert_array_equal(est["F_hat_fl"], ref["F_hat_fl"])
     assert ReplayOptions(fixed=True) != ReplayOptions()
+
+
+def test_progress_bars_follow_the_workers_marks(tmp_path, monkeypatch, capsys):
+    """On a terminal: a bar over the logs, and one for each mark a worker leaves."""
+    pytest.importorskip("tqdm")
+    from tireobs_can.cli import replay
+
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+    marks = tmp_path / ".progress"
+    marks.mkdir()
+    show = replay.Progress(2, quiet=False, outdir=tmp_path)
+    (marks / "a.est.parquet").write_text("0.5000 3.0")
+    time.sleep(1.2)
+    assert set(show.logs) == {"a.est.parquet"} and show.logs["a.est.parquet"].bar.n == 50.0
+    (marks / "a.est.parquet").unlink()
+    show.row({"log": "a.log", "status": "ok"})
+    time.sleep(1.2)
+    assert not show.logs and show.bar.n == 1
+    show.close()
+    quiet = replay.Progress(1, quiet=True, outdir=tmp_path)
+    quiet.row({"log": "b.log", "status": "failed", "error": "empty file"})
+    quiet.close()
+    assert "b.log: failed: empty file" in capsys.readouterr().err

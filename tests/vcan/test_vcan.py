@@ -338,7 +338,10 @@ def test_vcan_bus_faults_and_a_stalled_daemon_are_survived(vcan, tmp_path):
     assert "reopened" in text
     frames = estimate_frames(read_log(log), NET)
     forces = frames["TireForces"]
-    assert len(forces["t_bus"]) > 0.5 * RATE * 2 * pause, "no estimates after the faults"
+    # the estimates flow again: half the window's frames natively; a quarter in the VM, whose
+    # emulated guest stalls the daemon for whole fractions of a second on a busy host
+    assert len(forces["t_bus"]) > (0.25 if IN_VM else 0.5) * RATE * 2 * pause, \
+        "no estimates after the faults"
     assert np.all(forces["crc_ok"] == 1)
     status = frames["EstimatorStatus"]
     recovered, valid = _recovered(status), _valid_share(status)

@@ -78,8 +78,12 @@ def _accuracy_line(rep: Replayed) -> str | None:
 
 
 def _campaign_mode(args: argparse.Namespace) -> bool:
+    """Several inputs, a directory or a glob, or an output that names a directory (no suffix,
+    a trailing /, an existing one); one file into a file otherwise (whose suffix must then be
+    an estimate format: ``-o est.txt`` is an error, not a directory)."""
     out = Path(args.output)
-    return (len(args.inputs) > 1 or out.is_dir() or out.suffix.lower() not in ESTIMATE_SUFFIXES
+    return (len(args.inputs) > 1 or out.is_dir() or not out.suffix
+            or args.output.endswith(("/", "\\"))
             or any(Path(p).is_dir() or any(ch in p for ch in "*?[") for p in args.inputs))
 
 
@@ -100,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"{path}: {rep.samples} wheel-speed frames decoded, rejected frames: "
               f"{format_rejections({k.upper(): v for k, v in rep.rejected.items()})}"
               + (f", {rep.other} frames of other IDs ignored" if args.vehicle else ""))
-    if getattr(rep, "shift", None):
+    if rep.shift:
         print(f"{path}: its times are not the truth's bus times; aligned on the first frame")
     print(f"{path}: {rep.samples} rows x {rep.wheels} wheel(s) in {rep.seconds:.2f} s "
           f"-> {args.output}")

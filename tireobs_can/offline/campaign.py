@@ -73,6 +73,7 @@ class Replayed:
     seconds: float = 0.0  # the estimation alone
     valid: dict[str, int] = field(default_factory=dict)  # VALID samples by wheel suffix
     v_valid: int = 0  # samples with the fused speed VALID
+    shift: float | None = None  # s added to a log's times to meet its truth's (None: no truth)
     accuracy: RunningScore = field(default_factory=RunningScore)
     plot: Sampler | None = None  # a thinned copy of the estimates and the truth, for figures
 
@@ -192,7 +193,7 @@ def replay_stream(path: str | Path, out: str | Path, opts: ReplayOptions, *,
         rep.rejected = {r.name.lower(): int(inputs.rejected[r]) for r in Reject}
         rep.lost, rep.other = int(inputs.lost), int(inputs.other)
         rep.frames = int(sum(inputs.accepted.values()) + sum(inputs.rejected) + inputs.other)
-    rep.shift = shift  # type: ignore[attr-defined]
+    rep.shift = shift
     return rep
 
 
