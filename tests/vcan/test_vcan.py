@@ -270,7 +270,8 @@ def test_vcan_in_vm():
     if NATIVE or IN_VM:
         pytest.skip("this kernel has CAN: the vcan tests ran natively")
     try:
-        result = vcan_vm.run_tests([str(Path(__file__).resolve())], timeout=900)
+        # the guest's budget: about 5 min at the last landing, 14 on a slow day here (then cut)
+        result = vcan_vm.run_tests([str(Path(__file__).resolve())], timeout=1800)
     except (RuntimeError, OSError) as err:
         pytest.fail(f"{WHY_NOT_NATIVE}, and the VM could not be set up: {err}")
     sys.stdout.write(result.output)
