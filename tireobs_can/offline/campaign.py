@@ -2,7 +2,8 @@
 
 :func:`replay_log` is the unit of work (plain arguments in, a plain row out, never raises: a log
 that fails gets its row with the reason), so that :mod:`~tireobs_can.offline.fleet` can hand it
-to Dask workers; :func:`replay_input` is the same replay for the one-file command line.
+to Dask workers; :func:`replay_stream`, under it, is the same replay for the one-file command
+line.
 """
 
 from __future__ import annotations
@@ -121,14 +122,13 @@ def _network(dbc: str | None) -> Network:
     return Network(load_database(dbc))
 
 
-def _input_chunks(path: Path, opts: ReplayOptions
+def _input_chunks(path: Path, opts: ReplayOptions, vehicle: Binding | None
                   ) -> tuple[Iterator[tuple[dict[str, np.ndarray], float]], Any]:
     """The log's input chunks with the share read, and the frame decoder of a bus log."""
     suffix = path.suffix.lower()
     if suffix not in INPUT_SUFFIXES:
         raise UsageError(f"{path}: unknown format {suffix or '(no suffix)'} "
                          f"(one of {', '.join(INPUT_SUFFIXES)})")
-    _, _, _, vehicle = _setup(opts)
     if suffix in LOG_SUFFIXES:
         network = vehicle if vehicle is not None else _network(opts.dbc)
         chunks, decoder = log_chunks(path, network)
@@ -153,7 +153,7 @@ def replay_stream(path: str | Path, out: str | Path, opts: ReplayOptions, *,
     path, out = Path(path), Path(out)
     rep = Replayed(torque=vehicle is None or vehicle.has_torque,
                    plot=Sampler() if sample else None)
-    chunks, decoder = _input_chunks(path, opts)
+    chunks, decoder = _input_chunks(path, opts, vehicle)
     stream = StreamEstimator(params, brake_gain, fixed=fixed, torque=rep.torque)
     tmp = out.with_name(f".{out.name}.part{out.suffix}")
     writer: BackgroundWriter | EstimateWriter = \
@@ -390,7 +390,8 @@ def replay_log(log: str, out: str, opts: ReplayOptions, plot: bool = False) -> d
             from tireobs_can.offline.plot import plot_run
 
             figure = out_p.with_suffix(".png")
-            plot_run(rep.plot.columns(), rep.plot.columns(), str(figure), title=log_p.name)
+            cols = rep.plot.columns()
+            plot_run(cols, cols, str(figure), title=log_p.name)
             row["figure"] = str(figure)
         return row
     except TireobsError as err:

@@ -43,12 +43,7 @@ def read_table(path: str | Path) -> dict[str, np.ndarray]:
         table = pq.read_table(path)
     except (OSError, ValueError) as err:  # pyarrow's errors: corrupt, truncated, not Parquet
         raise ColumnsError(f"{path}: not a readable Parquet file ({err})") from err
-    cols: dict[str, np.ndarray] = {}
-    for name, column in zip(table.column_names, table.columns):
-        a = column.to_numpy(zero_copy_only=False)
-        if a.dtype.kind not in "fiub":
-            raise ColumnsError(f"{path}: column {name!r}: {a.dtype} is not numeric")
-        cols[name] = a.astype(np.float64) if a.dtype.kind == "f" else a
+    cols = _numeric(path, table)
     if not cols or not len(next(iter(cols.values()))):
         raise ColumnsError(f"{path}: no rows")
     return cols
