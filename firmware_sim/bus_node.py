@@ -13,7 +13,6 @@ in-process demo needs when plant and estimator share one interpreter lock.
 
 from __future__ import annotations
 
-import itertools
 import logging
 import math
 import threading
@@ -121,29 +120,51 @@ class PlantNode:
             self.t_offset += self.sc.duration + self.sc.sample_period
 
     def run(self, stop: threading.Event, duration: float | None = None) -> None:
-        """Run until the scenario ends (or ``duration`` s with ``loop``), or ``stop`` is set."""
+        """Run until the scenario ends (or ``duration`` s with ``loop``), or ``stop`` is set.
+
+        Sim time stays locked to the wall clock: a late sample period skips the samples whose
+        time has passed (``missed``) and sends the current one, carrying every frame that fell
+        due meanwhile. A backlog sent in a burst would hand the estimator stale physics at the
+        wrong times, which no car does.
+        """
         samples = self._samples()
-        first = next(samples)  # a precomputed lap is ready before the clock starts
-        pacer = Pacer(self.sc.sample_period, catch_up=True)  # sim time locked to the wall
         end = duration if duration is not None else (math.inf if self.loop else self.sc.duration)
-        for k, sample in itertools.chain([first], samples):
-            t = self.t_offset + sample.t
-            if stop.is_set() or t > end + 1e-9:
-                break
-            now, _dt = pacer.wait()
+
+        def fetch() -> tuple[int, Sample, float] | None:  # the next sample inside the run
+            got = next(samples, None)
+            if got is None or self.t_offset + got[1].t > end + 1e-9:
+                return None
+            return got[0], got[1], self.t_offset + got[1].t
+
+        pending = fetch()  # a precomputed lap is ready before the clock starts
+        period = self.sc.sample_period
+        pacer = Pacer(period)
+        self.missed = 0  # samples skipped because their time had passed
+        while pending is not None and not stop.is_set():
+            now, dt = pacer.wait()
+            item, skipped = pending, 0
+            for _ in range(round(dt / period) - 1):  # the periods this one was late by
+                pending = fetch()
+                if pending is None:
+                    break
+                item, skipped = pending, skipped + 1
+            k, sample, t = item
+            self.missed += skipped
             self.link.try_reopen(now)
-            self._emit_sample(k, t, sample, end - t < QUIET_END, time.time())
-        self.missed = pacer.missed
+            self._emit_sample(k, t, sample, end - t < QUIET_END, time.time(), skipped)
+            pending = fetch() if pending is not None else None
         self.lateness = pacer.lateness
 
-    def _emit_sample(self, k: int, t: float, sample: Sample, quiet: bool, t_bus: float) -> None:
-        """Send the frames due at sample ``k`` (``quiet``: no new fault) and keep its truth."""
+    def _emit_sample(self, k: int, t: float, sample: Sample, quiet: bool, t_bus: float,
+                     skipped: int = 0) -> None:
+        """Send the frames due at sample ``k`` or at the ``skipped`` samples before it
+        (``quiet``: no new fault) and keep its truth."""
         self.latest = sample
         for name in self.messages:
-            if k % self.every[name] == 0:
+            if k % self.every[name] <= skipped:
                 self._send(name, self._values(name, sample), quiet)
         for j, (msg, every) in enumerate(self.traffic):
-            if (k + j) % every == 0 and self.link.up:  # spread over the period
+            if (k + j) % every <= skipped and self.link.up:  # spread over the period
                 try:
                     self.link.bus.send(msg, timeout=0.001)
                     self.traffic_sent += 1

@@ -141,9 +141,13 @@ def test_daemon_runs_against_the_plant_and_its_counters_agree(tmp_path):
         bus.shutdown()
     assert rc == 0
     s = json.loads(stats.read_text())
-    assert s["accepted"]["WheelSpeeds"] == plant.sent["WheelSpeeds"] > 900
+    # every frame the plant sent was taken; its 1 s is a frame or a counted miss a period
+    assert s["accepted"]["WheelSpeeds"] == plant.sent["WheelSpeeds"] > 0
+    assert plant.sent["WheelSpeeds"] + plant.missed == pytest.approx(1000, abs=3)
     assert s["lost"] == 0 and sum(s["rejected"].values()) == 0
-    assert 1400 < s["ticks"] + s["deadline_misses"] < 1700
+    # every period of the tick loop is a tick or a counted miss, in a run of about 1.6 s
+    assert s["ticks"] + s["deadline_misses"] == pytest.approx(s["elapsed_s"] / 1e-3, rel=0.02)
+    assert 1.0 < s["elapsed_s"] < 1.6
     assert s["sent"]["TireForces"] == s["ticks"]
 
 
@@ -166,11 +170,15 @@ def test_plant_cli_on_a_bus_reports_frames_and_faults(tmp_path):
                      "--fault", "drop:0.2", "--report", str(report), "--truth", str(truth)])
     assert rc == 0
     r = json.loads(report.read_text())
-    assert r["sent"]["WheelSpeeds"] == 501 and r["sent"]["DriveTorque"] == 51
+    # 501 samples in 0.5 s: each sent, or skipped as its time passed (a deadline missed)
+    n, skipped = r["samples"], r["deadline_misses"]
+    assert n + skipped == 501 and r["sent"]["WheelSpeeds"] == n
+    # one DriveTorque per 10 ms, carried by the next sample sent when its own was skipped
+    assert 51 - skipped // 10 <= r["sent"]["DriveTorque"] <= 51
     dropped = r["faults"]["WheelSpeeds"]["drop"]
-    assert r["frames_on_bus"]["WheelSpeeds"] == 501 - dropped and dropped > 10
+    assert r["frames_on_bus"]["WheelSpeeds"] == n - dropped and dropped > 0
     cols = read_columns(truth)
-    assert len(cols["t"]) == 501 and np.all(np.diff(cols["t_bus"]) > 0)
+    assert len(cols["t"]) == n and np.all(np.diff(cols["t_bus"]) > 0)
     assert plant_main(["--interface", "virtual", "--channel", "x", "--fault", "lava:1"]) == 3
 
 

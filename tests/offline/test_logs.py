@@ -27,10 +27,17 @@ def demo(tmp_path_factory):
 
 
 def test_demo_prints_accuracy_and_writes_a_candump_log(demo, capsys):
-    log, _ = demo
+    from tireobs_can.protocol.network import Network
+
+    log, truth = demo
     lines = log.read_text().splitlines()
-    assert len(lines) > 4 * 1400
     assert all(CANDUMP_L.match(line) for line in lines)
+    # a WheelSpeeds frame for every plant sample sent (each kept its truth), the estimates too
+    net = Network()
+    ids = [line.split()[2].split("#")[0] for line in lines]
+    n = len(read_columns(truth)["t"])
+    assert ids.count(f"{net['WheelSpeeds'].frame_id:03X}") == n > 0
+    assert ids.count(f"{net['TireForces'].frame_id:03X}") > n / 4
 
 
 def test_can_utils_and_cantools_read_the_log(demo):
