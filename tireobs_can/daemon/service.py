@@ -117,10 +117,12 @@ class EstimatorService:
             self.schedule.append((codec, msg, every, (i * 3) % every))
             self.sent[name] = 0
         self.pacer: Pacer | None = None
+        self._slot = -1  # grid slot of the last tick (ticks + deadlines missed)
         self.phase = PhaseLock(self.period, cfg.service.phase_margin)
         self.tick_wall: float | None = None  # wall-clock time of the running tick's start
         self._cpu0 = time.process_time()
         self._wall0 = clock()
+        self._loop = (math.nan, math.nan)  # when the tick loop started and ended
         self._diag_cpu = (self._cpu0, self._wall0)
         self.cpu_load_window = math.nan
         self._status_mark = (clock(), 0)  # (time, ticks) of the last status line
@@ -186,9 +188,14 @@ class EstimatorService:
             # Running: everything this car's bus allows is valid (without torque: the speed)
             full = all(valid) if self.has_torque else self.speed_valid(est, now)
             self.mode = Mode.RUNNING if full else Mode.DEGRADED
-        k = self.pacer.ticks if self.pacer else 0
+        # A message is due when its cycle's slot on the tick grid passed since the last tick:
+        # a late tick sends what fell due meanwhile, so a cycle time holds in wall time.
+        pacer = self.pacer
+        slot = pacer.ticks + pacer.missed if pacer is not None else 0
+        last = self._slot if pacer is not None else slot - 1
+        self._slot = slot
         for codec, msg, every, phase in self.schedule:
-            if k % every != phase:
+            if (slot - phase) // every == (last - phase) // every:
                 continue
             self._emit(codec, msg, est, health, valid, now)
             if codec.name == "TireForces" and got_wheel_speed:
@@ -289,6 +296,7 @@ class EstimatorService:
         # once the tick is phase-locked to the frames' driver timestamps.
         self.pacer = pacer = Pacer(self.period, time.sleep if scfg.receive_at_tick else self.idle,
                                    scfg.spin, self.clock)
+        self._loop = (self.clock(), math.nan)
         next_log = self.clock() + scfg.log_interval
         next_status = 0.0
         while not stop.is_set():
@@ -310,6 +318,7 @@ class EstimatorService:
             if now >= next_log:
                 log.info("%s", self.summary())
                 next_log += scfg.log_interval
+        self._loop = (self._loop[0], self.clock())
         if notifier is not None:
             notifier.stopping()
         self.mode = Mode.STOPPING
@@ -325,6 +334,7 @@ class EstimatorService:
         return TickStats(
             ticks=pacer.ticks if pacer else 0,
             missed=pacer.missed if pacer else 0,
+            elapsed=_elapsed(self._loop, self.clock()),
             lateness=pacer.lateness if pacer else Histogram(),
             latency=self.latency,
             rejected={r.name: self.inputs.rejected[r] for r in Reject},
@@ -372,3 +382,11 @@ def _since(stamp: float | None, wall: float) -> float | None:
         return None
     age = wall - stamp
     return age if 0.0 <= age < 1.0 else None
+
+
+def _elapsed(loop: tuple[float, float], now: float) -> float:
+    """Seconds the tick loop has run (or ran): 0 before it starts."""
+    start, end = loop
+    if math.isnan(start):
+        return 0.0
+    return (now if math.isnan(end) else end) - start

@@ -16,6 +16,7 @@ class TickStats:
 
     ticks: int
     missed: int
+    elapsed: float  # s since the tick loop started: ticks + missed ~ elapsed / period
     lateness: Histogram
     latency: Histogram
     rejected: dict[str, int]  # by Reject name
@@ -40,7 +41,8 @@ class TickStats:
 
     def as_json(self) -> dict[str, Any]:
         """What ``tireobs-can run --stats`` writes."""
-        return {"ticks": self.ticks, "deadline_misses": self.missed, "rejected": self.rejected,
+        return {"ticks": self.ticks, "deadline_misses": self.missed, "elapsed_s": self.elapsed,
+                "rejected": self.rejected,
                 "accepted": self.accepted, "lost": self.lost, "superseded": self.superseded,
                 "sent": self.sent, "tx_errors": self.tx_errors, "bus_errors": self.bus_errors,
                 "reopens": self.reopens, "cpu_load_percent": self.cpu_load,

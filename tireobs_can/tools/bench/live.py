@@ -51,10 +51,18 @@ def _loopfigures(kind: str, bus: can.BusABC, net: Network, stop: Any,
     cpu0 = cpu_clock()
     if kind == "project":
         svc = EstimatorService(cfg, bus, net)
-        s = svc.run(stop, on_tick=(lambda _svc: running.set()) if running else None)
-        wall = time.monotonic() - svc._wall0
-        result.update(figures(s.lateness, s.latency, s.ticks, wall, cpu_clock() - cpu0,
-                               svc.period, s.missed))
+        loop_cpu: list[float] = []
+
+        def first_tick(_svc: EstimatorService) -> None:  # the loop's own figures from here
+            if not loop_cpu:
+                loop_cpu.append(cpu_clock())
+                if running:
+                    running.set()
+
+        s = svc.run(stop, on_tick=first_tick)
+        cpu = cpu_clock() - (loop_cpu[0] if loop_cpu else cpu0)
+        result.update(figures(s.lateness, s.latency, s.ticks, s.elapsed, cpu, svc.period,
+                              s.missed))
         result["inputs_accepted"] = sum(s.accepted.values())
         result["kernel"] = svc.kernel_name()
     else:
