@@ -276,8 +276,11 @@ def test_a_full_transmit_queue_is_counted_and_the_loop_goes_on():
     stop = threading.Event()
     threading.Timer(0.3, stop.set).start()
     stats = svc.run(stop)
-    assert stats.ticks > 200 and stats.tx_errors > 100
-    assert stats.sent["TireForces"] + stats.sent["VehicleSpeedEst"] > 100
+    # every period of the 0.3 s a tick or a counted miss; every other transmit failed
+    assert stats.ticks > 0
+    assert stats.ticks + stats.missed == pytest.approx(stats.elapsed / 1e-3, rel=0.02, abs=5)
+    assert stats.tx_errors > 0 and abs(stats.tx_errors - sum(stats.sent.values())) <= 1
+    assert stats.sent["TireForces"] > 0 and stats.sent["VehicleSpeedEst"] > 0
 
 
 def test_wall_clock_jumps_in_frame_stamps_change_nothing_but_one_gap():

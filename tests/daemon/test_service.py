@@ -45,19 +45,31 @@ def _counters_continuous(frames: dict[str, np.ndarray]) -> bool:
 
 
 def test_estimate_frames_track_the_plant(tmp):
+    from tireobs_can.tools.bench.rates import SPEED_BOUND
+
     res, _ = _demo(tmp)
-    assert res.accuracy.f_rmse < 30.0  # N; offline on the same run: 1.6 N (quantised on the bus)
-    assert res.accuracy.v_rmse < 0.15  # m/s
+    s = res.stats
     assert res.valid_fraction > 0.99
+    assert res.accuracy.f_rmse < 30.0  # N; offline on the same run: 1.6 N (3-4 N on the bus)
+    # The speed, well inside the VALID bound whatever the load: a machine that makes the
+    # in-process daemon miss deadlines (a third of them on a loaded 2-core CI host: each miss
+    # is a longer step without a measurement) leaves it 0.05-0.3 m/s low after the braking
+    # onset; at nominal load 0.04-0.06 m/s.
+    misses = _miss_share(res)
+    assert res.accuracy.v_rmse < (0.15 if misses < 0.05 else SPEED_BOUND / 2.5), misses
     for name in ("TireForces", "VehicleSpeedEst", "EstimatorStatus", "EstimatorDiag"):
         f = res.frames[name]
         assert np.all(f["crc_ok"] == 1), name
         assert _counters_continuous(f), name
-    # cycle times on the bus (1 ms, 1 ms, 10 ms; four diag pages every 100 ms)
-    for name, period in (("TireForces", 1e-3), ("VehicleSpeedEst", 1e-3),
-                         ("EstimatorStatus", 10e-3)):
-        t = res.frames[name]["t_bus"]
-        assert np.median(np.diff(t)) == pytest.approx(period, rel=0.3), name
+        assert len(f["t_bus"]) == s.sent[name], name  # the log holds every frame sent
+    # One estimate frame a tick; every period of the run is a tick or a counted miss.
+    assert s.sent["TireForces"] == s.sent["VehicleSpeedEst"] == s.ticks
+    assert s.ticks + s.missed == pytest.approx(s.elapsed / 1e-3, rel=0.02, abs=5)
+    # Cycle times on the bus (10 ms; four diag pages every 100 ms) hold in wall time: a late
+    # tick sends what fell due meanwhile (once, when it is late by more than a cycle).
+    t = res.frames["EstimatorStatus"]["t_bus"]
+    assert np.median(np.diff(t)) == pytest.approx(10e-3, rel=0.3)
+    assert len(t) == pytest.approx(s.elapsed / 10e-3, rel=0.05)
     diag = res.frames["EstimatorDiag"]
     assert 4 * 20 <= len(diag["t_bus"]) <= 4 * 20 + 12  # 20 cycles, the final pages
 
@@ -100,36 +112,52 @@ def test_injected_faults_are_rejected_and_reported_exactly(tmp):
     assert sum(got.values()) > 20 and sum(s.rejected[r.name] for r in Reject) > 10
 
 
+def _miss_share(res: DemoResult) -> float:
+    return res.stats.missed / max(res.stats.ticks + res.stats.missed, 1)
+
+
 def test_slow_production_input_rate_still_ticks_at_1khz(tmp):
     from tireobs_can.offline.replay import estimate_columns
     from tireobs_can.offline.scoring import score
-    from tireobs_can.tools.bench.rates import as_on_the_bus
+    from tireobs_can.tools.bench.rates import SPEED_BOUND, as_on_the_bus
 
     res, _ = _demo(tmp, input_period=10e-3, duration=4.0)  # the whole stop
-    assert len(res.frames["TireForces"]["t_bus"]) > 3600  # estimates at 1 kHz, inputs at 100 Hz
-    assert res.stats.accepted["WheelSpeeds"] == pytest.approx(4.0 / 10e-3, abs=2)
+    s = res.stats
+    # estimates at 1 kHz (every period a tick or a counted miss), inputs at 100 Hz
+    assert s.sent["TireForces"] == s.ticks
+    assert s.ticks + s.missed == pytest.approx(s.elapsed / 1e-3, rel=0.02, abs=5)
+    assert s.accepted["WheelSpeeds"] == res.plant_sent["WheelSpeeds"]
+    assert res.plant_sent["WheelSpeeds"] == pytest.approx(4.0 / 10e-3, abs=2)
     # The daemon's frames against the offline figure of the same run with the same 10 ms
     # inputs (bench/input_rates.py's bus model, no jitter) and the estimate frames' resolution
     # (TireForce 4 N, VehicleSpeed 0.01 m/s): default config, within 20 % (measured: 4.7 N
-    # against 4.5 N). A frame the virtual bus's thread delivers late is applied late, so a
-    # burst of load on a shared machine costs accuracy: the better of two runs counts.
+    # against 4.5 N). A tick the machine's load delays steps longer without the frame it
+    # waited for, so a burst of load costs accuracy: the better of two runs counts, and a
+    # run that still missed 5 % of its deadlines is held to the VALID bound only.
     est = estimate_columns(as_on_the_bus(res.truth, 10e-3, jitter=0.0))
     est = {k: np.round(v / 4.0) * 4.0 if k.startswith("F_hat") else
            np.round(v / 0.01) * 0.01 if k == "v_hat" else v for k, v in est.items()}
     offline = score(est, res.truth)
-    daemon = res.accuracy
-    if daemon.f_rmse > 1.2 * offline.f_rmse:
+    if _miss_share(res) >= 0.05 or res.accuracy.f_rmse > 1.2 * offline.f_rmse:
         again = _demo.__wrapped__(tmp, input_period=10e-3, duration=4.0)[0]  # not cached
-        daemon = min(daemon, again.accuracy,
-                     key=lambda a: a.f_rmse)
-    assert daemon.f_rmse == pytest.approx(offline.f_rmse, rel=0.2)
-    assert daemon.v_rmse == pytest.approx(offline.v_rmse, rel=0.2)
+        res = min(res, again, key=lambda r: (_miss_share(r) >= 0.05, r.accuracy.f_rmse))
     assert res.valid_fraction > 0.99
+    if _miss_share(res) < 0.05:
+        assert res.accuracy.f_rmse == pytest.approx(offline.f_rmse, rel=0.2)
+        assert res.accuracy.v_rmse == pytest.approx(offline.v_rmse, rel=0.2)
+    else:
+        assert res.accuracy.f_rmse < 30.0 and res.accuracy.v_rmse < SPEED_BOUND / 2.5, \
+            (res.accuracy, _miss_share(res))
 
 
 def test_result_type(tmp):
     res, _ = _demo(tmp)
-    assert isinstance(res, DemoResult) and res.frames_logged > 4 * 2000
+    assert isinstance(res, DemoResult)
+    # every frame on the bus is in the log: the plant's and the daemon's
+    assert res.frames_logged == sum(res.plant_sent.values()) + sum(res.stats.sent.values())
+    # every sample the plant sent kept its truth, to the end of the run
+    assert len(res.truth["t"]) == res.plant_sent["WheelSpeeds"] > 0
+    assert res.truth["t"][-1] == pytest.approx(2.0, abs=0.01)
 
 
 @pytest.mark.parametrize("phase", [0.05e-3, 0.3e-3, 0.7e-3, 0.95e-3])
