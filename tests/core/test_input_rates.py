@@ -18,7 +18,13 @@ from tireobs_can.core.observer import DESIGNS, ObserverParams, SlidingModeObserv
 from tireobs_can.core.observer_fixed import FixedPointObserver
 from tireobs_can.core.types import NOT_VALID, Health
 from tireobs_can.offline.replay import estimate_columns
-from tireobs_can.tools.bench.rates import FORCE_BOUND, SPEED_BOUND, as_on_the_bus
+from tireobs_can.tools.bench.rates import (
+    FORCE_BOUND,
+    SPEED_BOUND,
+    as_on_the_bus,
+    at_ticks,
+    missed_ticks,
+)
 
 SCENARIOS = [p.stem for p in shipped_scenarios()]
 TRACKED = ("paper_braking", "abs_cycling", "noisy_dropouts", "traction_dry")  # no lock, no spin
@@ -78,6 +84,29 @@ def test_accuracy_at_10_and_20_ms_meets_the_targets(scenario_run, name):
         err = np.stack([est[f"F_hat_{w}"] - cols[f"F_true_{w}"] for w in WHEELS])[:, after]
         assert math.sqrt(float(np.mean(err**2))) <= bound, (name, period)
         assert math.sqrt(float(np.mean((est["v_hat"] - cols["v_true"])[after] ** 2))) <= 0.2
+
+
+@pytest.mark.parametrize("name", TRACKED)
+def test_a_daemon_missing_a_third_of_its_deadlines_stays_honest(scenario_run, name):
+    """docs/accuracy.md, tick misses: on a 1 ms bus a third of the ticks come 1-9 ms late, each
+    with the latest frames. A false-VALID episode lasts at most the longest interval and 10 ms,
+    as at every bus rate, and the force above 3 m/s stays within 4 times its figure without
+    misses (measured 1.4-3 times; the stop's end below is flagged, as without misses)."""
+    cols = scenario_run(name)
+    bus = as_on_the_bus(cols, 1e-3)
+    ticks = missed_ticks(len(cols["t"]), 1 / 3, 10, np.random.default_rng(3))
+    truth = at_ticks(cols, ticks)
+    est = estimate_columns(at_ticks(bus, ticks))
+    longest = max(_false_valid_episodes(est, truth, truth["t"]), default=0.0)
+    assert longest <= 0.010 + 0.010, longest
+
+    def f_rmse(e, c) -> float:
+        moving = (c["t"] >= 0.5) & (c["v_true"] > 3.0)
+        err = np.stack([e[f"F_hat_{w}"] - c[f"F_true_{w}"] for w in WHEELS])[:, moving]
+        return math.sqrt(float(np.mean(err**2)))
+
+    nominal = f_rmse(estimate_columns(bus), cols)
+    assert f_rmse(est, truth) <= 4.0 * nominal, (f_rmse(est, truth), nominal)
 
 
 def _feed(obs, period: float, n: int, omega: float = 80.0, torque: float = 0.0,

@@ -79,7 +79,8 @@ void fxp_learn_interval(int64_t steps, int32_t *iv1, int32_t *iv2, int32_t *ema8
     *ema8 = sat32(!*iv1 ? steps << 8 : *ema8 + (((steps << 8) - *ema8) >> 2));
     *iv1 = sat32(b);
     *iv2 = sat32(steps);
-    *design = sat32(min64(max64(max64(median, (*ema8 + 128) >> 8), 1), FXP_DESIGNS) - 1);
+    /* and the interval just ended: its sample is corrected with the design for its length */
+    *design = sat32(min64(max64(max64(median, (*ema8 + 128) >> 8), steps), FXP_DESIGNS) - 1);
     *too_slow = steps > FXP_DESIGNS;
 }
 

@@ -226,14 +226,16 @@ class IntervalLearner:
         self.too_slow = False
 
     def _learn_interval(self, steps: int) -> None:
-        """The larger of the median of the last three intervals (a dropped or late frame does
-        not count) and their running mean (a slower bus does, at once)."""
+        """The largest of the median of the last three intervals (one dropped or late frame
+        does not keep a slow design), their running mean (a slower bus counts within a few
+        frames) and the interval just ended (its own sample is corrected with the design for
+        its length: fast gains across a long step ring; D14)."""
         steps = min(max(steps, 1), LEARN_CAP)
         a, b = (self.iv1, self.iv2) if self.iv1 else (steps, steps)
         median = max(min(a, b), min(max(a, b), steps))
         self.ema8 = steps << 8 if not self.iv1 else self.ema8 + (((steps << 8) - self.ema8) >> 2)
         self.iv1, self.iv2 = b, steps
-        self.design = min(max(median, (self.ema8 + 128) >> 8, 1), DESIGNS) - 1
+        self.design = min(max(median, (self.ema8 + 128) >> 8, steps), DESIGNS) - 1
         # slower than any design: the estimate is not known to be right until a faster sample
         self.too_slow = steps > DESIGNS
 

@@ -75,3 +75,28 @@ def honesty(est: dict[str, np.ndarray], truth: dict[str, np.ndarray], normal_loa
     squares = np.concatenate(sq)
     rmse = float(np.sqrt(np.mean(squares))) if squares.size else float("nan")
     return Honesty(float(np.mean(valid)), float(np.mean(false)), rmse)
+
+
+def missed_ticks(n: int, share: float, longest: int, rng: np.random.Generator) -> np.ndarray:
+    """Rows a 1 kHz loop runs on when ``share`` of its ticks come late by 1 to ``longest`` - 1
+    periods, skipping the deadlines passed (what a loaded machine does to the daemon)."""
+    gaps = np.where(rng.random(n) < share, rng.integers(2, longest + 1, n), 1)
+    rows = np.concatenate([[0], np.cumsum(gaps)])
+    return rows[rows < n]
+
+
+def at_ticks(cols: dict[str, np.ndarray], rows: np.ndarray) -> dict[str, np.ndarray]:
+    """The inputs as a loop ticking only on ``rows`` sees them: at each tick the latest frame
+    received since the previous tick (NaN when none came), the truth at the tick itself."""
+    out = {k: v[rows] for k, v in cols.items()}
+    for name in LSB:
+        for w in WHEELS:
+            key = f"{name}_{w}"
+            if key not in cols:
+                continue
+            col = cols[key]
+            idx = np.where(np.isfinite(col), np.arange(len(col)), -1)
+            last = np.maximum.accumulate(idx)[rows]  # the latest frame up to each tick
+            since = np.concatenate([[-1], rows[:-1]])
+            out[key] = np.where(last > since, col[np.maximum(last, 0)], np.nan)
+    return out
