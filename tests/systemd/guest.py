@@ -138,6 +138,12 @@ def install() -> None:
         "[Service]\nExecStart=\nExecStart=/usr/local/bin/tireobs-plant --channel vcan0 "
         "--scenario abs_cycling --loop --sample-period 10 --precompute\n")
     (ETC / f"{UNIT}.service.d").mkdir(exist_ok=True)
+    # The emulated guest starts Python about 12 times slower: at the second boot, beside the
+    # plant's own start, the estimator once needed more than the unit's 30 s to READY=1 (and
+    # its restarts then met virtme-ng's /var/lib/private, status 238). A vehicle computer
+    # starts it in 1-2 s.
+    (ETC / f"{UNIT}.service.d" / "vm-start.conf").write_text(
+        "[Service]\nTimeoutStartSec=180s\n")
     (ETC / f"{UNIT}.service.d" / "probe.conf").write_text(
         "[Service]\nExecStartPre=/opt/tireobs/bin/python -c " + json.dumps(PROBE) + "\n")
     sh("systemctl daemon-reload")

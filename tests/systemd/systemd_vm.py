@@ -12,7 +12,8 @@ boot stops before the kernel's first line), software emulation even where /dev/k
 guest hung on this machine's), /var/lib/private unmounted in the guest (virtme-ng's init puts a
 1777 tmpfs there, and systemd then fails every DynamicUser= unit with a StateDirectory= with
 status 238/STATE_DIRECTORY), a machine-id in the root and journald restarted in the guest (else
-it keeps no journal).
+it keeps no journal), and a drop-in giving the estimator 180 s to start (the unit's 30 s was once
+too short at the second boot, beside the plant's own start).
 
 The root is a Debian bookworm ``minbase`` built by mmdebstrap (systemd, udev, iproute2,
 can-utils, python3), with the project installed as docs/deploy.md tells a user to (a venv in
