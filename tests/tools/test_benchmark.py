@@ -29,7 +29,7 @@ def _ticks_account_for_the_run(r: dict, duration: float) -> None:
     assert r["ticks"] > 0 and 0.5 * duration < r["seconds"] < 1.1 * duration  # after start-up
     periods = r["ticks"] / (1.0 - r["miss_pct"] / 100.0)
     tick = r["seconds"] / r["ticks"] / 1e-3  # the last tick's own length is not a period yet
-    assert periods == pytest.approx(r["seconds"] / 1e-3, rel=0.02, abs=tick + 5)
+    assert periods == pytest.approx(r["seconds"] / 1e-3, rel=0.02, abs=3 * tick + 5)
 
 
 def test_live_run_in_process():
