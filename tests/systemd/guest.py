@@ -164,7 +164,7 @@ def stage_units() -> None:
     time.sleep(3.0)  # STATUS= is refreshed every 2 s
     RESULTS["status_text"] = show()["StatusText"]
     RESULTS["systemctl_status"] = sh(f"systemctl status --no-pager {UNIT}")[1]
-    RESULTS["frames"] = candump(8, "candump.log")
+    RESULTS["frames"] = candump(12, "candump.log")  # 8-18 ticks a second on slow days
     trace('5')
     # 5. Runtime hardening, on the running process.
     pid = show()["MainPID"]
@@ -198,7 +198,7 @@ def stage_units() -> None:
         "states": states, "seconds_to_ready": took, "restarts_before": before["NRestarts"],
         "restarts_after": p["NRestarts"], "seconds_to_restart": restarted_at - t_stop,
         "journal": [line for line in journal(t0) if "atchdog" in line or "ABRT" in line]}
-    RESULTS["frames_after_watchdog"] = candump(5, "candump-watchdog.log")
+    RESULTS["frames_after_watchdog"] = candump(8, "candump-watchdog.log")
     trace('2b')
     # 2b. SIGKILL: Restart=on-failure starts it again.
     before = show()
@@ -299,7 +299,7 @@ def stage_networkd() -> None:
     RESULTS["start"] = {"states": states, "props": p, "seconds": took}
     RESULTS["plant_first_frame"] = plant_sending()
     time.sleep(2.0)  # the observers converge on the first frames
-    RESULTS["frames"] = candump(5, "candump.log")
+    RESULTS["frames"] = candump(8, "candump.log")
     RESULTS["stop_rc"] = sh(f"systemctl stop {UNIT} tireobs-plant")[0]
 
 
