@@ -335,10 +335,12 @@ def test_vcan_bus_faults_and_a_stalled_daemon_are_survived(vcan, tmp_path):
             time.sleep(2 * pause)
             assert daemon.poll() is None, "the daemon exited on a bus fault"
             # What is on the bus now, in windows, until the estimates are valid again (one
-            # window natively; the VM's guest is slow and its stalls vary, so up to five).
+            # window natively; the VM's guest is slow and its stalls vary, so up to five: on a
+            # slow day the inputs were fresh again in the first, none VALID yet).
             for attempt in range(5 if IN_VM else 1):
                 log = _candump(vcan, tmp_path / f"after-{attempt}.log", 2 * pause)
-                if _recovered(_status(log)) > 0.9 * baseline:
+                after = _status(log)  # inputs fresh again, and the observers re-converged
+                if _recovered(after) > 0.9 * baseline and _valid_share(after) > 0.3:
                     break
         finally:
             plant.send_signal(signal.SIGTERM)
