@@ -70,16 +70,13 @@ class Pacer:
     return no later than ``timeout`` seconds. The last ``spin`` seconds are busy-waited, since
     the kernel's sleep and ``select`` timeouts overshoot by tens of microseconds.
 
-    A late tick either skips the deadlines it missed (``catch_up=False``: an estimator
-    integrates the real ``dt``) or runs them back to back (``catch_up=True``: a simulator whose
-    time must stay locked to the wall clock).
+    A late tick skips the deadlines it missed, and its ``dt`` spans them: an estimator
+    integrates the real time, a simulator skips the samples whose time has passed.
     """
 
     def __init__(self, period: float, idle: Callable[[float], None] | None = None,
-                 spin: float = 0.0, clock: Callable[[], float] = time.monotonic,
-                 catch_up: bool = False) -> None:
+                 spin: float = 0.0, clock: Callable[[], float] = time.monotonic) -> None:
         self.period = period
-        self.catch_up = catch_up
         self.idle = idle or time.sleep
         self.spin = spin
         self.clock = clock
@@ -105,8 +102,6 @@ class Pacer:
         self.lateness.add(late)
         skipped = int(late / self.period)  # deadlines that passed while this one was late
         self.missed += skipped
-        if self.catch_up:
-            skipped = 0
         self.ticks += 1
         tick = deadline + skipped * self.period
         dt, self.last_tick = tick - self.last_tick, tick
