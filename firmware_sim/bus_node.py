@@ -128,7 +128,10 @@ class PlantNode:
         wrong times, which no car does.
         """
         samples = self._samples()
-        end = duration if duration is not None else (math.inf if self.loop else self.sc.duration)
+        # the run ends with the lap unless looping: the last frames' quiet time (no new fault,
+        # each one observable) is counted back from there, not from a longer `duration`
+        lap_end = math.inf if self.loop else self.sc.duration
+        end = lap_end if duration is None else min(duration, lap_end)
 
         def fetch() -> tuple[int, Sample, float] | None:  # the next sample inside the run
             got = next(samples, None)

@@ -182,6 +182,39 @@ def test_plant_cli_on_a_bus_reports_frames_and_faults(tmp_path):
     assert plant_main(["--interface", "virtual", "--channel", "x", "--fault", "lava:1"]) == 3
 
 
+def test_a_run_longer_than_its_lap_keeps_the_lap_s_last_frames_fault_free():
+    # `--duration` past the end of a lap that does not loop: the quiet end (no new fault, so
+    # that each one is seen by the next frame) is the lap's, or a dropped last frame would go
+    # uncounted by the receiver
+    import threading
+
+    import can
+
+    from firmware_sim.bus_node import QUIET_END, PlantNode
+    from firmware_sim.faults import FaultInjector, parse_fault
+    from firmware_sim.scenario import parse_scenario
+    from tireobs_can.offline.frames import estimate_frames
+
+    sc = parse_scenario({"duration": 0.4})
+    rx = can.Bus(interface="virtual", channel="plant-lap-end")
+    tx = can.Bus(interface="virtual", channel="plant-lap-end")
+    plant = PlantNode(tx, sc, faults=FaultInjector([parse_fault("drop:0.5")], seed=2),
+                      precompute=True)
+    try:
+        plant.run(threading.Event(), duration=1.0)
+        msgs = list(iter(lambda: rx.recv(0.0), None))
+    finally:
+        rx.shutdown()
+        tx.shutdown()
+    wheel = estimate_frames(msgs)["WheelSpeeds"]
+    gaps = np.flatnonzero(np.diff(wheel["counter"]) % 16 != 1)
+    assert plant.faults is not None and plant.faults.injected["WheelSpeeds"]["drop"] == len(gaps)
+    assert len(gaps) > 0
+    # the last gap opens before the quiet end: samples are 1 ms apart, counted from the last
+    quiet = round(QUIET_END / sc.sample_period)
+    assert len(wheel["counter"]) - 1 - gaps[-1] >= quiet - plant.missed - 1
+
+
 @pytest.mark.parametrize("text", ["this is not a DBC", "", 'VERSION ""\n\nBU_: X\n'])
 def test_broken_or_foreign_dbc_is_one_clear_error(tmp_path, capsys, text):
     dbc = tmp_path / "bad.dbc"
