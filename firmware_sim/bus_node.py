@@ -18,12 +18,14 @@ import math
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
+from pathlib import Path
 from typing import Any
 
 import can
 import numpy as np
 
 from firmware_sim.faults import FaultInjector
+from firmware_sim.lap_cache import precomputed_lap
 from firmware_sim.scenario import WHEELS, Scenario
 from firmware_sim.simulate import Sample, Simulation
 from tireobs_can.errors import ConfigError
@@ -48,8 +50,10 @@ class PlantNode:
                  faults: FaultInjector | None = None, periods: Mapping[str, float] | None = None,
                  loop: bool = False, truth: bool = True, precompute: bool = False,
                  record: bool = True, opener: Callable[[], can.BusABC] | None = None,
-                 vehicle: Binding | None = None, all_traffic: bool = False) -> None:
+                 vehicle: Binding | None = None, all_traffic: bool = False,
+                 lap_cache: Path | None = None) -> None:
         # opener: reopens the bus when sending fails (interface deleted and back)
+        # lap_cache: a directory where a precomputed lap is kept and found again
         # vehicle: a car's profile: its input messages instead of the project's (the truth
         # frame stays the project's)
         self.link = BusLink(bus, opener, REOPEN, "plant bus")
@@ -60,7 +64,8 @@ class PlantNode:
                                 if vehicle is not None and vehicle.vehicle else ())}
         self.faults = faults
         self.loop = loop
-        self.precompute = precompute
+        self.precompute = precompute or lap_cache is not None
+        self.lap_cache = lap_cache
         self.record = record  # keep every sample's truth (off for endless runs without --truth)
         self.samples = 0
         self._lap: list[Sample] | None = None
@@ -107,7 +112,7 @@ class PlantNode:
     def prepare(self) -> None:
         """Compute the precomputed lap now (else the first ``run`` step does)."""
         if self.precompute and self._lap is None:
-            self._lap = list(Simulation(self.sc))
+            self._lap = precomputed_lap(self.sc, self.lap_cache)
 
     def _samples(self) -> Iterator[tuple[int, Sample]]:
         """(sample index in the lap, sample), lap after lap when looping."""

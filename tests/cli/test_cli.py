@@ -182,6 +182,30 @@ def test_plant_cli_on_a_bus_reports_frames_and_faults(tmp_path):
     assert plant_main(["--interface", "virtual", "--channel", "x", "--fault", "lava:1"]) == 3
 
 
+def test_plant_cli_keeps_its_lap_and_sends_the_same_frames_from_it(tmp_path):
+    import json
+
+    from tireobs_can.cli.plant import main as plant_main
+
+    laps = tmp_path / "laps"
+    sent = []
+    for run in range(2):  # computed and kept, then read back: the same lap on the bus
+        report, truth = tmp_path / f"r{run}.json", tmp_path / f"t{run}.csv"
+        assert plant_main(["--interface", "virtual", "--channel", "plant-laps", "--scenario",
+                           "noisy_dropouts", "--duration", "0.3", "--lap-cache", str(laps),
+                           "--report", str(report), "--truth", str(truth)]) == 0
+        assert len(list(laps.glob("noisy_dropouts-*.npy"))) == 1
+        cols = read_columns(truth)
+        sent.append((json.loads(report.read_text())["samples"], cols))
+    (n0, a), (n1, b) = sent
+    assert n0 > 0 and n1 > 0
+    for k in ("v_true", "omega_fl", "F_true_rr"):  # sample by sample, where both sent one
+        common, ia, ib = np.intersect1d(np.round(a["t"], 6), np.round(b["t"], 6),
+                                        return_indices=True)
+        assert len(common) > 0.5 * min(n0, n1)
+        assert np.array_equal(a[k][ia], b[k][ib], equal_nan=True), k
+
+
 def test_a_run_longer_than_its_lap_keeps_the_lap_s_last_frames_fault_free():
     # `--duration` past the end of a lap that does not loop: the quiet end (no new fault, so
     # that each one is seen by the next frame) is the lap's, or a dropped last frame would go

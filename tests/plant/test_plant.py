@@ -1,11 +1,14 @@
-"""Plant physics: Magic Formula presets, lock, drag-free coasting, tone-wheel sensor."""
+"""Plant physics: Magic Formula presets, lock, drag-free coasting, tone-wheel sensor; kept laps."""
 
 from __future__ import annotations
 
+from dataclasses import fields, replace
+
 import numpy as np
 
+from firmware_sim.lap_cache import load_lap, precomputed_lap
 from firmware_sim.scenario import parse_scenario
-from firmware_sim.simulate import run
+from firmware_sim.simulate import Simulation, run
 from firmware_sim.tire import SURFACES, peak_slip
 
 
@@ -49,3 +52,38 @@ def test_dropouts_and_noise_are_seeded():
     lost = np.isnan(a["omega_fl"]).mean()
     assert 0.05 < lost < 0.15
     assert 0.15 < np.nanstd(a["omega_fl"] - a["omega_true_fl"]) < 0.25
+
+
+def _same_lap(a, b) -> bool:
+    return len(a) == len(b) and all(
+        np.array_equal(getattr(x, f.name), getattr(y, f.name), equal_nan=True)
+        for x, y in zip(a, b) for f in fields(x))
+
+
+def test_a_kept_lap_is_the_computed_one_and_an_edit_is_a_miss(tmp_path):
+    # NaN dropouts and noise: every field of every sample must come back bit for bit
+    sc = parse_scenario({"duration": 0.5, "sensors": {"wheel_speed": {
+        "noise_std": 0.1, "dropout": 0.05}}, "seed": 3})
+    computed = list(Simulation(sc))
+    assert any(np.isnan(s.wheel_speed).any() for s in computed)
+    assert _same_lap(precomputed_lap(sc, tmp_path), computed)
+    assert len(list(tmp_path.glob("*.npy"))) == 1
+    assert _same_lap(load_lap(tmp_path, sc), computed)
+    other = replace(sc, seed=4)  # another seed: another lap, never the kept one
+    assert load_lap(tmp_path, other) is None
+    assert not _same_lap(precomputed_lap(other, tmp_path), computed)
+    assert len(list(tmp_path.glob("*.npy"))) == 2
+
+
+def test_a_damaged_or_unwritable_lap_cache_is_only_a_miss(tmp_path):
+    sc = parse_scenario({"duration": 0.2})
+    computed = list(Simulation(sc))
+    precomputed_lap(sc, tmp_path)
+    (kept,) = tmp_path.glob("*.npy")
+    kept.write_bytes(kept.read_bytes()[:100])  # a lap cut short (a full disk)
+    assert load_lap(tmp_path, sc) is None
+    assert _same_lap(precomputed_lap(sc, tmp_path), computed)  # computed, kept again
+    assert _same_lap(load_lap(tmp_path, sc), computed)
+    blocked = tmp_path / "file"
+    blocked.write_text("")  # a directory path that cannot be created
+    assert _same_lap(precomputed_lap(sc, blocked / "laps"), computed)

@@ -57,7 +57,7 @@ def run_on_bus(args: argparse.Namespace) -> int:
                      loop=args.loop, truth=not args.no_truth_frame, precompute=args.precompute,
                      record=bool(args.truth),
                      opener=lambda: open_bus(args.interface, args.channel), vehicle=vehicle,
-                     all_traffic=args.all_traffic)
+                     all_traffic=args.all_traffic, lap_cache=args.lap_cache)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
@@ -116,6 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
                      "often; for machines that cannot hold 1 kHz)")
     bus.add_argument("--precompute", action="store_true",
                      help="compute the scenario before starting the clock (less CPU per tick)")
+    bus.add_argument("--lap-cache", type=Path, metavar="DIR",
+                     help="precompute, keeping the lap in DIR to start at once next time (named "
+                     "by a hash of the scenario and the plant's code)")
     ap.add_argument("--debug", action="store_true", help="show tracebacks")
     return ap
 
@@ -149,7 +152,7 @@ def write_log(args: argparse.Namespace) -> int:
     node = PlantNode(None, sc, Network(load_database(args.dbc)),  # type: ignore[arg-type]
                      faults if args.fault else None,
                      parse_periods(args.period, args.input_period), vehicle=vehicle,
-                     all_traffic=args.all_traffic)
+                     all_traffic=args.all_traffic, lap_cache=args.lap_cache)
     frames = node.record_offline()
     with writing(args.log):
         writer = can.Logger(args.log)

@@ -188,9 +188,11 @@ def _run_in_process(kind: str, realtime: bool, duration: float) -> dict[str, Any
 
 
 def _run_socketcan(kind: str, realtime: bool, duration: float, channel: str,
-                   sample_period_ms: float | None = None) -> dict[str, Any]:
+                   sample_period_ms: float | None = None, lap_cache: Path | None = None
+                   ) -> dict[str, Any]:
     """The estimator in this process on a SocketCAN channel, the plant as ``tireobs-plant``
-    (at ``sample_period_ms`` instead of 1 ms on a machine too slow for it)."""
+    (at ``sample_period_ms`` instead of 1 ms on a machine too slow for it; its lap kept in
+    ``lap_cache`` for the next run)."""
     net = Network()
     bus = open_estimator_bus("socketcan", channel, net)
     local = Path(sys.executable).parent / "tireobs-plant"  # this venv's first
@@ -200,6 +202,8 @@ def _run_socketcan(kind: str, realtime: bool, duration: float, channel: str,
         "--loop", "--precompute", "--no-truth-frame", "--duration", f"{duration + 3.0:g}"]
     if sample_period_ms:
         cmd += ["--sample-period", f"{sample_period_ms:g}"]
+    if lap_cache is not None:
+        cmd += ["--lap-cache", str(lap_cache)]
     plant = subprocess.Popen(cmd, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120.0
@@ -220,11 +224,12 @@ def _run_socketcan(kind: str, realtime: bool, duration: float, channel: str,
 
 
 def live_run(kind: str, realtime: bool, duration: float, transport: str = "processes",
-             channel: str = "vcan0", sample_period_ms: float | None = None) -> dict[str, Any]:
+             channel: str = "vcan0", sample_period_ms: float | None = None,
+             lap_cache: Path | None = None) -> dict[str, Any]:
     """One live run of the service (``kind="project"``) or the naive loop, fed by the plant
     emulator, over ``transport``: processes (AF_UNIX), in-process (virtual bus), socketcan."""
     if transport == "processes":
         return _run_processes(kind, realtime, duration)
     if transport == "in-process":
         return _run_in_process(kind, realtime, duration)
-    return _run_socketcan(kind, realtime, duration, channel, sample_period_ms)
+    return _run_socketcan(kind, realtime, duration, channel, sample_period_ms, lap_cache)

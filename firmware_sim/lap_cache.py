@@ -1,0 +1,81 @@
+"""Precomputed laps kept on disk, so that a slow machine's plant starts at once (adapter).
+
+A lap is a pure function of the scenario (its seed included), of the plant's code and of numpy's
+random streams, so it is stored under a hash of all three: an edited scenario or plant is a miss,
+never a stale lap. A directory the process cannot write is only a miss too: the lap is computed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+from pathlib import Path
+
+import numpy as np
+
+from firmware_sim.scenario import Scenario
+from firmware_sim.simulate import Sample, Simulation
+
+log = logging.getLogger("firmware_sim.laps")
+
+KEEP = 16  # laps kept in a directory, the most recently used
+_PHYSICS = ("scenario.py", "simulate.py", "plant.py", "tire.py", "sensors.py")
+_WHEEL_FIELDS = ("wheel_speed", "brake_pressure", "drive_torque", "omega", "force", "slip", "mu")
+
+
+def lap_key(sc: Scenario) -> str:
+    h = hashlib.sha256(repr(sc).encode())  # tuples of floats: repr is exact
+    for name in _PHYSICS:
+        h.update((Path(__file__).parent / name).read_bytes())
+    h.update(np.__version__.encode())
+    return h.hexdigest()[:24]
+
+
+def _path(directory: Path, sc: Scenario) -> Path:
+    return directory / f"{sc.name}-{lap_key(sc)}.npy"
+
+
+def load_lap(directory: Path, sc: Scenario) -> list[Sample] | None:
+    """The kept lap, or None (absent, unreadable or not this scenario's shape)."""
+    path = _path(directory, sc)
+    try:
+        table = np.load(path, allow_pickle=False)
+        os.utime(path)  # recently used
+    except (OSError, ValueError):
+        return None
+    n = round(sc.duration / sc.sample_period) + 1
+    if table.shape != (n, 2 + 4 * len(_WHEEL_FIELDS)):
+        return None
+    wheels = table[:, 2:].reshape(n, len(_WHEEL_FIELDS), 4)
+    return [Sample(t=float(row[0]), v=float(row[1]),
+                   **{k: wheels[i, j] for j, k in enumerate(_WHEEL_FIELDS)})
+            for i, row in enumerate(table)]
+
+
+def store_lap(directory: Path, sc: Scenario, lap: list[Sample]) -> None:
+    """One row a sample: t, v, then each per-wheel field's four wheels."""
+    table = np.array([[s.t, s.v, *np.concatenate([getattr(s, k) for k in _WHEEL_FIELDS])]
+                      for s in lap])
+    path = _path(directory, sc)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        with open(tmp, "wb") as f:
+            np.save(f, table)
+        tmp.replace(path)  # whole or absent: a reader never sees half a lap
+        for old in sorted(directory.glob("*.npy"), key=lambda p: p.stat().st_mtime)[:-KEEP]:
+            old.unlink(missing_ok=True)
+    except OSError as err:
+        log.warning("lap not kept in %s: %s", directory, err)
+
+
+def precomputed_lap(sc: Scenario, directory: Path | None = None) -> list[Sample]:
+    """The scenario's lap: from ``directory`` when it holds it, else computed (and kept)."""
+    if directory is not None and (kept := load_lap(directory, sc)) is not None:
+        log.info("lap of %s from %s", sc.name, directory)
+        return kept
+    samples = list(Simulation(sc))
+    if directory is not None:
+        store_lap(directory, sc, samples)
+    return samples
