@@ -4,7 +4,9 @@ The VM boots a Debian kernel that has the CAN modules (fetched once with apt, un
 cache) with virtme-ng, on this machine's own filesystem over 9p, loads can, can-raw and vcan,
 creates vcan0 and runs pytest there. Python trees are slow to import over 9p (about 2.5 ms a
 stat), so the test venv and the interpreter's standard library are packed into an ext4 image,
-attached as a disk and mounted over their own paths; it is rebuilt when the venv changes.
+attached as a disk and mounted over their own paths; it is rebuilt when the venv changes. The
+checkout itself is copied into the guest's tmpfs at boot and mounted over its path (a few
+seconds, then about 5 s less for each process the tests start).
 Cache: ``$TIREOBS_VM_CACHE`` or ``~/.cache/tireobs-can/vm`` (about 70 MB kernel, 300 MB venv and
 image). By hand:
 
@@ -194,11 +196,16 @@ done
 mkdir -p /run/pyimg && mount -t ext4 -o ro "$disk" /run/pyimg
 mount --bind /run/pyimg/prefix "@PREFIX@" && mount --bind /run/pyimg/venv "@VENV@"
 ip link add dev vcan0 type vcan && ip link set vcan0 txqueuelen 1000 up
-trace "disk $disk mounted, vcan0 up; pytest"
+# The checkout's own modules over 9p cost each new Python process about 5 s: a tmpfs copy
+mkdir -p /dev/shm/repo
+tar -C "@REPO@" --exclude=./.git --exclude=./build --exclude="./.*_cache" \
+    --exclude=./.hypothesis -cf - . | tar -C /dev/shm/repo -xf -
+mount --bind /dev/shm/repo "@REPO@"
+trace "disk $disk mounted, vcan0 up, checkout in tmpfs; pytest"
 export HOME="@OUT@" TMPDIR="@OUT@" TIREOBS_IN_VM=1 PATH="@VENV@/bin:$PATH"
 cd "@REPO@"
 set +e
-timeout @TIMEOUT@ "@VENV@/bin/python" -m pytest -p no:cacheprovider -q -rs -s \
+timeout @TIMEOUT@ "@VENV@/bin/python" -m pytest -p no:cacheprovider -q -rs -s --durations=12 \
     --basetemp=/dev/shm/pytest @ARGS@ > "@OUT@/pytest.log" 2>&1
 rc=$?
 trace "pytest exit $rc"
