@@ -8,7 +8,7 @@ ABS pressure modulator, and the sensors. Shipped scenarios live in ``firmware_si
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -75,6 +75,13 @@ class Scenario:
     pressure_noise: float = 0.0  # bar
     drive_torque_signal: bool = True
     torque_noise: float = 0.0  # N m
+
+    def resampled(self, sample_period: float) -> Scenario:
+        """The same run sampled every ``sample_period`` s, on the same physics step (a slower
+        plant for a machine that cannot hold the scenario's rate)."""
+        h = self.sample_period / self.substeps
+        return replace(self, sample_period=sample_period,
+                       substeps=max(1, round(sample_period / h)))
 
     def surfaces_at(self, t: float) -> list[str]:
         current = ["dry"] * len(WHEELS)

@@ -87,3 +87,11 @@ def test_a_damaged_or_unwritable_lap_cache_is_only_a_miss(tmp_path):
     blocked = tmp_path / "file"
     blocked.write_text("")  # a directory path that cannot be created
     assert _same_lap(precomputed_lap(sc, blocked / "laps"), computed)
+
+
+def test_a_resampled_scenario_keeps_its_physics_step():
+    sc = parse_scenario({"duration": 1.0})  # 1 ms samples of 10 substeps
+    slow = sc.resampled(0.01)
+    assert slow.sample_period == 0.01 and slow.substeps == 100
+    assert slow.sample_period / slow.substeps == sc.sample_period / sc.substeps
+    assert len(list(Simulation(slow))) == 101

@@ -38,6 +38,9 @@ IN_VM = os.environ.get("TIREOBS_IN_VM") == "1"
 SKIP = os.environ.get("TIREOBS_SKIP_VCAN") == "1"
 CHANNEL = os.environ.get("TIREOBS_VCAN", "vcan0")
 RATE = float(os.environ.get("TIREOBS_VCAN_RATE", "100" if IN_VM else "1000"))
+VM_RATE = 100.0  # the guest's default rate, for the laps computed here for it
+LAPS = os.environ.get("TIREOBS_VCAN_LAPS")  # in the VM: the plant's laps, the host's first
+VM_SCENARIOS = ("paper_braking", "abs_cycling", "traction_dry")  # the runs' scenarios
 NATIVE, WHY_NOT_NATIVE = (False, "opted out") if SKIP else vcan_vm.native_vcan(CHANNEL)
 NET = Network()
 pytestmark = pytest.mark.vcan  # slow (processes on a bus, or the VM): `pytest -m "not vcan"`
@@ -74,11 +77,23 @@ def estimator_config(tmp: Path) -> Path:
 
 def plant_command(channel: str, scenario: str, laps: Path) -> list[str]:
     """The plant emulator at this run's rate (below 1 kHz a slower plant, its lap precomputed
-    and kept in ``laps``: half a minute of the emulated guest's CPU for each new lap)."""
+    and kept in ``TIREOBS_VCAN_LAPS`` or else ``laps``: half a minute of the emulated guest's
+    CPU for each lap it computes)."""
+    assert scenario in VM_SCENARIOS, "a scenario the VM's laps are computed for"
     cmd = [entry_point("tireobs-plant"), "--channel", channel, "--scenario", scenario]
     if RATE < 1000:
-        cmd += ["--sample-period", f"{1e3 / RATE:g}", "--lap-cache", str(laps)]
+        cmd += ["--sample-period", f"{1e3 / RATE:g}", "--lap-cache", LAPS or str(laps)]
     return cmd
+
+
+def laps_for_the_guest(directory: Path) -> None:
+    """The guest plant's laps, computed here about 12 times faster than its emulated CPU would
+    (a lap that does not match there, another numpy say, is computed there)."""
+    from firmware_sim.lap_cache import precomputed_lap
+    from firmware_sim.scenario import load_scenario
+
+    for name in VM_SCENARIOS:
+        precomputed_lap(load_scenario(name).resampled(1.0 / VM_RATE), directory)
 
 
 def daemon_command(channel: str, cfg: Path, stats: Path) -> list[str]:
@@ -268,8 +283,8 @@ def test_vcan_bench_live_run(vcan, tmp_path_factory):
     # the figures say nothing about a native machine.
     from tireobs_can.tools import bench as benchmark
 
-    period, laps = (None, None) if RATE >= 1000 else (1e3 / RATE, tmp_path_factory.getbasetemp()
-                                                      / "laps")
+    period, laps = (None, None) if RATE >= 1000 else (
+        1e3 / RATE, Path(LAPS) if LAPS else tmp_path_factory.getbasetemp() / "laps")
     for kind in ("project", "naive"):
         r = benchmark.live_run(kind, False, 4.0, "socketcan", vcan, sample_period_ms=period,
                                lap_cache=laps)
@@ -292,7 +307,8 @@ def test_vcan_in_vm():
         pytest.skip("this kernel has CAN: the vcan tests ran natively")
     try:
         # the guest's budget: about 5 min at the last landing, 14 on a slow day here (then cut)
-        result = vcan_vm.run_tests([str(Path(__file__).resolve())], timeout=1800)
+        result = vcan_vm.run_tests([str(Path(__file__).resolve())], timeout=1800,
+                                   laps=laps_for_the_guest)
     except (RuntimeError, OSError) as err:
         pytest.fail(f"{WHY_NOT_NATIVE}, and the VM could not be set up: {err}")
     sys.stdout.write(result.output)

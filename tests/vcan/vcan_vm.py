@@ -23,6 +23,7 @@ import socket
 import subprocess
 import sys
 import sysconfig
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -201,8 +202,11 @@ mkdir -p /dev/shm/repo
 tar -C "@REPO@" --exclude=./.git --exclude=./build --exclude="./.*_cache" \
     --exclude=./.hypothesis -cf - . | tar -C /dev/shm/repo -xf -
 mount --bind /dev/shm/repo "@REPO@"
+# the plant's laps the host computed (run_tests' laps), where the guest keeps its own too
+mkdir -p /dev/shm/laps && { cp "@LAPS@"/*.npy /dev/shm/laps/ 2>/dev/null || true; }
 trace "disk $disk mounted, vcan0 up, checkout in tmpfs; pytest"
 export HOME="@OUT@" TMPDIR="@OUT@" TIREOBS_IN_VM=1 PATH="@VENV@/bin:$PATH"
+export TIREOBS_VCAN_LAPS=/dev/shm/laps
 cd "@REPO@"
 set +e
 timeout @TIMEOUT@ "@VENV@/bin/python" -m pytest -p no:cacheprovider -q -rs -s --durations=12 \
@@ -220,8 +224,10 @@ class VmResult:
     output: str
 
 
-def run_tests(pytest_args: list[str], timeout: float = 900.0, cpus: int = 2) -> VmResult:
-    """Run pytest inside the VM; its exit status and output come back."""
+def run_tests(pytest_args: list[str], timeout: float = 900.0, cpus: int = 2,
+              laps: Callable[[Path], None] | None = None) -> VmResult:
+    """Run pytest inside the VM; its exit status and output come back. ``laps``: fills a
+    directory with plant laps for the guest (``TIREOBS_VCAN_LAPS`` there), computed here."""
     _install_packages()
     vmlinuz, modroot = _kernel()
     bindir = _virtme()
@@ -230,10 +236,14 @@ def run_tests(pytest_args: list[str], timeout: float = 900.0, cpus: int = 2) -> 
     out = CACHE / "run"
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir(parents=True)
+    (out / "laps").mkdir()
+    if laps is not None:
+        laps(out / "laps")
     guest_timeout = int(timeout - 60)
     script = GUEST
     for k, v in {"@PREFIX@": sys.base_prefix, "@VENV@": str(venv), "@MODROOT@": str(modroot),
-                 "@OUT@": str(out), "@REPO@": str(REPO), "@TIMEOUT@": str(guest_timeout),
+                 "@OUT@": str(out), "@REPO@": str(REPO), "@LAPS@": str(out / "laps"),
+                 "@TIMEOUT@": str(guest_timeout),
                  "@ARGS@": " ".join(f"'{a}'" for a in pytest_args)}.items():
         script = script.replace(k, v)
     (out / "guest.sh").write_text(script)

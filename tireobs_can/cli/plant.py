@@ -16,7 +16,6 @@ import signal
 import sys
 import threading
 from collections.abc import Sequence
-from dataclasses import replace
 from pathlib import Path
 
 from firmware_sim.bus_node import PlantNode
@@ -45,9 +44,7 @@ def plant_vehicle(args: argparse.Namespace, sc: Scenario) -> Binding | None:
 def run_on_bus(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     if args.sample_period:  # a slower plant for slow machines: same physics step
-        h = sc.sample_period / sc.substeps
-        period = args.sample_period / 1e3
-        sc = replace(sc, sample_period=period, substeps=max(1, round(period / h)))
+        sc = sc.resampled(args.sample_period / 1e3)
     net = Network(load_database(args.dbc))
     vehicle = plant_vehicle(args, sc)
     faults = FaultInjector([parse_fault(f) for f in args.fault], seed=args.seed)
