@@ -7,6 +7,7 @@ never a stale lap. A directory the process cannot write is only a miss too: the 
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import logging
 import os
@@ -41,9 +42,10 @@ def load_lap(directory: Path, sc: Scenario) -> list[Sample] | None:
     path = _path(directory, sc)
     try:
         table = np.load(path, allow_pickle=False)
-        os.utime(path)  # recently used
     except (OSError, ValueError):
         return None
+    with contextlib.suppress(OSError):  # recently used (unless only readable here)
+        os.utime(path)
     n = round(sc.duration / sc.sample_period) + 1
     if table.shape != (n, 2 + 4 * len(_WHEEL_FIELDS)):
         return None

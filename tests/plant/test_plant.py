@@ -75,7 +75,7 @@ def test_a_kept_lap_is_the_computed_one_and_an_edit_is_a_miss(tmp_path):
     assert len(list(tmp_path.glob("*.npy"))) == 2
 
 
-def test_a_damaged_or_unwritable_lap_cache_is_only_a_miss(tmp_path):
+def test_a_damaged_or_unwritable_lap_cache_is_only_a_miss(tmp_path, monkeypatch):
     sc = parse_scenario({"duration": 0.2})
     computed = list(Simulation(sc))
     precomputed_lap(sc, tmp_path)
@@ -87,6 +87,13 @@ def test_a_damaged_or_unwritable_lap_cache_is_only_a_miss(tmp_path):
     blocked = tmp_path / "file"
     blocked.write_text("")  # a directory path that cannot be created
     assert _same_lap(precomputed_lap(sc, blocked / "laps"), computed)
+
+    def read_only(*_args, **_kw):  # a sandboxed unit's read-only view: a hit all the same
+        raise OSError(30, "Read-only file system")
+
+    monkeypatch.setattr("os.utime", read_only)
+    monkeypatch.setattr("firmware_sim.lap_cache.Simulation", None)  # computing would fail
+    assert _same_lap(precomputed_lap(sc, tmp_path), computed)
 
 
 def test_a_resampled_scenario_keeps_its_physics_step():

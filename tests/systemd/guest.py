@@ -23,6 +23,8 @@ from pathlib import Path
 OUT = Path("/opt/tireobs-out")
 SRC = Path("/opt/tireobs-src/systemd")
 UNIT = "tireobs-estimator"
+LAPS = "/opt/tireobs-laps"  # the plant's lap, computed by the host (systemd_vm.py), read-only
+PLANT_SCENARIO, PLANT_PERIOD_MS = "abs_cycling", 10
 ETC = Path("/etc/systemd/system")
 RESULTS: dict = {}
 
@@ -136,7 +138,8 @@ def install() -> None:
     (ETC / "tireobs-plant.service.d").mkdir(exist_ok=True)
     (ETC / "tireobs-plant.service.d" / "vm.conf").write_text(
         "[Service]\nExecStart=\nExecStart=/usr/local/bin/tireobs-plant --channel vcan0 "
-        "--scenario abs_cycling --loop --sample-period 10 --precompute\n")
+        f"--scenario {PLANT_SCENARIO} --loop --sample-period {PLANT_PERIOD_MS} "
+        f"--lap-cache {LAPS}\n")
     (ETC / f"{UNIT}.service.d").mkdir(exist_ok=True)
     # The emulated guest starts Python about 12 times slower: at the second boot, beside the
     # plant's own start, the estimator once needed more than the unit's 30 s to READY=1 (and

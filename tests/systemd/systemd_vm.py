@@ -39,6 +39,7 @@ import uuid
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "vcan"))
+import guest
 import vcan_vm
 
 REPO = vcan_vm.REPO
@@ -127,6 +128,21 @@ def _install_project(root: Path) -> None:
     shutil.copytree(REPO / "systemd", src / "systemd")
     shutil.copy2(Path(__file__).with_name("guest.py"), src / "guest.py")
     (root / GUEST_OUT.lstrip("/")).mkdir(parents=True, exist_ok=True)  # the 9p mount point
+    _plant_lap(root / guest.LAPS.lstrip("/"))
+
+
+def _plant_lap(directory: Path) -> None:
+    """The bench plant's lap, computed here about 12 times faster than the emulated CPU would
+    at each boot; the guest only reads it (a lap that does not match there is computed)."""
+    from firmware_sim.lap_cache import precomputed_lap
+    from firmware_sim.scenario import load_scenario
+
+    shutil.rmtree(directory, ignore_errors=True)
+    sc = load_scenario(guest.PLANT_SCENARIO).resampled(guest.PLANT_PERIOD_MS / 1e3)
+    precomputed_lap(sc, directory)
+    directory.chmod(0o755)  # read by the unit's dynamic user
+    for f in directory.iterdir():
+        f.chmod(0o644)
 
 
 def _image(root: Path) -> Path:
