@@ -8,6 +8,7 @@ never a stale lap. A directory the process cannot write is only a miss too: the 
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import logging
 import os
@@ -25,11 +26,18 @@ _PHYSICS = ("scenario.py", "simulate.py", "plant.py", "tire.py", "sensors.py")
 _WHEEL_FIELDS = ("wheel_speed", "brake_pressure", "drive_torque", "omega", "force", "slip", "mu")
 
 
-def lap_key(sc: Scenario) -> str:
-    h = hashlib.sha256(repr(sc).encode())  # tuples of floats: repr is exact
+@functools.cache
+def _physics_digest() -> bytes:
+    """The plant's code and numpy's version (read once: a process does not change them)."""
+    h = hashlib.sha256(np.__version__.encode())
     for name in _PHYSICS:
         h.update((Path(__file__).parent / name).read_bytes())
-    h.update(np.__version__.encode())
+    return h.digest()
+
+
+def lap_key(sc: Scenario) -> str:
+    h = hashlib.sha256(repr(sc).encode())  # tuples of floats: repr is exact
+    h.update(_physics_digest())
     return h.hexdigest()[:24]
 
 
@@ -46,7 +54,7 @@ def load_lap(directory: Path, sc: Scenario) -> list[Sample] | None:
         return None
     with contextlib.suppress(OSError):  # recently used (unless only readable here)
         os.utime(path)
-    n = round(sc.duration / sc.sample_period) + 1
+    n = sc.n_samples
     if table.shape != (n, 2 + 4 * len(_WHEEL_FIELDS)):
         return None
     wheels = table[:, 2:].reshape(n, len(_WHEEL_FIELDS), 4)

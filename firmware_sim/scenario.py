@@ -76,6 +76,11 @@ class Scenario:
     drive_torque_signal: bool = True
     torque_noise: float = 0.0  # N m
 
+    @property
+    def n_samples(self) -> int:
+        """Samples in a run: one every sample period from 0 to ``duration``, both included."""
+        return round(self.duration / self.sample_period) + 1
+
     def resampled(self, sample_period: float) -> Scenario:
         """The same run sampled every ``sample_period`` s, on the same physics step (a slower
         plant for a machine that cannot hold the scenario's rate)."""

@@ -66,7 +66,7 @@ class Simulation:
                                    omega0, sc.seed)
         self.pressure = np.zeros(N_WHEELS)  # pressure at the wheel after ABS modulation
         self.k = 0
-        self.n_samples = round(sc.duration / sc.sample_period) + 1
+        self.n_samples = sc.n_samples
 
     def _inputs(self, t: float, slip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         sc = self.sc
