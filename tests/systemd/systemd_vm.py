@@ -132,14 +132,9 @@ def _install_project(root: Path) -> None:
 
 
 def _plant_lap(directory: Path) -> None:
-    """The bench plant's lap, computed here about 12 times faster than the emulated CPU would
-    at each boot; the guest only reads it (a lap that does not match there is computed)."""
-    from firmware_sim.lap_cache import precomputed_lap
-    from firmware_sim.scenario import load_scenario
-
+    """The bench plant's lap, computed here instead of at each boot; the guest only reads it."""
     shutil.rmtree(directory, ignore_errors=True)
-    sc = load_scenario(guest.PLANT_SCENARIO).resampled(guest.PLANT_PERIOD_MS / 1e3)
-    precomputed_lap(sc, directory)
+    vcan_vm.plant_laps(directory, (guest.PLANT_SCENARIO,), guest.PLANT_PERIOD_MS / 1e3)
     directory.chmod(0o755)  # read by the unit's dynamic user
     for f in directory.iterdir():
         f.chmod(0o644)

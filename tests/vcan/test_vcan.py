@@ -37,8 +37,8 @@ import vcan_vm
 IN_VM = os.environ.get("TIREOBS_IN_VM") == "1"
 SKIP = os.environ.get("TIREOBS_SKIP_VCAN") == "1"
 CHANNEL = os.environ.get("TIREOBS_VCAN", "vcan0")
-RATE = float(os.environ.get("TIREOBS_VCAN_RATE", "100" if IN_VM else "1000"))
-VM_RATE = 100.0  # the guest's default rate, for the laps computed here for it
+VM_RATE = 100.0  # the guest's default rate (the laps computed here for it too)
+RATE = float(os.environ.get("TIREOBS_VCAN_RATE", VM_RATE if IN_VM else 1000.0))
 LAPS = os.environ.get("TIREOBS_VCAN_LAPS")  # in the VM: the plant's laps, the host's first
 VM_SCENARIOS = ("paper_braking", "abs_cycling", "traction_dry")  # the runs' scenarios
 NATIVE, WHY_NOT_NATIVE = (False, "opted out") if SKIP else vcan_vm.native_vcan(CHANNEL)
@@ -107,13 +107,7 @@ def valid_bound(stats: dict) -> float:
 
 
 def laps_for_the_guest(directory: Path) -> None:
-    """The guest plant's laps, computed here about 12 times faster than its emulated CPU would
-    (a lap that does not match there, another numpy say, is computed there)."""
-    from firmware_sim.lap_cache import precomputed_lap
-    from firmware_sim.scenario import load_scenario
-
-    for name in VM_SCENARIOS:
-        precomputed_lap(load_scenario(name).resampled(1.0 / VM_RATE), directory)
+    vcan_vm.plant_laps(directory, VM_SCENARIOS, 1.0 / VM_RATE)
 
 
 def daemon_command(channel: str, cfg: Path, stats: Path) -> list[str]:

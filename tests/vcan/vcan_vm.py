@@ -209,13 +209,23 @@ export HOME="@OUT@" TMPDIR="@OUT@" TIREOBS_IN_VM=1 PATH="@VENV@/bin:$PATH"
 export TIREOBS_VCAN_LAPS=/dev/shm/laps
 cd "@REPO@"
 set +e
-timeout @TIMEOUT@ "@VENV@/bin/python" -m pytest -p no:cacheprovider -q -rs -s --durations=12 \
+timeout @TIMEOUT@ "@VENV@/bin/python" -m pytest -p no:cacheprovider -q -rs -s \
     --basetemp=/dev/shm/pytest @ARGS@ > "@OUT@/pytest.log" 2>&1
 rc=$?
 trace "pytest exit $rc"
 cat "@OUT@/pytest.log"
 exit $rc
 """
+
+
+def plant_laps(directory: Path, scenarios: tuple[str, ...], sample_period: float) -> None:
+    """A guest plant's laps, computed here about 12 times faster than its emulated CPU would
+    (a lap that does not match there, another numpy say, is computed there)."""
+    from firmware_sim.lap_cache import precomputed_lap
+    from firmware_sim.scenario import load_scenario
+
+    for name in scenarios:
+        precomputed_lap(load_scenario(name).resampled(sample_period), directory)
 
 
 @dataclass
