@@ -17,7 +17,13 @@ from hypothesis import strategies as st
 from tireobs_can.errors import FrameError, Reject
 from tireobs_can.protocol import e2e
 from tireobs_can.protocol.busload import bus_load, frame_bits
-from tireobs_can.protocol.network import Network, default_dbc, load_database
+from tireobs_can.protocol.network import (
+    SYNC_ACK_MESSAGE,
+    SYNC_MESSAGE,
+    Network,
+    default_dbc,
+    load_database,
+)
 
 REPO_DBC = Path(__file__).parents[2] / "dbc" / "tireobs.dbc"
 NET = Network()
@@ -38,8 +44,9 @@ def test_repo_dbc_is_the_shipped_one_and_loads_strictly():
     assert REPO_DBC.resolve().read_bytes() == default_dbc().read_bytes()
     db = cantools.database.load_file(str(REPO_DBC), strict=True)
     assert {m.name for m in db.messages} == set(NET.codecs)
-    for m in db.messages:
-        assert m.length == 8 and m.cycle_time and not m.is_extended_frame
+    for m in db.messages:  # cyclic, but the lockstep handshake (one a plant sample)
+        assert m.length == 8 and not m.is_extended_frame
+        assert bool(m.cycle_time) == (m.name not in (SYNC_MESSAGE, SYNC_ACK_MESSAGE)), m.name
         assert m.senders and m.comment
         assert len(NET[m.name].data_ids) == 16
     ids = [i for c in NET.codecs.values() for i in c.data_ids]

@@ -11,18 +11,19 @@ import copy
 
 from cantools.database.can import Database
 
-from tireobs_can.protocol.network import OUTPUT_MESSAGES, TRUTH_MESSAGE, Network
+from tireobs_can.protocol.network import BENCH_MESSAGES, OUTPUT_MESSAGES, Network
 
 
 def merged_database(vehicle: Database, network: Network) -> Database:
     """The car's database with the estimate messages (on the network's IDs) and the test
-    bench's truth frame added, their nodes and attribute definitions with them. opendbc's
-    DBCs have overlapping signals: cantools reads them (and this) with ``--no-strict``."""
+    bench's frames (truth, lockstep sync) added, their nodes and attribute definitions with
+    them. opendbc's DBCs have overlapping signals: cantools reads them (and this) with
+    ``--no-strict``."""
     out = copy.deepcopy(vehicle)
     ours = network.db
     taken = {m.frame_id for m in out.messages}
     for m in ours.messages:
-        if (m.name in OUTPUT_MESSAGES or m.name == TRUTH_MESSAGE) and m.frame_id not in taken:
+        if (m.name in OUTPUT_MESSAGES or m.name in BENCH_MESSAGES) and m.frame_id not in taken:
             out.messages.append(copy.deepcopy(m))
     names = {n.name for n in out.nodes}
     out.nodes.extend(copy.deepcopy(n) for n in ours.nodes if n.name not in names)

@@ -34,6 +34,10 @@ WHEEL_SUFFIXES = ("FL", "FR", "RL", "RR")
 INPUT_MESSAGES = ("WheelSpeeds", "BrakePressures", "DriveTorque")
 OUTPUT_MESSAGES = ("TireForces", "VehicleSpeedEst", "EstimatorStatus", "EstimatorDiag")
 TRUTH_MESSAGE = "VehicleSpeedRef"
+# Test bench only, lockstep runs (docs/can.md#lockstep): the plant's "sample sent" and the
+# estimator's "ticked up to it"; never on a vehicle, never read by a daemon on the wall clock.
+SYNC_MESSAGE, SYNC_ACK_MESSAGE = "BenchSync", "BenchSyncAck"
+BENCH_MESSAGES = (TRUTH_MESSAGE, SYNC_MESSAGE, SYNC_ACK_MESSAGE)
 # Messages with one signal per wheel, and that signal's name before the wheel suffix.
 WHEEL_SIGNAL = {"WheelSpeeds": "WheelSpeed", "BrakePressures": "BrakePressure",
                 "DriveTorque": "DriveTorque", "TireForces": "TireForce",

@@ -30,8 +30,8 @@ from cantools.database.can import Database, Message, Signal
 from tireobs_can.errors import DbcError, FrameError, Reject
 from tireobs_can.protocol.inputs import InputSource, own_sources
 from tireobs_can.protocol.network import (
+    BENCH_MESSAGES,
     INPUT_MESSAGES,
-    TRUTH_MESSAGE,
     Network,
     id_collisions,
     load_database,
@@ -401,7 +401,7 @@ def bind_profile(profile: VehicleProfile, obs_radius: float, brake_gain: float,
     if profile.own_network:
         return Binding(profile, list(own_sources(net)), net, None)
     vnet = VehicleNetwork(profile, obs_radius, brake_gain)
-    clashes = id_collisions(net, vnet.db, skip=(*INPUT_MESSAGES, TRUTH_MESSAGE))
+    clashes = id_collisions(net, vnet.db, skip=(*INPUT_MESSAGES, *BENCH_MESSAGES))
     if clashes:
         raise DbcError(f"{profile.name}: {clashes[0]}; set estimates_base_id in the profile "
                        "(or --base-id)")
