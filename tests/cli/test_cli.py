@@ -146,7 +146,7 @@ def test_daemon_runs_against_the_plant_and_its_counters_agree(tmp_path):
     assert plant.sent["WheelSpeeds"] + plant.missed == pytest.approx(1000, abs=3)
     assert s["lost"] == 0 and sum(s["rejected"].values()) == 0
     # every period of the tick loop is a tick or a counted miss, in a run of about 1.6 s
-    assert s["ticks"] + s["deadline_misses"] == pytest.approx(s["elapsed_s"] / 1e-3, rel=0.02)
+    assert abs(s["ticks"] + s["deadline_misses"] - (s["elapsed_s"] - s["grid_shift_s"]) / 1e-3) <= 1
     assert 1.0 < s["elapsed_s"] < 1.6
     assert s["sent"]["TireForces"] == s["ticks"]
 

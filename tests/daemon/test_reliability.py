@@ -278,7 +278,7 @@ def test_a_full_transmit_queue_is_counted_and_the_loop_goes_on():
     stats = svc.run(stop)
     # every period of the 0.3 s a tick or a counted miss; every other transmit failed
     assert stats.ticks > 0
-    assert stats.ticks + stats.missed == pytest.approx(stats.elapsed / 1e-3, rel=0.02, abs=5)
+    assert abs(stats.ticks + stats.missed - (stats.elapsed - stats.grid_shift) / 1e-3) <= 1
     assert stats.tx_errors > 0 and abs(stats.tx_errors - sum(stats.sent.values())) <= 1
     assert stats.sent["TireForces"] > 0 and stats.sent["VehicleSpeedEst"] > 0
 

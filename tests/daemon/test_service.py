@@ -64,7 +64,7 @@ def test_estimate_frames_track_the_plant(tmp):
         assert len(f["t_bus"]) == s.sent[name], name  # the log holds every frame sent
     # One estimate frame a tick; every period of the run is a tick or a counted miss.
     assert s.sent["TireForces"] == s.sent["VehicleSpeedEst"] == s.ticks
-    assert s.ticks + s.missed == pytest.approx(s.elapsed / 1e-3, rel=0.02, abs=5)
+    assert abs(s.ticks + s.missed - (s.elapsed - s.grid_shift) / 1e-3) <= 1  # exactly
     # Cycle times on the bus (10 ms; four diag pages every 100 ms) hold in wall time: a late
     # tick sends what fell due meanwhile (once, when it is late by more than a cycle).
     t = res.frames["EstimatorStatus"]["t_bus"]
@@ -125,7 +125,7 @@ def test_slow_production_input_rate_still_ticks_at_1khz(tmp):
     s = res.stats
     # estimates at 1 kHz (every period a tick or a counted miss), inputs at 100 Hz
     assert s.sent["TireForces"] == s.ticks
-    assert s.ticks + s.missed == pytest.approx(s.elapsed / 1e-3, rel=0.02, abs=5)
+    assert abs(s.ticks + s.missed - (s.elapsed - s.grid_shift) / 1e-3) <= 1  # exactly
     assert s.accepted["WheelSpeeds"] == res.plant_sent["WheelSpeeds"]
     assert res.plant_sent["WheelSpeeds"] == pytest.approx(4.0 / 10e-3, abs=2)
     # The daemon's frames against the offline figure of the same run with the same 10 ms

@@ -71,7 +71,9 @@ class Pacer:
     the kernel's sleep and ``select`` timeouts overshoot by tens of microseconds.
 
     A late tick skips the deadlines it missed, and its ``dt`` spans them: an estimator
-    integrates the real time, a simulator skips the samples whose time has passed.
+    integrates the real time, a simulator skips the samples whose time has passed. Every
+    period is a tick or a miss: after :meth:`close`, ``ticks + missed`` is exactly
+    ``floor((end - start - shifted) / period)``, however starved the loop was.
     """
 
     def __init__(self, period: float, idle: Callable[[float], None] | None = None,
@@ -80,7 +82,9 @@ class Pacer:
         self.idle = idle or time.sleep
         self.spin = spin
         self.clock = clock
-        self.deadline = clock() + period
+        self.start = clock()
+        self.deadline = self.start + period
+        self.shifted = 0.0  # s the grid was moved by (phase alignment), in all
         self.last_tick = self.deadline - period  # grid time of the previous tick
         self.ticks = 0
         self.missed = 0  # deadlines skipped because a tick ran past the next one
@@ -112,3 +116,12 @@ class Pacer:
         """Move the deadline grid by ``dt`` from the next tick on (phase alignment to the input
         frames); that tick's ``dt`` includes the shift, so the observers integrate real time."""
         self.deadline += dt
+        self.shifted += dt
+
+    def close(self, now: float) -> None:
+        """The loop ends at ``now``: the deadlines that passed since the last tick without
+        one are missed too (a starved last tick would otherwise leave them uncounted)."""
+        if now >= self.deadline:
+            passed = int((now - self.deadline) / self.period) + 1
+            self.missed += passed
+            self.deadline += passed * self.period
