@@ -21,6 +21,7 @@ from tireobs_can.errors import ConfigError, TireobsError
 from tireobs_can.fields import build, field_names, mapping, number
 from tireobs_can.protocol.profile import ProfileError, VehicleProfile, parse_profile
 
+CLOCKS = ("monotonic", "bus")  # ServiceConfig.clock
 # ServiceConfig numbers that may be zero; every other one must be positive.
 _MAY_BE_ZERO = frozenset({"spin", "phase_margin"})
 
@@ -45,6 +46,9 @@ class ServiceConfig:
     receive_at_tick: bool = True  # read the socket at each tick (else also while waiting)
     phase_lock: bool = True  # move the tick grid to just after the WheelSpeeds arrivals
     phase_margin: float = 0.0001  # s, least time from a WheelSpeeds arrival to its tick
+    # "monotonic": real time (production); "bus": a lockstep test run, the ticks paced by the
+    # plant's BenchSync frames (tireobs-plant --lockstep; docs/can.md#lockstep)
+    clock: str = "monotonic"
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -52,6 +56,9 @@ class ServiceConfig:
             if f.type == "bool":
                 if not isinstance(value, bool):
                     raise ConfigError(f"{key}: expected true or false, got {value!r}")
+            elif key == "clock":
+                if value not in CLOCKS:
+                    raise ConfigError(f"clock: expected one of {', '.join(CLOCKS)}, got {value!r}")
             elif f.type in ("str", "str | None"):
                 if not (isinstance(value, str) and value) and not (
                         value is None and "None" in f.type):

@@ -14,7 +14,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from tireobs_can.cli.common import add_bus_arguments
-from tireobs_can.config import load_config
+from tireobs_can.config import CLOCKS, load_config
 from tireobs_can.daemon.realtime import request_realtime
 from tireobs_can.daemon.sdnotify import SystemdNotifier
 from tireobs_can.daemon.service import EstimatorService, bind, open_estimator_bus
@@ -33,18 +33,23 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
                    help="read a car's own frames: a vehicle profile (tireobs-can vehicles)")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--stats", help="write the run's counters and timing to this JSON at exit")
+    p.add_argument("--clock", choices=CLOCKS,
+                   help="tick clock: monotonic (real time, the default) or bus (a lockstep test "
+                   "run: ticks paced by tireobs-plant --lockstep's sync frames, never on a car)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     over = {k: v for k, v in (("interface", args.interface), ("channel", args.channel),
-                              ("dbc", args.dbc), ("vehicle", args.vehicle)) if v is not None}
+                              ("dbc", args.dbc), ("vehicle", args.vehicle),
+                              ("clock", args.clock)) if v is not None}
     cfg = replace(cfg, service=replace(cfg.service, **over),
                   fixed_point=cfg.fixed_point or args.fixed)
     scfg = cfg.service
     net = bind(cfg)  # the profile and its DBC are checked before the bus is opened
-    bus = open_estimator_bus(scfg.interface, scfg.channel, net)
+    lockstep = scfg.clock == "bus"
+    bus = open_estimator_bus(scfg.interface, scfg.channel, net, lockstep)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
@@ -54,11 +59,14 @@ def run(args: argparse.Namespace) -> int:
         timer.start()
     notifier = SystemdNotifier()
     svc = EstimatorService(cfg, bus, net,
-                           opener=lambda: open_estimator_bus(scfg.interface, scfg.channel, net))
+                           opener=lambda: open_estimator_bus(scfg.interface, scfg.channel, net,
+                                                             lockstep))
     try:
         rt = request_realtime(scfg.rt_priority, scfg.lock_memory)
-        log.info("estimating on %s %s at %g Hz (%s; vehicle %s); %s%s", scfg.interface,
-                 scfg.channel, scfg.tick_rate, svc.kernel_name(), net.profile.name, rt,
+        log.info("estimating on %s %s at %g Hz%s (%s; vehicle %s); %s%s", scfg.interface,
+                 scfg.channel, scfg.tick_rate,
+                 ", LOCKSTEP: ticks paced by the plant's sync frames (a test mode)"
+                 if lockstep else "", svc.kernel_name(), net.profile.name, rt,
                  f"; systemd watchdog every {notifier.watchdog_interval:g} s"
                  if notifier.watchdog_interval else "")
         svc.run(stop, notifier=notifier)

@@ -30,11 +30,14 @@ from tireobs_can.core.estimator import Estimator, make_estimator
 from tireobs_can.core.kernel import WHY_NOT
 from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
 from tireobs_can.core.types import Health, VehicleEstimate
+from tireobs_can.daemon.lockstep import BusClock
 from tireobs_can.daemon.phase import PhaseLock
 from tireobs_can.daemon.sdnotify import SystemdNotifier
 from tireobs_can.daemon.telemetry import TickStats
 from tireobs_can.protocol import payloads
 from tireobs_can.protocol.inputs import Inputs, Reject, own_sources
+from tireobs_can.protocol.lockstep import LockstepCodec
+from tireobs_can.protocol.network import SYNC_ACK_MESSAGE as SYNC_ACK
 from tireobs_can.protocol.network import MessageCodec, Network
 from tireobs_can.protocol.payloads import Mode
 from tireobs_can.protocol.vehicle_network import Binding, bind_profile
@@ -50,11 +53,15 @@ REOPEN = (0.05, 2.0)  # s: first and longest wait between attempts to reopen the
 VALID, STALE = int(Health.VALID), int(Health.STALE)  # plain ints: IntFlag operators are slow
 
 
-def open_estimator_bus(interface: str, channel: str, network: Network | Binding
-                       ) -> can.BusABC:
+def open_estimator_bus(interface: str, channel: str, network: Network | Binding,
+                       lockstep: bool = False) -> can.BusABC:
     """The estimator's bus, receiving its input IDs only (a kernel filter: the rest of a car's
-    traffic never reaches the process)."""
-    return open_bus(interface, channel, network.input_ids())
+    traffic never reaches the process); ``lockstep``: the test bench's sync frame too."""
+    ids = network.input_ids()
+    if lockstep:
+        net = network.network if isinstance(network, Binding) else network
+        ids = [*ids, LockstepCodec(net).sync.frame_id]
+    return open_bus(interface, channel, ids)
 
 
 def bind(cfg: Config) -> Binding:
@@ -116,7 +123,14 @@ class EstimatorService:
                               data=bytearray(codec.length))
             self.schedule.append((codec, msg, every, (i * 3) % every))
             self.sent[name] = 0
-        self.pacer: Pacer | None = None
+        if cfg.service.clock == "bus":
+            self.sent[SYNC_ACK] = 0
+        # clock "bus": a lockstep run, the plant's BenchSync frames pace the ticks (tests only)
+        self.lockstep = LockstepCodec(self.net) if cfg.service.clock == "bus" else None
+        self._ack = None if self.lockstep is None else can.Message(
+            arbitration_id=self.lockstep.ack.frame_id, is_extended_id=False,
+            data=bytearray(self.lockstep.ack.length))
+        self.pacer: Pacer | BusClock | None = None
         self._slot = -1  # grid slot of the last tick (ticks + deadlines missed)
         self.phase = PhaseLock(self.period, cfg.service.phase_margin)
         self.tick_wall: float | None = None  # wall-clock time of the running tick's start
@@ -200,7 +214,7 @@ class EstimatorService:
             self._emit(codec, msg, est, health, valid, now)
             if codec.name == "TireForces" and got_wheel_speed:
                 self._add_latency(arrival, stamp)
-        if got_wheel_speed and self.pacer is not None and self.cfg.service.phase_lock:
+        if got_wheel_speed and isinstance(pacer, Pacer) and self.cfg.service.phase_lock:
             # how long the frame waited for this tick to start (not for its work to end)
             age = _since(stamp, self.tick_wall if self.tick_wall is not None else time.time())
             if age is not None:  # arrival at the interface, from the driver's stamp
@@ -218,6 +232,21 @@ class EstimatorService:
     def _lock_phase(self, wait: float) -> None:
         """Move the tick grid towards the WheelSpeeds arrivals (:class:`PhaseLock`)."""
         self.pacer.shift(self.phase.update(wait))  # type: ignore[union-attr]
+
+    def _recv(self, timeout: float) -> can.Message | None:
+        """One frame within ``timeout`` s, None if none came or the bus failed (counted)."""
+        link = self.link
+        if not link.up:
+            time.sleep(max(timeout, 0.0))
+            return None
+        try:
+            msg = link.bus.recv(timeout)
+        except (can.CanError, OSError) as err:
+            link.failed(err, self.clock())
+            return None
+        if msg is not None:
+            link.delivered()
+        return msg
 
     def _emit(self, codec: MessageCodec, msg: can.Message, est: VehicleEstimate,
               health: list[int], valid: list[bool], now: float) -> None:
@@ -294,17 +323,30 @@ class EstimatorService:
         # Receiving at the tick costs one wake-up a period; receiving while waiting costs one
         # more per frame (about 50 us of CPU each on a virtual machine), for no gain in latency
         # once the tick is phase-locked to the frames' driver timestamps.
-        self.pacer = pacer = Pacer(self.period, time.sleep if scfg.receive_at_tick else self.idle,
-                                   scfg.spin, self.clock)
-        self._loop = (self.clock(), math.nan)
+        pacer: Pacer | BusClock
+        if self.lockstep is not None:
+            pacer = BusClock(self.period, self.lockstep, self._recv, self.on_frame)
+        else:
+            pacer = Pacer(self.period, time.sleep if scfg.receive_at_tick else self.idle,
+                          scfg.spin, self.clock)
+        self.pacer = pacer
+        self._loop = (pacer.start if isinstance(pacer, Pacer) else self.clock(), math.nan)
         next_log = self.clock() + scfg.log_interval
         next_status = 0.0
         while not stop.is_set():
-            now, dt = pacer.wait()
+            got = pacer.wait()
+            self.link.try_reopen(self.clock())
+            if got is None:  # lockstep: no sync yet, or one to answer again
+                if isinstance(pacer, BusClock) and pacer.answer is not None:
+                    self._answer(pacer.answer, self.clock())
+                continue
+            now, dt = got
             self.tick_wall = time.time()  # the tick's start on the frames' timestamp clock
-            self.link.try_reopen(now)
-            self.idle(0.0)
+            if self.lockstep is None:
+                self.idle(0.0)
             self.tick(now, dt)
+            if isinstance(pacer, BusClock) and pacer.answer is not None:
+                self._answer(pacer.answer, now)
             if on_tick is not None:
                 on_tick(self)
             if notifier is not None:
@@ -318,7 +360,10 @@ class EstimatorService:
             if now >= next_log:
                 log.info("%s", self.summary())
                 next_log += scfg.log_interval
-        self._loop = (self._loop[0], self.clock())
+        end = self.clock()
+        if isinstance(pacer, Pacer):
+            pacer.close(end)  # the periods since the last tick are missed too
+        self._loop = (self._loop[0], end)
         if notifier is not None:
             notifier.stopping()
         self.mode = Mode.STOPPING
@@ -328,6 +373,12 @@ class EstimatorService:
                     self._emit(codec, msg, self.estimate, [0] * 4, [False] * 4, self.clock())
         return self.stats()
 
+    def _answer(self, t_us: int, now: float) -> None:
+        """Lockstep: every frame of the ticks up to the plant's sync is out."""
+        assert self.lockstep is not None and self._ack is not None
+        self._ack.data = self.lockstep.ack_frame(t_us)
+        self._send(SYNC_ACK, self._ack, now)
+
     def stats(self) -> TickStats:
         pacer = self.pacer
         wall = self.clock() - self._wall0
@@ -335,6 +386,8 @@ class EstimatorService:
             ticks=pacer.ticks if pacer else 0,
             missed=pacer.missed if pacer else 0,
             elapsed=_elapsed(self._loop, self.clock()),
+            grid_shift=pacer.shifted if isinstance(pacer, Pacer) else 0.0,
+            syncs=pacer.syncs if isinstance(pacer, BusClock) else None,
             lateness=pacer.lateness if pacer else Histogram(),
             latency=self.latency,
             rejected={r.name: self.inputs.rejected[r] for r in Reject},

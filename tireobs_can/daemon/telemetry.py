@@ -28,6 +28,8 @@ class TickStats:
     bus_errors: int
     reopens: int
     cpu_load: float  # percent of one core over the whole run
+    grid_shift: float = 0.0  # s the tick grid was moved (phase lock): periods = elapsed - it
+    syncs: int | None = None  # lockstep (clock: bus): the plant's syncs answered
 
     def summary(self) -> str:
         """The statistics line of the log."""
@@ -46,5 +48,7 @@ class TickStats:
                 "accepted": self.accepted, "lost": self.lost, "superseded": self.superseded,
                 "sent": self.sent, "tx_errors": self.tx_errors, "bus_errors": self.bus_errors,
                 "reopens": self.reopens, "cpu_load_percent": self.cpu_load,
+                "grid_shift_s": self.grid_shift,
+                **({"syncs": self.syncs} if self.syncs is not None else {}),
                 "tick_lateness_us": self.lateness.figures_us(),
                 "latency_us": self.latency.figures_us()}
