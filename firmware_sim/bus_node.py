@@ -17,6 +17,7 @@ import logging
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -28,11 +29,12 @@ from firmware_sim.faults import FaultInjector
 from firmware_sim.lap_cache import precomputed_lap
 from firmware_sim.scenario import WHEELS, Scenario
 from firmware_sim.simulate import Sample, Simulation
-from tireobs_can.errors import ConfigError
+from tireobs_can.errors import BusError, ConfigError, FrameError
+from tireobs_can.protocol.lockstep import LockstepCodec, to_us
 from tireobs_can.protocol.network import TRUTH_MESSAGE, Network, wheel_signals
 from tireobs_can.protocol.vehicle_network import Binding, MappedInput
 from tireobs_can.runtime.bus import BusLink, ReopenPolicy
-from tireobs_can.runtime.timing import Pacer
+from tireobs_can.runtime.timing import Histogram, Pacer
 
 log = logging.getLogger("firmware_sim.bus")
 
@@ -51,9 +53,12 @@ class PlantNode:
                  loop: bool = False, truth: bool = True, precompute: bool = False,
                  record: bool = True, opener: Callable[[], can.BusABC] | None = None,
                  vehicle: Binding | None = None, all_traffic: bool = False,
-                 lap_cache: Path | None = None) -> None:
+                 lap_cache: Path | None = None, lockstep: bool = False,
+                 ack_timeout: float = 120.0, lockstep_window: int = 8) -> None:
         # opener: reopens the bus when sending fails (interface deleted and back)
         # lap_cache: a directory where a precomputed lap is kept and found again
+        # lockstep: each sample waits for the estimator's BenchSyncAck (at most ack_timeout s),
+        # the plant's time runs with the samples, not the wall clock (a test bench's mode)
         # vehicle: a car's profile: its input messages instead of the project's (the truth
         # frame stays the project's)
         self.link = BusLink(bus, opener, REOPEN, "plant bus")
@@ -82,9 +87,14 @@ class PlantNode:
         self.counters = dict.fromkeys(self.mapped, 0)
         # The rest of the car's bus: every other message of its DBC at its cycle time (100 ms
         # when the DBC has none), zero payload, to load the receiver as a real bus does.
+        self.lockstep = LockstepCodec(self.net) if lockstep else None
+        self.ack_timeout = ack_timeout
+        self.lockstep_window = max(1, lockstep_window)
         self.traffic: list[tuple[can.Message, int]] = []
         if all_traffic and vehicle is not None and vehicle.vehicle is not None:
             mapped_ids = {m.frame_id for m in self.mapped.values()}
+            if self.lockstep is not None:  # the car's own frames never pose as the handshake
+                mapped_ids |= {self.lockstep.sync.frame_id, self.lockstep.ack.frame_id}
             for m in vehicle.vehicle.db.messages:
                 if m.frame_id in mapped_ids or m.is_extended_frame or m.length > 8:
                     continue
@@ -145,6 +155,9 @@ class PlantNode:
             return got[0], got[1], self.t_offset + got[1].t
 
         pending = fetch()  # a precomputed lap is ready before the clock starts
+        if self.lockstep is not None:
+            self._run_lockstep(stop, pending, fetch, end)
+            return
         period = self.sc.sample_period
         pacer = Pacer(period)
         self.missed = 0  # samples skipped because their time had passed
@@ -162,6 +175,67 @@ class PlantNode:
             self._emit_sample(k, t, sample, end - t < QUIET_END, time.time(), skipped)
             pending = fetch() if pending is not None else None
         self.lateness = pacer.lateness
+
+    def _run_lockstep(self, stop: threading.Event, pending: tuple[int, Sample, float] | None,
+                      fetch: Callable[[], tuple[int, Sample, float] | None], end: float) -> None:
+        """Every sample, none skipped: its frames, then BenchSync with its time; at most
+        ``lockstep_window`` samples ahead of the estimator's last BenchSyncAck (the two
+        processes work at once; the estimator still sees each sample's frames before its sync
+        and nothing after, so its run is the same for any window). The truth's ``t_bus`` is the
+        plant time, which is what the sync gives every frame of its step (docs/can.md#lockstep).
+        """
+        self.missed = 0
+        self.syncs = 0
+        self.lateness = Histogram()
+        in_flight: deque[int] = deque()
+        while pending is not None and not stop.is_set():
+            k, sample, t = pending
+            self._emit_sample(k, t, sample, end - t < QUIET_END, t)
+            in_flight.append(self._send_sync(to_us(t)))
+            while len(in_flight) >= self.lockstep_window and not stop.is_set():
+                self._await_ack(in_flight, stop)
+            pending = fetch()
+        while in_flight and not stop.is_set():
+            self._await_ack(in_flight, stop)
+
+    def _send_sync(self, t_us: int) -> int:
+        assert self.lockstep is not None
+        msg = self._msgs.setdefault("BenchSync", can.Message(
+            arbitration_id=self.lockstep.sync.frame_id, is_extended_id=False))
+        msg.data = self.lockstep.sync_frame(t_us)
+        msg.dlc = len(msg.data)
+        try:
+            self.link.bus.send(msg, timeout=1.0)
+        except (can.CanError, OSError) as err:
+            raise BusError(f"lockstep: cannot send BenchSync ({err})") from err
+        return t_us
+
+    def _await_ack(self, in_flight: deque[int], stop: threading.Event) -> None:
+        """Wait for the next BenchSyncAck: the syncs it answers (it and those before it) are
+        done. BusError after ``ack_timeout`` s without one."""
+        assert self.lockstep is not None
+        give_up = time.monotonic() + self.ack_timeout
+        while not stop.is_set():
+            left = give_up - time.monotonic()
+            if left <= 0:
+                raise BusError(f"lockstep: no BenchSyncAck for the sample at "
+                               f"{in_flight[0] / 1e6:.6f} s within {self.ack_timeout:g} s: is "
+                               "the estimator running with --clock bus on this channel?")
+            try:
+                got = self.link.bus.recv(min(left, 0.1))
+            except (can.CanError, OSError) as err:
+                raise BusError(f"lockstep: cannot receive BenchSyncAck ({err})") from err
+            if got is None or got.arbitration_id != self.lockstep.ack.frame_id:
+                continue
+            try:
+                t_us = self.lockstep.ack_time(got.data)
+            except FrameError:
+                continue  # not ours to judge: the next one
+            if t_us in in_flight:
+                while in_flight.popleft() != t_us:
+                    self.syncs += 1
+                self.syncs += 1
+                return
 
     def _emit_sample(self, k: int, t: float, sample: Sample, quiet: bool, t_bus: float,
                      skipped: int = 0) -> None:

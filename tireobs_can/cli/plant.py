@@ -26,6 +26,7 @@ from tireobs_can.cli.common import add_bus_arguments, parse_periods, run_main
 from tireobs_can.config import load_profile
 from tireobs_can.errors import writing
 from tireobs_can.offline.columns import write_columns
+from tireobs_can.protocol.lockstep import LockstepCodec
 from tireobs_can.protocol.network import Network, load_database
 from tireobs_can.protocol.vehicle_network import Binding, bind_profile
 from tireobs_can.runtime.bus import open_bus
@@ -48,18 +49,24 @@ def run_on_bus(args: argparse.Namespace) -> int:
     net = Network(load_database(args.dbc))
     vehicle = plant_vehicle(args, sc)
     faults = FaultInjector([parse_fault(f) for f in args.fault], seed=args.seed)
-    bus = open_bus(args.interface, args.channel)
+    # lockstep: the plant receives the estimator's acks only (a kernel filter)
+    acks = [LockstepCodec(net).ack.frame_id] if args.lockstep else None
+    bus = open_bus(args.interface, args.channel, acks)
     node = PlantNode(bus, sc, net, faults if args.fault else None,
                      parse_periods(args.period, args.input_period),
                      loop=args.loop, truth=not args.no_truth_frame, precompute=args.precompute,
                      record=bool(args.truth),
-                     opener=lambda: open_bus(args.interface, args.channel), vehicle=vehicle,
-                     all_traffic=args.all_traffic, lap_cache=args.lap_cache)
+                     opener=lambda: open_bus(args.interface, args.channel, acks),
+                     vehicle=vehicle, all_traffic=args.all_traffic, lap_cache=args.lap_cache,
+                     lockstep=args.lockstep, ack_timeout=args.ack_timeout,
+                     lockstep_window=args.lockstep_window)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
-    log.info("plant %s on %s %s, sample period %g ms%s", sc.name, args.interface, args.channel,
-             sc.sample_period * 1e3, ", looping" if args.loop else "")
+    log.info("plant %s on %s %s, sample period %g ms%s%s", sc.name, args.interface,
+             args.channel, sc.sample_period * 1e3, ", looping" if args.loop else "",
+             ", LOCKSTEP: each sample waits for the estimator's BenchSyncAck (a test mode)"
+             if args.lockstep else "")
     try:
         node.run(stop, args.duration)
     finally:
@@ -71,6 +78,7 @@ def run_on_bus(args: argparse.Namespace) -> int:
               "reopens": node.link.reopens,
               "frames_on_bus": node.frames_on_bus, "faults": faults.injected,
               "deadline_misses": node.missed, "tx_errors": node.tx_errors,
+              **({"syncs": node.syncs} if args.lockstep else {}),
               "lateness_us": node.lateness.figures_us()}
     if args.report:
         with writing(args.report):
@@ -79,6 +87,22 @@ def run_on_bus(args: argparse.Namespace) -> int:
              "lateness us [%s]", node.samples, node.sent, faults.totals() or "none",
              node.missed, node.lateness.summary())
     return 0
+
+
+def _positive(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0 < x < float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a positive number")
+    return x
+
+
+def _window(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number of samples >= 1")
+    return int(text)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -116,6 +140,15 @@ def build_parser() -> argparse.ArgumentParser:
     bus.add_argument("--lap-cache", type=Path, metavar="DIR",
                      help="precompute, keeping the lap in DIR to start at once next time (named "
                      "by a hash of the scenario and the plant's code)")
+    bus.add_argument("--lockstep", action="store_true",
+                     help="a test bench's run paced by the estimator, not the wall clock: after "
+                     "each sample a BenchSync frame, then wait for its BenchSyncAck (the daemon "
+                     "runs with --clock bus); every sample sent, the same run on any machine")
+    bus.add_argument("--ack-timeout", type=_positive, default=120.0, metavar="S",
+                     help="with --lockstep: give up (exit 5) when an ack takes longer")
+    bus.add_argument("--lockstep-window", type=_window, default=8, metavar="N",
+                     help="with --lockstep: samples sent ahead of the last ack (the estimator's "
+                     "run is the same for any N; 1 waits for each)")
     ap.add_argument("--debug", action="store_true", help="show tracebacks")
     return ap
 
