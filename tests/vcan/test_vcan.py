@@ -5,9 +5,13 @@ Where this kernel has CAN (Ubuntu runners, vehicle computers) the tests run here
 (created if missing, which needs root). Where it has none, ``test_vcan_in_vm`` boots a small
 QEMU VM with a Debian kernel that has CAN, on this machine's own filesystem, and runs these same
 tests inside it (``tests/vcan/vcan_vm.py``). ``TIREOBS_SKIP_VCAN=1`` opts out (CI never sets it).
-In the VM, where Python runs about 12 times slower, the plant and the daemon run at
-``TIREOBS_VCAN_RATE`` Hz (100 by default there, 1000 natively): counts, continuity, CRCs and
-accuracy are asserted there, timing figures come from native runs.
+In the VM, whose emulated CPU gets what the host leaves it, the runs are in lockstep: the plant
+(``--lockstep``) and the daemon (``--clock bus``) are paced by the bus, not the wall clock
+(docs/can.md#lockstep), so every count, check and estimate is the same as on a fast machine and
+is asserted with the native bounds; ``TIREOBS_VCAN_LOCKSTEP=1`` asks for it natively too. The
+runs whose fault is time itself (link down and up, the interface deleted, SIGSTOP) stay on the
+wall clock, at 100 Hz in the VM, and are judged by what happened, not by how many ticks the
+guest managed. Timing figures come from native runs and ``tireobs-can bench``.
 """
 
 from __future__ import annotations
@@ -37,10 +41,13 @@ import vcan_vm
 IN_VM = os.environ.get("TIREOBS_IN_VM") == "1"
 SKIP = os.environ.get("TIREOBS_SKIP_VCAN") == "1"
 CHANNEL = os.environ.get("TIREOBS_VCAN", "vcan0")
-VM_RATE = 100.0  # the guest's default rate (the laps computed here for it too)
-RATE = float(os.environ.get("TIREOBS_VCAN_RATE", VM_RATE if IN_VM else 1000.0))
+LOCKSTEP = IN_VM or os.environ.get("TIREOBS_VCAN_LOCKSTEP") == "1"
+RATE = 1000.0  # plant and daemon, in lockstep too
+WALL_VM_RATE = 100.0  # the wall-clock fault run in the VM: what an emulated guest can hold
 LAPS = os.environ.get("TIREOBS_VCAN_LAPS")  # in the VM: the plant's laps, the host's first
-VM_SCENARIOS = ("paper_braking", "abs_cycling", "traction_dry")  # the runs' scenarios
+LOCKSTEP_SCENARIOS = ("paper_braking", "traction_dry")  # the lockstep runs' (at 1 ms)
+WALL_SCENARIO = "abs_cycling"  # the wall-clock fault run's
+F_BOUND, V_BOUND, VALID_BOUND = 60.0, 0.3, 0.98  # N, m/s, share of frames sent VALID
 NATIVE, WHY_NOT_NATIVE = (False, "opted out") if SKIP else vcan_vm.native_vcan(CHANNEL)
 NET = Network()
 pytestmark = pytest.mark.vcan  # slow (processes on a bus, or the VM): `pytest -m "not vcan"`
@@ -66,57 +73,52 @@ def entry_point(name: str) -> str:
     return found
 
 
-def estimator_config(tmp: Path) -> Path:
-    """The default observer at every rate (it designs itself for the measured interval); in the
-    VM, whose guest stalls for up to 100 ms at times, staleness budgets of 200 ms, not 50 ms."""
+def wall_rate() -> float:
+    """The rate of the wall-clock runs: 1 kHz natively, 100 Hz in the emulated guest."""
+    return WALL_VM_RATE if IN_VM else RATE
+
+
+def estimator_config(tmp: Path, wall: bool = False) -> Path:
+    """The default observer and service (lockstep runs: as natively); a wall-clock run in the
+    VM, whose guest stalls for up to 100 ms at times, at 100 Hz with budgets of 200 ms."""
     cfg = tmp / "estimator.yaml"
-    svc = f"{{tick_rate: {RATE}, log_interval: 2.0{', stale_cycles: 200' if IN_VM else ''}}}"
-    cfg.write_text(("observer: {stale_after: 0.2}\n" if IN_VM else "") + f"service: {svc}\n")
+    slow = wall and IN_VM
+    svc = f"{{tick_rate: {wall_rate() if wall else RATE}, log_interval: 2.0" \
+        f"{', stale_cycles: 200' if slow else ''}}}"
+    cfg.write_text(("observer: {stale_after: 0.2}\n" if slow else "") + f"service: {svc}\n")
     return cfg
 
 
-def plant_command(channel: str, scenario: str, laps: Path) -> list[str]:
-    """The plant emulator at this run's rate (below 1 kHz a slower plant, its lap precomputed
-    and kept in ``TIREOBS_VCAN_LAPS`` or else ``laps``: half a minute of the emulated guest's
-    CPU for each lap it computes)."""
-    assert scenario in VM_SCENARIOS, "a scenario the VM's laps are computed for"
+def plant_command(channel: str, scenario: str, laps: Path, wall: bool = False) -> list[str]:
+    """The plant emulator: in lockstep at 1 kHz, on the wall clock at :func:`wall_rate`; in the
+    VM its lap precomputed and kept in ``TIREOBS_VCAN_LAPS`` (else ``laps``): half a minute of
+    the emulated guest's CPU for each lap it computes."""
+    assert scenario in (WALL_SCENARIO if wall else LOCKSTEP_SCENARIOS), \
+        "a scenario the VM's laps are computed for"
     cmd = [entry_point("tireobs-plant"), "--channel", channel, "--scenario", scenario]
-    if RATE < 1000:
-        cmd += ["--sample-period", f"{1e3 / RATE:g}", "--lap-cache", LAPS or str(laps)]
+    rate = wall_rate() if wall else RATE
+    if rate < 1000:
+        cmd += ["--sample-period", f"{1e3 / rate:g}"]
+    if IN_VM:
+        cmd += ["--lap-cache", LAPS or str(laps)]
+    if LOCKSTEP and not wall:
+        cmd += ["--lockstep"]
     return cmd
 
 
-def miss_share(stats: dict) -> float:
-    """The share of its deadlines the daemon missed: the emulated guest starves it on a busy
-    host (6-15 % of them on a quiet day's runs, 27 % and up to 92 % on a busy one's)."""
-    return stats["deadline_misses"] / max(stats["ticks"] + stats["deadline_misses"], 1)
-
-
-def force_bound(stats: dict) -> float:
-    """F RMSE bound of the frames sent VALID: 60 N; in the VM 60 N up to a fifth of the ticks
-    missed, in proportion beyond (the error grows with the misses: 23-39 N at 6-15 %, 62-69 N at
-    27 % and more), as natively at 1 kHz (docs/accuracy.md, the tick-miss table)."""
-    return 60.0 * max(1.0, miss_share(stats) / 0.2) if IN_VM else 60.0
-
-
-def valid_bound(stats: dict) -> float:
-    """Share of the frames to be sent VALID: 98 % natively; in the VM, whose stalls leave the
-    inputs STALE or the intervals longer than any design (VALID cleared, honestly), 85 %, 60 %
-    when it missed more than a quarter of the ticks (88.2 % at 27 % missed, a busy day)."""
-    return 0.98 if not IN_VM else 0.85 if miss_share(stats) < 0.25 else 0.6
-
-
 def laps_for_the_guest(directory: Path) -> None:
-    vcan_vm.plant_laps(directory, VM_SCENARIOS, 1.0 / VM_RATE)
+    vcan_vm.plant_laps(directory, LOCKSTEP_SCENARIOS, 1.0 / RATE)
+    vcan_vm.plant_laps(directory, (WALL_SCENARIO,), 1.0 / WALL_VM_RATE)
 
 
-def daemon_command(channel: str, cfg: Path, stats: Path) -> list[str]:
+def daemon_command(channel: str, cfg: Path, stats: Path, wall: bool = False) -> list[str]:
     return [entry_point("tireobs-can"), "run", "--channel", channel, "--config", str(cfg),
-            "--stats", str(stats)]
+            "--stats", str(stats), *(["--clock", "bus"] if LOCKSTEP and not wall else [])]
 
 
 class Run:
-    """candump, the daemon and the plant on the bus, stopped the way a user stops them."""
+    """candump, the daemon and the plant on the bus, stopped the way a user stops them; in
+    lockstep the plant ends after ``duration`` s of its own time, every sample sent."""
 
     def __init__(self, tmp: Path, channel: str, duration: float, faults: tuple[str, ...] = (),
                  vehicle: str | None = None, scenario: str = "paper_braking",
@@ -140,13 +142,15 @@ class Run:
                      *car, *plant_args]
             for f in faults:
                 plant += ["--fault", f if ":" in f else f"{f}:0.02"]
-            if faults:  # a fixed length: no fault in the last frames, so each one is observable
-                self.plant = subprocess.run([*plant, "--duration", str(duration)],
+            if faults or LOCKSTEP:  # a fixed length (with faults: none in the last frames,
+                # so that each one is observable); in lockstep the plant's own time
+                looped = ["--loop"] if not faults else []
+                self.plant = subprocess.run([*plant, *looped, "--duration", str(duration)],
                                             capture_output=True, text=True,
-                                            timeout=duration * 20 + 120, env=env)
+                                            timeout=duration * 400 + 300, env=env)
             else:  # looping, stopped by SIGTERM once it has run for `duration` s
                 self.plant = self._run_until_stopped([*plant, "--loop"], duration, env)
-            time.sleep(0.5 if not IN_VM else 2.0)  # the estimates of the last frames
+            time.sleep(0.5)  # the estimates of the last frames (in lockstep: acked already)
             self.daemon.send_signal(signal.SIGTERM)
             self.daemon_rc = self.daemon.wait(timeout=60)
             time.sleep(0.3)
@@ -178,8 +182,19 @@ class Run:
             time.sleep(0.05)
         pytest.fail(f"the daemon did not start: {path.read_text()[-2000:]}")
 
-    def frames(self):
-        return estimate_frames(read_log(self.log), NET)
+    def frames(self, network: Network = NET):
+        return estimate_frames(read_log(self.log), network, lockstep=LOCKSTEP)
+
+    def lockstep_counts(self) -> None:
+        """In lockstep: every sample synced, one tick a sync, nothing missed on either side."""
+        if not LOCKSTEP:
+            return
+        report, stats = json.loads(self.report.read_text()), json.loads(self.stats.read_text())
+        assert report["syncs"] == report["samples"] == stats["syncs"] == stats["ticks"], \
+            (report, stats)
+        assert report["deadline_misses"] == stats["deadline_misses"] == 0
+        assert report["tx_errors"] == stats["tx_errors"] == 0
+        assert stats["sent"]["BenchSyncAck"] == stats["syncs"]
 
 
 @pytest.fixture(scope="module")
@@ -189,15 +204,14 @@ def nominal(vcan, tmp_path_factory) -> Run:
 
 @pytest.fixture(scope="module")
 def faulty(vcan, tmp_path_factory) -> Run:
-    # in the VM a starved plant sends fewer frames (it skips the periods it is late for): the
-    # whole 5 s lap, so that each fault kind is injected (one got none in 3 s on a slow day)
-    return Run(tmp_path_factory.mktemp("vcan-faults"), vcan, 5.0 if IN_VM else 3.0, FAULTS)
+    return Run(tmp_path_factory.mktemp("vcan-faults"), vcan, 3.0, FAULTS)
 
 
 def test_vcan_processes_ran_and_stopped_cleanly(nominal):
     assert nominal.plant.returncode == 0, nominal.plant.stderr
     assert nominal.daemon_rc == 0, nominal.daemon_log
     assert "stopped:" in nominal.daemon_log
+    nominal.lockstep_counts()
 
 
 def test_vcan_every_message_at_its_cycle_time_with_valid_e2e(nominal):
@@ -231,14 +245,13 @@ def test_vcan_estimates_match_the_plant_and_no_frame_is_lost(nominal):
     frames = nominal.frames()
     acc, valid = score_frames(frames, read_columns(nominal.truth))
     stats = json.loads(nominal.stats.read_text())
-    print(f"\nvcan at {RATE:g} Hz{' in the VM' if IN_VM else ''}: F RMSE {acc.f_rmse:.1f} N, "
+    print(f"\nvcan at {RATE:g} Hz{' in lockstep' if LOCKSTEP else ''}"
+          f"{' in the VM' if IN_VM else ''}: F RMSE {acc.f_rmse:.1f} N, "
           f"v RMSE {acc.v_rmse:.3f} m/s, {valid:.1%} valid, {stats['ticks']} ticks, "
           f"{stats['deadline_misses']} deadline misses, "
           f"tick lateness us {stats['tick_lateness_us']}, latency us {stats['latency_us']}")
-    assert acc.f_rmse < force_bound(stats) and acc.v_rmse < 0.3, (acc, miss_share(stats))
-    # In the VM a guest that stalls for a tenth of a second leaves the inputs STALE meanwhile,
-    # and VALID is cleared for it (94.7 % valid on a slow day's run): honest, not a fault.
-    assert valid > valid_bound(stats), (valid, miss_share(stats))
+    assert acc.f_rmse < F_BOUND and acc.v_rmse < V_BOUND, acc
+    assert valid > VALID_BOUND, valid
     report = json.loads(nominal.report.read_text())
     for name in ("WheelSpeeds", "BrakePressures", "DriveTorque"):
         on_bus = len(frames[name]["t_bus"])
@@ -250,18 +263,17 @@ def test_vcan_estimates_match_the_plant_and_no_frame_is_lost(nominal):
     running &= status["t_bus"] < frames["WheelSpeeds"]["t_bus"][-1]
     healthy = np.all([status[f"Health_{w}"][running].astype(int) & Health.VALID
                       for w in ("FL", "FR", "RL", "RR")], axis=0)
-    if IN_VM:  # DEGRADED (mode 2) while a stall leaves the inputs STALE, RUNNING otherwise
-        assert np.mean(healthy) > min(0.9, valid_bound(stats)), np.mean(healthy)
-        assert np.all(status["Mode"][running][healthy] == 1)
-    else:
-        assert np.all(healthy) and np.all(status["Mode"][running] == 1)
+    assert np.all(healthy) and np.all(status["Mode"][running] == 1)
     assert status["Mode"][-1] == 3
 
 
 def test_vcan_injected_faults_are_rejected_and_reported_exactly(faulty):
-    assert faulty.plant.returncode == 0 and faulty.daemon_rc == 0
+    assert faulty.plant.returncode == 0 and faulty.daemon_rc == 0, faulty.plant.stderr[-2000:]
+    faulty.lockstep_counts()
     report = json.loads(faulty.report.read_text())
     stats = json.loads(faulty.stats.read_text())
+    # a frame the plant could not send (a full queue) would be lost without a fault: none here
+    assert report["tx_errors"] == 0, report
     got = {k: 0 for k in FAULTS}
     for counts in report["faults"].values():
         for k, n in counts.items():
@@ -285,34 +297,33 @@ def test_vcan_injected_faults_are_rejected_and_reported_exactly(faulty):
     assert diag["RejectedLength"][last[2]] == rej["LENGTH"]
     assert diag["InputFramesLost"][last[3]] == stats["lost"]
     acc, valid = score_frames(frames, read_columns(faulty.truth))
-    # In the VM the guest stalls for up to 100 ms at times: frames further apart than any
-    # design (64 ms) are flagged UNCONVERGED until the next (docs/observer.md, D15). On top of
-    # the faults that left 92.6 % VALID on a slow day's CI (a quarter of the ticks missed):
-    # availability, bounded loosely there; the accuracy of what was VALID is the promise.
-    assert acc.f_rmse < force_bound(stats), (acc, miss_share(stats))
-    assert valid > valid_bound(stats), (valid, miss_share(stats))
+    assert acc.f_rmse < F_BOUND, acc
+    assert valid > VALID_BOUND, valid
 
 
 def test_vcan_bench_live_run(vcan, tmp_path_factory):
     # `tireobs-can bench --interface socketcan` on the real bus: the plant as a process, the
-    # daemon's loop here, latency from the kernel's receive timestamps. Counts only: in the VM
-    # the figures say nothing about a native machine.
+    # daemon's loop here, latency from the kernel's receive timestamps. The accounting of the
+    # path only: in lockstep (the VM) every sample is a tick and every input frame is taken;
+    # on the wall clock every period is a tick or a counted miss, exactly.
     from tireobs_can.tools import bench as benchmark
 
-    period, laps = (None, None) if RATE >= 1000 else (
-        1e3 / RATE, Path(LAPS) if LAPS else tmp_path_factory.getbasetemp() / "laps")
-    for kind in ("project", "naive"):
-        r = benchmark.live_run(kind, False, 4.0, "socketcan", vcan, sample_period_ms=period,
-                               lap_cache=laps)
-        assert r["ticks"] > 0 and 1.0 < r["seconds"] < 4.4, (kind, r)
-        assert 0.0 < r["latency_p50_us"] < 1e6, (kind, r)  # stamped frames were estimated
-        if kind == "project":  # its 1 kHz loop: each period a tick or a counted miss, but for
-            # the last ticks' own length (a mean of 116-150 ms in a slow day's guest)
-            periods = r["ticks"] / (1.0 - r["miss_pct"] / 100.0)
-            tick = r["seconds"] / r["ticks"] / 1e-3
-            assert periods == pytest.approx(r["seconds"] / 1e-3, rel=0.02, abs=3 * tick + 5), r
-            assert r["inputs_accepted"] > 50, r  # fewer than sent where the plant lags
-            assert r["kernel"].startswith("compiled"), r
+    laps = (Path(LAPS) if LAPS else tmp_path_factory.getbasetemp() / "laps") if IN_VM else None
+    for kind in ("project",) if LOCKSTEP else ("project", "naive"):
+        r = benchmark.live_run(kind, False, 2.0 if LOCKSTEP else 4.0, "socketcan", vcan,
+                               lap_cache=laps, lockstep=LOCKSTEP)
+        assert r["ticks"] > 0 and 0.0 < r["latency_p50_us"] < 1e6, (kind, r)
+        if kind != "project":
+            continue
+        assert r["kernel"].startswith("compiled"), r
+        if LOCKSTEP:  # 2 s of plant time: 2001 samples, DriveTorque every 10th
+            n = r["syncs"]
+            assert n == r["ticks"] == 2001 and r["miss_pct"] == 0, r
+            assert r["inputs_accepted"] == 2 * n + (n + 9) // 10 and r["inputs_lost"] == 0, r
+        else:
+            covered = (r["seconds"] - r["grid_shift_s"]) / r["period_s"]
+            assert abs(r["periods"] - covered) <= 1.0, r  # floor, and a float's rounding
+            assert r["inputs_accepted"] > 50, r
 
 
 def test_vcan_in_vm():
@@ -339,26 +350,24 @@ def _ip(*args: str) -> None:
 
 def test_vcan_bus_faults_and_a_stalled_daemon_are_survived(vcan, tmp_path):
     """Link down and up, interface deleted and created again, the daemon stopped (SIGSTOP) and
-    continued: it reports, retries and resumes by itself, without a restart."""
-    cfg = estimator_config(tmp_path)
-    plant_cmd = [*plant_command(vcan, "abs_cycling", tmp_path / "laps"), "--loop"]
+    continued: it reports, retries and resumes by itself, without a restart. Faults of time
+    itself: on the wall clock (100 Hz in the VM), judged by what happened, not by a rate."""
+    cfg = estimator_config(tmp_path, wall=True)
+    plant_cmd = [*plant_command(vcan, WALL_SCENARIO, tmp_path / "laps", wall=True), "--loop"]
     stats = tmp_path / "stats.json"
     pause = 2.0 if IN_VM else 0.5
     with open(tmp_path / "daemon.log", "w") as d_err, open(tmp_path / "plant.log", "w") as p_err:
-        daemon = subprocess.Popen(daemon_command(vcan, cfg, stats), stderr=d_err)
+        daemon = subprocess.Popen(daemon_command(vcan, cfg, stats, wall=True), stderr=d_err)
         plant = subprocess.Popen(plant_cmd, stderr=p_err)
         try:
-            # The plant's first wheel speeds (a precomputing plant in the VM's emulated guest
-            # takes a while), then the observers' convergence.
+            # The plant's first wheel speeds (a plant in the emulated guest takes a while to
+            # start), then the observers' convergence.
             wheel_speeds = f"{vcan},{NET['WheelSpeeds'].frame_id:03X}:7FF"
             wait = subprocess.run(["candump", "-n", "1", wheel_speeds], capture_output=True,
-                                  timeout=120)
+                                  timeout=180)
             assert wait.returncode == 0, wait.stderr
             time.sleep(3.0)
-            # The baseline: what the looped stop gives on this machine before any fault (the
-            # VM's emulated guest stalls, and its inputs go STALE in them, faults or none).
             before = _status(_candump(vcan, tmp_path / "before.log", 2 * pause))
-            baseline, valid_before = _recovered(before), _valid_share(before)
             _ip("set", vcan, "down")
             time.sleep(pause)
             _ip("set", vcan, "up")
@@ -371,15 +380,14 @@ def test_vcan_bus_faults_and_a_stalled_daemon_are_survived(vcan, tmp_path):
             daemon.send_signal(signal.SIGSTOP)
             time.sleep(pause)
             daemon.send_signal(signal.SIGCONT)
-            time.sleep(2 * pause)
             assert daemon.poll() is None, "the daemon exited on a bus fault"
-            # What is on the bus now, in windows, until the estimates are valid again (one
-            # window natively; the VM's guest is slow and its stalls vary, so up to five: on a
-            # slow day the inputs were fresh again in the first, none VALID yet).
-            for attempt in range(5 if IN_VM else 1):
-                log = _candump(vcan, tmp_path / f"after-{attempt}.log", 2 * pause)
-                after = _status(log)  # inputs fresh again, and the observers re-converged
-                if _recovered(after) > 0.9 * baseline and _valid_share(after) > 0.3:
+            # What is on the bus now, window after window, until every wheel is VALID again
+            # (a minute at most): the inputs come back fresh, then the observers re-converge.
+            logs, recovery = [], None
+            for attempt in range(30 if IN_VM else 6):
+                logs.append(_candump(vcan, tmp_path / f"after-{attempt}.log", 2 * pause))
+                recovery = _recovery(logs)
+                if recovery["valid_after_fresh"] is not None:
                     break
         finally:
             plant.send_signal(signal.SIGTERM)
@@ -390,30 +398,45 @@ def test_vcan_bus_faults_and_a_stalled_daemon_are_survived(vcan, tmp_path):
     assert rc == 0, text[-3000:]
     s = json.loads(stats.read_text())
     print(f"\nbus faults on {vcan}: bus errors {s['bus_errors']}, reopens {s['reopens']}, "
-          f"tx errors {s['tx_errors']}, deadline misses {s['deadline_misses']} of {s['ticks']}")
+          f"tx errors {s['tx_errors']}, deadline misses {s['deadline_misses']} of {s['ticks']}; "
+          f"before the faults {_valid_share(before):.0%} of the status frames all VALID; "
+          f"after: {recovery}")
     assert s["bus_errors"] >= 1 and s["reopens"] >= 1, s
     assert "reopened" in text
-    frames = estimate_frames(read_log(log), NET)
-    forces = frames["TireForces"]
-    # the estimates flow again: half the window's frames natively; in the VM, whose emulated
-    # guest starves the daemon on a busy host (15 frames in a 4 s window, 73 % of its
-    # deadlines missed, on a slow day), at least a few
-    assert len(forces["t_bus"]) > (10 if IN_VM else 0.5 * RATE * 2 * pause), \
-        "no estimates after the faults"
-    assert np.all(forces["crc_ok"] == 1)
-    status = frames["EstimatorStatus"]
-    recovered, valid = _recovered(status), _valid_share(status)
-    print(f"status frames with fresh inputs and no reset: {100 * baseline:.1f} % before the "
-          f"faults, {100 * recovered:.1f} % after; every wheel VALID: {100 * valid_before:.1f} % "
-          f"before, {100 * valid:.1f} % after (window {attempt + 1})")
-    assert baseline > 0.5, "the looped stop itself is not running as it should"
-    assert recovered > 0.9 * baseline, "the inputs did not come back"
-    if IN_VM and miss_share(s) > 0.5:  # 522 ticks of 6386 periods on a busy day: 26.8 % VALID
-        # before the faults, none in the five windows after; nothing to judge recovery by
-        print(f"VALID after the faults not judged: the daemon ran {1 - miss_share(s):.0%} of "
-              "its deadlines in the starved guest")
-    else:
-        assert valid > 0.3, "the estimates did not become valid again"
+    assert recovery is not None and recovery["estimates"] > 0, "no estimates after the faults"
+    assert recovery["crc_ok"], "an estimate frame with a bad CRC"
+    assert recovery["fresh"] is not None, "the inputs never came back fresh"
+    # re-converged within a lap of the looped stop's samples (5 s at the plant's rate): each
+    # stop's end and restart clear VALID for a while by design (STANDSTILL, UNCONVERGED)
+    assert recovery["valid_after_fresh"] is not None, "never VALID again after the faults"
+    assert recovery["valid_after_fresh"] <= 5.0 * wall_rate(), recovery
+
+
+def _recovery(logs: list[Path]) -> dict:
+    """From the candump windows after the faults, in order: the estimate frames seen, whether
+    all passed their CRC, the first status frame with every input fresh and no reset, and how
+    many wheel-speed samples were on the bus from then to the first status with every wheel
+    VALID (None: not yet)."""
+    frames = [estimate_frames(read_log(log), NET) for log in logs]
+    t_status = np.concatenate([f["EstimatorStatus"].get("t_bus", np.empty(0)) for f in frames])
+    health = np.stack([np.concatenate([f["EstimatorStatus"].get(f"Health_{w}", np.empty(0))
+                                       for f in frames]).astype(int)
+                       for w in ("FL", "FR", "RL", "RR")])
+    t_speed = np.concatenate([f["WheelSpeeds"].get("t_bus", np.empty(0)) for f in frames])
+    forces = [f["TireForces"] for f in frames]
+    fresh_i = np.flatnonzero(np.all((health & (Health.STALE | Health.RESET)) == 0, axis=0))
+    out: dict = {"estimates": sum(len(f.get("t_bus", ())) for f in forces),
+                 "crc_ok": all(np.all(f.get("crc_ok", np.ones(0)) == 1) for f in forces),
+                 "fresh": None, "valid_after_fresh": None, "windows": len(logs)}
+    if fresh_i.size:
+        t_fresh = t_status[fresh_i[0]]
+        out["fresh"] = float(t_fresh - t_status[0]) if t_status.size else None
+        valid_i = np.flatnonzero(np.all((health & Health.VALID) != 0, axis=0)
+                                 & (t_status >= t_fresh))
+        if valid_i.size:
+            out["valid_after_fresh"] = int(np.sum((t_speed >= t_fresh)
+                                                  & (t_speed <= t_status[valid_i[0]])))
+    return out
 
 
 def _candump(vcan: str, log: Path, seconds: float) -> Path:
@@ -427,18 +450,6 @@ def _candump(vcan: str, log: Path, seconds: float) -> Path:
 
 def _status(log: Path) -> dict[str, np.ndarray]:
     return estimate_frames(read_log(log), NET)["EstimatorStatus"]
-
-
-def _recovered(status: dict[str, np.ndarray]) -> float:
-    """Share of status frames with every wheel's input fresh (not STALE) and the observers not
-    re-initialised (not RESET): what a bus fault leaves behind. The looped ABS stop itself
-    clears VALID at each stop's end (STANDSTILL) and after each restart at 30 m/s (UNCONVERGED,
-    DEAD_RECKONED) for a while, the more so in the VM's stalls, so VALID alone is not the test."""
-    if not len(status.get("t_bus", ())):
-        return 0.0
-    bad = Health.STALE | Health.RESET
-    ok = [(status[f"Health_{w}"].astype(int) & bad) == 0 for w in ("FL", "FR", "RL", "RR")]
-    return float(np.all(ok, axis=0).mean())
 
 
 def _valid_share(status: dict[str, np.ndarray]) -> float:
@@ -483,6 +494,7 @@ def test_vcan_in_a_cars_format_checks_estimates_and_load(vehicle_runs):
     for run in runs:
         assert run.plant.returncode == 0, run.plant.stderr[-2000:]
         assert run.daemon_rc == 0, run.daemon_log[-2000:]
+        run.lockstep_counts()
         report, stats = json.loads(run.report.read_text()), json.loads(run.stats.read_text())
         injected: dict[str, int] = {}
         for counts in report["faults"].values():
@@ -517,14 +529,12 @@ def test_vcan_in_a_cars_format_checks_estimates_and_load(vehicle_runs):
         loaded = "--all-traffic" in " ".join(map(str, run.plant.args))
         if loaded:
             assert report["other_traffic_sent"] > 0 and other >= report["other_traffic_sent"]
-        frames = estimate_frames(read_log(run.log), binding.network)
+        frames = run.frames(binding.network)
         acc, valid = score_frames(frames, read_columns(run.truth))
         assert not any(np.isfinite(frames["TireForces"][f"TireForce_{w}"]).any()
                        for w in ("FL", "FR", "RL", "RR")), "a force without torque"
-        # the VM's guest stalls for up to 100 ms and more: a frame then carries a speed that old
-        # (0.094 / 0.30 m/s on a slow day's run)
-        assert acc.v_rmse < (0.2 if IN_VM else 0.1) and valid > 0.6, (acc, valid)
-        assert acc.v_max < (0.6 if IN_VM else 0.15), (acc, valid)
+        assert acc.v_rmse < 0.1 and valid > 0.6, (acc, valid)
+        assert acc.v_max < 0.15, (acc, valid)
         figures.append(f"{'with' if loaded else 'without'} the car's other traffic "
                        f"({report['other_traffic_sent']} frames): v RMSE {acc.v_rmse:.3f} m/s "
                        f"on {100 * valid:.0f} % valid, CPU {stats['cpu_load_percent']:.1f} %, "

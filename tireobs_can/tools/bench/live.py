@@ -34,19 +34,21 @@ LIVE_RUNS = {  # transport: the runs, (kind, real-time)
 
 
 def _estimate_live(kind: str, realtime: bool, bus: can.BusABC, net: Network,
-                   stop: Any, cpu_clock: Callable[[], float], running: Any = None
-                   ) -> dict[str, Any]:
+                   stop: Any, cpu_clock: Callable[[], float], running: Any = None,
+                   clock: str = "monotonic") -> dict[str, Any]:
     """Run the service or the naive loop on ``bus`` until ``stop`` is set; its figures.
-    ``running`` (an event) is set once the loop ticks."""
+    ``running`` (an event) is set once the loop ticks; ``clock`` the service's."""
     with rt_context(realtime) as granted:
-        result = _loopfigures(kind, bus, net, stop, cpu_clock, running)
+        result = _loopfigures(kind, bus, net, stop, cpu_clock, running, clock)
     result["realtime"] = granted
     return result
 
 
 def _loopfigures(kind: str, bus: can.BusABC, net: Network, stop: Any,
-                  cpu_clock: Callable[[], float], running: Any) -> dict[str, Any]:
-    cfg = Config(service=ServiceConfig(log_interval=3600.0))  # real time: asked by _realtime
+                  cpu_clock: Callable[[], float], running: Any, clock: str = "monotonic"
+                  ) -> dict[str, Any]:
+    # real time: asked by rt_context
+    cfg = Config(service=ServiceConfig(log_interval=3600.0, clock=clock))
     result: dict[str, Any] = {}
     cpu0 = cpu_clock()
     if kind == "project":
@@ -64,6 +66,13 @@ def _loopfigures(kind: str, bus: can.BusABC, net: Network, stop: Any,
         result.update(figures(s.lateness, s.latency, s.ticks, s.elapsed, cpu, svc.period,
                               s.missed))
         result["inputs_accepted"] = sum(s.accepted.values())
+        result["inputs_lost"] = s.lost
+        # every period a tick or a counted miss: periods == floor((seconds - shift) / period)
+        result["periods"] = s.ticks + s.missed
+        result["grid_shift_s"] = s.grid_shift
+        result["period_s"] = svc.period
+        if s.syncs is not None:
+            result["syncs"] = s.syncs
         result["kernel"] = svc.kernel_name()
     else:
         naive = NaiveEstimator(bus, net)
@@ -188,24 +197,38 @@ def _run_in_process(kind: str, realtime: bool, duration: float) -> dict[str, Any
 
 
 def _run_socketcan(kind: str, realtime: bool, duration: float, channel: str,
-                   sample_period_ms: float | None = None, lap_cache: Path | None = None
-                   ) -> dict[str, Any]:
+                   sample_period_ms: float | None = None, lap_cache: Path | None = None,
+                   lockstep: bool = False) -> dict[str, Any]:
     """The estimator in this process on a SocketCAN channel, the plant as ``tireobs-plant``
     (at ``sample_period_ms`` instead of 1 ms on a machine too slow for it; its lap kept in
-    ``lap_cache`` for the next run)."""
+    ``lap_cache`` for the next run). ``lockstep``: the plant paces the service's ticks
+    (``duration`` s of plant time, every sample), the accounting of the path without timing."""
+    if lockstep and kind != "project":
+        raise ValueError("only the service has a lockstep mode (the naive loop sleeps)")
     net = Network()
-    bus = open_estimator_bus("socketcan", channel, net)
+    bus = open_estimator_bus("socketcan", channel, net, lockstep)
     local = Path(sys.executable).parent / "tireobs-plant"  # this venv's first
     exe = str(local) if local.exists() else shutil.which("tireobs-plant")
     cmd = ([exe] if exe else [sys.executable, "-m", "tireobs_can.cli.plant"]) + [
         "--interface", "socketcan", "--channel", channel, "--scenario", "paper_braking",
-        "--loop", "--precompute", "--no-truth-frame", "--duration", f"{duration + 3.0:g}"]
+        "--loop", "--precompute", "--no-truth-frame",
+        *(["--lockstep", "--duration", f"{duration:g}"] if lockstep
+          else ["--duration", f"{duration + 3.0:g}"])]
     if sample_period_ms:
         cmd += ["--sample-period", f"{sample_period_ms:g}"]
     if lap_cache is not None:
         cmd += ["--lap-cache", str(lap_cache)]
     plant = subprocess.Popen(cmd, stderr=subprocess.DEVNULL)
     try:
+        if lockstep:  # the plant's frames wait in this socket; it ends the run
+            stop = threading.Event()
+
+            def plant_ended() -> None:
+                plant.wait()
+                stop.set()
+            threading.Thread(target=plant_ended, daemon=True).start()
+            return _estimate_live(kind, realtime, bus, net, stop, time.process_time,
+                                  clock="bus")
         deadline = time.monotonic() + 120.0
         while bus.recv(1.0) is None:  # the plant computes its lap before it sends
             if time.monotonic() > deadline or plant.poll() is not None:
@@ -225,11 +248,12 @@ def _run_socketcan(kind: str, realtime: bool, duration: float, channel: str,
 
 def live_run(kind: str, realtime: bool, duration: float, transport: str = "processes",
              channel: str = "vcan0", sample_period_ms: float | None = None,
-             lap_cache: Path | None = None) -> dict[str, Any]:
+             lap_cache: Path | None = None, lockstep: bool = False) -> dict[str, Any]:
     """One live run of the service (``kind="project"``) or the naive loop, fed by the plant
     emulator, over ``transport``: processes (AF_UNIX), in-process (virtual bus), socketcan."""
     if transport == "processes":
         return _run_processes(kind, realtime, duration)
     if transport == "in-process":
         return _run_in_process(kind, realtime, duration)
-    return _run_socketcan(kind, realtime, duration, channel, sample_period_ms, lap_cache)
+    return _run_socketcan(kind, realtime, duration, channel, sample_period_ms, lap_cache,
+                          lockstep)
