@@ -154,21 +154,23 @@ def install() -> None:
 
 def stage_units() -> None:
     install()
-    trace('1')
+    trace("1 start: vcan0, the plant")
     # 1. vcan0 by the oneshot, the plant, the estimator: active only once READY=1 came.
     RESULTS["vcan_start"] = sh("systemctl start tireobs-vcan")[0]
     RESULTS["vcan_link"] = sh("ip -details link show vcan0")[1]
     RESULTS["plant_start"] = sh("systemctl start tireobs-plant")[0]
     RESULTS["plant_first_frame"] = plant_sending()
+    trace("1 start: the plant sends; the estimator")
     t0 = wall_usec()
     sh(f"systemctl start --no-block {UNIT}")
     states, p, took = watch(ready, 180)
+    trace("1 start: the estimator ready; STATUS= and candump")
     RESULTS["start"] = {"states": states, "props": p, "seconds": took}
     time.sleep(3.0)  # STATUS= is refreshed every 2 s
     RESULTS["status_text"] = show()["StatusText"]
     RESULTS["systemctl_status"] = sh(f"systemctl status --no-pager {UNIT}")[1]
     RESULTS["frames"] = candump(12, "candump.log")  # 8-18 ticks a second on slow days
-    trace('5')
+    trace("5 hardening")
     # 5. Runtime hardening, on the running process.
     pid = show()["MainPID"]
     if pid == "0":
@@ -188,7 +190,7 @@ def stage_units() -> None:
     # with it, once, against RestartSec=1 s)
     (ETC / f"{UNIT}.service.d" / "probe.conf").unlink()
     sh("systemctl daemon-reload")
-    trace('2a')
+    trace("2a watchdog")
     # 2a. SIGSTOP: the watchdog (WatchdogSec=2s) kills it, Restart= starts it again (1 s).
     before = show()
     t_stop, t0 = mono(), wall_usec()
@@ -202,7 +204,7 @@ def stage_units() -> None:
         "restarts_after": p["NRestarts"], "seconds_to_restart": restarted_at - t_stop,
         "journal": [line for line in journal(t0) if "atchdog" in line or "ABRT" in line]}
     RESULTS["frames_after_watchdog"] = candump(8, "candump-watchdog.log")
-    trace('2b')
+    trace("2b kill -9")
     # 2b. SIGKILL: Restart=on-failure starts it again.
     before = show()
     t_kill = mono()
@@ -214,7 +216,7 @@ def stage_units() -> None:
                         "restarts_before": before["NRestarts"], "restarts_after": p["NRestarts"],
                         "seconds_to_restart":
                             int(p["ExecMainStartTimestampMonotonic"]) / 1e6 - t_kill}
-    trace('3')
+    trace("3 bad config")
     # 3. A configuration with a bad key: exit 3, not restarted, the journal names the key.
     cfg = Path("/etc/tireobs/estimator.yaml")
     good = cfg.read_text()
@@ -229,7 +231,7 @@ def stage_units() -> None:
     sh(f"systemctl reset-failed {UNIT}")
     sh(f"systemctl start {UNIT}")
     RESULTS["after_bad_config"] = show()
-    trace('5b')
+    trace("5b realtime drop-in")
     # 5b. The realtime drop-in: SCHED_FIFO 50 and locked memory, exposure unchanged.
     (ETC / f"{UNIT}.service.d" / "realtime.conf").write_text(
         (SRC / f"{UNIT}.service.d" / "realtime.conf").read_text())
@@ -245,7 +247,7 @@ def stage_units() -> None:
         "start_line": [ln for ln in journal(t0) if "estimating on" in ln],
         "exposure_running": exposure(UNIT),
         "cap_eff": re.search(r"^CapEff:\s+(\S+)", st, re.M).group(1)}
-    trace('4')
+    trace("4 SIGTERM")
     # 4. SIGTERM from outside systemd: STOPPING=1 makes the unit deactivating before the
     # process ends (only the notification can), then a clean exit 0, no restart.
     # The emulated guest polls too slowly to see the short "deactivating" state every time:
@@ -260,7 +262,7 @@ def stage_units() -> None:
                           "summary": [ln for ln in lines if "stopped: ticks" in ln],
                           "stopping": [ln for ln in lines if "STOPPING=1" in ln][:3],
                           "left": sh("pgrep -af '[t]ireobs-can run'")[1]}
-    trace('4b')
+    trace("4b stop")
     # 4b. systemctl stop, the usual way.
     sh(f"systemctl start {UNIT}")
     t0 = wall_usec()
@@ -283,6 +285,7 @@ def stage_units() -> None:
             # exists", seen once in four boots), and systemd makes both afresh
             f"rm -rf /var/lib/private/{UNIT} /var/lib/{UNIT}"]
     RESULTS["networkd_install"] = [sh(c)[0] for c in cmds]
+    trace("networkd files installed")
 
 
 def stage_networkd() -> None:
@@ -297,10 +300,12 @@ def stage_networkd() -> None:
     RESULTS["module"] = sh("lsmod")[1]
     RESULTS["oneshot"] = sh("systemctl cat tireobs-vcan")[0]  # not installed: non-zero
     RESULTS["private_mounted"] = sh("findmnt /var/lib/private")[0] == 0
+    trace("vcan0 from networkd; the units")
     states, p, took = watch(lambda q: (q["ActiveState"] == "active" and q["SubState"] == "running")
                             or q["ActiveState"] == "failed", 180)
     RESULTS["start"] = {"states": states, "props": p, "seconds": took}
     RESULTS["plant_first_frame"] = plant_sending()
+    trace("the plant sends: candump")
     time.sleep(2.0)  # the observers converge on the first frames
     RESULTS["frames"] = candump(8, "candump.log")
     RESULTS["stop_rc"] = sh(f"systemctl stop {UNIT} tireobs-plant")[0]
@@ -320,6 +325,7 @@ def main() -> None:
         {"units": stage_units, "networkd": stage_networkd}[stage]()
     except Exception as err:  # what happened so far still goes back, with the error
         RESULTS["error"] = f"{type(err).__name__}: {err}"
+    trace("done")
     RESULTS["journal_tail"] = journal()[-60:]
     (OUT / "results.json").write_text(json.dumps(RESULTS, indent=1))
     os.sync()

@@ -150,10 +150,12 @@ def _image(root: Path) -> Path:
     return img
 
 
-def boot_twice(timeout: float = 420.0) -> dict[str, dict]:
+def boot_twice(timeout: float = 2400.0, stall: float = 480.0) -> dict[str, dict]:
     """Build the image and boot it twice, running ``guest.py units`` then ``guest.py
     networkd`` (the first boot installs the networkd files for the second); the results of
-    each, with the paths of the files the guest left (candump logs)."""
+    each, with the paths of the files the guest left (candump logs) and its steps' times.
+    A boot may take ``timeout`` s in all, a step of the guest ``stall`` s from when it began
+    (its trace file grows at each): a slow host makes a slower pass, not an error."""
     _install_host_packages()
     vmlinuz, modroot = vcan_vm._kernel()
     version = vmlinuz.name.removeprefix("vmlinuz-")
@@ -177,13 +179,14 @@ def boot_twice(timeout: float = 420.0) -> dict[str, dict]:
                    "--verbose",
                    "--rwdir", f"{GUEST_OUT}={shared}",
                    "--exec", f"/usr/bin/python3 {GUEST_SRC}/guest.py {stage}"]
-            res = vcan_vm.run_vm(cmd, timeout, env)
+            res = vcan_vm.run_vm(cmd, timeout, env, progress=shared / "trace", stall=stall)
             results_file = shared / "results.json"
             if not results_file.exists():
                 steps = (shared / "trace").read_text() if (shared / "trace").exists() else ""
                 raise RuntimeError(f"the {stage} boot left no results (exit {res.returncode}); "
                                    f"its steps:\n{steps}\n{res.output[-4000:]}")
             results = json.loads(results_file.read_text())
+            results["steps"] = (shared / "trace").read_text().splitlines()
             results["files"] = {f.name: str(f) for f in shared.iterdir()}
             results["vm_output"] = res.output[-4000:]
             out[stage] = results

@@ -38,9 +38,12 @@ def boots() -> dict[str, dict]:
     if SKIP:
         pytest.skip("TIREOBS_SKIP_VCAN=1: the VM tests were opted out")
     try:
-        return systemd_vm.boot_twice()
+        boots = systemd_vm.boot_twice()
     except (RuntimeError, OSError) as err:
         pytest.fail(f"the systemd VM could not be built or booted: {err}")
+    for stage, results in boots.items():  # the guest's steps, at its uptime (s)
+        print(f"\nsystemd VM, {stage} boot:\n  " + "\n  ".join(results.get("steps", [])))
+    return boots
 
 
 def _stage(boots: dict[str, dict], stage: str) -> dict:

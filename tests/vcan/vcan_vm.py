@@ -23,6 +23,7 @@ import socket
 import subprocess
 import sys
 import sysconfig
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -205,7 +206,7 @@ mount --bind /dev/shm/repo "@REPO@"
 # the plant's laps the host computed (run_tests' laps), where the guest keeps its own too
 mkdir -p /dev/shm/laps && { cp "@LAPS@"/*.npy /dev/shm/laps/ 2>/dev/null || true; }
 trace "disk $disk mounted, vcan0 up, checkout in tmpfs; pytest"
-export HOME="@OUT@" TMPDIR="@OUT@" TIREOBS_IN_VM=1 PATH="@VENV@/bin:$PATH"
+export HOME="@OUT@" TMPDIR="@OUT@" TIREOBS_IN_VM=1 PATH="@VENV@/bin:$PATH" PYTHONUNBUFFERED=1
 export TIREOBS_VCAN_LAPS=/dev/shm/laps
 cd "@REPO@"
 set +e
@@ -234,10 +235,12 @@ class VmResult:
     output: str
 
 
-def run_tests(pytest_args: list[str], timeout: float = 900.0, cpus: int = 2,
-              laps: Callable[[Path], None] | None = None) -> VmResult:
+def run_tests(pytest_args: list[str], timeout: float = 3600.0, cpus: int = 2,
+              laps: Callable[[Path], None] | None = None, stall: float = 900.0) -> VmResult:
     """Run pytest inside the VM; its exit status and output come back. ``laps``: fills a
-    directory with plant laps for the guest (``TIREOBS_VCAN_LAPS`` there), computed here."""
+    directory with plant laps for the guest (``TIREOBS_VCAN_LAPS`` there), computed here.
+    ``timeout`` bounds the whole run; ``stall`` the time without a word from the guest's
+    pytest (its output grows with each test: a slow host is a slower pass, not an error)."""
     _install_packages()
     vmlinuz, modroot = _kernel()
     bindir = _virtme()
@@ -262,7 +265,7 @@ def run_tests(pytest_args: list[str], timeout: float = 900.0, cpus: int = 2,
            "--rwdir", str(out), "--blk-disk", f"tireobspy={img}", "--show-boot-console",
            "--script-sh", f"sh {out / 'guest.sh'}"]
     env = {**os.environ, "PATH": f"{bindir}:{os.environ.get('PATH', '')}"}
-    res = run_vm(cmd, timeout, env)
+    res = run_vm(cmd, timeout, env, progress=out / "pytest.log", stall=stall)
     if res.returncode == 124:  # what the guest left before it was stopped
         for name in ("trace", "pytest.log"):
             if (out / name).exists():
@@ -270,24 +273,42 @@ def run_tests(pytest_args: list[str], timeout: float = 900.0, cpus: int = 2,
     return res
 
 
-def run_vm(cmd: list[str], timeout: float, env: dict[str, str]) -> VmResult:
-    """Run a VM command in its own session, under normal scheduling; on a time-out every
+def run_vm(cmd: list[str], timeout: float, env: dict[str, str], progress: Path | None = None,
+           stall: float | None = None) -> VmResult:
+    """Run a VM command in its own session, under normal scheduling. It is stopped after
+    ``timeout`` s in all, or sooner when ``progress`` (a file the guest writes as it goes) has
+    not grown for ``stall`` s: a slow host makes a slower run, a hung guest an error. Then every
     process below it (qemu too, which holds the output pipes) is killed and what it printed so
-    far comes back. A caller that runs SCHED_FIFO (a daemon started in-process asks for it)
-    would hand that to qemu, whose spinning vCPU threads then starve its own timer thread: the
-    guest hangs in early boot."""
+    far comes back, exit 124. A caller that runs SCHED_FIFO (a daemon started in-process asks
+    for it) would hand that to qemu, whose spinning vCPU threads then starve its own timer
+    thread: the guest hangs in early boot."""
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=env, stdin=subprocess.DEVNULL, start_new_session=True,
                             preexec_fn=_normal_scheduling)
-    try:
-        out, _ = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
+    start = last = time.monotonic()
+    size = -1
+    while True:
+        try:
+            out, _ = proc.communicate(timeout=5.0)  # retried: no output is lost
+            return VmResult(proc.returncode, out)
+        except subprocess.TimeoutExpired:
+            pass
+        now = time.monotonic()
+        if progress is not None:
+            grown = progress.stat().st_size if progress.exists() else 0
+            if grown != size:
+                size, last = grown, now
+        if now - start > timeout:
+            why = f"VM timed out after {timeout:.0f} s"
+        elif stall is not None and now - last > stall:
+            why = f"VM stopped: no progress in {progress} for {stall:.0f} s"
+        else:
+            continue
         for pid in [*_descendants(proc.pid), proc.pid]:  # qemu holds the output pipe
             with contextlib.suppress(OSError):
                 os.kill(pid, 9)
         out, _ = proc.communicate()
-        return VmResult(124, f"VM timed out after {timeout:.0f} s\n{out or ''}")
-    return VmResult(proc.returncode, out)
+        return VmResult(124, f"{why} (after {now - start:.0f} s)\n{out or ''}")
 
 
 def _normal_scheduling() -> None:
