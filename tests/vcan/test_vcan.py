@@ -245,11 +245,12 @@ def test_vcan_estimates_match_the_plant_and_no_frame_is_lost(nominal):
     frames = nominal.frames()
     acc, valid = score_frames(frames, read_columns(nominal.truth))
     stats = json.loads(nominal.stats.read_text())
+    timing = "" if LOCKSTEP else (
+        f", {stats['deadline_misses']} deadline misses, tick lateness us "
+        f"{stats['tick_lateness_us']}, latency us {stats['latency_us']}")
     print(f"\nvcan at {RATE:g} Hz{' in lockstep' if LOCKSTEP else ''}"
           f"{' in the VM' if IN_VM else ''}: F RMSE {acc.f_rmse:.1f} N, "
-          f"v RMSE {acc.v_rmse:.3f} m/s, {valid:.1%} valid, {stats['ticks']} ticks, "
-          f"{stats['deadline_misses']} deadline misses, "
-          f"tick lateness us {stats['tick_lateness_us']}, latency us {stats['latency_us']}")
+          f"v RMSE {acc.v_rmse:.3f} m/s, {valid:.1%} valid, {stats['ticks']} ticks{timing}")
     assert acc.f_rmse < F_BOUND and acc.v_rmse < V_BOUND, acc
     assert valid > VALID_BOUND, valid
     report = json.loads(nominal.report.read_text())
@@ -535,10 +536,13 @@ def test_vcan_in_a_cars_format_checks_estimates_and_load(vehicle_runs):
                        for w in ("FL", "FR", "RL", "RR")), "a force without torque"
         assert acc.v_rmse < 0.1 and valid > 0.6, (acc, valid)
         assert acc.v_max < 0.15, (acc, valid)
+        timing = "" if LOCKSTEP else (  # an emulated guest's timing says nothing
+            f", CPU {stats['cpu_load_percent']:.1f} %, misses {stats['deadline_misses']} of "
+            f"{stats['ticks']}, lateness us {stats['tick_lateness_us']}, latency us "
+            f"{stats['latency_us']}")
         figures.append(f"{'with' if loaded else 'without'} the car's other traffic "
                        f"({report['other_traffic_sent']} frames): v RMSE {acc.v_rmse:.3f} m/s "
-                       f"on {100 * valid:.0f} % valid, CPU {stats['cpu_load_percent']:.1f} %, "
-                       f"misses {stats['deadline_misses']} of {stats['ticks']}, lateness us "
-                       f"{stats['tick_lateness_us']}, latency us {stats['latency_us']}")
-    print(f"\n{car} on {CHANNEL} at {RATE:g} Hz{' in the VM' if IN_VM else ''}:\n  "
+                       f"on {100 * valid:.0f} % valid{timing}")
+    print(f"\n{car} on {CHANNEL} at {RATE:g} Hz{' in lockstep' if LOCKSTEP else ''}"
+          f"{' in the VM' if IN_VM else ''}:\n  "
           + "\n  ".join(figures))
