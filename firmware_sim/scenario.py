@@ -7,6 +7,7 @@ ABS pressure modulator, and the sensors. Shipped scenarios live in ``firmware_si
 
 from __future__ import annotations
 
+import difflib
 import itertools
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -208,10 +209,17 @@ def parse_scenario(raw: Any, name: str = "scenario") -> Scenario:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Load a scenario from a path, or by name from the shipped scenarios."""
+    """Load a scenario from a path, or by name from the shipped scenarios; neither is one line
+    with the closest shipped names and the list."""
     p = Path(path)
     if not p.exists() and (SCENARIO_DIR / f"{path}.yaml").exists():
         p = SCENARIO_DIR / f"{path}.yaml"
+    if not p.exists():
+        names = [q.stem for q in shipped_scenarios()]
+        close = difflib.get_close_matches(p.stem, names, n=2)
+        hint = f"did you mean {' or '.join(close)}? " if close else ""
+        raise ScenarioError(f"{path}: no such scenario file and no shipped scenario of that "
+                            f"name ({hint}shipped: {', '.join(names)})")
     return parse_scenario(read_yaml(p if p.exists() else path, "scenario", ScenarioError),
                           p.stem)
 

@@ -8,6 +8,7 @@ that name the key.
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
@@ -150,8 +151,10 @@ def load_profile(name_or_path: str | None) -> VehicleProfile:
     shipped = shipped_profiles()
     path = shipped.get(name) or Path(name)
     if name not in shipped and not path.is_file():
-        raise ProfileError(f"{name}: no shipped vehicle profile of that name "
-                           f"({', '.join(shipped)}) and no such file")
+        close = difflib.get_close_matches(name, list(shipped), n=2)
+        hint = f"did you mean {' or '.join(close)}? " if close else ""
+        raise ProfileError(f"{name}: no shipped vehicle profile of that name ({hint}shipped: "
+                           f"{', '.join(shipped)}) and no such file")
     profile = parse_profile(read_yaml(path, "vehicle profile", ProfileError), str(path))
     dbc = Path(profile.dbc)
     if profile.own_network and name in shipped:

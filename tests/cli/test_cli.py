@@ -69,7 +69,7 @@ def test_config_overrides_reach_the_observer():
 
 @pytest.mark.parametrize(("args", "needle"), [
     (["replay", "/nonexistent.csv", "-o", "x.csv"], "cannot read"),
-    (["simulate", "no_such_scenario", "-o", "x.csv"], "cannot read scenario"),
+    (["simulate", "no_such_scenario", "-o", "x.csv"], "no shipped scenario of that name"),
 ])
 def test_missing_files(capsys, args, needle):
     assert main(args) == 3

@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from tireobs_can.cli import bench, busload, demo, replay, run, simulate, vehicles
-from tireobs_can.cli.common import run_main
+from tireobs_can.cli.common import add_common_arguments, add_debug, run_main
 
 SUBCOMMANDS = (simulate, bench, replay, demo, run, busload, vehicles)
 
@@ -22,10 +22,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="tireobs-can", description="Tire force and vehicle speed from wheel speeds and "
         "torques (sliding-mode observer): the CAN daemon, replay of recordings, demo, bench.")
-    ap.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
+    add_common_arguments(ap, "tireobs-can")
     sub = ap.add_subparsers(dest="command", required=True)
     for module in SUBCOMMANDS:
         module.add_subparser(sub)
+    for parser in sub.choices.values():  # --debug after the subcommand too
+        add_debug(parser)
     return ap
 
 

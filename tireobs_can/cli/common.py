@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 from collections.abc import Sequence
 
@@ -21,6 +22,31 @@ def add_bus_arguments(parser: argparse.ArgumentParser, *, channel_help: str,
                                                       " (default from the config: socketcan)"))
     group.add_argument("--channel", help=channel_help)
     group.add_argument("--dbc", help="DBC overriding the shipped one")
+
+
+def positive(text: str) -> float:
+    """An argparse type: a finite number above 0 (a duration, a period, a timeout)."""
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 < x < math.inf:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a number above 0")
+    return x
+
+
+def add_common_arguments(parser: argparse.ArgumentParser, prog: str) -> None:
+    """``--version`` and ``--debug`` on a program; ``--debug`` again on each subcommand, where
+    a user puts it after an error's hint (SUPPRESS: the program's own is not overwritten)."""
+    from tireobs_can import __version__
+
+    parser.add_argument("--version", action="version", version=f"{prog} {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
+
+
+def add_debug(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show tracebacks and debug logs")
 
 
 def parse_periods(items: Sequence[str], input_period_ms: float | None = None

@@ -8,7 +8,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from tireobs_can.cli.common import parse_periods
+from tireobs_can.cli.common import parse_periods, positive
 from tireobs_can.config import load_config
 from tireobs_can.protocol.inputs import format_rejections
 
@@ -16,17 +16,21 @@ from tireobs_can.protocol.inputs import format_rejections
 def add_subparser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="plant and estimator on an in-process virtual bus, "
                        "with a candump log and the accuracy summary")
-    p.add_argument("--scenario", default="paper_braking", help="YAML file or shipped name")
-    p.add_argument("--duration", type=float, help="s of the scenario to run (default: all)")
+    p.add_argument("--scenario", default="paper_braking",
+                   help="YAML file or shipped name (default paper_braking; tireobs-plant --list)")
+    p.add_argument("--duration", type=positive, metavar="S",
+                   help="s of the scenario to run (default: all of it)")
     p.add_argument("--log", help="candump -L log to write (default: ./tireobs-demo-<time>.log)")
     p.add_argument("--truth", help="also write the plant's truth to this CSV")
     p.add_argument("--fault", action="append", default=[], metavar="KIND:RATE[:MSGS]",
-                   help="plant fault injection, as tireobs-plant --fault (repeatable)")
-    p.add_argument("--input-period", type=float, metavar="MS",
+                   help="plant fault injection, as tireobs-plant --fault: drop, delay, "
+                   "duplicate, crc, counter, dlc, burst, outage (repeatable)")
+    p.add_argument("--input-period", type=positive, metavar="MS",
                    help="send WheelSpeeds and BrakePressures every MS ms (default: DBC, 1 ms)")
     p.add_argument("--vehicle", metavar="NAME|FILE",
                    help="plant and estimator speak this car's frames (tireobs-can vehicles)")
-    p.add_argument("--config")
+    p.add_argument("--config", metavar="FILE.yaml",
+                   help="observer parameters and service: section, as tireobs-can run's")
     p.add_argument("--fixed", action="store_true", help="use the fixed-point observer")
     p.set_defaults(func=run)
 
@@ -41,6 +45,7 @@ def _dbc_hint() -> str:
 def run(args: argparse.Namespace) -> int:
     from firmware_sim.faults import FaultInjector, parse_fault  # the plant: not the daemon's
     from firmware_sim.scenario import load_scenario
+    from tireobs_can.daemon.service import bind
     from tireobs_can.errors import writing
     from tireobs_can.offline.columns import write_columns
     from tireobs_can.tools.demo import run_demo
@@ -51,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
     if args.vehicle:
         cfg = replace(cfg, service=replace(cfg.service, vehicle=args.vehicle))
     sc = load_scenario(args.scenario)
+    binding = bind(cfg)  # an unknown vehicle is said before anything runs
     faults = FaultInjector([parse_fault(f) for f in args.fault]) if args.fault else None
     periods = parse_periods([], args.input_period)
     log_path = Path(args.log or f"tireobs-demo-{time.strftime('%Y%m%d-%H%M%S')}.log")
@@ -70,11 +76,14 @@ def run(args: argparse.Namespace) -> int:
           f"{sum(s.rejected.values())}, lost {s.lost}; estimate frames sent {sum(s.sent.values())}")
     if args.vehicle:
         print(f"vehicle {args.vehicle}: the plant sent {res.plant_sent}")
-    if math.isnan(a.f_rmse):  # a car without torque: the speed alone
+    if not binding.has_torque:  # a car without torque: the speed alone
         print(f"accuracy of the speed frames sent valid after 0.5 s: v RMSE {a.v_rmse:.3f} m/s "
               f"(max {a.v_max:.2f} m/s), {100 * res.valid_fraction:.1f} % of frames valid; "
               "no force (this car's bus carries no wheel torque; on wheel speeds alone the "
               "speed is valid only while no wheel slips: docs/vehicles.md)")
+    elif math.isnan(a.f_rmse):  # nothing after the observers' settle time
+        print("accuracy: no estimate frame after the 0.5 s settle time to score (the run "
+              f"lasted {args.duration or sc.duration:g} s: give --duration 1 or more)")
     else:
         print(f"accuracy of the estimate frames after 0.5 s: F RMSE {a.f_rmse:.1f} N "
               f"(max {a.f_max:.0f} N), v RMSE {a.v_rmse:.3f} m/s (max {a.v_max:.2f} m/s), "

@@ -22,7 +22,13 @@ from firmware_sim.bus_node import PlantNode
 from firmware_sim.faults import FaultInjector, parse_fault
 from firmware_sim.scenario import Scenario, load_scenario, shipped_scenarios
 from firmware_sim.simulate import run
-from tireobs_can.cli.common import add_bus_arguments, parse_periods, run_main
+from tireobs_can.cli.common import (
+    add_bus_arguments,
+    add_common_arguments,
+    parse_periods,
+    positive,
+    run_main,
+)
 from tireobs_can.config import load_profile
 from tireobs_can.errors import writing
 from tireobs_can.offline.columns import write_columns
@@ -89,16 +95,6 @@ def run_on_bus(args: argparse.Namespace) -> int:
     return 0
 
 
-def _positive(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not 0 < x < float("inf"):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a positive number")
-    return x
-
-
 def _window(text: str) -> int:
     if not text.isdigit() or int(text) < 1:
         raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number of samples >= 1")
@@ -115,11 +111,12 @@ def build_parser() -> argparse.ArgumentParser:
     add_bus_arguments(ap, channel_help="run in real time on this CAN channel (e.g. vcan0)")
     bus = ap.add_argument_group("in real time on the bus")
     bus.add_argument("--loop", action="store_true", help="repeat the scenario until stopped")
-    bus.add_argument("--duration", type=float, help="stop after this many seconds of plant time")
+    bus.add_argument("--duration", type=positive, help="stop after this many seconds of plant time")
     bus.add_argument("--truth", help="CSV of the truth, with each sample's bus time t_bus")
     bus.add_argument("--report", help="JSON of frames sent and faults injected, at exit")
     bus.add_argument("--fault", action="append", default=[], metavar="KIND:RATE[:MSGS]",
-                     help="inject faults: drop, delay, duplicate, crc, counter, dlc, burst; "
+                     help="inject faults: drop, delay, duplicate, crc, counter, dlc, burst, "
+                     "outage; "
                      "RATE per frame; MSGS default WheelSpeeds,BrakePressures (repeatable)")
     bus.add_argument("--vehicle", metavar="NAME|FILE",
                      help="send the car's own frames (a vehicle profile: tireobs-can vehicles)")
@@ -128,11 +125,11 @@ def build_parser() -> argparse.ArgumentParser:
     bus.add_argument("--seed", type=int, default=1, help="seed of the fault injector")
     bus.add_argument("--period", action="append", default=[], metavar="NAME=MS",
                      help="send message NAME every MS ms instead of its DBC cycle time")
-    bus.add_argument("--input-period", type=float, metavar="MS",
+    bus.add_argument("--input-period", type=positive, metavar="MS",
                      help="WheelSpeeds and BrakePressures every MS ms (production: 10-20)")
     bus.add_argument("--no-truth-frame", action="store_true",
                      help="do not send the test-only VehicleSpeedRef frame")
-    bus.add_argument("--sample-period", type=float, metavar="MS",
+    bus.add_argument("--sample-period", type=positive, metavar="MS",
                      help="plant sample period instead of the scenario's (frames at most this "
                      "often; for machines that cannot hold 1 kHz)")
     bus.add_argument("--precompute", action="store_true",
@@ -144,12 +141,12 @@ def build_parser() -> argparse.ArgumentParser:
                      help="a test bench's run paced by the estimator, not the wall clock: after "
                      "each sample a BenchSync frame, then wait for its BenchSyncAck (the daemon "
                      "runs with --clock bus); every sample sent, the same run on any machine")
-    bus.add_argument("--ack-timeout", type=_positive, default=120.0, metavar="S",
+    bus.add_argument("--ack-timeout", type=positive, default=120.0, metavar="S",
                      help="with --lockstep: give up (exit 5) when an ack takes longer")
     bus.add_argument("--lockstep-window", type=_window, default=8, metavar="N",
                      help="with --lockstep: samples sent ahead of the last ack (the estimator's "
                      "run is the same for any N; 1 waits for each)")
-    ap.add_argument("--debug", action="store_true", help="show tracebacks")
+    add_common_arguments(ap, "tireobs-plant")
     return ap
 
 
