@@ -11,6 +11,7 @@
     +-- DbcError                  3  a DBC that cannot carry the network
     +-- FrameError                3  a frame that fails a check; ``reason`` is a :class:`Reject`
     +-- BusError                  5  the CAN bus cannot be opened, or stayed unusable
+    +-- InterruptError          130  SIGINT or SIGTERM: what was done, what a re-run finishes
 
 Every message names what is at fault (key, file and line, message, channel) in one line; the
 command lines print it and exit with ``exit_code``. Foreign errors are chained (``from err``).
@@ -24,6 +25,7 @@ from enum import IntEnum
 from pathlib import Path
 
 EXIT_OK, EXIT_USAGE, EXIT_INPUT, EXIT_INTERNAL, EXIT_BUS = 0, 2, 3, 4, 5
+EXIT_INTERRUPTED = 130  # as a shell reports a command stopped by SIGINT
 
 
 class TireobsError(Exception):
@@ -94,6 +96,12 @@ class BusError(TireobsError, RuntimeError):
     """The CAN interface cannot be opened (missing channel, no permission, no driver)."""
 
     exit_code = EXIT_BUS
+
+
+class InterruptError(TireobsError):
+    """Stopped by SIGINT or SIGTERM; the message says what was done and kept."""
+
+    exit_code = EXIT_INTERRUPTED
 
 
 @contextlib.contextmanager

@@ -91,3 +91,107 @@ def test_every_fault_kind_is_in_the_help():
     for prog, argv in (("tireobs-plant", ["--help"]), ("tireobs-can", ["demo", "--help"])):
         text = " ".join(_run(prog, *argv).stdout.split())
         assert all(k.value in text for k in FaultKind), (prog, text)
+
+
+def test_a_replay_into_a_place_it_cannot_write_names_the_output(tmp_path):
+    r = _run("tireobs-can", "simulate", "paper_braking", "-o", str(tmp_path / "run.csv"))
+    assert r.returncode == 0, r.stderr
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    out = ro / "est.csv" if os.geteuid() else Path("/sys/est.csv")  # root writes anywhere else
+    r = _run("tireobs-can", "replay", str(tmp_path / "run.csv"), "-o", str(out))
+    line = _error_line(r)
+    assert r.returncode == 3 and f"{out}: cannot write" in line and ".part" not in line
+    r = _run("tireobs-can", "replay", str(tmp_path / "run.csv"), "-o", str(tmp_path / "est.txt"))
+    line = _error_line(r)
+    assert r.returncode == 2 and f"{tmp_path / 'est.txt'}: unknown output format .txt" in line
+
+
+def test_a_truncated_blf_is_partial_never_ok(tmp_path):
+    import pyarrow.parquet as pq
+
+    log = tmp_path / "drive.blf"
+    r = _run("tireobs-plant", "--scenario", "paper_braking", "--log", str(log))
+    assert r.returncode == 0, r.stderr
+    whole = log.read_bytes()
+    cut = tmp_path / "cut.blf"
+    cut.write_bytes(whole[: len(whole) // 2])
+    r = _run("tireobs-can", "replay", str(cut), "-o", str(tmp_path / "est.csv"))
+    line = _error_line(r)
+    assert r.returncode == 3 and f"{cut}: partial: truncated" in line, line
+    assert "frames before the cut were replayed" in line
+    assert (tmp_path / "est.csv").is_file()  # the estimates of what was read
+    r = _run("tireobs-can", "replay", str(log), "-o", str(tmp_path / "whole.csv"))
+    assert r.returncode == 0 and "partial" not in r.stderr, r.stderr
+    # in a campaign: its row says partial and why, the whole log's says ok; exit 3
+    (tmp_path / "logs").mkdir()
+    for f in (log, cut):
+        f.rename(tmp_path / "logs" / f.name)
+    r = _run("tireobs-can", "replay", str(tmp_path / "logs"), "-o", str(tmp_path / "out"),
+             "--workers", "1", "--quiet")
+    assert r.returncode == 3 and "Traceback" not in r.stderr, r.stderr
+    rows = {Path(x["log"]).name: x
+            for x in pq.read_table(tmp_path / "out" / "campaign.parquet").to_pylist()}
+    assert rows["cut.blf"]["status"] == "partial" and "truncated" in rows["cut.blf"]["error"]
+    assert rows["drive.blf"]["status"] == "ok"
+    assert 0 < rows["cut.blf"]["samples"] < rows["drive.blf"]["samples"]
+
+
+def _interrupted(argv: list[str], ready, sig: int, cwd: Path) -> subprocess.CompletedProcess:
+    """Run a command, wait until ``ready()``, send ``sig``; what it left."""
+    import signal  # noqa: F401  (the caller's signal numbers)
+    import time
+
+    code = f"import sys; from {PROGRAMS['tireobs-can']} import main; sys.exit(main())"
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.Popen([sys.executable, "-c", code, *argv], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=cwd, env=env)
+    end = time.monotonic() + 120
+    while not ready() and proc.poll() is None and time.monotonic() < end:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=120)
+    return subprocess.CompletedProcess(argv, proc.returncode, out, err)
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_an_interrupted_demo_says_so_in_one_line_and_leaves_no_partial_log(sig, tmp_path):
+    import signal
+
+    log = tmp_path / "demo.log"
+    r = _interrupted(["demo", "--duration", "20", "--log", str(log)],
+                     lambda: log.exists() and log.stat().st_size > 0, getattr(signal, sig),
+                     tmp_path)
+    assert r.returncode == 130, (r.returncode, r.stderr)
+    line = _error_line(r) if "error" in r.stderr else r.stderr.strip()
+    assert r.stderr.strip().count("\n") == 0 and "interrupted" in line, r.stderr
+    assert "Traceback" not in r.stderr and not log.exists()
+
+
+def test_an_interrupted_campaign_says_what_is_kept_and_a_rerun_finishes(tmp_path):
+    import signal
+
+    import pyarrow.parquet as pq
+
+    logs, out = tmp_path / "logs", tmp_path / "out"
+    logs.mkdir()
+    r = _run("tireobs-can", "simulate", "paper_braking", "-o", str(logs / "a.csv"))
+    assert r.returncode == 0, r.stderr
+    for k in range(1, 6):
+        (logs / f"{'abcdef'[k]}.csv").write_bytes((logs / "a.csv").read_bytes())
+    argv = ["replay", str(logs), "-o", str(out), "--workers", "1", "--quiet"]
+    r = _interrupted(argv, lambda: out.exists(), signal.SIGINT, tmp_path)
+    assert r.returncode == 130, (r.returncode, r.stderr)
+    assert "Traceback" not in r.stderr and "still alive" not in r.stderr, r.stderr
+    said = [ln for ln in r.stderr.splitlines() if "interrupted" in ln]
+    assert len(said) == 1 and "logs done and kept; re-run to finish" in said[0], r.stderr
+    done = int(said[0].split("interrupted: ")[1].split(" of ")[0])
+    # nothing under a final name that is not whole: every estimate file there is complete
+    assert not [p for p in out.glob("*.est.*") if not p.name.startswith(".")] or done
+    r = _run("tireobs-can", *argv)
+    assert r.returncode == 0, r.stderr
+    rows = pq.read_table(out / "campaign.parquet").to_pylist()
+    assert len(rows) == 6 and all(x["status"] in ("ok", "skipped") for x in rows)
+    assert sum(x["status"] == "skipped" for x in rows) == done

@@ -100,6 +100,18 @@ def test_campaign_on_a_local_cluster_of_two_workers(logs, tmp_path, capsys, scen
     assert _summary(out)["paper_braking.csv"]["status"] == "skipped"
     main(["replay", str(logs), "-o", str(out), "--workers", "1", "--quiet", "--force"])
     assert _summary(out)["paper_braking.csv"]["status"] == "ok"
+    # other parameters, the fixed-point observer: other estimates, so every log is redone
+    cfg = tmp_path / "r33.yaml"
+    cfg.write_text("observer: {radius: 0.33}\n")
+    main(["replay", str(logs), "-o", str(out), "--workers", "1", "--quiet", "--config", str(cfg)])
+    other = _summary(out)["paper_braking.csv"]
+    assert other["status"] == "ok" and other["f_rmse"] > 10 * rows["paper_braking.csv"]["f_rmse"]
+    main(["replay", str(logs), "-o", str(out), "--workers", "1", "--quiet", "--config", str(cfg)])
+    assert _summary(out)["paper_braking.csv"]["status"] == "skipped"
+    main(["replay", str(logs), "-o", str(out), "--workers", "1", "--quiet", "--fixed"])
+    fixed = _summary(out)["paper_braking.csv"]
+    assert fixed["status"] == "ok" and fixed["f_rmse"] == pytest.approx(
+        rows["paper_braking.csv"]["f_rmse"], abs=0.5)
 
 
 def test_campaign_on_a_scheduler_and_workers_started_apart(logs, tmp_path):

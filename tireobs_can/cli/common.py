@@ -6,10 +6,21 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import signal
 import sys
+import threading
 from collections.abc import Sequence
+from typing import Any
 
-from tireobs_can.errors import EXIT_INPUT, EXIT_INTERNAL, EXIT_USAGE, ConfigError, TireobsError
+from tireobs_can.errors import (
+    EXIT_INPUT,
+    EXIT_INTERNAL,
+    EXIT_INTERRUPTED,
+    EXIT_USAGE,
+    ConfigError,
+    InterruptError,
+    TireobsError,
+)
 
 
 def add_bus_arguments(parser: argparse.ArgumentParser, *, channel_help: str,
@@ -75,8 +86,16 @@ def run_main(prog: str, parser: argparse.ArgumentParser, argv: Sequence[str] | N
     debug = getattr(args, "debug", False)
     logging.basicConfig(level=logging.DEBUG if debug else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")
+    handlers = _interrupt_on_signals()
     try:
         return int(args.func(args))
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: one line, the shell's code
+        print(f"{prog}: interrupted: nothing left under a final name that is not complete",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except InterruptError as err:
+        print(f"{prog}: interrupted: {err}", file=sys.stderr)
+        return err.exit_code
     except BrokenPipeError:  # the reader went away (| head): not an error of ours
         import os
 
@@ -99,3 +118,21 @@ def run_main(prog: str, parser: argparse.ArgumentParser, argv: Sequence[str] | N
         print(f"{prog}: internal error: {type(err).__name__}: {err} (rerun with --debug)",
               file=sys.stderr)
         return EXIT_INTERNAL
+    finally:
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+
+
+def _interrupt_on_signals() -> dict[int, Any]:
+    """SIGINT and SIGTERM stop a command as Ctrl-C does (the daemon and the plant set their
+    own, which stop their loops), with the Dask cluster's farewells silenced first; the
+    handlers before, to put back. None outside the main thread."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+
+    def interrupt(signum: int, frame: Any) -> None:
+        for name in ("distributed", "tornado", "asyncio"):  # "still alive ... killing" etc.
+            logging.getLogger(name).setLevel(logging.CRITICAL)
+        raise KeyboardInterrupt
+
+    return {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}

@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
     from firmware_sim.faults import FaultInjector, parse_fault  # the plant: not the daemon's
     from firmware_sim.scenario import load_scenario
     from tireobs_can.daemon.service import bind
-    from tireobs_can.errors import writing
+    from tireobs_can.errors import InterruptError, writing
     from tireobs_can.offline.columns import write_columns
     from tireobs_can.tools.demo import run_demo
 
@@ -65,7 +65,11 @@ def run(args: argparse.Namespace) -> int:
     print(f"scenario {sc.name}: {' '.join(sc.description.split())}")
     print(f"plant and estimator on an in-process virtual bus, 1 kHz, "
           f"{args.duration or sc.duration:g} s in real time")
-    res = run_demo(sc, cfg, log_path, args.duration, faults=faults, periods=periods)
+    try:
+        res = run_demo(sc, cfg, log_path, args.duration, faults=faults, periods=periods)
+    except KeyboardInterrupt:  # the log is incomplete: not left under its name
+        log_path.unlink(missing_ok=True)
+        raise InterruptError(f"the demo stopped; its incomplete log {log_path} removed") from None
     a, s = res.accuracy, res.stats
     if faults:
         print(f"faults injected: {faults.totals()}; rejected by the estimator: "

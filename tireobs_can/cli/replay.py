@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tireobs_can.errors import EXIT_INPUT, UsageError, writing
+from tireobs_can.errors import EXIT_INPUT, InterruptError, UsageError, writing
 from tireobs_can.offline.campaign import (
     Replayed,
     ReplayOptions,
@@ -98,6 +98,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         rep = replay_stream(path, args.output, _options(args), progress=bar.update, truth=truth,
                             sample=args.plot is not None)
+    except KeyboardInterrupt:
+        raise InterruptError(f"{args.output} not written (made whole or not at all)") from None
     finally:
         bar.close()
     if rep.frames:
@@ -123,6 +125,9 @@ def run(args: argparse.Namespace) -> int:
         with writing(figure):
             plot_run(cols, cols, figure, title=Path(path).name)
         print(f"plot -> {figure}")
+    if rep.damage:  # the estimates of what was read are out, but the log was not whole
+        print(f"tireobs-can: error: {path}: partial: {rep.damage}", file=sys.stderr)
+        return EXIT_INPUT
     return 0
 
 
@@ -144,6 +149,9 @@ def run_campaign_command(args: argparse.Namespace) -> int:
         rows = run_campaign(logs, outputs, _options(args), workers=args.workers,
                             scheduler=args.scheduler, on_row=show.row,
                             plot=args.plot is not None)
+    except KeyboardInterrupt:
+        raise InterruptError(f"{show.done} of {len(logs)} logs done and kept; re-run to finish "
+                          "(the done ones are skipped)") from None
     finally:
         show.close()
         with contextlib.suppress(OSError):
@@ -158,10 +166,11 @@ def run_campaign_command(args: argparse.Namespace) -> int:
         with writing(overview):
             plot_campaign(rows, overview)
         print(f"figures -> {overview} and one beside each log's estimates")
-    failed = sum(r["status"] == "failed" for r in rows)
+    failed = sum(r["status"] in ("failed", "partial") for r in rows)
     steps = sum(int(r["samples"]) * 4 for r in rows if r["status"] == "ok")
     elapsed = time.perf_counter() - t0
-    print(f"{len(rows)} logs: {len(rows) - failed} replayed or up to date, {failed} failed; "
+    print(f"{len(rows)} logs: {len(rows) - failed} replayed or up to date, {failed} failed "
+          "or partial; "
           f"{steps / 1e6:.2f} M wheel-steps in {elapsed:.1f} s, the cluster's start included; "
           f"summary -> {summary[0]}, {summary[1].name}")
     return EXIT_INPUT if failed else 0
@@ -203,6 +212,7 @@ class Progress:
 
     def __init__(self, total: int, quiet: bool, outdir: Path) -> None:
         self.bar = None
+        self.done = 0  # logs whose row came back
         self.logs: dict[str, LogBar] = {}
         self.marks = outdir / ".progress"
         self.stop = threading.Event()
@@ -233,6 +243,7 @@ class Progress:
                 self.logs.pop(name).close()
 
     def row(self, row: dict) -> None:
+        self.done += 1
         if self.bar is not None:
             self.bar.update(1)
             return

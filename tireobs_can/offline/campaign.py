@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import glob
+import hashlib
 import math
 import os
 import queue
@@ -23,11 +24,12 @@ from typing import Any
 
 import numpy as np
 
+from tireobs_can import __version__
 from tireobs_can.config import load_config, load_profile, observer_params
 from tireobs_can.core.observer import ObserverParams
 from tireobs_can.core.types import Health
 from tireobs_can.core.vehicle import WHEELS
-from tireobs_can.errors import ColumnsError, Reject, TireobsError, UsageError
+from tireobs_can.errors import ColumnsError, Reject, TireobsError, UsageError, writing
 from tireobs_can.offline.formats import (
     COLUMN_SUFFIXES,
     ESTIMATE_SUFFIXES,
@@ -75,6 +77,7 @@ class Replayed:
     valid: dict[str, int] = field(default_factory=dict)  # VALID samples by wheel suffix
     v_valid: int = 0  # samples with the fused speed VALID
     shift: float | None = None  # s added to a log's times to meet its truth's (None: no truth)
+    damage: str = ""  # a log that ended before its end (truncated): what was read of it
     accuracy: RunningScore = field(default_factory=RunningScore)
     plot: Sampler | None = None  # a thinned copy of the estimates and the truth, for figures
 
@@ -117,6 +120,40 @@ def _setup(opts: ReplayOptions) -> tuple[ObserverParams, float, bool, Binding | 
 
 
 @cache
+def recipe(opts: ReplayOptions) -> str:
+    """A digest of everything that makes a log's estimates besides the log: the parameters as
+    resolved (config, vehicle profile, fixed point), the DBC's bytes, the format, the package's
+    version and the estimator's sources (Python and C). An output made another way is redone."""
+    params, brake_gain, fixed, vehicle = _setup(opts)
+    h = hashlib.sha256(repr((params, brake_gain, fixed, opts.fmt, __version__,
+                             vehicle.profile if vehicle is not None else None)).encode())
+    if opts.dbc:
+        h.update(Path(opts.dbc).read_bytes())
+    core = Path(__file__).parents[1] / "core"
+    for src in sorted([*core.glob("*.py"), *core.glob("*.c"), *core.glob("*.h")]):
+        h.update(src.read_bytes())
+    return h.hexdigest()[:20]
+
+
+def made_file(out: Path) -> Path:
+    """Beside an estimate file: how it was made (the recipe, the log's size and mtime)."""
+    return out.with_name(f".{out.name}.made")
+
+
+def _made(log: Path, opts: ReplayOptions) -> str:
+    st = log.stat()
+    return f"{recipe(opts)} {st.st_size} {st.st_mtime_ns}\n"
+
+
+def up_to_date(log: Path, out: Path, opts: ReplayOptions) -> bool:
+    """The output exists and was made from this very log the way ``opts`` would make it."""
+    try:
+        return out.is_file() and made_file(out).read_text() == _made(log, opts)
+    except OSError:
+        return False
+
+
+@cache
 def _network(dbc: str | None) -> Network:
     """Our network's codecs, made once a process (the DBC is parsed once)."""
     return Network(load_database(dbc))
@@ -156,6 +193,11 @@ def replay_stream(path: str | Path, out: str | Path, opts: ReplayOptions, *,
     chunks, decoder = _input_chunks(path, opts, vehicle)
     stream = StreamEstimator(params, brake_gain, fixed=fixed, torque=rep.torque)
     tmp = out.with_name(f".{out.name}.part{out.suffix}")
+    if out.suffix.lower() not in ESTIMATE_SUFFIXES:  # said of the name given, not the temporary
+        raise UsageError(f"{out}: unknown output format {out.suffix or '(none)'} "
+                         f"(one of {', '.join(ESTIMATE_SUFFIXES)})")
+    with writing(out):  # an unwritable place is said now, naming the output
+        tmp.touch()
     writer: BackgroundWriter | EstimateWriter = \
         BackgroundWriter(EstimateWriter(tmp)) if pipeline else EstimateWriter(tmp)
     shift: float | None = None
@@ -187,12 +229,14 @@ def replay_stream(path: str | Path, out: str | Path, opts: ReplayOptions, *,
         os.replace(tmp, out)
     finally:
         writer.close()
-        tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):  # the cleanup never hides the error itself
+            tmp.unlink(missing_ok=True)
     if decoder is not None:
         inputs = decoder.inputs
         rep.rejected = {r.name.lower(): int(inputs.rejected[r]) for r in Reject}
         rep.lost, rep.other = int(inputs.lost), int(inputs.other)
         rep.frames = int(sum(inputs.accepted.values()) + sum(inputs.rejected) + inputs.other)
+        rep.damage = decoder.damage
     rep.shift = shift
     return rep
 
@@ -357,6 +401,8 @@ def summary_row(log: Path, out: Path, rep: Replayed) -> dict[str, Any]:
             row[f"valid_{w}"] = count / n
     if rep.accuracy.scored:
         row.update(f_rmse=rep.accuracy.f_rmse, v_rmse=rep.accuracy.v_rmse)
+    if rep.damage:  # usable frames, but not the whole log: never "ok"
+        row.update(status="partial", error=rep.damage)
     return row
 
 
@@ -366,9 +412,9 @@ def replay_log(log: str, out: str, opts: ReplayOptions, plot: bool = False) -> d
     ``failed`` and the reason. Progress goes to OUTDIR/.progress/<output name> for the client."""
     log_p, out_p = Path(log), Path(out)
     try:
-        if (not opts.force and out_p.is_file() and log_p.is_file()
-                and out_p.stat().st_mtime >= log_p.stat().st_mtime):
-            return _row(log_p, out_p, "skipped", "outputs newer than the log (--force redoes)")
+        if not opts.force and log_p.is_file() and up_to_date(log_p, out_p, opts):
+            return _row(log_p, out_p, "skipped",
+                        "up to date: made from this log with these options (--force redoes)")
         if not log_p.is_file():
             return _row(log_p, out_p, "failed", "no such file")
         if log_p.stat().st_size == 0:
@@ -383,7 +429,10 @@ def replay_log(log: str, out: str, opts: ReplayOptions, plot: bool = False) -> d
                 with contextlib.suppress(OSError):
                     mark.write_text(f"{share:.4f} {last[0] - t0:.1f}")
 
+        made = made_file(out_p)
+        made.unlink(missing_ok=True)  # until the new output is complete
         rep = replay_stream(log_p, out_p, opts, progress=progress, sample=plot, pipeline=False)
+        made.write_text(_made(log_p, opts))
         mark.unlink(missing_ok=True)
         row = summary_row(log_p, out_p, rep)
         if plot and rep.plot is not None:
@@ -466,5 +515,5 @@ def format_table(rows: list[dict[str, Any]]) -> str:
                 f"{r['frames']:>9d} {rejected:>8d} {r['lost']:>5d} {valid:>19s} "
                 f"{pct(r['v_valid']):>4s} {num(r['f_rmse'], '.1f'):>7s} "
                 f"{num(r['v_rmse'], '.3f'):>7s}")
-        lines.append(line + (f"  {r['error']}" if r["status"] == "failed" else ""))
+        lines.append(line + (f"  {r['error']}" if r["status"] in ("failed", "partial") else ""))
     return "\n".join(lines)

@@ -67,6 +67,7 @@ class FrameDecoder:
                         for fid, src in self.inputs.sources.items()}
         self.t0: float | None = None  # bus time of the log's first accepted wheel-speed frame
         self.position = 0  # frames fed so far
+        self.damage = ""  # why the log ended before its end (a truncated file), if it did
 
     def columns(self, accepted: Accepted, reverse: np.ndarray | None = None
                 ) -> dict[str, np.ndarray] | None:
@@ -170,10 +171,22 @@ def log_chunks(path: str | Path, network: Network | Binding | None = None,
         else:
             reader = _reader(path)
             yield from batches(_messages(path, reader), _position(getattr(reader, "file", None)))
+            decoder.damage = _truncation(path, reader, decoder.position)
         if decoder.t0 is None:
             raise LogError(f"{path}: no valid WheelSpeeds frame in the log")
 
     return chunks(), decoder
+
+
+def _truncation(path: Path, reader: Any, frames: int) -> str:
+    """A log shorter than its own header says (a BLF's file size: a copy cut short, a logger
+    that lost power): what was read of it, else ""."""
+    said = getattr(reader, "file_size", 0) if isinstance(reader, can.BLFReader) else 0
+    size = path.stat().st_size
+    if said > size:
+        return (f"truncated: {size} of the {said} bytes its header gives; the {frames} frames "
+                "before the cut were replayed")
+    return ""
 
 
 def _position(fh: Any) -> Callable[[], int]:

@@ -75,9 +75,9 @@ def run_demo(sc: Scenario, cfg: Config, log_path: Path, duration: float | None =
     # interpreter's default 5 ms switch interval.
     switch = sys.getswitchinterval()
     sys.setswitchinterval(2e-4)
+    plant_stop = threading.Event()  # the lap's end, or an interrupt
     threads = [threading.Thread(target=svc.run, args=(stop,), name="estimator"),
-               threading.Thread(target=plant.run, args=(threading.Event(), duration),
-                                name="plant")]
+               threading.Thread(target=plant.run, args=(plant_stop, duration), name="plant")]
     recorder = threading.Thread(target=record, name="recorder")
     recorder.start()
     try:
@@ -93,6 +93,7 @@ def run_demo(sc: Scenario, cfg: Config, log_path: Path, duration: float | None =
                     live(line)
         time.sleep(0.02)  # the last frames' estimates
     finally:
+        plant_stop.set()
         stop.set()
         for th in threads:
             th.join()
