@@ -220,8 +220,12 @@ def load_scenario(path: str | Path) -> Scenario:
         hint = f"did you mean {' or '.join(close)}? " if close else ""
         raise ScenarioError(f"{path}: no such scenario file and no shipped scenario of that "
                             f"name ({hint}shipped: {', '.join(names)})")
-    return parse_scenario(read_yaml(p if p.exists() else path, "scenario", ScenarioError),
-                          p.stem)
+    try:
+        return parse_scenario(read_yaml(p, "scenario", ScenarioError), p.stem)
+    except ScenarioError as err:  # a key's error names the file too
+        if str(err).startswith(str(p)):
+            raise
+        raise ScenarioError(f"{p}: {err}") from None
 
 
 def shipped_scenarios() -> list[Path]:

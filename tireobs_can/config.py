@@ -126,7 +126,10 @@ def read_yaml(path: str | Path, what: str, error: type[TireobsError] = ConfigErr
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as err:
-        raise error(f"{path}: not valid YAML ({str(err).splitlines()[0]})") from err
+        mark = getattr(err, "problem_mark", None)  # where the parser gave up: file:line
+        where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
+        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        raise error(f"{where}: not valid YAML ({problem})") from err
 
 
 def load_config(path: str | Path | None) -> Config:

@@ -195,3 +195,62 @@ def test_an_interrupted_campaign_says_what_is_kept_and_a_rerun_finishes(tmp_path
     rows = pq.read_table(out / "campaign.parquet").to_pylist()
     assert len(rows) == 6 and all(x["status"] in ("ok", "skipped") for x in rows)
     assert sum(x["status"] == "skipped" for x in rows) == done
+
+
+def test_simulate_takes_the_scenario_as_everywhere_and_lists_them(tmp_path):
+    r = _run("tireobs-can", "simulate", "--list")
+    assert r.returncode == 0 and "paper_braking" in r.stdout and "abs_cycling" in r.stdout
+    r = _run("tireobs-can", "simulate", "--scenario", "paper_braking", "-o",
+             str(tmp_path / "a.csv"))
+    assert r.returncode == 0 and (tmp_path / "a.csv").is_file(), r.stderr
+    r = _run("tireobs-can", "simulate")
+    assert r.returncode == 2 and "--list" in _error_line(r)
+
+
+def test_errors_name_the_file_and_the_line_or_key(tmp_path):
+    run = tmp_path / "run.csv"
+    run.write_text("t,omega\n0,1\n0.001,1\n")
+    r = _run("tireobs-can", "replay", str(run), "-o", str(tmp_path / "e.csv"))
+    assert r.returncode == 3 and f"{run}: missing column torque" in _error_line(r)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("observer:\n  radius: [1\n")
+    r = _run("tireobs-can", "replay", str(run), "-o", str(tmp_path / "e.csv"), "--config",
+             str(bad))
+    assert r.returncode == 3 and f"{bad}:3: not valid YAML" in _error_line(r)
+    sc = tmp_path / "mine.yaml"
+    sc.write_text("duraton: 3\n")
+    r = _run("tireobs-can", "simulate", str(sc), "-o", str(tmp_path / "s.csv"))
+    assert r.returncode == 3 and f"{sc}: scenario.duraton: unknown key" in _error_line(r)
+
+
+def test_a_cars_log_without_its_profile_gets_a_hint(tmp_path):
+    for suffix in (".log", ".blf"):  # the vectorised candump reader and python-can's
+        log = tmp_path / f"honda{suffix}"
+        r = _run("tireobs-plant", "--scenario", "traction_dry", "--vehicle", "honda",
+                 "--log", str(log))
+        assert r.returncode == 0, r.stderr
+        r = _run("tireobs-can", "replay", str(log), "-o", str(tmp_path / "e.csv"))
+        line = _error_line(r)
+        assert r.returncode == 3 and "--vehicle NAME" in line and "other IDs" in line, line
+
+
+def test_plot_without_matplotlib_is_said_before_the_replay(tmp_path):
+    r = _run("tireobs-can", "simulate", "paper_braking", "-o", str(tmp_path / "run.csv"))
+    assert r.returncode == 0, r.stderr
+    code = ("import sys; sys.modules['matplotlib'] = None\n"
+            "from tireobs_can.cli import main; sys.exit(main())")
+    p = subprocess.run([sys.executable, "-c", code, "replay", str(tmp_path / "run.csv"), "-o",
+                        str(tmp_path / "e.csv"), "--plot"], capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=120)
+    line = _error_line(p)
+    assert p.returncode == 2 and "--plot needs matplotlib" in line
+    assert "pip install -e '.[plot]'" in line and not (tmp_path / "e.csv").exists()
+
+
+def test_help_gives_units_and_defaults():
+    text = " ".join(_run("tireobs-can", "bench", "--help").stdout.split())
+    assert "seconds of each live run (default 60)" in text
+    assert "hours of driving in the replayed run (default 1)" in text
+    text = " ".join(_run("tireobs-can", "demo", "--help").stdout.split())
+    assert "default paper_braking" in text and "--config FILE.yaml" in text
+    assert "``" not in _run("tireobs-plant", "--help").stdout

@@ -53,7 +53,8 @@ def _summary(outdir: Path) -> dict[str, dict]:
             for r in rows}
 
 
-def test_campaign_on_a_local_cluster_of_two_workers(logs, tmp_path, capsys, scenario_run):
+def test_campaign_on_a_local_cluster_of_two_workers(logs, tmp_path, capsys, scenario_run,
+                                                    monkeypatch):
     out = tmp_path / "out"
     rc = main(["replay", str(logs), "-o", str(out), "--workers", "2", "--quiet"])
     assert rc == 3  # three logs failed; every other one was written
@@ -85,9 +86,20 @@ def test_campaign_on_a_local_cluster_of_two_workers(logs, tmp_path, capsys, scen
     csv_rows = (out / "campaign.csv").read_text().splitlines()
     assert len(csv_rows) == 8 and csv_rows[0].startswith('"log","status"')
 
-    # again: every output is newer than its log, nothing is redone, the results are kept
+    # again: every output is newer than its log, nothing is redone, the results are kept,
+    # and no cluster is started for logs that are all up to date (but the failed ones)
     t0 = {p.name: p.stat().st_mtime for p in out.glob("*.est.parquet")}
+    import tireobs_can.offline.fleet as fleet
+
+    real = fleet.run_campaign
+    asked: list[int] = []
+
+    def counting(logs_, *a, **k):
+        asked.append(len(logs_))
+        return real(logs_, *a, **k)
+    monkeypatch.setattr(fleet, "run_campaign", counting)
     main(["replay", str(logs), "-o", str(out), "--workers", "1", "--quiet"])
+    assert asked == [3], asked  # the three failed logs only
     again = _summary(out)
     assert again["abs_cycling.csv"]["status"] == "skipped"
     assert again["abs_cycling.csv"]["f_rmse"] == rows["abs_cycling.csv"]["f_rmse"]
@@ -179,7 +191,21 @@ def test_mf4_estimates_read_back_in_asammdf(tmp_path, scenario_run):
     np.testing.assert_allclose(sig.samples, est["F_hat_fl"])
     np.testing.assert_allclose(sig.timestamps, est["t"])
     assert sig.unit == "N" and mdf.get("v_hat").unit == "m/s"
+    health = mdf.get("health_fl")  # the byte of bits, its bits named
+    assert health.samples.dtype == np.uint8 and "64 UNCONVERGED" in health.comment
+    np.testing.assert_array_equal(health.samples, est["health_fl"])
     mdf.close()
+
+
+def test_parquet_estimates_carry_units_and_the_health_bits(tmp_path, scenario_run):
+    pq = pytest.importorskip("pyarrow.parquet")
+    est = estimate_columns(scenario_run("paper_braking"))
+    write_estimates(tmp_path / "e.parquet", est)
+    schema = pq.read_schema(tmp_path / "e.parquet")
+    units = {f.name: (f.metadata or {}).get(b"unit", b"").decode() for f in schema}
+    assert units["F_hat_fl"] == "N" and units["v_hat"] == "m/s" and units["t"] == "s"
+    assert b"128 DEAD_RECKONED" in schema.metadata[b"health_bits"]
+    assert str(schema.field("health_fl").type) == "uint8"
 
 
 def test_campaign_figures_and_no_progress_left_behind(logs, tmp_path):

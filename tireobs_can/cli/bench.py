@@ -5,18 +5,24 @@ from __future__ import annotations
 import argparse
 import json
 
+from tireobs_can.cli.common import positive
+
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="measure the 1 kHz path and the replay against the "
                        "naive path (table and JSON)")
-    p.add_argument("--duration", type=float, default=60.0, help="s of each live run")
-    p.add_argument("--replay-hours", type=float, default=1.0, help="length of the replayed run")
-    p.add_argument("--repeat", type=int, default=5, help="runs per micro-benchmark (median)")
+    p.add_argument("--duration", type=positive, default=60.0, metavar="S",
+                   help="seconds of each live run (default 60)")
+    p.add_argument("--replay-hours", type=positive, default=1.0, metavar="H",
+                   help="hours of driving in the replayed run (default 1)")
+    p.add_argument("--repeat", type=int, default=5, metavar="N",
+                   help="runs per micro-benchmark, their median reported (default 5)")
     p.add_argument("--interface", choices=("virtual", "socketcan"), default="virtual",
                    help="live runs on socketcan (--channel) instead of the stand-ins: plant and "
                    "estimator as two processes linked by AF_UNIX sockets, and as two threads "
                    "on the in-process virtual bus")
-    p.add_argument("--channel", default="vcan0", help="SocketCAN channel of the live runs")
+    p.add_argument("--channel", default="vcan0",
+                   help="SocketCAN channel of the live runs (default vcan0)")
     p.add_argument("--no-live", action="store_true", help="skip the live runs")
     p.add_argument("--json", help="write every figure to this file")
     p.set_defaults(func=run)

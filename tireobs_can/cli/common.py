@@ -109,8 +109,10 @@ def run_main(prog: str, parser: argparse.ArgumentParser, argv: Sequence[str] | N
     except ImportError as err:  # an optional extra that is not installed
         if debug:
             raise
-        print(f"{prog}: error: {err.name or err} is not installed "
-              "(pip install 'tireobs-can[plot]')", file=sys.stderr)
+        from tireobs_can.offline.formats import install_hint
+
+        print(f"{prog}: error: {err.name or err} is not installed ({install_hint(err.name or '')})",
+              file=sys.stderr)
         return EXIT_INPUT
     except Exception as err:  # a bug: one line unless --debug
         if debug:

@@ -102,7 +102,8 @@ def _window(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="tireobs-plant", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="tireobs-plant", description=__doc__.splitlines()[0]
+                                 .replace("``", ""))
     ap.add_argument("--scenario", default="paper_braking", help="YAML file or shipped name")
     ap.add_argument("-o", "--output", help="offline: CSV for measurements and truth")
     ap.add_argument("--log", help="offline: the frames of the run as a bus log (.log candump "

@@ -19,11 +19,13 @@ from tireobs_can.offline.campaign import (
     format_table,
     merge_previous,
     output_paths,
+    replay_log,
     replay_stream,
+    up_to_date,
     write_summary,
 )
 from tireobs_can.offline.columns import read_columns
-from tireobs_can.offline.formats import ESTIMATE_SUFFIXES
+from tireobs_can.offline.formats import ESTIMATE_SUFFIXES, need
 from tireobs_can.protocol.inputs import format_rejections
 
 
@@ -90,11 +92,14 @@ def _campaign_mode(args: argparse.Namespace) -> bool:
 def run(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers {args.workers}: at least 1")
+    if args.plot is not None:  # said before the replay, not after it
+        need("matplotlib", "--plot")
     if _campaign_mode(args):
         return run_campaign_command(args)
     path = args.inputs[0]
     truth = read_columns(args.truth) if args.truth else None
     bar = LogBar(Path(path).name, quiet=args.quiet)
+    t0 = time.perf_counter()
     try:
         rep = replay_stream(path, args.output, _options(args), progress=bar.update, truth=truth,
                             sample=args.plot is not None)
@@ -108,8 +113,9 @@ def run(args: argparse.Namespace) -> int:
               + (f", {rep.other} frames of other IDs ignored" if args.vehicle else ""))
     if rep.shift:
         print(f"{path}: its times are not the truth's bus times; aligned on the first frame")
-    print(f"{path}: {rep.samples} rows x {rep.wheels} wheel(s) in {rep.seconds:.2f} s "
-          f"-> {args.output}")
+    print(f"{path}: {rep.samples} rows x {rep.wheels} wheel(s), estimated in "
+          f"{rep.seconds:.2f} s of {time.perf_counter() - t0:.2f} s in all (reading, decoding "
+          f"and writing the rest) -> {args.output}")
     line = _accuracy_line(rep)
     if line:
         print(line)
@@ -143,12 +149,23 @@ def run_campaign_command(args: argparse.Namespace) -> int:
         probe.unlink()
     logs = discover(args.inputs)
     outputs = output_paths(logs, outdir, args.format)
+    opts = _options(args)
     show = Progress(len(logs), args.quiet, outdir)
     t0 = time.perf_counter()
     try:
-        rows = run_campaign(logs, outputs, _options(args), workers=args.workers,
-                            scheduler=args.scheduler, on_row=show.row,
-                            plot=args.plot is not None)
+        # the logs already up to date are said here, without starting a cluster for them
+        fresh = [not opts.force and up_to_date(log, out, opts)
+                 for log, out in zip(logs, outputs)]
+        done = {k: replay_log(str(logs[k]), str(outputs[k]), opts)
+                for k in range(len(logs)) if fresh[k]}
+        for row in done.values():
+            show.row(row)
+        todo = [k for k in range(len(logs)) if not fresh[k]]
+        redone = run_campaign([logs[k] for k in todo], [outputs[k] for k in todo], opts,
+                              workers=args.workers, scheduler=args.scheduler,
+                              on_row=show.row, plot=args.plot is not None) if todo else []
+        done.update(zip(todo, redone))
+        rows = [done[k] for k in range(len(logs))]
     except KeyboardInterrupt:
         raise InterruptError(f"{show.done} of {len(logs)} logs done and kept; re-run to finish "
                           "(the done ones are skipped)") from None

@@ -227,6 +227,10 @@ def replay_stream(path: str | Path, out: str | Path, opts: ReplayOptions, *,
         if not rep.samples:
             raise ColumnsError(f"{path}: no rows")
         os.replace(tmp, out)
+    except ColumnsError as err:  # a column's error names the file too
+        if str(err).startswith(str(path)):
+            raise
+        raise ColumnsError(f"{path}: {err}") from None
     finally:
         writer.close()
         with contextlib.suppress(OSError):  # the cleanup never hides the error itself

@@ -138,6 +138,8 @@ def candump_blocks(path: str | Path, network: Network, inputs: Inputs,
                 yield offset
                 return
             line, ident, t_all, data, length = parsed
+            lines = text.count(b"\n")
+            inputs.other += lines - len(t_all)  # other IDs' frames: a car's traffic
             if len(t_all):
                 accepted: Accepted = {}
                 for i, name in wanted.items():
@@ -145,8 +147,8 @@ def candump_blocks(path: str | Path, network: Network, inputs: Inputs,
                     p, t, v = _check_frames(inputs, network[name], line[pos], t_all[pos],
                                             data[pos], length[pos])
                     accepted[name] = (p + first, t, v)
-                first += text.count(b"\n")
                 yield accepted, offset + len(text)
+            first += lines  # a block without input frames still holds lines
             offset += len(text)
             if not chunk:
                 return

@@ -17,13 +17,22 @@ from typing import Any
 
 import numpy as np
 
+from tireobs_can.core.types import Health
 from tireobs_can.errors import ColumnsError, UsageError, writing
 from tireobs_can.offline.columns import read_columns, write_columns
 
-FLEET_EXTRA = "pip install 'tireobs-can[fleet]'"
 ESTIMATE_SUFFIXES = (".parquet", ".csv", ".npz", ".mf4")
 COLUMN_SUFFIXES = (".csv", ".npz", ".parquet")
 UNITS = {"t": "s", "v_hat": "m/s", "F_hat": "N", "slip_hat": "", "health": "", "v_valid": ""}
+
+
+EXTRAS = {"matplotlib": "plot", "opendbc": "vehicles"}  # the rest: fleet
+
+
+def install_hint(module: str) -> str:
+    """How to install the extra that brings ``module``, from PyPI and from a checkout."""
+    extra = EXTRAS.get(module.split(".")[0], "fleet")
+    return f"pip install 'tireobs-can[{extra}]' (from a checkout: pip install -e '.[{extra}]')"
 
 
 def need(module: str, what: str) -> ModuleType:
@@ -31,7 +40,8 @@ def need(module: str, what: str) -> ModuleType:
     try:
         return importlib.import_module(module)
     except ImportError:
-        raise UsageError(f"{what} needs {module.split('.')[0]}: {FLEET_EXTRA}") from None
+        raise UsageError(f"{what} needs {module.split('.')[0]}: "
+                         f"{install_hint(module)}") from None
 
 
 def read_table(path: str | Path) -> dict[str, np.ndarray]:
@@ -141,6 +151,21 @@ def write_estimates(path: str | Path, cols: dict[str, np.ndarray]) -> None:
         writer.close()
 
 
+# the bits of every health column (docs/can.md#health-bits), kept with the estimate files
+HEALTH_BITS = ("bits: " + ", ".join(f"{int(h)} {h.name}" for h in Health
+                                    if h.name and h.value & (h.value - 1) == 0))
+
+
+def _unit(column: str) -> str:
+    return UNITS.get(re.sub(r"_(fl|fr|rl|rr)$", "", column), "")
+
+
+def _mf4_samples(column: str, values: np.ndarray) -> np.ndarray:
+    """Health as the byte of bits it is (a calibration tool shows 192, not 192.0)."""
+    return np.asarray(values).astype(np.uint8) if column.startswith("health") else \
+        np.asarray(values)
+
+
 class EstimateWriter:
     """Estimates written a chunk of rows at a time, in the format the suffix names: Parquet (a
     row group a chunk), CSV (appended), MF4 (one channel group, extended), .npz (kept and
@@ -180,6 +205,10 @@ class EstimateWriter:
         # of measured values costs 60 % of the write and saves nothing
         table = pa.table({k: np.asarray(v).astype(np.uint8) if k.startswith("health")
                           else np.asarray(v) for k, v in cols.items()})
+        # each column's unit in its field's metadata, the health bits' names in the schema's
+        table = table.cast(pa.schema(
+            [f.with_metadata({"unit": _unit(f.name)}) for f in table.schema],
+            metadata={"health_bits": HEALTH_BITS}))
         if self._sink is None:
             self._sink = pq.ParquetWriter(
                 str(self.path), table.schema, compression="lz4",
@@ -199,13 +228,14 @@ class EstimateWriter:
 
         t = np.asarray(cols["t"], dtype=np.float64)
         if self._sink is None:
-            signals = [asammdf.Signal(samples=np.asarray(v), timestamps=t, name=k,
-                                      unit=UNITS.get(re.sub(r"_(fl|fr|rl|rr)$", "", k), ""))
+            signals = [asammdf.Signal(samples=_mf4_samples(k, v), timestamps=t, name=k,
+                                      unit=_unit(k),
+                                      comment=HEALTH_BITS if k.startswith("health") else "")
                        for k, v in cols.items() if k != "t"]
             self._sink = asammdf.MDF(version="4.10")
             self._sink.append(signals, comment="tireobs-can estimates", common_timebase=True)
         else:
-            self._sink.extend(0, [(t, None), *((np.asarray(v), None)
+            self._sink.extend(0, [(t, None), *((_mf4_samples(k, v), None)
                                                 for k, v in cols.items() if k != "t")])
 
     def close(self) -> None:

@@ -173,7 +173,11 @@ def log_chunks(path: str | Path, network: Network | Binding | None = None,
             yield from batches(_messages(path, reader), _position(getattr(reader, "file", None)))
             decoder.damage = _truncation(path, reader, decoder.position)
         if decoder.t0 is None:
-            raise LogError(f"{path}: no valid WheelSpeeds frame in the log")
+            other = int(decoder.inputs.other)
+            hint = (f" (its {other} frames are of other IDs: a car's log? --vehicle NAME maps "
+                    "a car's frames; tireobs-can vehicles lists the profiles)"
+                    if other and isinstance(net, Network) else "")
+            raise LogError(f"{path}: no valid WheelSpeeds frame in the log{hint}")
 
     return chunks(), decoder
 
