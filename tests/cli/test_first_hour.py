@@ -254,3 +254,27 @@ def test_help_gives_units_and_defaults():
     text = " ".join(_run("tireobs-can", "demo", "--help").stdout.split())
     assert "default paper_braking" in text and "--config FILE.yaml" in text
     assert "``" not in _run("tireobs-plant", "--help").stdout
+
+
+def test_each_rmse_says_over_which_samples(tmp_path):
+    import re
+
+    import pyarrow.parquet as pq
+
+    r = _run("tireobs-can", "simulate", "wet_lock", "-o", str(tmp_path / "run.csv"))
+    assert r.returncode == 0, r.stderr
+    r = _run("tireobs-can", "replay", str(tmp_path / "run.csv"), "-o", str(tmp_path / "e.csv"))
+    m = re.search(r"F RMSE \(all samples\) ([0-9.]+) N .*\(VALID samples\) ([0-9.]+) N", r.stdout)
+    assert r.returncode == 0 and m, r.stdout
+    every, valid = map(float, m.groups())
+    assert valid < every  # the lock: not observable, flagged, and far off
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "run.csv").rename(tmp_path / "logs" / "run.csv")
+    r = _run("tireobs-can", "replay", str(tmp_path / "logs"), "-o", str(tmp_path / "out"),
+             "--workers", "1", "--quiet")
+    assert r.returncode == 0 and "F RMSE all/VALID" in r.stdout, r.stdout
+    row = pq.read_table(tmp_path / "out" / "campaign.parquet").to_pylist()[0]
+    assert row["f_rmse"] == pytest.approx(every, abs=0.1)
+    assert row["f_rmse_valid"] == pytest.approx(valid, abs=0.1)
+    r = _run("tireobs-can", "demo", "--duration", "1", cwd=tmp_path)
+    assert r.returncode == 0 and "F RMSE (VALID samples" in r.stdout, r.stdout

@@ -81,7 +81,8 @@ def run(args: argparse.Namespace) -> int:
     if args.vehicle:
         print(f"vehicle {args.vehicle}: the plant sent {res.plant_sent}")
     if not binding.has_torque:  # a car without torque: the speed alone
-        print(f"accuracy of the speed frames sent valid after 0.5 s: v RMSE {a.v_rmse:.3f} m/s "
+        print(f"accuracy after 0.5 s: v RMSE (VALID samples: the frames sent valid) "
+              f"{a.v_rmse:.3f} m/s "
               f"(max {a.v_max:.2f} m/s), {100 * res.valid_fraction:.1f} % of frames valid; "
               "no force (this car's bus carries no wheel torque; on wheel speeds alone the "
               "speed is valid only while no wheel slips: docs/vehicles.md)")
@@ -89,8 +90,9 @@ def run(args: argparse.Namespace) -> int:
         print("accuracy: no estimate frame after the 0.5 s settle time to score (the run "
               f"lasted {args.duration or sc.duration:g} s: give --duration 1 or more)")
     else:
-        print(f"accuracy of the estimate frames after 0.5 s: F RMSE {a.f_rmse:.1f} N "
-              f"(max {a.f_max:.0f} N), v RMSE {a.v_rmse:.3f} m/s (max {a.v_max:.2f} m/s), "
+        print(f"accuracy after 0.5 s: F RMSE (VALID samples: the frames sent valid; the "
+              f"others carry no force) {a.f_rmse:.1f} N (max {a.f_max:.0f} N), v RMSE "
+              f"(VALID samples) {a.v_rmse:.3f} m/s (max {a.v_max:.2f} m/s), "
               f"{100 * res.valid_fraction:.1f} % of frames valid")
     print(f"bus log ({res.frames_logged} frames, candump -L format): {log_path}")
     if args.vehicle:  # the car's frames and the estimates: one DBC holds both

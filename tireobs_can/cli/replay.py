@@ -72,11 +72,12 @@ def _accuracy_line(rep: Replayed) -> str | None:
     a = rep.accuracy
     if not a.scored:  # no truth in the input
         return None
+    speed = (f"v RMSE (all samples) {a.v_rmse:.3f} m/s (max {a.v_max:.2f} m/s), "
+             f"(VALID samples) {a.v_rmse_valid:.3f} m/s")
     if np.isnan(a.f_rmse):  # no force estimated (a car without torque)
-        return (f"accuracy after 0.5 s: v RMSE {a.v_rmse:.3f} m/s (max {a.v_max:.2f} m/s); "
-                "no force estimated")
-    return (f"accuracy after 0.5 s: F RMSE {a.f_rmse:.1f} N (max {a.f_max:.0f} N), "
-            f"v RMSE {a.v_rmse:.3f} m/s (max {a.v_max:.2f} m/s)")
+        return f"accuracy after 0.5 s: {speed}; no force estimated"
+    return (f"accuracy after 0.5 s: F RMSE (all samples) {a.f_rmse:.1f} N (max "
+            f"{a.f_max:.0f} N), (VALID samples) {a.f_rmse_valid:.1f} N; {speed}")
 
 
 def _campaign_mode(args: argparse.Namespace) -> bool:

@@ -378,7 +378,8 @@ def output_paths(logs: list[Path], outdir: Path, fmt: str) -> list[Path]:
 
 SUMMARY_COLUMNS = ("log", "status", "error", "duration_s", "frames", "samples",
                    *(f"rejected_{r.name.lower()}" for r in Reject), "lost",
-                   *(f"valid_{w}" for w in WHEELS), "v_valid", "f_rmse", "v_rmse", "seconds",
+                   *(f"valid_{w}" for w in WHEELS), "v_valid", "f_rmse", "v_rmse",
+                   "f_rmse_valid", "v_rmse_valid", "seconds",
                    "output", "figure")
 
 
@@ -404,7 +405,9 @@ def summary_row(log: Path, out: Path, rep: Replayed) -> dict[str, Any]:
         if count is not None:
             row[f"valid_{w}"] = count / n
     if rep.accuracy.scored:
-        row.update(f_rmse=rep.accuracy.f_rmse, v_rmse=rep.accuracy.v_rmse)
+        a = rep.accuracy  # over all samples after 0.5 s, and over the VALID ones alone
+        row.update(f_rmse=a.f_rmse, v_rmse=a.v_rmse, f_rmse_valid=a.f_rmse_valid,
+                   v_rmse_valid=a.v_rmse_valid)
     if rep.damage:  # usable frames, but not the whole log: never "ok"
         row.update(status="partial", error=rep.damage)
     return row
@@ -491,7 +494,8 @@ def write_summary(rows: list[dict[str, Any]], outdir: Path) -> list[Path]:
 
     from tireobs_can.errors import writing
 
-    table = pa.Table.from_pylist([{k: r[k] for k in SUMMARY_COLUMNS} for r in rows])
+    # a row kept from an older summary may lack a newer column: NaN there
+    table = pa.Table.from_pylist([{k: r.get(k, math.nan) for k in SUMMARY_COLUMNS} for r in rows])
     paths = [outdir / f"{SUMMARY_NAME}.parquet", outdir / f"{SUMMARY_NAME}.csv"]
     with writing(paths[0]):
         pq.write_table(table, str(paths[0]))
@@ -505,19 +509,22 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     def pct(x: float) -> str:
         return "-" if math.isnan(x) else f"{100 * x:.0f}"
 
-    def num(x: float, fmt: str) -> str:
+    def num(x: float | None, fmt: str) -> str:
         return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
 
     head = (f"{'log':28s} {'status':8s} {'dur s':>7s} {'frames':>9s} {'rejected':>8s} "
-            f"{'lost':>5s} {'VALID % fl/fr/rl/rr':>19s} {'v %':>4s} {'F RMSE':>7s} {'v RMSE':>7s}")
-    lines = [head, "-" * len(head)]
+            f"{'lost':>5s} {'VALID % fl/fr/rl/rr':>19s} {'v %':>4s} {'F RMSE all/VALID':>16s} "
+            f"{'v RMSE all/VALID':>16s}")
+    lines = ["RMSE after 0.5 s: over all samples / over the VALID samples alone (N, m/s)",
+             head, "-" * len(head)]
     for r in rows:
         rejected = sum(int(r[f"rejected_{x.name.lower()}"]) for x in Reject)
         valid = "/".join(pct(r[f"valid_{w}"]) for w in WHEELS)
         name = Path(r["log"]).name
         line = (f"{name[-28:]:28s} {r['status']:8s} {num(r['duration_s'], '.1f'):>7s} "
                 f"{r['frames']:>9d} {rejected:>8d} {r['lost']:>5d} {valid:>19s} "
-                f"{pct(r['v_valid']):>4s} {num(r['f_rmse'], '.1f'):>7s} "
-                f"{num(r['v_rmse'], '.3f'):>7s}")
+                f"{pct(r['v_valid']):>4s} "
+                f"{num(r['f_rmse'], '.1f') + '/' + num(r.get('f_rmse_valid'), '.1f'):>16s} "
+                f"{num(r['v_rmse'], '.3f') + '/' + num(r.get('v_rmse_valid'), '.3f'):>16s}")
         lines.append(line + (f"  {r['error']}" if r["status"] in ("failed", "partial") else ""))
     return "\n".join(lines)

@@ -3,10 +3,12 @@ and of the estimate frames of a recorded run (:func:`score_frames`)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from tireobs_can.core.types import Health
 from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.errors import LogError
 from tireobs_can.protocol.network import WHEEL_SUFFIXES
@@ -94,14 +96,18 @@ def _score_speed(speed: dict[str, np.ndarray], truth: dict[str, np.ndarray], set
 
 
 class RunningScore:
-    """:func:`score`'s RMSEs and maxima accumulated chunk by chunk (a log longer than memory);
-    ``t_band`` needs the whole run and is not kept."""
+    """:func:`score`'s RMSEs and maxima accumulated chunk by chunk (a log longer than memory),
+    over all samples after the settle time and over the VALID ones alone (a wheel's force where
+    its health has VALID, the speed where ``v_valid``); ``t_band`` needs the whole run and is
+    not kept."""
 
     def __init__(self, settle: float = 0.5) -> None:
         self.settle = settle
         self.f_sq = self.v_sq = 0.0
         self.f_n = self.v_n = 0
         self.f_max = self.v_max = 0.0
+        self.f_sq_valid = self.v_sq_valid = 0.0
+        self.f_n_valid = self.v_n_valid = 0
         self.scored = False
 
     def add(self, est: dict[str, np.ndarray], truth: dict[str, np.ndarray]) -> None:
@@ -121,6 +127,19 @@ class RunningScore:
         self.v_n += v_err.size
         self.f_max = max(self.f_max, float(np.max(np.abs(f_err))))
         self.v_max = max(self.v_max, float(np.max(np.abs(v_err))))
+        for k in est:  # the VALID samples: each wheel's own flag
+            health = est.get(k.replace("F_hat", "health")) if k.startswith("F_hat") else None
+            if health is None or k.replace("F_hat", "F_true") not in truth:
+                continue
+            ok = after & ((health.astype(np.int64) & int(Health.VALID)) != 0)
+            e = est[k][ok] - truth[k.replace("F_hat", "F_true")][ok]
+            self.f_sq_valid += float(np.sum(e**2))
+            self.f_n_valid += e.size
+        v_ok = after & (est["v_valid"] != 0) if "v_valid" in est else after & np.isfinite(
+            est["v_hat"])
+        e = est["v_hat"][v_ok] - truth["v_true"][v_ok]
+        self.v_sq_valid += float(np.sum(e**2))
+        self.v_n_valid += e.size
 
     @property
     def f_rmse(self) -> float:
@@ -129,3 +148,11 @@ class RunningScore:
     @property
     def v_rmse(self) -> float:
         return float(np.sqrt(self.v_sq / self.v_n)) if self.v_n else float("nan")
+
+    @property
+    def f_rmse_valid(self) -> float:
+        return float(np.sqrt(self.f_sq_valid / self.f_n_valid)) if self.f_n_valid else math.nan
+
+    @property
+    def v_rmse_valid(self) -> float:
+        return float(np.sqrt(self.v_sq_valid / self.v_n_valid)) if self.v_n_valid else math.nan
