@@ -278,3 +278,17 @@ def test_each_rmse_says_over_which_samples(tmp_path):
     assert row["f_rmse_valid"] == pytest.approx(valid, abs=0.1)
     r = _run("tireobs-can", "demo", "--duration", "1", cwd=tmp_path)
     assert r.returncode == 0 and "F RMSE (VALID samples" in r.stdout, r.stdout
+
+
+def test_the_demo_reads_as_prose_with_a_verdict(tmp_path):
+    r = _run("tireobs-can", "demo", "--duration", "1.5", "--fault", "crc:0.01", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    out = r.stdout
+    assert "health_fl VALID" in out and "health_fl 1 " not in out  # bits by name
+    assert "verdict: PASS (F RMSE (VALID samples)" in out
+    assert "{" not in out and "}" not in out  # no Python reprs
+    assert "faults injected: crc " in out
+    r = _run("tireobs-can", "demo", "--duration", "1.5", "--vehicle", "toyota", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "(no force on this bus)" in r.stdout and "(est " not in r.stdout.split("F_fl")[1][:30]
+    assert "{" not in r.stdout and "verdict: " in r.stdout

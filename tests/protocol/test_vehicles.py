@@ -288,7 +288,7 @@ def test_plant_log_in_a_cars_format_replays_from_every_log_format(tmp_path: Path
     assert est["v_valid"].mean() > 0.85
     assert np.all(np.isnan(est["F_hat_fl"]))
     line = next(ln for ln in text.splitlines() if ln.startswith("accuracy"))
-    assert float(line.split("v RMSE ")[1].split()[0]) < 0.05
+    assert float(line.split("v RMSE (all samples) ")[1].split()[0]) < 0.05
 
 
 def test_random_frames_of_every_profile_are_counted_never_raise_never_nan() -> None:

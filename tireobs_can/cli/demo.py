@@ -35,6 +35,11 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _counts(counts: dict[str, int]) -> str:
+    """``WHEEL_SPEEDS 333, ESP_05 100`` (or ``none``): a mapping for a person to read."""
+    return ", ".join(f"{k} {v}" for k, v in counts.items()) or "none"
+
+
 def _dbc_hint() -> str:
     from tireobs_can.protocol.network import default_dbc
 
@@ -64,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
         log_path.touch()
     print(f"scenario {sc.name}: {' '.join(sc.description.split())}")
     print(f"plant and estimator on an in-process virtual bus, 1 kHz, "
-          f"{args.duration or sc.duration:g} s in real time")
+          f"{args.duration or sc.duration:g} s in real time, once the plant has computed its "
+          "lap (a few seconds)", flush=True)
     try:
         res = run_demo(sc, cfg, log_path, args.duration, faults=faults, periods=periods)
     except KeyboardInterrupt:  # the log is incomplete: not left under its name
@@ -72,14 +78,21 @@ def run(args: argparse.Namespace) -> int:
         raise InterruptError(f"the demo stopped; its incomplete log {log_path} removed") from None
     a, s = res.accuracy, res.stats
     if faults:
-        print(f"faults injected: {faults.totals()}; rejected by the estimator: "
+        print(f"faults injected: {_counts(faults.totals())}; rejected by the estimator: "
               f"{format_rejections(s.rejected)}")
-    print(f"estimator: {s.ticks} ticks, {s.missed} deadline misses, tick lateness us "
-          f"[{s.lateness.summary()}], frame-to-estimate latency us [{s.latency.summary()}]")
+    share = s.missed / max(s.ticks + s.missed, 1)
+    print(f"estimator: {s.ticks} ticks, {s.missed} deadline misses ({100 * share:.1f} %), "
+          f"tick lateness us [{s.lateness.summary()}], frame-to-estimate latency us "
+          f"[{s.latency.summary()}]")
+    if s.missed:  # what a miss is, and why here
+        print("  a miss is a 1 ms tick that started more than a period late; here plant, "
+              "estimator and recorder share one Python interpreter on this machine, so misses "
+              "measure the machine's load, not the daemon's (alone on a vehicle computer: "
+              "docs/performance.md); a late tick integrates the time it missed")
     print(f"inputs accepted {sum(s.accepted.values())}, rejected "
           f"{sum(s.rejected.values())}, lost {s.lost}; estimate frames sent {sum(s.sent.values())}")
     if args.vehicle:
-        print(f"vehicle {args.vehicle}: the plant sent {res.plant_sent}")
+        print(f"vehicle {args.vehicle}: the plant sent {_counts(res.plant_sent)}")
     if not binding.has_torque:  # a car without torque: the speed alone
         print(f"accuracy after 0.5 s: v RMSE (VALID samples: the frames sent valid) "
               f"{a.v_rmse:.3f} m/s "
@@ -94,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
               f"others carry no force) {a.f_rmse:.1f} N (max {a.f_max:.0f} N), v RMSE "
               f"(VALID samples) {a.v_rmse:.3f} m/s (max {a.v_max:.2f} m/s), "
               f"{100 * res.valid_fraction:.1f} % of frames valid")
+    print(res.verdict())
     print(f"bus log ({res.frames_logged} frames, candump -L format): {log_path}")
     if args.vehicle:  # the car's frames and the estimates: one DBC holds both
         print(f"  decode it: tireobs-can dbc --vehicle {args.vehicle} -o merged.dbc && "

@@ -27,6 +27,11 @@ class Health(IntFlag):
     DEAD_RECKONED = 128  # this wheel's speed is dead-reckoned (locked, or past the peak)
 
 
+def health_names(h: int) -> str:
+    """A health byte by its bits' names (``UNCONVERGED+DEAD_RECKONED``); ``none`` for 0."""
+    return "+".join(b.name for b in Health if b.name and int(h) & b.value) or "none"
+
+
 NOT_VALID = (Health.STALE | Health.LOCKED | Health.STANDSTILL | Health.RESET | Health.SATURATED
              | Health.UNCONVERGED)
 

@@ -23,12 +23,16 @@ from firmware_sim.bus_node import PlantNode
 from firmware_sim.faults import FaultInjector
 from firmware_sim.scenario import Scenario
 from tireobs_can.config import Config
+from tireobs_can.core.types import health_names
 from tireobs_can.daemon.service import EstimatorService, bind, open_estimator_bus
 from tireobs_can.daemon.telemetry import TickStats
 from tireobs_can.offline.frames import estimate_frames
 from tireobs_can.offline.logs import read_log
 from tireobs_can.offline.scoring import Accuracy, score_frames
 from tireobs_can.protocol.vehicle_network import bind_profile
+
+# What the demo's run is held to: the vcan tests' bounds (F over the frames sent VALID)
+TARGETS = {"f_rmse": 60.0, "v_rmse": 0.3, "valid": 0.98}
 
 
 @dataclass
@@ -41,6 +45,22 @@ class DemoResult:
     truth: dict[str, np.ndarray]
     plant_sent: dict[str, int]
     frames: dict[str, dict[str, np.ndarray]]  # the log, decoded by message
+    has_torque: bool = True  # the bus carries the wheel torque: forces are estimated
+
+    def verdict(self) -> str:
+        """PASS or FAIL against :data:`TARGETS`, with each figure and its bound."""
+        a, checks = self.accuracy, []
+        if self.has_torque:
+            checks.append((a.f_rmse <= TARGETS["f_rmse"],
+                           f"F RMSE (VALID samples) {a.f_rmse:.1f} <= {TARGETS['f_rmse']:g} N"))
+        checks.append((a.v_rmse <= TARGETS["v_rmse"],
+                       f"v RMSE {a.v_rmse:.3f} <= {TARGETS['v_rmse']:g} m/s"))
+        if self.has_torque:
+            checks.append((self.valid_fraction >= TARGETS["valid"],
+                           f"VALID {100 * self.valid_fraction:.1f} >= "
+                           f"{100 * TARGETS['valid']:g} % of the frames"))
+        ok = all(passed for passed, _ in checks)  # a NaN figure fails its check
+        return f"verdict: {'PASS' if ok else 'FAIL'} ({'; '.join(t for _, t in checks)})"
 
 
 def run_demo(sc: Scenario, cfg: Config, log_path: Path, duration: float | None = None,
@@ -107,7 +127,8 @@ def run_demo(sc: Scenario, cfg: Config, log_path: Path, duration: float | None =
     frames = estimate_frames(read_log(log_path), net)
     acc, frac = score_frames(frames, truth)
     n = sum(len(f.get("t_bus", ())) for f in frames.values())
-    return DemoResult(acc, frac, svc.stats(), log_path, n, truth, dict(plant.sent), frames)
+    return DemoResult(acc, frac, svc.stats(), log_path, n, truth, dict(plant.sent), frames,
+                      binding.has_torque)
 
 
 def _live_line(plant: PlantNode, svc: EstimatorService) -> str | None:
@@ -115,6 +136,8 @@ def _live_line(plant: PlantNode, svc: EstimatorService) -> str | None:
     if s is None or e is None:
         return None
     w = e.wheels[0]
+    force = f"est {w.force:7.0f}" if svc.has_torque else "no force on this bus"
     return (f"t={plant.t_offset + s.t:4.1f} s  v {s.v:5.2f} m/s (est {e.v:5.2f})  "
-            f"F_fl {s.force[0]:7.0f} N (est {w.force:7.0f})  "
-            f"slip_fl {s.slip[0]:+.3f} (est {w.slip:+.3f})  health {int(w.health):2d}")
+            f"F_fl {s.force[0]:7.0f} N ({force})  "
+            f"slip_fl {s.slip[0]:+.3f} (est {w.slip:+.3f})  health_fl "
+            f"{health_names(int(w.health))}")

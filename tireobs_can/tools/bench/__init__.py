@@ -35,34 +35,41 @@ def run_all(duration: float = 60.0, replay_hours: float = 1.0, repeat: int = 5,
             transports: tuple[str, ...] = ("processes", "in-process"), channel: str = "vcan0",
             echo: Callable[[str], None] = print) -> dict[str, Any]:
     res: dict[str, Any] = {"machine": machine(), "targets": TARGETS}
-    echo(f"machine: {res['machine']}")
+    echo(f"machine: {_figures(res['machine'])}")
     res["observer_step_us"] = observer_steps(repeat)
-    echo(f"observer step: {res['observer_step_us']}")
+    echo(f"observer step (us): {_figures(res['observer_step_us'])}")
     res["codec_us"] = codec_costs(Network(), repeat)
-    echo(f"codec: {res['codec_us']}")
+    echo(f"codec (us): {_figures(res['codec_us'])}")
     res["tick_us"] = tick_costs(Network(), repeat)
-    echo(f"tick: {res['tick_us']}")
+    echo(f"tick (us): {_figures(res['tick_us'])}")
     res["baseline"] = {}
     if transports:
         for rt in (True, False):
             sched = "SCHED_FIFO" if rt else "normal scheduling"
             echo(f"baselines, {sched}: {duration:g} s each ...")
             res["baseline"][f"bare Python loop, {sched}"] = bare_loop(rt, duration)
+            echo(f"  bare Python loop: {_figures(res['baseline'][f'bare Python loop, {sched}'])}")
             cyc = cyclictest(rt, duration)
             if cyc is not None:
                 res["baseline"][f"cyclictest (C), {sched}"] = cyc
-            echo(f"  {res['baseline']}")
+                echo(f"  cyclictest (C): {_figures(cyc)}")
     res["live"] = {}
     for transport in transports:
         for kind, rt in LIVE_RUNS[transport]:
             key = f"{kind}, {transport}, {'SCHED_FIFO' if rt else 'normal scheduling'}"
             echo(f"live run {key}: {duration:g} s ...")
             res["live"][key] = live_run(kind, rt, duration, transport, channel)
-            echo(f"  {res['live'][key]}")
+            echo(f"  {_figures(res['live'][key])}")
     with tempfile.TemporaryDirectory() as tmp:
         echo(f"replay of {replay_hours:g} h at 1 kHz ...")
         res["replay_wheel_steps_s"] = replay_figures(replay_hours, Path(tmp))
     return res
+
+
+def _figures(values: dict[str, Any]) -> str:
+    """``name value, ...`` for a progress line (numbers to 3 significant digits)."""
+    return ", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}"
+                     for k, v in values.items())
 
 
 def table(res: dict[str, Any]) -> str:
