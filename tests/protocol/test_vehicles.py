@@ -315,3 +315,31 @@ def test_random_frames_of_every_profile_are_counted_never_raise_never_nan() -> N
             assert math.isfinite(e.v) and all(math.isfinite(w.slip) for w in e.wheels)
         assert sum(inputs.rejected) + sum(inputs.accepted.values()) == 3000, name
         assert inputs.rejected[Reject.LENGTH] > 0, name
+
+
+def test_the_walk_through_profile_in_the_docs_is_the_tested_one_and_runs_as_printed(
+        tmp_path, monkeypatch, capsys):
+    """docs/vehicles.md prints the whole my_car.yaml and two commands: the same file, and the
+    commands, run as printed beside a copy of it, give what the page says."""
+    import re
+    import shlex
+
+    from tireobs_can.cli.plant import main as plant_main
+
+    page = (Path(__file__).parents[2] / "docs" / "vehicles.md").read_text()
+    block = re.search(r"```yaml\n(.*?)```", page, re.S)
+    assert block and block.group(1) == MY_CAR.read_text()
+    (tmp_path / "my_car.yaml").write_text(block.group(1))
+    (tmp_path / "my_car.dbc").write_text((MY_CAR.parent / "my_car.dbc").read_text())
+    commands = re.findall(r"^ {8}(tireobs-(?:plant|can) .*my_car\.yaml.*)$", page, re.M)
+    assert [c.split()[0] for c in commands] == ["tireobs-plant", "tireobs-can"], commands
+    monkeypatch.chdir(tmp_path)
+    assert plant_main(shlex.split(commands[0])[1:]) == 0
+    assert main(shlex.split(commands[1])[1:]) == 0
+    assert (tmp_path / "est.csv").is_file() and (tmp_path / "my_car.log").is_file()
+    said = capsys.readouterr().out  # the figures the page quotes
+    f_rmse = re.search(r"F RMSE \(all samples\) ([0-9.]+) N", said)
+    v_rmse = re.search(r"v RMSE \(all samples\) ([0-9.]+) m/s", said)
+    assert f_rmse and v_rmse and "501 wheel-speed frames decoded" in said, said
+    assert f"F RMSE {f_rmse.group(1)} N" in page and f"RMSE {v_rmse.group(1)} m/s" in " ".join(
+        page.split()), (f_rmse.group(1), v_rmse.group(1))
