@@ -292,3 +292,16 @@ def test_the_demo_reads_as_prose_with_a_verdict(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "(no force on this bus)" in r.stdout and "(est " not in r.stdout.split("F_fl")[1][:30]
     assert "{" not in r.stdout and "verdict: " in r.stdout
+
+
+def test_a_candump_log_cut_mid_line_is_partial_too(tmp_path):
+    log = tmp_path / "drive.log"
+    r = _run("tireobs-plant", "--scenario", "paper_braking", "--log", str(log))
+    assert r.returncode == 0, r.stderr
+    text = log.read_bytes()
+    cut = tmp_path / "cut.log"
+    cut.write_bytes(text[: len(text) // 2 + 7])  # into a line
+    r = _run("tireobs-can", "replay", str(cut), "-o", str(tmp_path / "est.csv"))
+    line = _error_line(r)
+    assert r.returncode == 3 and "partial: truncated: its last line is cut short" in line
+    assert (tmp_path / "est.csv").is_file()

@@ -4,6 +4,7 @@ separate processes), one estimate file and one summary row each, bad logs named 
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -252,3 +253,53 @@ def test_progress_bars_follow_the_workers_marks(tmp_path, monkeypatch, capsys):
     quiet.row({"log": "b.log", "status": "failed", "error": "empty file"})
     quiet.close()
     assert "b.log: failed: empty file" in capsys.readouterr().err
+
+
+def test_figures_an_engineer_reads(tmp_path, scenario_run):
+    """Every wheel's force, not-VALID shading on every panel, no legend entry for an empty
+    series, the vehicle in the title; the campaign's RMSE on log axes across decades, logs
+    without truth said, failed ones marked."""
+    pytest.importorskip("matplotlib")
+    import matplotlib.pyplot as plt
+
+    from tireobs_can.offline import plot
+
+    saved: list = []
+    real = plt.Figure.savefig
+
+    def keep(fig, *a, **k):
+        saved.append(fig)
+        return real(fig, *a, **k)
+    plt.Figure.savefig = keep
+    try:
+        cols = scenario_run("wet_lock")
+        est = {**estimate_columns(cols), **{k: v for k, v in cols.items() if "_true" in k}}
+        est["F_hat_rr"] = np.full_like(est["F_hat_rr"], np.nan)  # one wheel without a force
+        plot.plot_run(est, est, tmp_path / "run.png", title="wet_lock, vehicle tireobs")
+        rows = [{"log": "a.csv", "status": "ok", "v_valid": 0.9, "f_rmse": 1.6,
+                 "v_rmse": 0.04, **{f"valid_{w}": 0.9 for w in plot.WHEELS}},
+                {"log": "b.csv", "status": "ok", "v_valid": 0.3, "f_rmse": 756.0,
+                 "v_rmse": 1.8, **{f"valid_{w}": 0.3 for w in plot.WHEELS}},
+                {"log": "c.log", "status": "ok", "v_valid": 0.8, "f_rmse": math.nan,
+                 "v_rmse": math.nan, **{f"valid_{w}": 0.8 for w in plot.WHEELS}},
+                {"log": "d.log", "status": "failed", "v_valid": math.nan, "f_rmse": math.nan,
+                 "v_rmse": math.nan, **{f"valid_{w}": math.nan for w in plot.WHEELS}}]
+        plot.plot_campaign(rows, tmp_path / "campaign.png")
+    finally:
+        plt.Figure.savefig = real
+    run_fig, camp_fig = saved
+    assert run_fig._suptitle.get_text() == "wet_lock, vehicle tireobs"
+    forces = [ax for ax in run_fig.axes if ax.get_ylabel().startswith("force")]
+    assert [ax.get_ylabel() for ax in forces] == [f"force {w} (N)" for w in plot.WHEELS]
+    for ax in [*forces, run_fig.axes[1]]:  # each force panel and the speed: shaded
+        labels = ax.get_legend_handles_labels()[1]
+        assert "not VALID" in labels, (ax.get_ylabel(), labels)
+    assert "estimated" not in forces[3].get_legend_handles_labels()[1]  # the empty series
+    assert "estimated" in forces[0].get_legend_handles_labels()[1]
+    f_ax, v_ax = camp_fig.axes[1], camp_fig.axes[2]
+    assert f_ax.get_xscale() == "log" and v_ax.get_xscale() == "log"
+    assert f_ax.get_xlabel() == "F RMSE, all samples (N)"
+    texts = [t.get_text() for t in f_ax.texts]
+    assert "no truth" in texts and " 1.6" in texts and " 756" in texts
+    names = [t.get_text() for t in camp_fig.axes[0].get_yticklabels()]
+    assert "d.log  [failed]" in names and "a.csv" in names

@@ -63,6 +63,23 @@ def networkd(boots) -> dict:
     return _stage(boots, "networkd")
 
 
+def _speed_errors(t: np.ndarray, v: np.ndarray, truth: dict[str, np.ndarray],
+                  age: float = 0.3, dense: float = 0.05) -> np.ndarray:
+    """Each speed frame against the plant's true speed at the time its inputs were sent (at
+    most ``age`` s before the frame: the guest's 200 ms staleness budget and a tick): the
+    closest true value in that window. NaN where the truth frames there are further than
+    ``dense`` s apart (not known), so a gap in the truth is never read as a truth."""
+    tt, vt = truth["t_bus"], truth["VehicleSpeedTrue"]
+    out = np.full(len(t), np.nan)
+    for k, (tk, vk) in enumerate(zip(t, v)):
+        window = (tt >= tk - age) & (tt <= tk)
+        times = tt[window]
+        if len(times) >= 2 and tk - times[-1] <= dense and np.max(np.diff(times)) <= dense \
+                and times[0] - (tk - age) <= dense:
+            out[k] = np.min(np.abs(vt[window] - vk))
+    return out
+
+
 def _frames(path: str) -> dict[str, dict[str, np.ndarray]]:
     return estimate_frames(read_log(path), NET)
 
@@ -99,12 +116,14 @@ def test_candump_sees_estimates_that_decode_and_match_the_plant(units):
     # thirds of the frames, the more the slower the guest
     ok = np.isfinite(speed["VehicleSpeed"])
     assert ok.sum() >= 5, ok.mean()  # measured 14-67 %
-    v_true = np.interp(speed["t_bus"][ok], truth["t_bus"], truth["VehicleSpeedTrue"])
-    err = speed["VehicleSpeed"][ok] - v_true
-    # Inside the VALID bound (1 m/s). In the guest it is mostly latency: 0.10 m/s on earlier
-    # runs, 0.48 on one at 18 ticks a second, where an estimate leaves tens of ms after its
-    # wheel speed while the ABS stop decelerates at about 8 m/s^2.
-    assert np.sqrt(np.mean(err**2)) < SPEED_BOUND, np.sqrt(np.mean(err**2))
+    err = _speed_errors(speed["t_bus"][ok], speed["VehicleSpeed"][ok], truth)
+    # Inside the VALID bound (1 m/s), against the plant's speed when the estimate's inputs
+    # were sent: in a starved guest an estimate leaves up to a staleness budget after its
+    # wheel speed (0.10 m/s on earlier runs at a plain interpolation, 0.48 at 18 ticks a
+    # second). A busy host's run had 2 s without truth frames across the lap's restart, where
+    # a plain interpolation made a 'truth' of 15 m/s for a car at a standstill.
+    assert np.isfinite(err).sum() >= 5, err
+    assert np.sqrt(np.nanmean(err**2)) < SPEED_BOUND, err
     assert np.isfinite(forces["TireForce_FL"]).sum() >= 5
 
 

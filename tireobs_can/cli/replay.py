@@ -130,7 +130,8 @@ def run(args: argparse.Namespace) -> int:
         figure = args.plot or str(Path(args.output).with_suffix(".png"))
         cols = rep.plot.columns()
         with writing(figure):
-            plot_run(cols, cols, figure, title=Path(path).name)
+            plot_run(cols, cols, figure,
+                     title=f"{Path(path).name}, vehicle {args.vehicle or 'tireobs'}")
         print(f"plot -> {figure}")
     if rep.damage:  # the estimates of what was read are out, but the log was not whole
         print(f"tireobs-can: error: {path}: partial: {rep.damage}", file=sys.stderr)

@@ -447,7 +447,8 @@ def replay_log(log: str, out: str, opts: ReplayOptions, plot: bool = False) -> d
 
             figure = out_p.with_suffix(".png")
             cols = rep.plot.columns()
-            plot_run(cols, cols, str(figure), title=log_p.name)
+            plot_run(cols, cols, str(figure),
+                     title=f"{log_p.name}, vehicle {opts.vehicle or 'tireobs'}")
             row["figure"] = str(figure)
         return row
     except TireobsError as err:

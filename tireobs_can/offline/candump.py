@@ -116,12 +116,14 @@ def parse_lines(text: bytes, wanted: Iterable[int]
 
 
 def candump_blocks(path: str | Path, network: Network, inputs: Inputs,
-                   block: int = _CHUNK) -> Iterator[tuple[Accepted, int] | int]:
+                   block: int = _CHUNK, damage: list[str] | None = None
+                   ) -> Iterator[tuple[Accepted, int] | int]:
     """The accepted input frames of a candump ``-L`` log a block of text at a time, checked
     into ``inputs`` (its counts and alive-counter histories carry over); positions count from
     the log's first frame. A block with a line this reader does not take (FD, remote and error
     frames, comments) ends the iteration with its byte offset: the general reader goes on from
-    there. Each block comes with the byte offset it ends at."""
+    there. Each block comes with the byte offset it ends at. A last line cut short (a log
+    copied while it was written) is left out and said in ``damage``."""
     wanted = {network[n].frame_id: n for n in INPUT_MESSAGES}
     first = 0  # position of the block's first frame in the log
     offset = 0  # byte offset of the block's text
@@ -130,9 +132,15 @@ def candump_blocks(path: str | Path, network: Network, inputs: Inputs,
         while True:
             chunk = fh.read(block)
             text = rest + chunk
+            cut = text.rfind(b"\n") + 1
             if chunk:
-                cut = text.rfind(b"\n") + 1
                 text, rest = text[:cut], text[cut:]
+            elif cut < len(text) and text[cut:].strip():  # the end: a line without its end
+                text, tail = text[:cut], text[cut:]
+                if damage is not None:
+                    lines = first + text.count(b"\n")
+                    damage.append(f"truncated: its last line is cut short ({tail[:40]!r}); the "
+                                  f"{lines} lines before it were replayed")
             parsed = parse_lines(text, wanted)
             if parsed is None:
                 yield offset

@@ -157,7 +157,8 @@ def log_chunks(path: str | Path, network: Network | Binding | None = None,
     def chunks() -> Chunks:
         net = decoder.network
         if path.suffix.lower() == ".log" and isinstance(net, Network) and fast_readable(net):
-            for item in candump_blocks(path, net, decoder.inputs, block):
+            cut: list[str] = []
+            for item in candump_blocks(path, net, decoder.inputs, block, cut):
                 if isinstance(item, int):  # the general reader from this byte on
                     with open(path, "rb") as raw:
                         raw.seek(item)
@@ -168,6 +169,7 @@ def log_chunks(path: str | Path, network: Network | Binding | None = None,
                 cols = decoder.columns(item[0])
                 if cols is not None:
                     yield cols, item[1] / size
+            decoder.damage = cut[0] if cut else ""
         else:
             reader = _reader(path)
             yield from batches(_messages(path, reader), _position(getattr(reader, "file", None)))

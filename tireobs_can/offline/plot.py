@@ -2,80 +2,126 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from tireobs_can.core.types import Health
 
-def plot_run(est: dict[str, np.ndarray], truth: dict[str, np.ndarray], path: str | Path,
-             title: str = "") -> None:
+WHEELS = ("fl", "fr", "rl", "rr")
+SHADE = "0.88"  # where the estimate is not VALID: the bus carries none there
+
+
+def _pyplot() -> Any:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    suffix = "_fl" if "F_hat_fl" in est else ""
+    return plt
+
+
+def _shade(ax: Any, t: np.ndarray, invalid: np.ndarray | None) -> None:
+    if invalid is not None and invalid.any():
+        ax.fill_between(t, 0, 1, where=invalid, color=SHADE, step="mid", linewidth=0,
+                        transform=ax.get_xaxis_transform(), label="not VALID")
+
+
+def _line(ax: Any, t: np.ndarray, y: np.ndarray | None, style: str, label: str) -> None:
+    """A series, left out (and out of the legend) when it holds no number at all."""
+    if y is not None and np.isfinite(y).any():
+        ax.plot(t, y, style, label=label, linewidth=1.0)
+
+
+def _invalid(health: np.ndarray | None) -> np.ndarray | None:
+    if health is None:
+        return None
+    return (np.asarray(health).astype(np.int64) & int(Health.VALID)) == 0
+
+
+def plot_run(est: dict[str, np.ndarray], truth: dict[str, np.ndarray], path: str | Path,
+             title: str = "") -> None:
+    """Wheel speeds, the vehicle speed and every wheel's force, estimate against truth, each
+    panel shaded where its estimate is not VALID; ``title``: the run and the vehicle."""
+    plt = _pyplot()
+    suffixes = [f"_{w}" for w in WHEELS if f"F_hat_{w}" in est] or [""]
     t = est["t"]
-    fig, axes = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
-    om = truth.get(f"omega_true{suffix}", truth.get(f"omega{suffix}"))
-    axes[0].plot(t, om, "k-", label="wheel speed")
-    axes[0].set_ylabel("omega (rad/s)")
-    if "v_true" in truth:
-        axes[1].plot(t, truth["v_true"], "k-", label="actual")
-    axes[1].plot(t, est["v_hat"], "r-.", label="estimated")
-    axes[1].set_ylabel("vehicle speed (m/s)")
-    if f"F_true{suffix}" in truth:
-        axes[2].plot(t, truth[f"F_true{suffix}"], "k-", label="actual")
-    axes[2].plot(t, est[f"F_hat{suffix}"], "r-.", label="estimated")
-    if f"health{suffix}" in est:  # where the estimate is not VALID, the bus carries none
-        invalid = (np.asarray(est[f"health{suffix}"]).astype(np.int64) & 1) == 0
-        axes[2].fill_between(t, 0, 1, where=invalid, color="0.85", step="mid",
-                             transform=axes[2].get_xaxis_transform(), label="not VALID")
-    axes[2].set_ylabel(f"tire force{suffix.replace('_', ' ')} (N)")
-    axes[2].set_xlabel("time (s)")
+    fig = plt.figure(figsize=(11, 11), layout="constrained")
+    grid = fig.add_gridspec(2 + math.ceil(len(suffixes) / 2), 2)
+    ax_w, ax_v = fig.add_subplot(grid[0, :]), fig.add_subplot(grid[1, :])
+    for s in suffixes:
+        om = truth.get(f"omega_true{s}", truth.get(f"omega{s}"))
+        _line(ax_w, t, om, "-", f"wheel{s.replace('_', ' ')}")
+    ax_w.set_ylabel("wheel speed (rad/s)")
+    v_ok = est.get("v_valid")
+    _shade(ax_v, t, (np.asarray(v_ok) == 0) if v_ok is not None else None)
+    _line(ax_v, t, truth.get("v_true"), "k-", "actual")
+    _line(ax_v, t, est.get("v_hat"), "r-.", "estimated")
+    ax_v.set_ylabel("vehicle speed (m/s)")
+    axes = [ax_w, ax_v]
+    for k, s in enumerate(suffixes):
+        ax = fig.add_subplot(grid[2 + k // 2, k % 2], sharex=ax_v)
+        _shade(ax, t, _invalid(est.get(f"health{s}")))
+        _line(ax, t, truth.get(f"F_true{s}"), "k-", "actual")
+        _line(ax, t, est.get(f"F_hat{s}"), "r-.", "estimated")
+        if not np.isfinite(est.get(f"F_hat{s}", np.full(1, np.nan))).any():
+            ax.text(0.5, 0.5, "no force estimated (no torque on this bus)", ha="center",
+                    transform=ax.transAxes, color="0.4")
+        ax.set_ylabel(f"force{s.replace('_', ' ')} (N)")
+        ax.set_xlabel("time (s)")
+        axes.append(ax)
     for ax in axes:
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="best")
-    axes[0].set_title(title)
-    fig.tight_layout()
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="best", fontsize="small")
+    fig.suptitle(title)
     fig.savefig(path, dpi=90)
     plt.close(fig)
 
 
 def plot_campaign(rows: list[dict], path: str | Path, title: str = "") -> None:
     """The campaign at a glance: each log's share of VALID samples (wheels and speed), and its
-    F and v RMSE where its input carried the truth; failed logs are named in red."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    names = [Path(r["log"]).name for r in rows]
+    F and v RMSE over all samples where its input carried the truth, on log axes when they
+    span decades; logs without truth say so, failed or partial logs are marked, not coloured
+    like a figure."""
+    plt = _pyplot()
+    names = [Path(r["log"]).name + ("" if r["status"] in ("ok", "skipped")
+                                    else f"  [{r['status']}]") for r in rows]
     y = np.arange(len(rows))
-    wheels = np.array([np.nanmean([r[f"valid_{w}"] for w in ("fl", "fr", "rl", "rr")])
+    wheels = np.array([np.nanmean([r[f"valid_{w}"] for w in WHEELS])
                        if r["status"] != "failed" else np.nan for r in rows], dtype=float)
     speed = np.array([r["v_valid"] for r in rows], dtype=float)
-    f_rmse = np.array([r["f_rmse"] for r in rows], dtype=float)
-    v_rmse = np.array([r["v_rmse"] for r in rows], dtype=float)
-    height = max(3.0, 0.28 * len(rows) + 1.5)
-    fig, axes = plt.subplots(1, 3, figsize=(13, height), sharey=True)
-    axes[0].barh(y - 0.2, 100 * wheels, 0.4, label="wheels (mean)")
-    axes[0].barh(y + 0.2, 100 * speed, 0.4, label="speed")
+    height = max(3.5, 0.32 * len(rows) + 2.0)
+    fig, axes = plt.subplots(1, 3, figsize=(15, height), sharey=True, layout="constrained")
+    axes[0].barh(y - 0.2, 100 * wheels, 0.4, label="wheels (mean)", color="tab:blue")
+    axes[0].barh(y + 0.2, 100 * speed, 0.4, label="speed", color="tab:cyan")
     axes[0].set_xlabel("samples VALID (%)")
     axes[0].set_xlim(0, 100)
     axes[0].legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, fontsize="small")
-    axes[1].barh(y, f_rmse, color="tab:red")
-    axes[1].set_xlabel("F RMSE over all samples (N), where the truth is known")
-    axes[2].barh(y, v_rmse, color="tab:green")
-    axes[2].set_xlabel("v RMSE over all samples (m/s), where the truth is known")
+    for ax, key, what, colour in ((axes[1], "f_rmse", "F RMSE, all samples (N)", "tab:purple"),
+                                  (axes[2], "v_rmse", "v RMSE, all samples (m/s)", "tab:green")):
+        values = np.array([r[key] for r in rows], dtype=float)
+        known = np.isfinite(values) & (values > 0)
+        ax.barh(y[known], values[known], color=colour)
+        if known.any() and values[known].max() > 20 * values[known].min():
+            ax.set_xscale("log")  # 1.6 N beside 756 N
+        for k in np.flatnonzero(~known):
+            ax.text(0.02, y[k], "no truth" if rows[k]["status"] != "failed" else "-",
+                    va="center", transform=ax.get_yaxis_transform(), color="0.45",
+                    fontsize="small")
+        for k in np.flatnonzero(known):
+            ax.text(values[k], y[k], f" {values[k]:.3g}", va="center", fontsize="small")
+        ax.set_xlabel(what)
+        ax.margins(x=0.15)
     axes[0].set_yticks(y, names)
     for label, r in zip(axes[0].get_yticklabels(), rows):
-        if r["status"] == "failed":
-            label.set_color("red")
+        if r["status"] in ("failed", "partial"):
+            label.set_fontweight("bold")
     axes[0].invert_yaxis()
     for ax in axes:
         ax.grid(True, axis="x", alpha=0.3)
     fig.suptitle(title or f"campaign: {len(rows)} logs")
-    fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
