@@ -108,15 +108,21 @@ def test_a_replay_into_a_place_it_cannot_write_names_the_output(tmp_path):
     assert r.returncode == 2 and f"{tmp_path / 'est.txt'}: unknown output format .txt" in line
 
 
-def test_a_truncated_blf_is_partial_never_ok(tmp_path):
-    import pyarrow.parquet as pq
-
-    log = tmp_path / "drive.blf"
+def _cut_log(tmp_path: Path, suffix: str, extra: int = 0) -> tuple[Path, Path]:
+    """The paper run's bus log (``suffix``'s format) and a copy of its first half."""
+    log = tmp_path / f"drive{suffix}"
     r = _run("tireobs-plant", "--scenario", "paper_braking", "--log", str(log))
     assert r.returncode == 0, r.stderr
     whole = log.read_bytes()
-    cut = tmp_path / "cut.blf"
-    cut.write_bytes(whole[: len(whole) // 2])
+    cut = tmp_path / f"cut{suffix}"
+    cut.write_bytes(whole[: len(whole) // 2 + extra])
+    return log, cut
+
+
+def test_a_truncated_blf_is_partial_never_ok(tmp_path):
+    import pyarrow.parquet as pq
+
+    log, cut = _cut_log(tmp_path, ".blf")
     r = _run("tireobs-can", "replay", str(cut), "-o", str(tmp_path / "est.csv"))
     line = _error_line(r)
     assert r.returncode == 3 and f"{cut}: partial: truncated" in line, line
@@ -295,12 +301,7 @@ def test_the_demo_reads_as_prose_with_a_verdict(tmp_path):
 
 
 def test_a_candump_log_cut_mid_line_is_partial_too(tmp_path):
-    log = tmp_path / "drive.log"
-    r = _run("tireobs-plant", "--scenario", "paper_braking", "--log", str(log))
-    assert r.returncode == 0, r.stderr
-    text = log.read_bytes()
-    cut = tmp_path / "cut.log"
-    cut.write_bytes(text[: len(text) // 2 + 7])  # into a line
+    _, cut = _cut_log(tmp_path, ".log", extra=7)  # into a line
     r = _run("tireobs-can", "replay", str(cut), "-o", str(tmp_path / "est.csv"))
     line = _error_line(r)
     assert r.returncode == 3 and "partial: truncated: its last line is cut short" in line
