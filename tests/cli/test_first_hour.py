@@ -306,3 +306,23 @@ def test_a_candump_log_cut_mid_line_is_partial_too(tmp_path):
     line = _error_line(r)
     assert r.returncode == 3 and "partial: truncated: its last line is cut short" in line
     assert (tmp_path / "est.csv").is_file()
+
+
+def test_the_readme_names_every_health_bit_and_the_interrupt_code():
+    from tireobs_can.core.types import Health
+
+    text = " ".join((REPO / "README.md").read_text().split())
+    bits = text.split("`health` (bits: ")[1].split(";")[0]
+    for h in Health:
+        assert f"{int(h)} " in bits, (h, bits)
+    assert "130 interrupted" in text
+
+
+def test_a_replay_says_its_estimation_time_and_its_whole_time(tmp_path):
+    import re
+
+    r = _run("tireobs-can", "simulate", "paper_braking", "-o", str(tmp_path / "run.csv"))
+    assert r.returncode == 0, r.stderr
+    r = _run("tireobs-can", "replay", str(tmp_path / "run.csv"), "-o", str(tmp_path / "e.csv"))
+    m = re.search(r"estimated in ([0-9.]+) s of ([0-9.]+) s in all", r.stdout)
+    assert r.returncode == 0 and m and float(m.group(1)) <= float(m.group(2)), r.stdout
