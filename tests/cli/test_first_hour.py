@@ -144,8 +144,10 @@ def test_a_truncated_blf_is_partial_never_ok(tmp_path):
     assert 0 < rows["cut.blf"]["samples"] < rows["drive.blf"]["samples"]
 
 
-def _interrupted(argv: list[str], ready, sig: int, cwd: Path) -> subprocess.CompletedProcess:
-    """Run a command, wait until ``ready()``, send ``sig``; what it left."""
+def _interrupted(argv: list[str], ready, sig: int, cwd: Path, after: float = 0.5
+                 ) -> subprocess.CompletedProcess:
+    """Run a command, wait until ``ready()`` and ``after`` s more, send ``sig``; what it
+    left."""
     import signal  # noqa: F401  (the caller's signal numbers)
     import time
 
@@ -156,7 +158,7 @@ def _interrupted(argv: list[str], ready, sig: int, cwd: Path) -> subprocess.Comp
     end = time.monotonic() + 120
     while not ready() and proc.poll() is None and time.monotonic() < end:
         time.sleep(0.05)
-    time.sleep(0.5)
+    time.sleep(after)
     proc.send_signal(sig)
     out, err = proc.communicate(timeout=120)
     return subprocess.CompletedProcess(argv, proc.returncode, out, err)
@@ -176,31 +178,39 @@ def test_an_interrupted_demo_says_so_in_one_line_and_leaves_no_partial_log(sig, 
     assert "Traceback" not in r.stderr and not log.exists()
 
 
-def test_an_interrupted_campaign_says_what_is_kept_and_a_rerun_finishes(tmp_path):
+@pytest.mark.parametrize("after", [0.2, 1.5])  # the cluster starting; running
+def test_an_interrupted_campaign_says_what_is_kept_and_a_rerun_finishes(after, tmp_path):
     import signal
 
     import pyarrow.parquet as pq
 
     logs, out = tmp_path / "logs", tmp_path / "out"
     logs.mkdir()
-    r = _run("tireobs-can", "simulate", "paper_braking", "-o", str(logs / "a.csv"))
+    long_run = tmp_path / "long.yaml"  # the paper run, a minute long: each log takes a while
+    long_run.write_text((REPO / "firmware_sim" / "scenarios" / "paper_braking.yaml").read_text()
+                        .replace("duration: 5", "duration: 60"))
+    r = _run("tireobs-can", "simulate", str(long_run), "-o", str(logs / "a.csv"))
     assert r.returncode == 0, r.stderr
-    for k in range(1, 6):
-        (logs / f"{'abcdef'[k]}.csv").write_bytes((logs / "a.csv").read_bytes())
+    for k in range(1, 12):
+        (logs / f"log{k:02d}.csv").write_bytes((logs / "a.csv").read_bytes())
     argv = ["replay", str(logs), "-o", str(out), "--workers", "1", "--quiet"]
-    r = _interrupted(argv, lambda: out.exists(), signal.SIGINT, tmp_path)
+    r = _interrupted(argv, lambda: out.exists(), signal.SIGINT, tmp_path, after)
     assert r.returncode == 130, (r.returncode, r.stderr)
     assert "Traceback" not in r.stderr and "still alive" not in r.stderr, r.stderr
-    said = [ln for ln in r.stderr.splitlines() if "interrupted" in ln]
+    said = [ln for ln in r.stderr.splitlines() if ln.startswith("tireobs-can: interrupted")]
+    assert "WARNING" not in r.stderr and "Cancelled" not in r.stderr, r.stderr
     assert len(said) == 1 and "logs done and kept; re-run to finish" in said[0], r.stderr
     done = int(said[0].split("interrupted: ")[1].split(" of ")[0])
-    # nothing under a final name that is not whole: every estimate file there is complete
-    assert not [p for p in out.glob("*.est.*") if not p.name.startswith(".")] or done
+    # nothing under a final name that is not whole: every estimate file there reads whole
+    finals = [p for p in out.glob("*.est.parquet")]
+    for p in finals:
+        assert pq.read_table(p).num_rows == 60001, p
     r = _run("tireobs-can", *argv)
     assert r.returncode == 0, r.stderr
     rows = pq.read_table(out / "campaign.parquet").to_pylist()
-    assert len(rows) == 6 and all(x["status"] in ("ok", "skipped") for x in rows)
-    assert sum(x["status"] == "skipped" for x in rows) == done
+    assert len(rows) == 12 and all(x["status"] in ("ok", "skipped") for x in rows)
+    # what was done is kept (a log finished as the signal came may not have been counted)
+    assert done <= sum(x["status"] == "skipped" for x in rows) <= len(finals)
 
 
 def test_simulate_takes_the_scenario_as_everywhere_and_lists_them(tmp_path):

@@ -21,6 +21,7 @@ from tireobs_can.errors import (
     InterruptError,
     TireobsError,
 )
+from tireobs_can.runtime.interrupts import interrupt
 
 
 def add_bus_arguments(parser: argparse.ArgumentParser, *, channel_help: str,
@@ -132,9 +133,9 @@ def _interrupt_on_signals() -> dict[int, Any]:
     if threading.current_thread() is not threading.main_thread():
         return {}
 
-    def interrupt(signum: int, frame: Any) -> None:
+    def stop(signum: int, frame: Any) -> None:
         for name in ("distributed", "tornado", "asyncio"):  # "still alive ... killing" etc.
             logging.getLogger(name).setLevel(logging.CRITICAL)
-        raise KeyboardInterrupt
+        interrupt(signum, frame)  # now, or where a section that must not be cut ends
 
-    return {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+    return {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}

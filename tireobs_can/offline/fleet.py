@@ -9,8 +9,10 @@ summary row. Rows come back as logs finish, for the progress display.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -18,6 +20,7 @@ from typing import Any
 from tireobs_can.errors import BusError
 from tireobs_can.offline.campaign import ReplayOptions, replay_log
 from tireobs_can.offline.formats import need
+from tireobs_can.runtime.interrupts import deferred
 
 Row = dict[str, Any]
 
@@ -29,7 +32,30 @@ class SchedulerError(BusError):
 def run_campaign(logs: list[Path], outputs: list[Path], opts: ReplayOptions, *,
                  workers: int | None = None, scheduler: str | None = None,
                  on_row: Callable[[Row], None] | None = None, plot: bool = False) -> list[Row]:
-    """Every log replayed on the cluster; the rows in the logs' order."""
+    """Every log replayed on the cluster; the rows in the logs' order. Interrupted (even while
+    the local cluster starts), its clusters are closed here, quietly."""
+    try:
+        return _run_campaign(logs, outputs, opts, workers, scheduler, on_row, plot)
+    except KeyboardInterrupt:
+        _abandon_clusters()
+        raise
+
+
+def _abandon_clusters() -> None:
+    """Close every cluster this process started, whatever state an interrupt left it in, so
+    that distributed's own exit hook has nothing left to fail on (a traceback at exit)."""
+    spec = sys.modules.get("distributed.deploy.spec")
+    if spec is None:
+        return
+    for cluster in list(spec.SpecCluster._instances):
+        with contextlib.suppress(BaseException):
+            cluster.close(timeout=5)
+    spec.SpecCluster._instances.clear()
+
+
+def _run_campaign(logs: list[Path], outputs: list[Path], opts: ReplayOptions,
+                  workers: int | None, scheduler: str | None,
+                  on_row: Callable[[Row], None] | None, plot: bool) -> list[Row]:
     distributed = need("distributed", "a campaign on Dask")
     logging.getLogger("distributed").setLevel(logging.WARNING)  # its INFO lines are its own
     if scheduler:
@@ -41,10 +67,14 @@ def run_campaign(logs: list[Path], outputs: list[Path], opts: ReplayOptions, *,
         cluster = None
     else:
         n = workers or os.cpu_count() or 1
-        cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                           dashboard_address=None, silence_logs=logging.WARNING,
-                                           scheduler_kwargs={"dashboard": False})
-        client = distributed.Client(cluster)
+        with deferred():  # a cluster half started would leave its workers printing
+            # the workers' own logs: their warnings and errors are Dask's (a replay's error
+            # comes back in its row), and a worker cut off at an interrupt would print them
+            cluster = distributed.LocalCluster(
+                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                silence_logs=logging.CRITICAL, scheduler_kwargs={"dashboard": False})
+            client = distributed.Client(cluster)
+    futures: list[Any] = []
     try:
         futures = client.map(replay_log, [str(p) for p in logs], [str(p) for p in outputs],
                              opts=opts, plot=plot, pure=False)
@@ -57,6 +87,9 @@ def run_campaign(logs: list[Path], outputs: list[Path], opts: ReplayOptions, *,
                 on_row(row)
         return [r for r in rows if r is not None]
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        with deferred():  # closed whole, even when a second Ctrl-C comes meanwhile
+            for fut in futures:
+                fut.cancel()
+            client.close()
+            if cluster is not None:
+                cluster.close()
