@@ -123,13 +123,13 @@ class EstimatorService:
                               data=bytearray(codec.length))
             self.schedule.append((codec, msg, every, (i * 3) % every))
             self.sent[name] = 0
-        if cfg.service.clock == "bus":
-            self.sent[SYNC_ACK] = 0
         # clock "bus": a lockstep run, the plant's BenchSync frames pace the ticks (tests only)
         self.lockstep = LockstepCodec(self.net) if cfg.service.clock == "bus" else None
         self._ack = None if self.lockstep is None else can.Message(
             arbitration_id=self.lockstep.ack.frame_id, is_extended_id=False,
             data=bytearray(self.lockstep.ack.length))
+        if self.lockstep is not None:
+            self.sent[SYNC_ACK] = 0
         self.pacer: Pacer | BusClock | None = None
         self._slot = -1  # grid slot of the last tick (ticks + deadlines missed)
         self.phase = PhaseLock(self.period, cfg.service.phase_margin)
@@ -163,23 +163,12 @@ class EstimatorService:
 
     def idle(self, timeout: float) -> None:
         """Receive frames for at most ``timeout`` seconds (the Pacer's wait)."""
-        link = self.link
-        if not link.up:  # no bus until the next reopen attempt
-            time.sleep(max(timeout, 0.0))
-            return
-        try:
-            msg = link.bus.recv(timeout)
-            if msg is not None:
-                link.delivered()
-            for _ in range(64):  # bounded: a flood cannot starve the tick
-                if msg is None:
-                    return
-                self.on_frame(msg, self.clock())
-                msg = link.bus.recv(0.0)
-        except (can.CanError, OSError) as err:  # link down, interface gone, driver error
-            link.failed(err, self.clock())
-            if link.opener is None:
-                time.sleep(0.001)  # nothing to reopen with: keep trying to receive
+        msg = self._recv(timeout)
+        for _ in range(64):  # bounded: a flood cannot starve the tick
+            if msg is None:
+                return
+            self.on_frame(msg, self.clock())
+            msg = self._recv(0.0)
 
     # -- tick ----------------------------------------------------------------------------------
 
@@ -241,8 +230,10 @@ class EstimatorService:
             return None
         try:
             msg = link.bus.recv(timeout)
-        except (can.CanError, OSError) as err:
+        except (can.CanError, OSError) as err:  # link down, interface gone, driver error
             link.failed(err, self.clock())
+            if link.opener is None:
+                time.sleep(0.001)  # nothing to reopen with: keep trying to receive
             return None
         if msg is not None:
             link.delivered()
