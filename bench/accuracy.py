@@ -1,4 +1,4 @@
-"""Accuracy report: every shipped scenario through the float and the fixed-point observer.
+"""Accuracy report: every shipped scenario through the float reference and the compiled kernel.
 
     python bench/accuracy.py [--plots docs/img]
 
@@ -15,8 +15,8 @@ from pathlib import Path
 
 from firmware_sim.scenario import load_scenario, shipped_scenarios
 from firmware_sim.simulate import run
-from tireobs_can.core.observer import ObserverParams
-from tireobs_can.offline.replay import estimate_columns
+from tireobs_can.core.params import ObserverParams
+from tireobs_can.offline.estimation import estimate_columns
 from tireobs_can.offline.scoring import score
 
 BASE = ObserverParams()
@@ -41,12 +41,12 @@ def main() -> None:
     for label, name, params in CASES:
         sc = load_scenario(name)
         cols = run(sc)
-        for kind, kw in (("float", {}), ("fixed", {"fixed": True})):
-            est = estimate_columns(cols, params, sc.brake_gain, **kw)
+        for kind, backend in (("float reference", "python"), ("kernel", "c")):
+            est = estimate_columns(cols, params, sc.brake_gain, backend=backend)
             a = score(est, cols)
             print(f"| {label} | {kind} | {a.f_rmse:.1f} | {a.f_max:.0f} | {a.v_rmse:.3f} "
                   f"| {a.v_max:.2f} | {a.t_band:.3f} |")
-            if args.plots and kind == "float" and params is BASE and name in (
+            if args.plots and backend == "c" and params is BASE and name in (
                     "paper_braking", "abs_cycling", "wet_lock"):
                 from tireobs_can.offline.plot import plot_run
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from firmware_sim.scenario import load_scenario, shipped_scenarios
 from firmware_sim.simulate import run
-from tireobs_can.offline.replay import estimate_columns
+from tireobs_can.offline.estimation import estimate_columns
 from tireobs_can.offline.scoring import score
 from tireobs_can.tools.bench.rates import as_on_the_bus, at_ticks, honesty, missed_ticks
 

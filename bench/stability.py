@@ -18,7 +18,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from tireobs_can.core.observer import ObserverParams, SlidingModeObserver
+from tireobs_can.core.observer import SlidingModeObserver
+from tireobs_can.core.params import ObserverParams
 
 INTERVALS = (1, 2, 5, 10, 20, 35, 50)  # ms
 POINTS = ((30.0, -2400.0, 15.0), (10.0, -2400.0, 15.0), (5.0, 1000.0, 15.0),

@@ -25,11 +25,11 @@ import numpy as np
 from firmware_sim.bus_node import PlantNode
 from firmware_sim.scenario import load_scenario, shipped_scenarios
 from tireobs_can.config import load_profile, observer_params
-from tireobs_can.core.observer import ObserverParams
+from tireobs_can.core.params import ObserverParams
 from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
 from tireobs_can.core.vehicle import WHEELS
+from tireobs_can.offline.estimation import estimate_columns
 from tireobs_can.offline.logs import input_columns
-from tireobs_can.offline.replay import estimate_columns
 from tireobs_can.protocol.vehicle_network import bind_profile
 
 PROFILES = "toyota,vw_mqb,honda,ford,hyundai,tests/data/vehicles/my_car.yaml"

@@ -1,7 +1,7 @@
 # /etc/tireobs/estimator.yaml: the estimator daemon's configuration (tireobs-can run --config).
 # Any observer parameter (tireobs_can/core/observer.py: ObserverParams) may be set here too.
 brake_gain: 25.0        # N m per bar of brake pressure
-fixed_point: false      # true: the integer observer
+fixed_point: false      # true: the compiled kernel or nothing (no slow fallback)
 service:
   interface: socketcan
   channel: vcan0        # can0 on a vehicle

@@ -14,9 +14,9 @@ Layers (docs/architecture.md): ``core`` (numpy only) <- ``protocol`` (DBC, E2E, 
 """
 
 from tireobs_can.core.estimator import Backend, Estimator, make_estimator
-from tireobs_can.core.observer import ObserverParams
+from tireobs_can.core.params import DEFAULT_BRAKE_GAIN, FusionParams, ObserverParams
 from tireobs_can.core.types import Health, VehicleEstimate, WheelEstimate
-from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN, WHEELS, FusionParams
+from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.errors import (
     BusError,
     ColumnsError,
@@ -31,7 +31,7 @@ from tireobs_can.errors import (
     TireobsError,
     UsageError,
 )
-from tireobs_can.offline.replay import estimate_columns
+from tireobs_can.offline.estimation import estimate_columns
 
 __version__ = "0.2.0"
 

@@ -16,8 +16,7 @@ from typing import Any
 
 import yaml
 
-from tireobs_can.core.observer import ObserverParams
-from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN
+from tireobs_can.core.params import DEFAULT_BRAKE_GAIN, ObserverParams
 from tireobs_can.errors import ConfigError, TireobsError
 from tireobs_can.fields import build, field_names, mapping, number
 from tireobs_can.protocol.profile import ProfileError, VehicleProfile, parse_profile

@@ -81,7 +81,7 @@ def test_replay_output_and_daemon_stats_that_cannot_be_written_exit_3(tmp_path, 
 
 def test_a_bug_exits_4_with_one_line(tmp_path, capsys, monkeypatch, scenario_run):
     from tireobs_can.offline.columns import write_columns
-    from tireobs_can.offline.replay import StreamEstimator
+    from tireobs_can.offline.estimation import StreamEstimator
 
     def broken(*_args, **_kwargs):
         raise ZeroDivisionError("a bug")

@@ -67,7 +67,9 @@ def test_an_unknown_vehicle_fails_before_the_banner(tmp_path):
 def test_version_and_debug_after_the_subcommand():
     for prog in PROGRAMS:
         r = _run(prog, "--version")
-        assert r.returncode == 0 and r.stdout.strip() == f"{prog} {__version__}"
+        # the version, and which observer this install runs (the kernel where it was built)
+        assert r.returncode == 0 and r.stdout.strip() == \
+            f"{prog} {__version__}; compiled fixed-point kernel (fxp.c)", r.stdout
     # --debug where the error's hint tells a user to put it: the traceback, not a usage error
     r = _run("tireobs-can", "replay", "/nonexistent/run.csv", "-o", "est.csv", "--debug")
     assert r.returncode != 2 and "Traceback" in r.stderr and "ColumnsError" in r.stderr
@@ -334,5 +336,6 @@ def test_a_replay_says_its_estimation_time_and_its_whole_time(tmp_path):
     r = _run("tireobs-can", "simulate", "paper_braking", "-o", str(tmp_path / "run.csv"))
     assert r.returncode == 0, r.stderr
     r = _run("tireobs-can", "replay", str(tmp_path / "run.csv"), "-o", str(tmp_path / "e.csv"))
-    m = re.search(r"estimated in ([0-9.]+) s of ([0-9.]+) s in all", r.stdout)
+    m = re.search(r"estimated by the compiled fixed-point kernel \(fxp.c\) in ([0-9.]+) s of "
+                  r"([0-9.]+) s in all", r.stdout)
     assert r.returncode == 0 and m and float(m.group(1)) <= float(m.group(2)), r.stdout

@@ -11,13 +11,14 @@ import math
 
 import numpy as np
 import pytest
+from fixed_oracle import FixedPointObserver
 
 from firmware_sim.scenario import shipped_scenarios
 from tireobs_can.config import parse_config
-from tireobs_can.core.observer import DESIGNS, ObserverParams, SlidingModeObserver, design_poles
-from tireobs_can.core.observer_fixed import FixedPointObserver
+from tireobs_can.core.observer import SlidingModeObserver
+from tireobs_can.core.params import DESIGNS, ObserverParams, design_poles
 from tireobs_can.core.types import NOT_VALID, Health
-from tireobs_can.offline.replay import estimate_columns
+from tireobs_can.offline.estimation import estimate_columns
 from tireobs_can.tools.bench.rates import (
     FORCE_BOUND,
     SPEED_BOUND,

@@ -41,13 +41,12 @@ def test_the_surface_is_declared():
     assert (Path(to.__file__).parent / "py.typed").is_file()
 
 
-@pytest.mark.parametrize("fixed", [False, True])
-def test_one_type_one_interface_for_every_backend(fixed):
+def test_one_type_one_interface_for_every_backend():
     backends = ["python"] + (["c"] if kernel.available() else [])
-    ests = [to.make_estimator(fixed=fixed, backend=b) for b in backends]
+    ests = [to.make_estimator(backend=b) for b in backends]
     assert {type(e) for e in ests} == {to.Estimator}
     for est in ests:
-        assert est.fixed == fixed and est.backend in ("c", "python")
+        assert est.fixed == (est.backend == "c")  # the kernel's arithmetic is the integer one
         for _ in range(200):
             last = est.step(0.001, [66.0] * 4, [0.0] * 4, [0.0] * 4)
         assert isinstance(last, to.VehicleEstimate) and last.v == pytest.approx(19.8, abs=0.1)
@@ -56,3 +55,13 @@ def test_one_type_one_interface_for_every_backend(fixed):
         assert not any(w.health & to.Health.VALID for w in first.wheels)
     with pytest.raises(ValueError, match="wheels"):
         ests[0].run(np.zeros(3), np.zeros((2, 3)), np.zeros((2, 3)))
+
+
+def test_the_front_page_example_runs():
+    # the README's first example (an indented block): a car rolling at 19.8 m/s, VALID
+    lines = README.read_text().split("    import tireobs_can as to\n", 1)[1].split("\n\n")[0]
+    code = "import tireobs_can as to\n" + "\n".join(x[4:] for x in lines.splitlines())
+    ns: dict = {}
+    with contextlib.redirect_stdout(io.StringIO()):
+        exec(compile(code, "README.md", "exec"), ns)
+    assert ns["e"].v == pytest.approx(19.8, abs=0.05) and ns["e"].wheels[0].health & to.Health.VALID

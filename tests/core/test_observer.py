@@ -10,9 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tireobs_can.core.observer import ObserverParams, SlidingModeObserver
+from tireobs_can.core.observer import SlidingModeObserver
+from tireobs_can.core.params import ObserverParams
 from tireobs_can.core.types import Health
-from tireobs_can.offline.replay import estimate_columns
+from tireobs_can.offline.estimation import estimate_columns
 from tireobs_can.offline.scoring import score
 
 F_BOUND = ObserverParams().mu_max * ObserverParams().normal_load
@@ -140,7 +141,7 @@ def test_a_locked_wheel_is_never_valid(fixed):
     from firmware_sim.scenario import load_scenario
     from firmware_sim.simulate import run
     from tireobs_can.core.types import NOT_VALID, Health
-    from tireobs_can.offline.replay import estimate_columns
+    from tireobs_can.offline.estimation import estimate_columns
 
     cols = run(load_scenario("wet_lock"))
     est = estimate_columns(cols, fixed=fixed)

@@ -17,12 +17,13 @@ from collections.abc import Callable
 import can
 import numpy as np
 import pytest
+from fixed_oracle import FixedPointObserver
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tireobs_can.config import Config, ServiceConfig
-from tireobs_can.core.observer import MAX_SPEED, SlidingModeObserver
-from tireobs_can.core.observer_fixed import FixedPointObserver
+from tireobs_can.core.observer import SlidingModeObserver
+from tireobs_can.core.params import MAX_SPEED
 from tireobs_can.core.types import Health
 from tireobs_can.daemon.service import EstimatorService
 from tireobs_can.errors import BusError
@@ -52,13 +53,13 @@ class CaptureBus(can.BusABC):
 Drop = Callable[[str, float], bool]  # (message, t) -> leave this frame out
 
 
-def drive(cols: dict[str, np.ndarray], drop: Drop, fixed: bool = False,
+def drive(cols: dict[str, np.ndarray], drop: Drop, reference: bool = False,
           na_wheel: Callable[[float], int | None] = lambda t: None) -> dict[str, np.ndarray]:
     """Run the service over a plant run; per tick: time, forces sent (NaN = invalid), health."""
     now = {"t": 0.0}
     bus = CaptureBus()
-    cfg = Config(fixed_point=fixed,
-                 service=ServiceConfig(interface="virtual", rt_priority=0, lock_memory=False))
+    cfg = Config(service=ServiceConfig(interface="virtual", rt_priority=0, lock_memory=False,
+                                       compiled_kernel=not reference))
     svc = EstimatorService(cfg, bus, NET, clock=lambda: now["t"])
     svc.pacer = types.SimpleNamespace(ticks=0, missed=0, lateness=Histogram(), last_tick=0.0,
                                       shift=lambda dt: None)  # ticks on the frames' grid
@@ -115,9 +116,9 @@ def test_a_5_ms_gap_is_predicted_through_without_invalid_frames(braking):
     assert np.all(run["valid"][run["t"] > 0.3])  # after the start-up transient (a reset)
 
 
-@pytest.mark.parametrize("fixed", [False, True])
-def test_a_80_ms_gap_goes_invalid_after_the_budget_and_recovers(braking, fixed):
-    run = drive(braking, lambda name, t: name == "WheelSpeeds" and 2.0 <= t < 2.08, fixed)
+@pytest.mark.parametrize("reference", [False, True], ids=["kernel", "reference"])
+def test_a_80_ms_gap_goes_invalid_after_the_budget_and_recovers(braking, reference):
+    run = drive(braking, lambda name, t: name == "WheelSpeeds" and 2.0 <= t < 2.08, reference)
     t, valid = run["t"], np.all(run["valid"], axis=1)
     assert np.all(valid[(t > 0.3) & (t < 2.045)])  # predicting within the 50 ms budget
     assert not np.any(valid[(t > 2.052) & (t < 2.08)])  # then invalid, not stale numbers

@@ -117,7 +117,7 @@ def _miss_share(res: DemoResult) -> float:
 
 
 def test_slow_production_input_rate_still_ticks_at_1khz(tmp):
-    from tireobs_can.offline.replay import estimate_columns
+    from tireobs_can.offline.estimation import estimate_columns
     from tireobs_can.offline.scoring import score
     from tireobs_can.tools.bench.rates import SPEED_BOUND, as_on_the_bus
 

@@ -1,13 +1,12 @@
-"""The ECU step as Cortex-M4 firmware on QEMU: bit for bit the Python reference, and its cost.
+"""The ECU step as Cortex-M4 firmware on QEMU: bit for bit the host build of the same fxp.c
+(and that one the integer oracle's), and its cost.
 
 The build and QEMU need gcc-arm-none-eabi and qemu-system-arm (``.ci/run`` installs them); the
-tests that need them skip without them. The reference tests below them run everywhere.
+tests that need them skip without them. The host tests below them run everywhere.
 """
 
 from __future__ import annotations
 
-import ast
-import inspect
 import re
 import shutil
 import subprocess
@@ -15,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fixed_oracle import EcuEstimator, ratio
 
-from tireobs_can.core import ecu, observer_fixed
-from tireobs_can.core.ecu import EcuEstimator, EcuGains, EcuScaling, Fault
-from tireobs_can.core.observer_fixed import ratio
+from tireobs_can.core.ecu import EcuGains, EcuScaling, Fault
+from tireobs_can.core.kernel import CompiledEcu
 from tireobs_can.core.types import Health
-from tireobs_can.offline.replay import estimate_columns
+from tireobs_can.offline.estimation import estimate_columns
 from tireobs_can.protocol.network import ecu_scaling
 from tireobs_can.tools import firmware as fw
 
@@ -163,7 +162,8 @@ def test_cost_within_targets(elf, scenario_run):
     mcu = fw.run_on_mcu(elf, records)
     assert 39.0 < mcu.instructions_per_tick < 41.0  # 25 MHz SysTick, one instruction a ns
     assert mcu.instructions.max() / 4 <= 2000  # per wheel step, at the 1 ms task's dt
-    assert fw.sizes(elf)["fxp.o"]["text"] + fw.sizes(elf)["fxp.o"]["data"] <= 8 * 1024
+    size = fw.sizes(elf)
+    assert sum(size[o]["text"] + size[o]["data"] for o in fw.STEP_OBJECTS) <= 8 * 1024
     assert mcu.state_bytes <= 256
     depth, chain = fw.worst_stack(elf.parent)
     assert chain[0] == "fxp_ecu_step" and "substep" in chain and depth <= 512
@@ -178,8 +178,9 @@ def test_link_map_holds_no_soft_float_and_no_division(elf):
         r"|__(fix|float)\w*[sd]f|__(u?div|u?mod)[sd]i3", s)]
     assert not bad, bad
     assert "fxp_ecu_step" in syms
-    dis = subprocess.run(["arm-none-eabi-objdump", "-d", str(elf.parent / "fxp.o")],
-                         check=True, capture_output=True, text=True).stdout
+    dis = "".join(subprocess.run(["arm-none-eabi-objdump", "-d", str(elf.parent / o)],
+                                 check=True, capture_output=True, text=True).stdout
+                  for o in fw.STEP_OBJECTS)
     assert not re.search(r"\s[su]div\s", dis)  # no hardware division either
     assert not re.search(r"\sv(add|mul|div|mov|ldr|str)\.f", dis)  # no FPU instruction
 
@@ -188,7 +189,8 @@ def test_link_map_holds_no_soft_float_and_no_division(elf):
 def test_cppcheck_clean():
     r = subprocess.run(["cppcheck", "--enable=warning,style,performance,portability",
                         "--std=c99", "--error-exitcode=1", "-q", f"-I{CORE}",
-                        str(CORE / "fxp.c"), *map(str, fw.FIRMWARE_DIR.glob("*.c"))],
+                        str(CORE / "fxp.c"), str(CORE / "fxp_ecu.c"),
+                        *map(str, fw.FIRMWARE_DIR.glob("*.c"))],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
 
@@ -207,17 +209,24 @@ def test_ratio_is_the_quotient_within_a_unit():
 
 
 def test_step_has_no_float_and_no_division():
-    funcs = [observer_fixed.FixedPointObserver._substep, observer_fixed.FixedPointObserver.step_n,
-             observer_fixed.FixedPointObserver.step_q, observer_fixed.ratio,
-             observer_fixed.FixedPointObserver.slip_q15, ecu.EcuEstimator.step_raw]
-    for fn in funcs:
-        tree = ast.parse(inspect.getsource(fn).strip())
-        assert not [n for n in ast.walk(tree) if isinstance(n, ast.Constant)
-                    and isinstance(n.value, float)], fn.__name__
-        assert not [n for n in ast.walk(tree) if isinstance(n, ast.BinOp)
-                    and isinstance(n.op, (ast.Div, ast.FloorDiv, ast.Mod))], fn.__name__
-    code = re.sub(r"/\*.*?\*/", "", (CORE / "fxp.c").read_text(), flags=re.S)
+    code = re.sub(r"/\*.*?\*/", "", "".join((CORE / f).read_text() for f in (
+        "fxp.c", "fxp_ecu.c", "fxp_ops.h", "fxp.h", "fxp_abi.h")), flags=re.S)
     assert not re.search(r"[/%]|\bfloat\b|\bdouble\b|math\.h", code)
+
+
+@pytest.mark.parametrize("seed", [11, 12])
+def test_host_ecu_is_the_oracle(seed):
+    # fxp_ecu_step compiled for the host (the reference of the QEMU runs) gives the integer
+    # oracle's outputs and states, record for record, on absurd and ordinary inputs alike.
+    records = _random_records(seed, 1500)
+    gains = EcuGains.from_params()
+    host, oracle = CompiledEcu(gains), EcuEstimator(gains)
+    for k, r in enumerate(records.tolist()):
+        a = host.step_raw(r[0] & 0xFFFFFFFF, r[1:5], r[5:9], r[9:13])
+        b = oracle.step_raw(r[0] & 0xFFFFFFFF, r[1:5], r[5:9], r[9:13])
+        assert a == b, k
+        for s, o in zip(host.wheels, oracle.observers):
+            assert (s.w, s.v, s.f, s.th1, s.th2, s.s) == (o.w, o.v, o.f, o.th1, o.th2, o.s), k
 
 
 def test_scaling_is_the_dbc():
@@ -235,7 +244,7 @@ def test_ecu_outputs_track_the_truth(scenario_run):
     VALID, force within 10 % of the wheel load on most VALID samples."""
     cols = scenario_run("paper_braking")
     records = fw.raw_inputs(cols)
-    ecu_est = EcuEstimator(EcuGains.from_params())
+    ecu_est = CompiledEcu(EcuGains.from_params())
     sc = EcuScaling()
     v_err, f_err = [], []
     for k, r in enumerate(records.tolist()):

@@ -22,11 +22,11 @@ from firmware_sim.scenario import load_scenario
 from firmware_sim.simulate import Simulation
 from tireobs_can.cli import main
 from tireobs_can.config import load_profile, observer_params, shipped_profiles
-from tireobs_can.core.observer import ObserverParams
+from tireobs_can.core.params import ObserverParams
 from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.errors import DbcError, Reject
+from tireobs_can.offline.estimation import estimate_columns
 from tireobs_can.offline.logs import input_columns
-from tireobs_can.offline.replay import estimate_columns
 from tireobs_can.protocol.profile import ProfileError, parse_profile
 from tireobs_can.protocol.vehicle_network import Binding, bind_profile
 
@@ -221,7 +221,7 @@ def test_profile_errors_name_the_key(tmp_path: Path) -> None:
 
 def test_without_opendbc_the_error_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "opendbc", None)
-    with pytest.raises(ProfileError, match=r"tireobs-can\[vehicles\]"):
+    with pytest.raises(DbcError, match=r"tireobs-can\[vehicles\]"):
         bind_profile(load_profile("toyota"), 0.355, 25.0)
 
 

@@ -166,6 +166,7 @@ def stage_units() -> None:
     states, p, took = watch(ready, 180)
     trace("1 start: the estimator ready; STATUS= and candump")
     RESULTS["start"] = {"states": states, "props": p, "seconds": took}
+    RESULTS["start_line"] = [line for line in journal(t0) if "estimating on" in line]
     time.sleep(3.0)  # STATUS= is refreshed every 2 s
     RESULTS["status_text"] = show()["StatusText"]
     RESULTS["systemctl_status"] = sh(f"systemctl status --no-pager {UNIT}")[1]

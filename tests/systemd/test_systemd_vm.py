@@ -95,6 +95,9 @@ def test_units_start_and_the_estimator_is_active_only_after_ready(units):
     assert units["plant_first_frame"] >= 0, "the plant sent nothing"
     states = [s for s in start["states"] if s != "activating/start-pre"]
     assert states == ["activating/start", "active/running"], start
+    # the wheel's install (docs/deploy.md) runs the one compiled kernel, not the reference
+    assert any("compiled fixed-point kernel" in line for line in units["start_line"]), \
+        units["start_line"]
     assert "ticks/s" in units["status_text"] and "deadline misses" in units["status_text"]
     assert "Status: \"" in units["systemctl_status"] and "ticks/s" in units["systemctl_status"]
 

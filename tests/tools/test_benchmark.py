@@ -53,7 +53,7 @@ def test_bench_command_writes_table_and_json(tmp_path, capsys):
     rp = res["replay_wheel_steps_s"]
     assert rp["rows"] == 36000 and rp["wheel_steps"] == 4 * 36000
     assert all(v > 0 for v in rp.values())
-    assert set(res["observer_step_us"]) >= {"python float", "python fixed"}
+    assert set(res["observer_step_us"]) == {"python float reference", "compiled kernel"}
     text = capsys.readouterr().out
-    assert "| 4-wheel observer step, python float (us) |" in text
+    assert "| 4-wheel observer step, python float reference (us) |" in text
     assert "replay compiled kernel" in text

@@ -51,8 +51,10 @@ def add_common_arguments(parser: argparse.ArgumentParser, prog: str) -> None:
     """``--version`` and ``--debug`` on a program; ``--debug`` again on each subcommand, where
     a user puts it after an error's hint (SUPPRESS: the program's own is not overwritten)."""
     from tireobs_can import __version__
+    from tireobs_can.core.estimator import observer_description
 
-    parser.add_argument("--version", action="version", version=f"{prog} {__version__}")
+    parser.add_argument("--version", action="version",
+                        version=f"{prog} {__version__}; {observer_description()}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
 
 

@@ -31,7 +31,8 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
                    help="plant and estimator speak this car's frames (tireobs-can vehicles)")
     p.add_argument("--config", metavar="FILE.yaml",
                    help="observer parameters and service: section, as tireobs-can run's")
-    p.add_argument("--fixed", action="store_true", help="use the fixed-point observer")
+    p.add_argument("--fixed", action="store_true",
+                   help="the compiled kernel or an error (no slow fallback)")
     p.set_defaults(func=run)
 
 
@@ -50,7 +51,7 @@ def _dbc_hint() -> str:
 def run(args: argparse.Namespace) -> int:
     from firmware_sim.faults import FaultInjector, parse_fault  # the plant: not the daemon's
     from firmware_sim.scenario import load_scenario
-    from tireobs_can.daemon.service import bind
+    from tireobs_can.daemon.bus import bind
     from tireobs_can.errors import InterruptError, writing
     from tireobs_can.offline.columns import write_columns
     from tireobs_can.tools.demo import run_demo

@@ -15,9 +15,10 @@ from pathlib import Path
 
 from tireobs_can.cli.common import add_bus_arguments
 from tireobs_can.config import CLOCKS, load_config
+from tireobs_can.daemon.bus import bind, open_estimator_bus
 from tireobs_can.daemon.realtime import request_realtime
 from tireobs_can.daemon.sdnotify import SystemdNotifier
-from tireobs_can.daemon.service import EstimatorService, bind, open_estimator_bus
+from tireobs_can.daemon.service import EstimatorService
 from tireobs_can.errors import writing
 
 log = logging.getLogger("tireobs_can")
@@ -28,7 +29,8 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     add_bus_arguments(p, channel_help="CAN channel (default from the config: vcan0)",
                       default_interface=None)
     p.add_argument("--config", help="YAML: observer parameters and the service: section")
-    p.add_argument("--fixed", action="store_true", help="use the fixed-point observer")
+    p.add_argument("--fixed", action="store_true",
+                   help="the compiled kernel or an error (no slow fallback)")
     p.add_argument("--vehicle", metavar="NAME|FILE",
                    help="read a car's own frames: a vehicle profile (tireobs-can vehicles)")
     p.add_argument("--duration", type=float, help="stop after this many seconds")

@@ -7,8 +7,7 @@ import argparse
 from pathlib import Path
 
 from tireobs_can.config import load_profile, observer_params, shipped_profiles
-from tireobs_can.core.observer import ObserverParams
-from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN
+from tireobs_can.core.params import DEFAULT_BRAKE_GAIN, ObserverParams
 from tireobs_can.errors import writing
 from tireobs_can.protocol.profile import VehicleProfile
 

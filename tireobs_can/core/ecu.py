@@ -1,9 +1,9 @@
-"""The ECU's step: the fixed-point estimator with raw DBC integers in and out (pure, integers only).
+"""The ECU's boundary: the constants of ``fxp_ecu_step`` (fxp.c), raw DBC integers in and out.
 
-What an ECU's 1 ms task calls straight from its frame buffers, and the reference of the firmware's
-``fxp_ecu_step`` (``fxp.c``), bit for bit:
+What an ECU's 1 ms task calls straight from its frame buffers; the host runs the same C
+(:class:`tireobs_can.core.kernel.CompiledEcu`):
 
-    ecu = EcuEstimator(EcuGains.from_params(ObserverParams()))
+    ecu = CompiledEcu(EcuGains.from_params(ObserverParams()))
     out = ecu.step_raw(dt_us, wheel_speed_raw, brake_pressure_raw, drive_torque_raw)
 
 Inputs are the raw values of the WheelSpeeds, BrakePressures and DriveTorque signals and the
@@ -20,23 +20,17 @@ Bad input saturates and is flagged per wheel (:class:`Fault`), never overflows:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntFlag
 
-from tireobs_can.core.observer import ObserverParams
-from tireobs_can.core.observer_fixed import (
-    STEP_CAP,
-    FixedGains,
-    FixedPointObserver,
-    clip,
-    mul,
-    sat32,
-)
-from tireobs_can.core.types import Health
-from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN, FixedFusion, FusionParams, fuse_fixed
+from tireobs_can.core.fixed import FixedFusion, FixedGains
+from tireobs_can.core.params import DEFAULT_BRAKE_GAIN, FusionParams, ObserverParams
 
-U32_MAX = 2**32 - 1
+# fxp_ecu_gains after the observer's gains and the fusion: each conversion's constant, then the
+# signal's largest valid raw value and its invalid one
+IO_FIELDS = ("k_n", "k_ws", "ws_max", "ws_invalid", "k_bp", "bp_max", "bp_invalid", "k_dq",
+             "dq_max", "dq_invalid", "k_fo", "force_max", "force_invalid", "k_vo", "speed_max",
+             "speed_invalid", "k_so", "slip_max", "slip_invalid")
 
 
 class Fault(IntFlag):
@@ -115,6 +109,20 @@ class EcuGains:
             scaling=sc,
         )
 
+    def io(self) -> dict[str, int]:
+        """The conversions and raw bounds of fxp_ecu_gains, by IO_FIELDS' names."""
+        sc = self.scaling
+        return {"k_n": self.k_n,
+                "k_ws": self.k_ws, "ws_max": sc.wheel_speed.hi,
+                "ws_invalid": sc.wheel_speed.invalid,
+                "k_bp": self.k_bp, "bp_max": sc.brake_pressure.hi,
+                "bp_invalid": sc.brake_pressure.invalid,
+                "k_dq": self.k_dq, "dq_max": sc.drive_torque.hi,
+                "dq_invalid": sc.drive_torque.invalid,
+                "k_fo": self.k_fo, "force_max": sc.force.hi, "force_invalid": sc.force.invalid,
+                "k_vo": self.k_vo, "speed_max": sc.speed.hi, "speed_invalid": sc.speed.invalid,
+                "k_so": self.k_so, "slip_max": sc.slip.hi, "slip_invalid": sc.slip.invalid}
+
 
 @dataclass(frozen=True)
 class EcuOutput:
@@ -127,62 +135,3 @@ class EcuOutput:
     speed: int
     speed_valid: bool
     wheels_used: int
-
-
-class EcuEstimator:
-    """Four fixed-point wheel observers and the integer fusion behind raw DBC integers."""
-
-    def __init__(self, gains: EcuGains) -> None:
-        self.gains = gains
-        self.observers = [FixedPointObserver(gains.params) for _ in range(4)]
-
-    def reset(self) -> None:
-        """fxp_ecu_init: every wheel waits for its first wheel speed."""
-        for o in self.observers:
-            o.reset(None)
-
-    def step_raw(self, dt_us: int, wheel_speed: Sequence[int], brake_pressure: Sequence[int],
-                 drive_torque: Sequence[int]) -> EcuOutput:
-        """fxp_ecu_step. Raw values beyond int32 saturate to it (what C's int32 could hold)."""
-        c = self.gains
-        sc = c.scaling
-        ws_s, bp_s, dq_s = sc.wheel_speed, sc.brake_pressure, sc.drive_torque
-        n = min((clip(dt_us, 0, U32_MAX) * c.k_n + (1 << 31)) >> 32, STEP_CAP)
-        health, faults, force, slip, trusted = [], [], [], [], []
-        for i, o in enumerate(self.observers):
-            ws, bp, dq = sat32(wheel_speed[i]), sat32(brake_pressure[i]), sat32(drive_torque[i])
-            fault = Fault(0)
-            y: int | None = None
-            if ws == ws_s.invalid:
-                fault |= Fault.SPEED_INVALID
-            elif ws < 0 or ws > ws_s.hi:
-                fault |= Fault.SPEED_RANGE
-            else:
-                y = mul(ws, c.k_ws, 8)
-            if bp == bp_s.invalid or bp < 0 or bp > bp_s.hi:
-                fault |= Fault.PRESSURE
-            if dq == dq_s.invalid or dq < -dq_s.hi or dq > dq_s.hi:
-                fault |= Fault.TORQUE
-            if bp == bp_s.invalid or dq == dq_s.invalid:
-                torque = o.torque
-            else:  # T = drive torque - brake gain x pressure, Q4
-                torque = sat32(mul(clip(dq, -dq_s.hi, dq_s.hi), c.k_dq, 8)
-                               - mul(clip(bp, 0, bp_s.hi), c.k_bp, 8))
-            o.step_n(n, y, torque)
-            h = o.health_bits()
-            if fault & (Fault.PRESSURE | Fault.TORQUE):
-                h = (h & ~Health.VALID) | Health.STALE
-            trusted.append(o.speed_trusted and bool(h & (Health.VALID | Health.STANDSTILL)))
-            health.append(int(h))
-            faults.append(int(fault))
-            force.append(clip(mul(o.f, c.k_fo, 24), -sc.force.hi, sc.force.hi))
-            slip.append(clip(mul(o.slip_q15(), c.k_so, 24), -sc.slip.hi, sc.slip.hi))
-        v, used, valid = fuse_fixed(self.observers, trusted, c.fusion, n)
-        speed = clip(mul(v, c.k_vo, 24), 0, sc.speed.hi) if valid else sc.speed.invalid
-        for i in range(4):
-            if not valid:
-                health[i] = int((health[i] & ~Health.VALID) | Health.DEAD_RECKONED)
-            if not health[i] & Health.VALID:
-                force[i], slip[i] = sc.force.invalid, sc.slip.invalid
-        return EcuOutput(tuple(force), tuple(slip), tuple(health), tuple(faults), speed, valid,
-                         used)

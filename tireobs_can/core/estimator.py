@@ -1,28 +1,38 @@
-"""The estimator of a car: one type whatever runs underneath (C or Python, float or fixed).
+"""The estimator of a car: one type whatever runs underneath.
 
-    est = make_estimator(params, fixed=False, backend="auto")
+    est = make_estimator(params, backend="auto")
     estimate = est.step(dt, wheel_speeds, brake_pressures, drive_torques)   # one tick
     columns = est.run(t, omega, torque)                                    # a whole run
 
-``backend="auto"`` runs the compiled kernel when it was built and loads, else the Python
-reference (the same numbers, bit for bit, about 20 times slower); ``"c"`` insists on the kernel,
-``"python"`` on the reference. ``fixed=True`` is the one way to ask for the integer observers.
+``backend="c"`` is the compiled kernel, the integer step of ``fxp.c`` the ECU runs too (what a
+replay computes is what the ECU computes, bit for bit); ``"python"`` is the float reference
+(observer.py, the equations as written, about 20 times slower, within 0.1 N of the kernel:
+docs/accuracy.md). ``"auto"`` runs the kernel when it was built and loads, else the reference,
+with a warning that says why. ``fixed=True`` insists on the integer arithmetic: the kernel.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from typing import Literal, Protocol
 
 import numpy as np
 
 from tireobs_can.core import kernel
-from tireobs_can.core.observer import ObserverParams
+from tireobs_can.core.params import DEFAULT_BRAKE_GAIN, FusionParams, ObserverParams
 from tireobs_can.core.types import VehicleEstimate
-from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN, FusionParams, VehicleEstimator
+from tireobs_can.core.vehicle import VehicleEstimator
 from tireobs_can.errors import ConfigError
 
 Backend = Literal["auto", "c", "python"]
+KERNEL = "compiled fixed-point kernel (fxp.c)"
+REFERENCE = "Python float reference (slow)"
+
+
+def observer_description() -> str:
+    """What ``backend="auto"`` runs in this install, and why when it is not the kernel."""
+    return KERNEL if kernel.available() else f"{REFERENCE}: kernel {kernel.WHY_NOT}"
 
 
 class _Vehicle(Protocol):
@@ -51,12 +61,12 @@ class Estimator:
     """
 
     def __init__(self, impl: _Vehicle, params: ObserverParams, brake_gain: float,
-                 fixed: bool, backend: Literal["c", "python"]) -> None:
+                 backend: Literal["c", "python"]) -> None:
         self._impl = impl
         self.params = params
         self.brake_gain = brake_gain
-        self.fixed = fixed
         self.backend = backend
+        self.fixed = backend == "c"  # the kernel's arithmetic is integer, the reference's float
 
     def step(self, dt: float, wheel_speed: Sequence[float | None],
              brake_pressure: Sequence[float], drive_torque: Sequence[float]) -> VehicleEstimate:
@@ -77,9 +87,8 @@ class Estimator:
 
     @property
     def description(self) -> str:
-        """Which observers run, for a log line: "compiled float observers" and the like."""
-        kind = "fixed-point" if self.fixed else "float"
-        return f"{'compiled' if self.backend == 'c' else 'Python'} {kind} observers"
+        """Which observer runs, for a log line."""
+        return KERNEL if self.backend == "c" else REFERENCE
 
     def __repr__(self) -> str:
         return f"Estimator(backend={self.backend!r}, fixed={self.fixed})"
@@ -88,14 +97,19 @@ class Estimator:
 def make_estimator(params: ObserverParams | None = None, *, fixed: bool = False,
                    backend: Backend = "auto", brake_gain: float = DEFAULT_BRAKE_GAIN,
                    fusion: FusionParams | None = None) -> Estimator:
-    """The car's estimator: float or fixed point, on the compiled kernel or in Python."""
+    """The car's estimator: the compiled kernel, or the float reference (see above)."""
     params = params or ObserverParams()
     if backend not in ("auto", "c", "python"):
         raise ConfigError(f"backend: {backend!r} is not one of auto, c, python")
-    if backend == "c" and not kernel.available():
+    if fixed and backend == "python":
+        raise ConfigError("fixed_point: the integer observer is the compiled kernel's; "
+                          "backend python is the float reference")
+    if (backend == "c" or fixed) and not kernel.available():
         raise ConfigError(f"backend: the compiled kernel is unavailable ({kernel.WHY_NOT})")
     if backend != "python" and kernel.available():
-        return Estimator(kernel.CompiledVehicle(params, brake_gain, fusion, fixed), params,
-                         brake_gain, fixed, "c")
-    return Estimator(VehicleEstimator(params, brake_gain, fusion, fixed), params, brake_gain,
-                     fixed, "python")
+        return Estimator(kernel.CompiledVehicle(params, brake_gain, fusion), params, brake_gain,
+                         "c")
+    if backend == "auto":
+        warnings.warn(f"the compiled kernel is unavailable ({kernel.WHY_NOT}): the float "
+                      "reference runs, about 20 times slower", RuntimeWarning, stacklevel=2)
+    return Estimator(VehicleEstimator(params, brake_gain, fusion), params, brake_gain, "python")

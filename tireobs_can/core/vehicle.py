@@ -14,23 +14,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
-from tireobs_can.core.observer import ObserverParams, SlidingModeObserver
-from tireobs_can.core.observer_fixed import FixedPointObserver, mul, q, sat32, steps_of
-from tireobs_can.core.types import Health, VehicleEstimate, WheelEstimate, WheelEstimator
+from tireobs_can.core.observer import SlidingModeObserver
+from tireobs_can.core.params import DEFAULT_BRAKE_GAIN, FusionParams, ObserverParams
+from tireobs_can.core.types import Health, VehicleEstimate, WheelEstimate
 
 WHEELS = ("fl", "fr", "rl", "rr")
-DEFAULT_BRAKE_GAIN = 25.0  # N m per bar: the brake torque of a wheel per unit pressure
-
-
-@dataclass(frozen=True)
-class FusionParams:
-    outlier_abs: float = 0.5  # m/s: a wheel further than this ...
-    outlier_rel: float = 0.03  # ... or this fraction of the speed from the median is rejected
-    speed_time: float = 0.02  # s: time constant of a trusted wheel's speed toward the fused one
 
 
 def wheel_torque(drive_torque: float, brake_pressure: float, brake_gain: float) -> float:
@@ -56,52 +48,6 @@ def fuse_speed(
     return total / len(kept), len(kept)
 
 
-@dataclass(frozen=True)
-class FixedFusion:
-    """:class:`FusionParams` in integers for the nominal step h (Q16 m/s, Q16 fractions)."""
-
-    outlier_abs: int
-    outlier_rel: int
-    k_pull: int  # h / speed_time, Q16 per step
-
-    @classmethod
-    def from_params(cls, p: FusionParams, h: float) -> FixedFusion:
-        return cls(q(p.outlier_abs, 16), q(p.outlier_rel, 16), q(h / p.speed_time, 16))
-
-
-INV_Q30 = (0, 1 << 30, 1 << 29, 357913941, 1 << 28)  # 1/n in Q30: the mean without a division
-
-
-def fuse_speed_q(speeds: Sequence[int], trusted: Sequence[bool], f: FixedFusion
-                 ) -> tuple[int, int]:
-    """:func:`fuse_speed` in Q16 integers (fxp_fuse)."""
-    pool = [v for v, ok in zip(speeds, trusted) if ok] or list(speeds)
-    ordered = sorted(pool)
-    n = len(ordered)
-    median = ordered[n // 2] if n % 2 else (ordered[n // 2 - 1] + ordered[n // 2]) >> 1
-    gate = max(f.outlier_abs, mul(f.outlier_rel, median, 16))
-    kept = [v for v in pool if abs(v - median) <= gate]
-    if not kept:
-        return median, 0
-    return sat32((sum(kept) * INV_Q30[len(kept)] + (1 << 29)) >> 30), len(kept)
-
-
-def fuse_fixed(observers: Sequence[FixedPointObserver], trusted: Sequence[bool], f: FixedFusion,
-               n: int) -> tuple[int, int, bool]:
-    """The fused speed (Q16), the wheels used and whether any wheel is trusted; the speed is
-    handed back as :meth:`VehicleEstimator.step` does, the pull over ``n`` nominal steps."""
-    v, used = fuse_speed_q([o.v for o in observers], trusted, f)
-    valid = any(trusted)
-    if valid:
-        pull = min(n * f.k_pull, 1 << 16)
-        for o, ok in zip(observers, trusted):
-            if ok:
-                o.pull_q(v, pull)
-            else:
-                o.align_q(v)
-    return v, used, valid
-
-
 def not_valid(e: WheelEstimate, reason: int = 0) -> WheelEstimate:
     """The estimate with VALID cleared and the ``reason`` bits set."""
     health = (e.health & ~Health.VALID) | reason
@@ -109,7 +55,7 @@ def not_valid(e: WheelEstimate, reason: int = 0) -> WheelEstimate:
 
 
 def run_columns(wheels: int, rows: int) -> dict[str, np.ndarray]:
-    """The output arrays of a run, as both backends fill them: ``v_hat`` (rows) and
+    """The output arrays of a run, as both estimators fill them: ``v_hat`` (rows) and
     ``F_hat, v_wheel, slip_hat, health`` (wheels, rows)."""
     return {"v_hat": np.empty(rows), "F_hat": np.empty((wheels, rows)),
             "v_wheel": np.empty((wheels, rows)), "slip_hat": np.empty((wheels, rows)),
@@ -117,19 +63,17 @@ def run_columns(wheels: int, rows: int) -> dict[str, np.ndarray]:
 
 
 class VehicleEstimator:
-    """The four wheel estimators of the car and their fused speed, in Python (the reference of
-    the compiled kernel; use :func:`tireobs_can.make_estimator` rather than this class)."""
+    """The four wheel observers of the car and their fused speed: the float reference, in
+    Python (the compiled kernel's integer step is its twin; use
+    :func:`tireobs_can.make_estimator` rather than this class)."""
 
     def __init__(self, params: ObserverParams | None = None,
-                 brake_gain: float = DEFAULT_BRAKE_GAIN, fusion: FusionParams | None = None,
-                 fixed: bool = False) -> None:
+                 brake_gain: float = DEFAULT_BRAKE_GAIN, fusion: FusionParams | None = None
+                 ) -> None:
         self.params = params or ObserverParams()
         self.brake_gain = brake_gain
         self.fusion = fusion or FusionParams()
-        self.fixed = fixed
-        kind = FixedPointObserver if fixed else SlidingModeObserver
-        self.observers: list[WheelEstimator] = [kind(self.params) for _ in WHEELS]
-        self.fusion_q = FixedFusion.from_params(self.fusion, self.params.max_step)
+        self.observers = [SlidingModeObserver(self.params) for _ in WHEELS]
         self._speeds = [0.0] * len(WHEELS)
         self._trusted = [False] * len(WHEELS)
 
@@ -156,14 +100,9 @@ class VehicleEstimator:
             # at standstill the force is unknown but the speed (zero) is not
             self._trusted[i] = obs.speed_trusted and bool(
                 e.health & (Health.VALID | Health.STANDSTILL))
-        if self.fixed:  # the integer fusion: the firmware's (fxp_fuse)
-            v_q, used, v_valid = fuse_fixed(self.observers, self._trusted,  # type: ignore[arg-type]
-                                            self.fusion_q, steps_of(dt, self.params.max_step))
-            v = v_q / 65536.0
-        else:
-            v, used = fuse_speed(self._speeds, self._trusted, self.fusion)
-            v_valid = any(self._trusted)
-        if v_valid and not self.fixed:
+        v, used = fuse_speed(self._speeds, self._trusted, self.fusion)
+        v_valid = any(self._trusted)
+        if v_valid:
             # One car, one speed: a trusted wheel's own estimate is pulled toward the fused one
             # (from one wheel alone the split of the wheel's motion into slip and speed is weakly
             # observable: a driven wheel's force came out 80 N low at 10 ms without it).

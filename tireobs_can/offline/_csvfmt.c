@@ -35,3 +35,10 @@ int64_t csv_format(const double *data, int64_t ncol, int64_t n, const int32_t *d
     }
     return (int64_t)(p - out);
 }
+
+#ifndef TIREOBS_SOURCE_HASH
+#define TIREOBS_SOURCE_HASH "unknown"
+#endif
+
+/* the hash of this file, embedded at build time (tireobs_can/build_id.py) */
+const char *tireobs_source_hash(void) { return TIREOBS_SOURCE_HASH; }

@@ -10,7 +10,6 @@ from __future__ import annotations
 import contextlib
 import csv
 import ctypes
-import importlib.util
 import io
 import math
 import warnings
@@ -19,6 +18,7 @@ from typing import IO
 
 import numpy as np
 
+from tireobs_can import build_id
 from tireobs_can.errors import ColumnsError, writing
 
 BLOCK = 8192  # rows formatted per write
@@ -238,17 +238,11 @@ def _format_cells(a: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _load_formatter() -> ctypes.CDLL | None:
     """The compiled formatter, or None (the numpy one then formats: the same characters)."""
-    spec = importlib.util.find_spec("tireobs_can.offline._csvfmt")
-    if spec is None or not spec.origin:
-        return None
-    built = Path(spec.origin)
-    source = built.with_name("_csvfmt.c")
-    if source.exists() and source.stat().st_mtime > built.stat().st_mtime:
-        return None  # an editable install whose source changed since the build
-    lib = ctypes.CDLL(str(built))
-    lib.csv_format.restype = ctypes.c_int64
-    lib.csv_format.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64,
-                               ctypes.c_void_p, ctypes.c_void_p]
+    lib, _ = build_id.load("offline/_csvfmt")
+    if lib is not None:
+        lib.csv_format.restype = ctypes.c_int64
+        lib.csv_format.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64,
+                                   ctypes.c_void_p, ctypes.c_void_p]
     return lib
 
 

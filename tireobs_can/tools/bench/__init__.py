@@ -76,7 +76,7 @@ def table(res: dict[str, Any]) -> str:
     """The figures as a Markdown table: project, naive, ratio, target."""
     rows = ["| figure | project | naive | ratio | target |", "|---|---|---|---|---|"]
     step = res["observer_step_us"]
-    naive_step = step["python float"]
+    naive_step = step["python float reference"]
     for name, us in step.items():
         rows.append(f"| 4-wheel observer step, {name} (us) | {us:.1f} | {naive_step:.1f} | "
                     f"{naive_step / us:.1f}x | <= {TARGETS['step_us']:g} |")
@@ -89,8 +89,8 @@ def table(res: dict[str, Any]) -> str:
                     f"{naive / ours:.1f}x | (cantools alone, no E2E: {bare:.1f}) |")
     ticks = res.get("tick_us", {})
     for name, us in ticks.items():
-        base = ticks.get("python float", us)
-        rows.append(f"| tick without I/O, {name} observers (us) | {us:.1f} | {base:.1f} | "
+        base = ticks.get("python float reference", us)
+        rows.append(f"| tick without I/O, {name} (us) | {us:.1f} | {base:.1f} | "
                     f"{base / us:.1f}x | |")
     live = res.get("live", {})
     for key, r in live.items():

@@ -20,7 +20,8 @@ import can
 from firmware_sim.bus_node import PlantNode
 from firmware_sim.scenario import load_scenario
 from tireobs_can.config import Config, ServiceConfig
-from tireobs_can.daemon.service import EstimatorService, open_estimator_bus
+from tireobs_can.daemon.bus import open_estimator_bus
+from tireobs_can.daemon.service import EstimatorService
 from tireobs_can.protocol.network import Network
 from tireobs_can.tools.bench.buses import UnixSocketBus
 from tireobs_can.tools.bench.measure import figures, rt_context, thread_cpu

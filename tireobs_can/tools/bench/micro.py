@@ -19,14 +19,12 @@ from tireobs_can.tools.bench.measure import per_call
 
 
 def observer_steps(repeat: int) -> dict[str, float]:
-    """One 4-wheel step (observers + fused speed), us, for each implementation."""
+    """One 4-wheel step (observers + fused speed), us: the float reference and the kernel."""
     ws, bp, dq = [95.0, 95.2, 94.9, 95.1], [8.0] * 4, [0.0] * 4
     out = {}
     for name, make, n in (
-            ("python float", lambda: make_estimator(backend="python"), 2000),
-            ("python fixed", lambda: make_estimator(fixed=True, backend="python"), 2000),
-            ("compiled float", lambda: make_estimator(backend="c"), 20000),
-            ("compiled fixed", lambda: make_estimator(fixed=True, backend="c"), 20000)):
+            ("python float reference", lambda: make_estimator(backend="python"), 2000),
+            ("compiled kernel", lambda: make_estimator(backend="c"), 20000)):
         if name.startswith("compiled") and not kernel.available():
             continue
         veh = make()
@@ -91,23 +89,22 @@ def tick_costs(net: Network, repeat: int) -> dict[str, float]:
     for compiled in (False, True):
         if compiled and not kernel.available():
             continue
-        for fixed in (False, True):
-            cfg = Config(fixed_point=fixed, service=ServiceConfig(compiled_kernel=compiled))
-            svc = EstimatorService(cfg, NullBus(), net)
-            inp = svc.inputs
-            for name in ("BrakePressures", "DriveTorque"):
-                codec = net[name]
-                inp.receive(codec.frame_id, codec.encode(
-                    dict.fromkeys(wheel_signals(name), 5.0)), 0.0)
-            state = {"k": 0, "t": 0.0}
+        cfg = Config(service=ServiceConfig(compiled_kernel=compiled))
+        svc = EstimatorService(cfg, NullBus(), net)
+        inp = svc.inputs
+        for name in ("BrakePressures", "DriveTorque"):
+            codec = net[name]
+            inp.receive(codec.frame_id, codec.encode(
+                dict.fromkeys(wheel_signals(name), 5.0)), 0.0)
+        state = {"k": 0, "t": 0.0}
 
-            def tick(svc: EstimatorService = svc, inp: Inputs = inp,
-                     state: dict[str, Any] = state) -> None:
-                state["k"] += 1
-                state["t"] += 1e-3
-                inp.receive(ws.frame_id, frames[state["k"] & 15], state["t"])
-                svc.tick(state["t"], 1e-3)
-            out[f"{'compiled' if compiled else 'python'} {'fixed' if fixed else 'float'}"] = (
-                per_call(tick, 3000, repeat) * 1e6)
-            svc.bus.shutdown()
+        def tick(svc: EstimatorService = svc, inp: Inputs = inp,
+                 state: dict[str, Any] = state) -> None:
+            state["k"] += 1
+            state["t"] += 1e-3
+            inp.receive(ws.frame_id, frames[state["k"] & 15], state["t"])
+            svc.tick(state["t"], 1e-3)
+        out["compiled kernel" if compiled else "python float reference"] = (
+            per_call(tick, 3000, repeat) * 1e6)
+        svc.bus.shutdown()
     return out

@@ -9,7 +9,8 @@ from typing import cast
 
 import can
 
-from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN, VehicleEstimator
+from tireobs_can.core.params import DEFAULT_BRAKE_GAIN
+from tireobs_can.core.vehicle import VehicleEstimator
 from tireobs_can.protocol.network import Network, wheel_signals
 from tireobs_can.runtime.timing import Histogram
 from tireobs_can.tools.bench.measure import thread_cpu

@@ -15,8 +15,8 @@ from tireobs_can.core import kernel
 from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.offline.candump import INPUT_COLUMN, write_input_log
 from tireobs_can.offline.columns import read_columns, write_columns
+from tireobs_can.offline.estimation import estimate_columns
 from tireobs_can.offline.logs import input_columns, log_input_columns, read_log
-from tireobs_can.offline.replay import estimate_columns
 
 SCENARIO = "noisy_dropouts"  # lost samples included: the replay pays for the gaps too
 

@@ -12,10 +12,10 @@ from __future__ import annotations
 import numpy as np
 
 from tireobs_can.core.estimator import Backend, Estimator, make_estimator
-from tireobs_can.core.observer import ObserverParams
+from tireobs_can.core.params import DEFAULT_BRAKE_GAIN, ObserverParams
 from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
 from tireobs_can.core.types import Health
-from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN, WHEELS
+from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.errors import ColumnsError
 
 
@@ -71,6 +71,13 @@ class StreamEstimator:
             # wheel_torque() on every row: max(p, 0.0) is 0.0 only where p < 0.0
             return drive - self.brake_gain * np.where(p < 0.0, 0.0, p)
         raise ColumnsError(f"missing column torque{suffix} (or brake_pressure{suffix})")
+
+    @property
+    def description(self) -> str:
+        """What estimates, for a summary line (once the first rows are fed)."""
+        if not self.torque:
+            return "wheel-speed reference (no torque on this bus)"
+        return self._est.description if self._est is not None else ""
 
     def feed(self, cols: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The estimates of the next rows (see :func:`estimate_columns`)."""

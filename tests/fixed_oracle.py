@@ -1,49 +1,42 @@
-"""Fixed-point sliding-mode observer: the float reference (observer.py) in integer arithmetic.
+"""The compiled kernel's test oracle: fxp.c written again in Python, integer for integer.
 
-Ported line by line to C for a microcontroller (``fxp.c``, the firmware's step and the host
-kernel's): every state is an int32 in a fixed Q format but the consistency window's four sums
-(int64 accumulators of products over at most WINDOW_CAP steps); products are formed in int64 and
-shifted back, every result saturates to int32; there is no division: the implicit relaxation
-term multiplies by a Newton reciprocal (:func:`ratio`). All gains are int32 precomputed once from
-:class:`ObserverParams` for the nominal step h. Nothing is allocated per step. Only the interface
-wrapper (``step``/``estimate``) converts floats at the boundary; the ECU's boundary, raw DBC
-integers in and out, is :mod:`tireobs_can.core.ecu`.
-
-Q formats (value = integer / 2^Q):
-    omega, v, r*omega, slip velocity ......... Q16   (rad/s, m/s; range +-32768)
-    F, T, theta1, e3 ......................... Q4    (N, N m, N/m; resolution 1/16)
-    theta2, h*theta2*v ....................... Q16   (1/m, dimensionless)
-    s (injection, [-1, 1]) ................... Q15
-    accelerations (v') ....................... Q16   (m/s^2)
-    h ........................................ Q24   (s)
-Gains K_* carry their own shift, named in the comment beside them.
+Test-only (the package has one compiled observer and one float reference): the tests check
+that the kernel, host and firmware builds alike, gives these integers bit for bit on random and
+simulated inputs, so that a change to fxp.c that changes a number is seen, and where.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Sequence
 
-from tireobs_can.core.observer import (
+import numpy as np
+
+from tireobs_can.core.ecu import EcuGains, EcuOutput, Fault
+from tireobs_can.core.fixed import (
+    I32_MAX,
+    ONE_S,
+    RECIP_C1,
+    RECIP_C2,
+    STEP_CAP,
+    TORQUE_MAX,
+    FixedFusion,
+    FixedGains,
+    q,
+    sat32,
+)
+from tireobs_can.core.interval import IntervalLearner
+from tireobs_can.core.params import (
+    DEFAULT_BRAKE_GAIN,
     MAX_SPEED,
     WINDOW_CAP,
-    Gains,
-    IntervalLearner,
+    FusionParams,
     ObserverParams,
 )
-from tireobs_can.core.types import NOT_VALID, Health, WheelEstimate
+from tireobs_can.core.types import NOT_VALID, Health, VehicleEstimate, WheelEstimate
+from tireobs_can.core.vehicle import WHEELS, not_valid, run_columns, wheel_torque
 
-I32_MAX = 2**31 - 1
-I32_MIN = -(2**31)
-ONE_S = 1 << 15  # s = 1.0 in Q15
-STEP_CAP = 1 << 30  # steps: longer intervals count as this (any beyond max_gap resets alike)
-# Newton's first guess of 1/d on [0.5, 1): 48/17 - 32/17 d, Q29 (error below 1/17)
-RECIP_C1 = 1515870810
-RECIP_C2 = 1010580540
-
-
-def sat32(x: int) -> int:
-    return I32_MIN if x < I32_MIN else I32_MAX if x > I32_MAX else x
+U32_MAX = 2**32 - 1
 
 
 def mul(a: int, b: int, shift: int) -> int:
@@ -71,126 +64,10 @@ def clip(x: int, lo: int, hi: int) -> int:
     return lo if x < lo else hi if x > hi else x
 
 
-def q(x: float, frac: int) -> int:
-    """Float to saturated fixed point (used only when building gains and at the boundary)."""
-    if not math.isfinite(x):
-        return 0
-    return sat32(round(max(min(x * (1 << frac), 2.0**31), -(2.0**31))))
-
-
 def steps_of(dt: float, h: float) -> int:
     """round(dt / h) nominal steps, 0..STEP_CAP (any n beyond the gap limit resets alike, so
     1e305 s is no overflow): the float boundary's step count, as _smo.c's."""
     return min(round(min(dt / h, 1e15)), STEP_CAP) if dt > 0.0 and math.isfinite(dt) else 0
-
-
-@dataclass(frozen=True)
-class FixedGains:
-    """Integer constants for the nominal step h (all computed offline)."""
-
-    h_q24: int
-    k_tj: int  # h/J, Q4 torque -> Q16 omega, shift 24
-    k_fj: int  # r h/J, Q4 force -> Q16 omega, shift 24
-    k_fw: int  # fw h/J, Q16 -> Q16, shift 24
-    k_s: tuple[int, ...]  # per design: 1/(lambda1 (tau + h)), Q16 omega error -> Q15 s, shift 16
-    k_w: int  # h lambda1, Q15 s -> Q16 omega, shift 16
-    r_q16: int
-    k_fm: int  # 1/m, Q4 force -> Q16 accel, shift 16
-    k_cx: int  # cx/m, Q16 v^2 -> Q16 accel, shift 24
-    # per design d: lambda2 (Q16) = l2[3d] + (v l2[3d+1] >> 24) + (v^2 l2[3d+2] >> 40)
-    l2: tuple[int, ...]
-    l3: tuple[int, ...]  # per design d: lambda3 (N/s, Q0) = l3[2d] + (v l3[2d+1] >> 32)
-    k_kappa: int  # kappa h, Q16 slip velocity -> Q4 force, shift 16
-    k_e3: int  # J lambda1 / r in Q4 force per unit s, shift 15
-    k_q1: int  # q1 h, Q4 (v e3) -> Q4 theta1, shift 24
-    k_q2: int  # q2 h, Q0 (v F e3) -> Q16 theta2, shift 24
-    k_hold: int  # h / lock_hold_time, Q16
-    a_max: int  # Q16
-    f_max: int  # Q4
-    th1_lim: int
-    th2_min: int
-    th2_max: int
-    lock_w: int  # lock_speed / r, Q16 omega
-    standstill_v: int  # Q16
-    low_v: int  # Q16
-    deep_q16: int
-    free_f: int  # Q4
-    free_t: int  # r * free_roll_force, Q4
-    w_max: int  # Q16: MAX_SPEED / r
-    stale_steps: tuple[int, ...]  # per design
-    hold_steps: tuple[int, ...]  # per design: tau / h, how long s is held between samples
-    divergence_steps: int
-    reset_steps: int
-    max_gap_steps: int
-    k_ir: int  # 1/r, Q4 torque -> Q4 force, shift 16
-    k_fwr: int  # fw/r, Q16 omega -> Q4 force, shift 28
-    k_jr: int  # J/(r h), Q16 omega -> Q4 force x steps, shift 28
-    window_steps: int  # consistency_window / h
-    f_tol: int  # consistency_force Fz, Q4
-    valid_v: int  # STANDSTILL below this v^ (Q16) ...
-    valid_w: int  # ... and this w (Q16 omega)
-    jump_w: int  # Q16 omega: the jump test's margin
-    jump_f: int  # Q16 omega per step: twice the road's largest wheel acceleration
-    jump_t: int  # 2 h / J, Q4 torque -> Q16 omega per step, shift 24
-    jump_v: int  # Q16 m/s
-    jump_a: int  # Q16 m/s per step: twice the car's largest acceleration
-    jump_k: int  # 1 - deep_slip, Q16
-    f_slew: int  # slew_force Fz, Q4
-
-    @classmethod
-    def from_params(cls, p: ObserverParams) -> FixedGains:
-        h = p.max_step
-        k = p.kappa
-        fg = Gains.from_params(p)  # the float gains, quantised below
-        return cls(
-            h_q24=q(h, 24),
-            k_tj=q(h / p.inertia * 2**12, 24),
-            k_fj=q(p.radius * h / p.inertia * 2**12, 24),
-            k_fw=q(p.viscous * h / p.inertia, 24),
-            k_s=tuple(q(2.0**-1 / (p.lambda1 * (tau + h)), 16) for tau in fg.layer),
-            k_w=q(h * p.lambda1 * 2.0, 16),
-            r_q16=q(p.radius, 16),
-            k_fm=q(2**12 / p.mass, 16),
-            k_cx=q(p.drag / p.mass, 24),
-            l2=tuple(q(x, (16, 24, 40)[i % 3]) for i, x in enumerate(fg.l2)),
-            l3=tuple(q(x, 16) if i % 2 else round(x) for i, x in enumerate(fg.l3)),
-            k_kappa=q(k * h * 2.0**-12, 16),
-            k_e3=q(fg.e3_gain, 4),
-            k_q1=q(p.q1 * h, 24),
-            k_q2=q(p.q2 * h * 2**16, 24),
-            k_hold=q(h / p.lock_hold_time, 16),
-            a_max=q(fg.a_max, 16),
-            f_max=q(fg.f_max, 4),
-            th1_lim=q(p.theta1_limit, 4),
-            th2_min=q(p.theta2_min, 16),
-            th2_max=q(p.theta2_max, 16),
-            lock_w=q(p.lock_speed / p.radius, 16),
-            standstill_v=q(p.standstill_speed, 16),
-            low_v=q(p.low_speed, 16),
-            deep_q16=q(p.deep_slip, 16),
-            free_f=q(p.free_roll_force, 4),
-            free_t=q(p.radius * p.free_roll_force, 4),
-            w_max=q(MAX_SPEED / p.radius, 16),
-            stale_steps=tuple(round(t / h) for t in fg.stale),
-            hold_steps=tuple(round(tau / h) for tau in fg.layer),
-            divergence_steps=round(p.divergence_time / h),
-            reset_steps=round(p.reset_hold / h),
-            max_gap_steps=round(p.max_gap / h),
-            k_ir=q(1.0 / p.radius, 16),
-            k_fwr=q(p.viscous / p.radius, 16),
-            k_jr=q(p.inertia / (p.radius * h), 16),
-            window_steps=round(p.consistency_window / h),
-            f_tol=q(fg.f_tol, 4),
-            valid_v=q(fg.valid_v, 16),
-            valid_w=q(fg.valid_rw / p.radius, 16),
-            jump_w=q(fg.jump_w, 16),
-            jump_f=q(fg.jump_f * h, 16),
-            jump_t=q(2.0 * h / p.inertia * 2**12, 24),
-            jump_v=q(fg.jump_v, 16),
-            jump_a=q(fg.jump_a * h, 16),
-            jump_k=q(fg.jump_k, 16),
-            f_slew=q(fg.f_slew, 4),
-        )
 
 
 class FixedPointObserver(IntervalLearner):
@@ -225,8 +102,8 @@ class FixedPointObserver(IntervalLearner):
         self.w = w
         self.v = clip(v, 0, I32_MAX)
         self.f = self.f_held = self.f_sample = clip(f, -g.f_max, g.f_max)
-        self.th1 = q(self.p.theta1_init, 4)
-        self.th2 = q(self.p.theta2_init, 16)
+        self.th1 = g.th1_init
+        self.th2 = g.th2_init
         self.s = 0
         self.saturated_for = 0
         self.reset_for = 0
@@ -248,7 +125,8 @@ class FixedPointObserver(IntervalLearner):
         """Boundary: floats in, integers through the kernel, floats out."""
         y = q(wheel_speed, 16) if wheel_speed is not None and math.isfinite(wheel_speed) else None
         n = steps_of(dt, self.p.max_step)
-        t_q = q(max(min(torque, 1e5), -1e5), 4) if math.isfinite(torque) else self.torque
+        t_q = q(max(min(torque, TORQUE_MAX), -TORQUE_MAX), 4) if math.isfinite(torque) \
+            else self.torque
         self.step_n(n, y, t_q)
         return self.estimate()
 
@@ -494,3 +372,172 @@ class FixedPointObserver(IntervalLearner):
         slip = (rw - v) / max(v, rw, self.p.low_speed)
         return WheelEstimate(w, v, f, slip, self.th1 / 16.0, self.th2 / 65536.0,
                              Health(self.health_bits()))
+
+
+INV_Q30 = (0, 1 << 30, 1 << 29, 357913941, 1 << 28)  # 1/n in Q30: the mean without a division
+
+
+def fuse_speed_q(speeds: Sequence[int], trusted: Sequence[bool], f: FixedFusion
+                 ) -> tuple[int, int]:
+    """fxp_fuse's speed: the median-gated mean of the trusted wheels (all when none is)."""
+    pool = [v for v, ok in zip(speeds, trusted) if ok] or list(speeds)
+    ordered = sorted(pool)
+    n = len(ordered)
+    median = ordered[n // 2] if n % 2 else (ordered[n // 2 - 1] + ordered[n // 2]) >> 1
+    gate = max(f.outlier_abs, mul(f.outlier_rel, median, 16))
+    kept = [v for v in pool if abs(v - median) <= gate]
+    if not kept:
+        return median, 0
+    return sat32((sum(kept) * INV_Q30[len(kept)] + (1 << 29)) >> 30), len(kept)
+
+
+def fuse_fixed(observers: Sequence[FixedPointObserver], trusted: Sequence[bool], f: FixedFusion,
+               n: int) -> tuple[int, int, bool]:
+    """fxp_fuse: the fused speed (Q16), the wheels used, whether any wheel is trusted; the
+    speed handed back, the pull over ``n`` nominal steps."""
+    v, used = fuse_speed_q([o.v for o in observers], trusted, f)
+    valid = any(trusted)
+    if valid:
+        pull = min(n * f.k_pull, 1 << 16)
+        for o, ok in zip(observers, trusted):
+            if ok:
+                o.pull_q(v, pull)
+            else:
+                o.align_q(v)
+    return v, used, valid
+
+
+class OracleVehicle:
+    """_kernel.c's vehicle_step and vehicle_run: four wheels behind the float boundary, the
+    time carried over in whole steps (``t_rem``)."""
+
+    def __init__(self, params: ObserverParams | None = None,
+                 brake_gain: float = DEFAULT_BRAKE_GAIN, fusion: FusionParams | None = None
+                 ) -> None:
+        self.params = params or ObserverParams()
+        self.brake_gain = brake_gain
+        self.fusion = FixedFusion.from_params(fusion or FusionParams(), self.params.max_step)
+        self.observers = [FixedPointObserver(self.params) for _ in WHEELS]
+        self.t_rem = 0.0
+
+    def reset(self) -> None:
+        for o in self.observers:
+            o.reset(None)
+        self.t_rem = 0.0
+
+    def steps(self, dt: float) -> int:
+        """host_steps: whole nominal steps of dt plus the time left over from before."""
+        if not (dt > 0.0 and math.isfinite(dt)):
+            return 0
+        h = self.params.max_step
+        t = dt + self.t_rem
+        n = min(round(min(t / h, 1e15)), STEP_CAP)
+        self.t_rem = t - n * h if n < STEP_CAP else 0.0
+        return n
+
+    def _wheel(self, o: FixedPointObserver, n: int, wheel_speed: float, torque: float
+               ) -> WheelEstimate:
+        y = q(wheel_speed, 16) if math.isfinite(wheel_speed) else None
+        t_q = q(max(min(torque, TORQUE_MAX), -TORQUE_MAX), 4) if math.isfinite(torque) \
+            else o.torque
+        o.step_n(n, y, t_q)
+        return o.estimate()
+
+    def step(self, dt: float, wheel_speed: Sequence[float | None],
+             brake_pressure: Sequence[float], drive_torque: Sequence[float]) -> VehicleEstimate:
+        n = self.steps(dt)
+        est, trusted = [], []
+        for i, o in enumerate(self.observers):
+            p = brake_pressure[i]
+            w = wheel_speed[i]
+            e = self._wheel(o, n, math.nan if w is None else w,
+                            wheel_torque(drive_torque[i], p if math.isfinite(p) else 0.0,
+                                         self.brake_gain))
+            est.append(e)
+            trusted.append(o.speed_trusted and bool(e.health & (Health.VALID
+                                                                  | Health.STANDSTILL)))
+        v, used, valid = fuse_fixed(self.observers, trusted, self.fusion, n)
+        if not valid:
+            est = [not_valid(e, Health.DEAD_RECKONED) for e in est]
+        return VehicleEstimate(v / 65536.0, valid, used, tuple(est))
+
+    def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray) -> dict[str, np.ndarray]:
+        """host_vehicle_run: (wheels, rows) inputs with 1 or 4 wheels; one wheel has no fusion
+        partner, its own speed is the speed."""
+        nw, n = omega.shape
+        out = run_columns(nw, n)
+        prev = t[0] if n else 0.0
+        for k in range(n):
+            dt = float(t[k] - prev)
+            prev = t[k]
+            if nw == 1:
+                o = self.observers[0]
+                e = self._wheel(o, self.steps(dt), float(omega[0, k]), float(torque[0, k]))
+                wheels, v = (e if o.speed_trusted else not_valid(e),), e.v
+            else:
+                ve = self.step(dt, omega[:, k].tolist(), [0.0] * 4, torque[:, k].tolist())
+                wheels, v = ve.wheels, ve.v
+            out["v_hat"][k] = v
+            for i, e in enumerate(wheels):
+                out["F_hat"][i, k], out["v_wheel"][i, k] = e.force, e.v
+                out["slip_hat"][i, k], out["health"][i, k] = e.slip, int(e.health)
+        return out
+
+
+class EcuEstimator:
+    """Four fixed-point wheel observers and the integer fusion behind raw DBC integers."""
+
+    def __init__(self, gains: EcuGains) -> None:
+        self.gains = gains
+        self.observers = [FixedPointObserver(gains.params) for _ in range(4)]
+
+    def reset(self) -> None:
+        """fxp_ecu_init: every wheel waits for its first wheel speed."""
+        for o in self.observers:
+            o.reset(None)
+
+    def step_raw(self, dt_us: int, wheel_speed: Sequence[int], brake_pressure: Sequence[int],
+                 drive_torque: Sequence[int]) -> EcuOutput:
+        """fxp_ecu_step. Raw values beyond int32 saturate to it (what C's int32 could hold)."""
+        c = self.gains
+        sc = c.scaling
+        ws_s, bp_s, dq_s = sc.wheel_speed, sc.brake_pressure, sc.drive_torque
+        n = min((clip(dt_us, 0, U32_MAX) * c.k_n + (1 << 31)) >> 32, STEP_CAP)
+        health, faults, force, slip, trusted = [], [], [], [], []
+        for i, o in enumerate(self.observers):
+            ws, bp, dq = sat32(wheel_speed[i]), sat32(brake_pressure[i]), sat32(drive_torque[i])
+            fault = Fault(0)
+            y: int | None = None
+            if ws == ws_s.invalid:
+                fault |= Fault.SPEED_INVALID
+            elif ws < 0 or ws > ws_s.hi:
+                fault |= Fault.SPEED_RANGE
+            else:
+                y = mul(ws, c.k_ws, 8)
+            if bp == bp_s.invalid or bp < 0 or bp > bp_s.hi:
+                fault |= Fault.PRESSURE
+            if dq == dq_s.invalid or dq < -dq_s.hi or dq > dq_s.hi:
+                fault |= Fault.TORQUE
+            if bp == bp_s.invalid or dq == dq_s.invalid:
+                torque = o.torque
+            else:  # T = drive torque - brake gain x pressure, Q4
+                torque = sat32(mul(clip(dq, -dq_s.hi, dq_s.hi), c.k_dq, 8)
+                               - mul(clip(bp, 0, bp_s.hi), c.k_bp, 8))
+            o.step_n(n, y, torque)
+            h = o.health_bits()
+            if fault & (Fault.PRESSURE | Fault.TORQUE):
+                h = (h & ~Health.VALID) | Health.STALE
+            trusted.append(o.speed_trusted and bool(h & (Health.VALID | Health.STANDSTILL)))
+            health.append(int(h))
+            faults.append(int(fault))
+            force.append(clip(mul(o.f, c.k_fo, 24), -sc.force.hi, sc.force.hi))
+            slip.append(clip(mul(o.slip_q15(), c.k_so, 24), -sc.slip.hi, sc.slip.hi))
+        v, used, valid = fuse_fixed(self.observers, trusted, c.fusion, n)
+        speed = clip(mul(v, c.k_vo, 24), 0, sc.speed.hi) if valid else sc.speed.invalid
+        for i in range(4):
+            if not valid:
+                health[i] = int((health[i] & ~Health.VALID) | Health.DEAD_RECKONED)
+            if not health[i] & Health.VALID:
+                force[i], slip[i] = sc.force.invalid, sc.slip.invalid
+        return EcuOutput(tuple(force), tuple(slip), tuple(health), tuple(faults), speed, valid,
+                         used)
