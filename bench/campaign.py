@@ -24,11 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from tireobs_can.offline.campaign import ReplayOptions, output_paths, replay_stream
+from tireobs_can.offline.campaign import output_paths
 from tireobs_can.offline.candump import write_input_log
 from tireobs_can.offline.columns import write_columns
 from tireobs_can.offline.fleet import run_campaign
-from tireobs_can.offline.formats import write_estimates
+from tireobs_can.offline.replay import ReplayOptions, replay_stream
+from tireobs_can.offline.writers import write_estimates
 from tireobs_can.tools.bench.replay import _long_run
 
 
@@ -59,7 +60,7 @@ def file_to_file(src: Path, dst: Path, repeat: int) -> tuple[float, int]:
 def peak_rss(src: Path, dst: Path) -> float:
     """MiB of the replay's peak resident memory, in a fresh process (VmHWM: getrusage's
     maxrss would carry this process's own peak across the fork)."""
-    code = ("import sys; from tireobs_can.offline.campaign import ReplayOptions, "
+    code = ("import sys; from tireobs_can.offline.replay import ReplayOptions, "
             "replay_stream; replay_stream(sys.argv[1], sys.argv[2], ReplayOptions()); "
             "print([x for x in open('/proc/self/status') if x.startswith('VmHWM')][0])")
     out = subprocess.run([sys.executable, "-c", code, str(src), str(dst)], check=True,

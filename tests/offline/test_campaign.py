@@ -19,12 +19,14 @@ pytest.importorskip("distributed")
 pq = pytest.importorskip("pyarrow.parquet")
 
 from tireobs_can.cli import main  # noqa: E402
-from tireobs_can.offline.campaign import ReplayOptions, discover, output_paths  # noqa: E402
+from tireobs_can.offline.campaign import discover, output_paths  # noqa: E402
 from tireobs_can.offline.candump import write_input_log  # noqa: E402
 from tireobs_can.offline.columns import write_columns  # noqa: E402
-from tireobs_can.offline.formats import read_table, write_estimates  # noqa: E402
-from tireobs_can.offline.replay import estimate_columns  # noqa: E402
+from tireobs_can.offline.estimation import estimate_columns  # noqa: E402
+from tireobs_can.offline.formats import read_table  # noqa: E402
+from tireobs_can.offline.replay import ReplayOptions  # noqa: E402
 from tireobs_can.offline.scoring import score  # noqa: E402
+from tireobs_can.offline.writers import write_estimates  # noqa: E402
 
 RUNS = ("paper_braking", "abs_cycling", "noisy_dropouts")
 

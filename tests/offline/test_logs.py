@@ -101,7 +101,7 @@ def test_a_log_at_production_rates_replays_each_input_at_its_own_frame_time(scen
     the wheel speeds: the replay applies each at its own frame's time, as the daemon's 1 kHz tick
     does (before, each pressure waited for the next wheel-speed frame: F RMSE 11.0 N from the log
     against 6.6 N from the same frames on the daemon's 1 ms grid; now 6.6 N)."""
-    from tireobs_can.offline.replay import estimate_columns
+    from tireobs_can.offline.estimation import estimate_columns
     from tireobs_can.protocol.network import Network
 
     net = Network()

@@ -7,7 +7,7 @@ import pytest
 
 from firmware_sim.scenario import load_scenario
 from firmware_sim.simulate import run
-from tireobs_can.offline.replay import estimate_columns, held
+from tireobs_can.offline.estimation import estimate_columns, held
 from tireobs_can.offline.scoring import score
 
 

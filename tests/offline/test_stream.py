@@ -12,9 +12,10 @@ import pytest
 
 from tireobs_can.offline import columns
 from tireobs_can.offline.candump import write_input_log
-from tireobs_can.offline.formats import EstimateWriter, column_chunks, read_table
+from tireobs_can.offline.estimation import StreamEstimator, estimate_columns
+from tireobs_can.offline.formats import column_chunks, read_table
 from tireobs_can.offline.logs import input_columns, log_chunks, read_log
-from tireobs_can.offline.replay import StreamEstimator, estimate_columns
+from tireobs_can.offline.writers import estimate_writer
 
 EDGES = (0, 1, 777, 2000, 2001)
 
@@ -85,7 +86,7 @@ def test_estimates_written_in_chunks_read_back(tmp_path, scenario_run, suffix):
     if suffix == ".mf4":
         asammdf = pytest.importorskip("asammdf")
     est = estimate_columns(scenario_run("abs_cycling"))
-    writer = EstimateWriter(tmp_path / f"e{suffix}")
+    writer = estimate_writer(tmp_path / f"e{suffix}")
     for a in range(0, len(est["t"]), 1500):
         writer.write({k: v[a:a + 1500] for k, v in est.items()})
     writer.close()

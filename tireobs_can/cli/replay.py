@@ -13,19 +13,18 @@ import numpy as np
 
 from tireobs_can.errors import EXIT_INPUT, InterruptError, UsageError, writing
 from tireobs_can.offline.campaign import (
-    Replayed,
-    ReplayOptions,
     discover,
     format_table,
     merge_previous,
     output_paths,
     replay_log,
-    replay_stream,
     up_to_date,
     write_summary,
 )
 from tireobs_can.offline.columns import read_columns
-from tireobs_can.offline.formats import ESTIMATE_SUFFIXES, need
+from tireobs_can.offline.formats import need
+from tireobs_can.offline.replay import Replayed, ReplayOptions, replay_stream
+from tireobs_can.offline.writers import ESTIMATE_SUFFIXES
 from tireobs_can.protocol.inputs import format_rejections
 
 
@@ -40,7 +39,8 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
                    help="one input: the estimates' file (.parquet, .csv, .npz, .mf4); a "
                    "campaign: the directory of one estimate file a log and the summary")
     p.add_argument("--config", help="YAML overriding observer parameters")
-    p.add_argument("--fixed", action="store_true", help="use the fixed-point observer")
+    p.add_argument("--fixed", action="store_true",
+                   help="the compiled kernel or an error (no slow fallback)")
     p.add_argument("--dbc", help="DBC to decode a bus log with (default: the shipped one)")
     p.add_argument("--vehicle", metavar="NAME|FILE",
                    help="a car's logs: the vehicle profile that maps its frames "
@@ -114,9 +114,10 @@ def run(args: argparse.Namespace) -> int:
               + (f", {rep.other} frames of other IDs ignored" if args.vehicle else ""))
     if rep.shift:
         print(f"{path}: its times are not the truth's bus times; aligned on the first frame")
-    print(f"{path}: {rep.samples} rows x {rep.wheels} wheel(s), estimated in "
-          f"{rep.seconds:.2f} s of {time.perf_counter() - t0:.2f} s in all (reading, decoding "
-          f"and writing the rest) -> {args.output}")
+    print(f"{path}: {rep.samples} rows x {rep.wheels} wheel(s), estimated by the "
+          f"{rep.observer or 'estimator'} in {rep.seconds:.2f} s of "
+          f"{time.perf_counter() - t0:.2f} s in all (reading, decoding and writing the rest) "
+          f"-> {args.output}")
     line = _accuracy_line(rep)
     if line:
         print(line)

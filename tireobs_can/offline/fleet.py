@@ -18,8 +18,9 @@ from pathlib import Path
 from typing import Any
 
 from tireobs_can.errors import BusError
-from tireobs_can.offline.campaign import ReplayOptions, replay_log
+from tireobs_can.offline.campaign import replay_log
 from tireobs_can.offline.formats import need
+from tireobs_can.offline.replay import ReplayOptions
 from tireobs_can.runtime.interrupts import deferred
 
 Row = dict[str, Any]

@@ -1,15 +1,11 @@
-"""Estimate and column files by suffix: CSV and .npz (columns.py), Parquet (pyarrow) and MF4
-(asammdf), the last two from the ``fleet`` extra (adapter).
-
-Parquet is the campaign's default: typed columns, compressed, read back at disk speed. MF4 puts
-the estimates in the format calibration tools (the asammdf GUI and the like) show beside the bus
-signals: one channel group, a channel a column on the time ``t``, with units.
+"""Column files read by suffix: CSV and .npz (columns.py) and Parquet (pyarrow, from the
+``fleet`` extra), whole or in chunks; and the optional modules' install hints (adapter). The
+estimate files are written by :mod:`tireobs_can.offline.writers`.
 """
 
 from __future__ import annotations
 
 import importlib
-import re
 from collections.abc import Iterator
 from pathlib import Path
 from types import ModuleType
@@ -17,13 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from tireobs_can.core.types import Health
-from tireobs_can.errors import ColumnsError, UsageError, writing
-from tireobs_can.offline.columns import read_columns, write_columns
+from tireobs_can.errors import ColumnsError, UsageError
+from tireobs_can.offline.columns import read_columns
 
-ESTIMATE_SUFFIXES = (".parquet", ".csv", ".npz", ".mf4")
 COLUMN_SUFFIXES = (".csv", ".npz", ".parquet")
-UNITS = {"t": "s", "v_hat": "m/s", "F_hat": "N", "slip_hat": "", "health": "", "v_valid": ""}
 
 
 EXTRAS = {"matplotlib": "plot", "opendbc": "vehicles"}  # the rest: fleet
@@ -140,112 +133,3 @@ def _numeric(path: str | Path, batch: Any) -> dict[str, np.ndarray]:
             raise ColumnsError(f"{path}: column {name!r}: {a.dtype} is not numeric")
         cols[name] = a.astype(np.float64) if a.dtype.kind == "f" else a
     return cols
-
-
-def write_estimates(path: str | Path, cols: dict[str, np.ndarray]) -> None:
-    """The estimates (``t`` first) as the suffix says; OutputError if the path is unwritable."""
-    writer = EstimateWriter(path)
-    try:
-        writer.write(cols)
-    finally:
-        writer.close()
-
-
-# the bits of every health column (docs/can.md#health-bits), kept with the estimate files
-HEALTH_BITS = ("bits: " + ", ".join(f"{int(h)} {h.name}" for h in Health
-                                    if h.name and h.value & (h.value - 1) == 0))
-
-
-def _unit(column: str) -> str:
-    return UNITS.get(re.sub(r"_(fl|fr|rl|rr)$", "", column), "")
-
-
-def _mf4_samples(column: str, values: np.ndarray) -> np.ndarray:
-    """Health as the byte of bits it is (a calibration tool shows 192, not 192.0)."""
-    return np.asarray(values).astype(np.uint8) if column.startswith("health") else \
-        np.asarray(values)
-
-
-class EstimateWriter:
-    """Estimates written a chunk of rows at a time, in the format the suffix names: Parquet (a
-    row group a chunk), CSV (appended), MF4 (one channel group, extended), .npz (kept and
-    written at close: an archive cannot grow). OutputError if the path is unwritable."""
-
-    def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
-        self.suffix = self.path.suffix.lower()
-        if self.suffix not in ESTIMATE_SUFFIXES:
-            raise UsageError(f"{path}: unknown output format {self.suffix or '(none)'} "
-                             f"(one of {', '.join(ESTIMATE_SUFFIXES)})")
-        if self.suffix == ".parquet":
-            need("pyarrow.parquet", "Parquet output")
-        if self.suffix == ".mf4":
-            need("asammdf", "MF4 output")
-        self._sink: Any = None
-        self._parts: list[dict[str, np.ndarray]] = []
-
-    def write(self, cols: dict[str, np.ndarray]) -> None:
-        if not len(cols["t"]):
-            return
-        with writing(self.path):
-            if self.suffix == ".parquet":
-                self._parquet(cols)
-            elif self.suffix == ".csv":
-                self._csv(cols)
-            elif self.suffix == ".mf4":
-                self._mf4(cols)
-            else:
-                self._parts.append(cols)
-
-    def _parquet(self, cols: dict[str, np.ndarray]) -> None:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
-        # health bits fit a byte; the float columns are written plain: dictionary encoding
-        # of measured values costs 60 % of the write and saves nothing
-        table = pa.table({k: np.asarray(v).astype(np.uint8) if k.startswith("health")
-                          else np.asarray(v) for k, v in cols.items()})
-        # each column's unit in its field's metadata, the health bits' names in the schema's
-        table = table.cast(pa.schema(
-            [f.with_metadata({"unit": _unit(f.name)}) for f in table.schema],
-            metadata={"health_bits": HEALTH_BITS}))
-        if self._sink is None:
-            self._sink = pq.ParquetWriter(
-                str(self.path), table.schema, compression="lz4",
-                use_dictionary=[k for k in cols if k.startswith("health")])
-        self._sink.write_table(table)
-
-    def _csv(self, cols: dict[str, np.ndarray]) -> None:
-        from tireobs_can.offline.columns import append_columns
-
-        if self._sink is None:
-            self._sink = open(self.path, "w", newline="")  # noqa: SIM115  # closed in close()
-            self._sink.write(",".join(cols) + "\n")
-        append_columns(self._sink, cols)
-
-    def _mf4(self, cols: dict[str, np.ndarray]) -> None:
-        import asammdf
-
-        t = np.asarray(cols["t"], dtype=np.float64)
-        if self._sink is None:
-            signals = [asammdf.Signal(samples=_mf4_samples(k, v), timestamps=t, name=k,
-                                      unit=_unit(k),
-                                      comment=HEALTH_BITS if k.startswith("health") else "")
-                       for k, v in cols.items() if k != "t"]
-            self._sink = asammdf.MDF(version="4.10")
-            self._sink.append(signals, comment="tireobs-can estimates", common_timebase=True)
-        else:
-            self._sink.extend(0, [(t, None), *((_mf4_samples(k, v), None)
-                                                for k, v in cols.items() if k != "t")])
-
-    def close(self) -> None:
-        with writing(self.path):
-            if self.suffix == ".npz" and self._parts:
-                write_columns(self.path, {k: np.concatenate([p[k] for p in self._parts])
-                                          for k in self._parts[0]})
-            elif self.suffix == ".mf4" and self._sink is not None:
-                self._sink.save(str(self.path), overwrite=True)
-                self._sink.close()
-            elif self._sink is not None:
-                self._sink.close()
-        self._sink, self._parts = None, []
