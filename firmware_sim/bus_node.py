@@ -25,7 +25,7 @@ from typing import Any
 import can
 import numpy as np
 
-from firmware_sim.faults import FaultInjector
+from firmware_sim.faults import CarProtection, FaultInjector
 from firmware_sim.lap_cache import precomputed_lap
 from firmware_sim.scenario import WHEELS, Scenario
 from firmware_sim.simulate import Sample, Simulation
@@ -294,7 +294,7 @@ class PlantNode:
                 self.sent[name] += 1  # a dropped sensor sample: the frame is lost on the bus
                 return
             frame = bytes(mapped.encode(xs, counter))
-            protection: Any = mapped
+            protection: Any = CarProtection(mapped)
         else:
             codec = self.net[name]
             frame = bytes(codec.encode(values))

@@ -26,6 +26,7 @@ from typing import Protocol
 
 from tireobs_can.errors import ConfigError
 from tireobs_can.protocol import e2e
+from tireobs_can.protocol.vehicle_network import MappedInput
 
 
 class FaultKind(Enum):
@@ -101,6 +102,36 @@ class E2EProtection:
     def skip_counter(self, frame: bytes) -> bytes:
         bad = bytearray(frame)
         e2e.protect(bad, (frame[1] + 5) & e2e.COUNTER_MASK, self.data_ids)
+        return bytes(bad)
+
+
+class CarProtection:
+    """A car's message (:class:`~tireobs_can.protocol.vehicle_network.MappedInput`): the
+    make's checksum and counter, as the car's format places them."""
+
+    def __init__(self, message: MappedInput) -> None:
+        self.message = message
+
+    def corrupt_checksum(self, frame: bytes) -> bytes:
+        m = self.message
+        f = m.checksum_field
+        if f is None:
+            raise ValueError(f"{m.name} has no checksum to corrupt")
+        bad = bytearray(frame)
+        f.put(bad, (f.get(int.from_bytes(bad, "little"), int.from_bytes(bad, "big")) ^ 0x5)
+              & f.mask)
+        return bytes(bad)
+
+    def skip_counter(self, frame: bytes) -> bytes:
+        """5 ahead, or for a 2-bit counter the previous frame's value (a repeat); the checksum
+        made right again."""
+        m = self.message
+        if not m.counter_fields:
+            raise ValueError(f"{m.name} has no counter to break")
+        now = m.counter_of(frame) or 0
+        bad = bytearray(frame)
+        m.put_counter(bad, now + 5 if m.counter_bits >= 3 else now - 1)
+        m.protect(bad)
         return bytes(bad)
 
 

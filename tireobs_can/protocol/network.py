@@ -21,12 +21,12 @@ from importlib import resources
 from pathlib import Path
 from typing import cast
 
-import cantools
 from cantools.database.can import Database, Message, Signal
 
 from tireobs_can.core.ecu import EcuScaling, RawSignal
 from tireobs_can.errors import DbcError, FrameError, Reject
 from tireobs_can.protocol import e2e
+from tireobs_can.protocol.dbc import load_dbc
 from tireobs_can.protocol.layout import FrameLayout
 
 WHEEL_SUFFIXES = ("FL", "FR", "RL", "RR")
@@ -62,16 +62,8 @@ def default_dbc() -> Path:
 
 
 def load_database(path: str | Path | None = None) -> Database:
-    path = Path(path) if path is not None else default_dbc()
-    try:
-        db = cantools.database.load_file(str(path), strict=True)
-    except OSError as err:
-        raise DbcError(f"{path}: cannot read DBC ({err.strerror})") from err
-    except Exception as err:  # cantools raises its own parse and consistency errors
-        raise DbcError(f"{path}: not a usable DBC ({err})") from err
-    if not isinstance(db, Database):
-        raise DbcError(f"{path}: not a CAN database")
-    return db
+    """The estimator's own network: a DBC file, strictly checked (the shipped one by default)."""
+    return load_dbc(path if path is not None else default_dbc(), strict=True)
 
 
 @dataclass(frozen=True, slots=True)

@@ -11,23 +11,23 @@ speeds in rad/s of the observers' rolling radius, brake inputs as the pressure p
 the estimator's brake gain turns into the wheel's brake torque, drive torques in N m.
 
 Signals are read as bit fields of the frame taken as one integer (little- or big-endian: the
-DBC's Intel and Motorola byte orders), with cantools' scale and offset: decoding a foreign frame
-costs about what decoding one of ours does (``tireobs-can bench``).
+DBC's Intel and Motorola byte orders; :mod:`~tireobs_can.protocol.bitfield`), with cantools'
+scale and offset: decoding a foreign frame costs about what decoding one of ours does
+(``tireobs-can bench``). The DBC comes through :func:`~tireobs_can.protocol.dbc.load_dbc`.
 """
 
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
-import cantools
-from cantools.database.can import Database, Message, Signal
+from cantools.database.can import Database, Message
 
 from tireobs_can.errors import DbcError, FrameError, Reject
+from tireobs_can.protocol.bitfield import BitField
+from tireobs_can.protocol.dbc import EXTRA, load_dbc
 from tireobs_can.protocol.inputs import InputSource, own_sources
 from tireobs_can.protocol.network import (
     BENCH_MESSAGES,
@@ -51,78 +51,6 @@ PRESSURE_MAX = 1000.0  # bar
 # The estimator's input slots, and the kind of each mapped input that fills it.
 SLOT_OF = {"wheel_speed": "wheel_speed", "brake_pressure": "brake_pressure",
            "brake_torque": "brake_pressure", "drive_torque": "drive_torque"}
-_COMMENT = re.compile(r'(?ms)^CM_\s.*?";[ \t]*$')  # opendbc comments cantools cannot all parse
-EXTRA = "pip install 'tireobs-can[vehicles]'"
-
-
-def opendbc_text(name: str) -> str | None:
-    """The text of an opendbc DBC by name (generated or shipped); None if opendbc has none."""
-    try:
-        import opendbc
-    except ImportError:
-        raise ProfileError(f"DBC {name!r} comes from opendbc, which is not installed "
-                           f"({EXTRA})") from None
-    generated = opendbc.get_generated_dbcs()
-    if name in generated:
-        return generated[name]
-    path = Path(opendbc.DBC_PATH) / f"{name}.dbc"
-    return path.read_text() if path.is_file() else None
-
-
-def load_vehicle_dbc(dbc: str) -> Database:
-    """The car's DBC loaded by cantools; ``dbc`` is a path or an opendbc name."""
-    path = Path(dbc)
-    if path.suffix.lower() == ".dbc" or path.is_file():
-        try:
-            text = path.read_text()
-        except OSError as err:
-            raise DbcError(f"{dbc}: cannot read DBC ({err.strerror})") from err
-    else:
-        found = opendbc_text(dbc)
-        if found is None:
-            raise DbcError(f"{dbc}: no such DBC file, and not a DBC opendbc has")
-        text = found
-    try:  # comments carry nothing the estimator needs, and some of opendbc's are malformed
-        db = cantools.database.load_string(_COMMENT.sub("", text), "dbc", strict=False)
-    except Exception as err:  # cantools raises its own parse errors
-        raise DbcError(f"{dbc}: not a usable DBC ({str(err).splitlines()[0]})") from err
-    if not isinstance(db, Database):
-        raise DbcError(f"{dbc}: not a CAN database")
-    return db
-
-
-@dataclass(frozen=True, slots=True)
-class BitField:
-    """One signal as a bit field of the frame integer: little-endian for Intel signals,
-    big-endian for Motorola ones (whose start bit is their most significant bit)."""
-
-    name: str
-    big: bool
-    shift: int
-    mask: int
-    sign_bit: int
-
-    @classmethod
-    def of(cls, sig: Signal, length: int) -> BitField:
-        if sig.byte_order == "little_endian":
-            shift = sig.start
-        else:  # the MSB's place in the big-endian frame integer, and the bits below it
-            shift = 8 * (length - 1 - sig.start // 8) + sig.start % 8 - sig.length + 1
-        if shift < 0 or shift + sig.length > 8 * length:
-            raise DbcError(f"signal {sig.name} does not fit in its {length}-byte message")
-        return cls(sig.name, sig.byte_order != "little_endian", shift, (1 << sig.length) - 1,
-                   1 << (sig.length - 1) if sig.is_signed else 0)
-
-    def get(self, little: int, big: int) -> int:
-        raw = ((big if self.big else little) >> self.shift) & self.mask
-        return raw - (self.sign_bit << 1) if raw & self.sign_bit else raw
-
-    def put(self, frame: bytearray, raw: int) -> None:
-        """Write ``raw`` into the field of ``frame`` (in place)."""
-        order: Any = "big" if self.big else "little"
-        word = int.from_bytes(frame, order)
-        word = (word & ~(self.mask << self.shift)) | ((raw & self.mask) << self.shift)
-        frame[:] = word.to_bytes(len(frame), order)
 
 
 Checksum = Callable[[bytearray], int]
@@ -250,37 +178,16 @@ class MappedInput:
                 lo = -(f.sign_bit or 0)
                 raw = min(max(raw, lo), (f.mask >> 1) if f.sign_bit else f.mask)
             f.put(frame, raw)
-        self._put_counter(frame, counter)
+        self.put_counter(frame, counter)
         self.protect(frame)
         return frame
 
-    def _put_counter(self, frame: bytearray, value: int) -> None:
+    def put_counter(self, frame: bytearray, value: int) -> None:
         """Write the counter into its field(s), low bits first (as :meth:`counter_of` reads)."""
         bits = 0
         for f in self.counter_fields:
             f.put(frame, (value >> bits) & f.mask)
             bits += f.mask.bit_length()
-
-    def corrupt_checksum(self, frame: bytes) -> bytes:
-        """The frame with a wrong checksum (the plant's fault injection)."""
-        if self.checksum_field is None:
-            raise ValueError(f"{self.name} has no checksum to corrupt")
-        bad = bytearray(frame)
-        f = self.checksum_field
-        f.put(bad, (f.get(int.from_bytes(bad, "little"), int.from_bytes(bad, "big")) ^ 0x5)
-              & f.mask)
-        return bytes(bad)
-
-    def skip_counter(self, frame: bytes) -> bytes:
-        """The frame with a counter the receiver must reject (checksum made right again): 5
-        ahead, or for a 2-bit counter the previous frame's value (a repeat)."""
-        if not self.counter_fields:
-            raise ValueError(f"{self.name} has no counter to break")
-        now = self.counter_of(frame) or 0
-        bad = bytearray(frame)
-        self._put_counter(bad, now + 5 if self.counter_bits >= 3 else now - 1)
-        self.protect(bad)
-        return bytes(bad)
 
     def protect(self, frame: bytearray) -> None:
         """Write the make's checksum into a frame (after any change of its bytes)."""
@@ -322,7 +229,7 @@ class VehicleNetwork:
                  db: Database | None = None) -> None:
         self.profile = profile
         if db is None:
-            db = load_vehicle_dbc(profile.dbc)
+            db = load_dbc(profile.dbc, strict=False)
         self.db = db
         self.inputs: dict[str, MappedInput] = {}
         for kind, spec in profile.inputs.items():
