@@ -16,8 +16,9 @@ from firmware_sim.bus_node import PlantNode
 from firmware_sim.faults import FaultInjector, parse_fault
 from firmware_sim.scenario import load_scenario
 from tireobs_can.config import Config, ServiceConfig
+from tireobs_can.daemon.bus import open_estimator_bus
 from tireobs_can.daemon.lockstep import BusClock
-from tireobs_can.daemon.service import EstimatorService, open_estimator_bus
+from tireobs_can.daemon.service import EstimatorService
 from tireobs_can.errors import BusError, ConfigError, LogError
 from tireobs_can.offline.frames import estimate_frames, lockstep_times
 from tireobs_can.offline.scoring import score_frames

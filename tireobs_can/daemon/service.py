@@ -30,47 +30,28 @@ from tireobs_can.core.estimator import Estimator, make_estimator
 from tireobs_can.core.kernel import WHY_NOT
 from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
 from tireobs_can.core.types import Health, VehicleEstimate
+from tireobs_can.daemon.bus import bind
 from tireobs_can.daemon.lockstep import BusClock
 from tireobs_can.daemon.phase import PhaseLock
 from tireobs_can.daemon.sdnotify import SystemdNotifier
-from tireobs_can.daemon.telemetry import TickStats
+from tireobs_can.daemon.telemetry import TickStats, elapsed, since
 from tireobs_can.protocol import payloads
 from tireobs_can.protocol.inputs import Inputs, Reject, own_sources
 from tireobs_can.protocol.lockstep import LockstepCodec
 from tireobs_can.protocol.network import SYNC_ACK_MESSAGE as SYNC_ACK
 from tireobs_can.protocol.network import MessageCodec, Network
 from tireobs_can.protocol.payloads import Mode
-from tireobs_can.protocol.vehicle_network import Binding, bind_profile
-from tireobs_can.runtime.bus import BusLink, ReopenPolicy, open_bus
+from tireobs_can.protocol.vehicle_network import Binding
+from tireobs_can.runtime.bus import BusLink, ReopenPolicy
 from tireobs_can.runtime.ratelimit import RateLimitedLog
 from tireobs_can.runtime.timing import Histogram, Pacer
 
-__all__ = ["EstimatorService", "Mode", "TickStats", "open_estimator_bus"]
+__all__ = ["EstimatorService", "Mode", "TickStats"]
 
 log = logging.getLogger("tireobs_can.service")
 STATUS_INTERVAL = 2.0  # s between STATUS= updates to systemd
 REOPEN = (0.05, 2.0)  # s: first and longest wait between attempts to reopen the bus
 VALID, STALE = int(Health.VALID), int(Health.STALE)  # plain ints: IntFlag operators are slow
-
-
-def open_estimator_bus(interface: str, channel: str, network: Network | Binding,
-                       lockstep: bool = False) -> can.BusABC:
-    """The estimator's bus, receiving its input IDs only (a kernel filter: the rest of a car's
-    traffic never reaches the process); ``lockstep``: the test bench's sync frame too."""
-    ids = network.input_ids()
-    if lockstep:
-        net = network.network if isinstance(network, Binding) else network
-        ids = [*ids, LockstepCodec(net).sync.frame_id]
-    return open_bus(interface, channel, ids)
-
-
-def bind(cfg: Config) -> Binding:
-    """The configured vehicle profile (service.vehicle; the project's network by default)
-    bound to its DBC, with the estimate messages on IDs checked against it."""
-    profile = load_profile(cfg.service.vehicle)
-    params = observer_params(cfg.observer, profile)
-    return bind_profile(profile, params.radius, cfg.brake_gain, cfg.service.dbc,
-                        cfg.service.base_id)
 
 
 class EstimatorService:
@@ -205,7 +186,7 @@ class EstimatorService:
                 self._add_latency(arrival, stamp)
         if got_wheel_speed and isinstance(pacer, Pacer) and self.cfg.service.phase_lock:
             # how long the frame waited for this tick to start (not for its work to end)
-            age = _since(stamp, self.tick_wall if self.tick_wall is not None else time.time())
+            age = since(stamp, self.tick_wall if self.tick_wall is not None else time.time())
             if age is not None:  # arrival at the interface, from the driver's stamp
                 self._lock_phase(age)
             elif not self.cfg.service.receive_at_tick:  # no stamp: the socket read is close
@@ -215,7 +196,7 @@ class EstimatorService:
         """From the frame's driver timestamp (its arrival at the interface; the sender's clock
         on the virtual bus) to now, when the estimate frame is sent; from the socket read
         when there is no stamp or the wall clock jumped."""
-        lat = _since(stamp, time.time())
+        lat = since(stamp, time.time())
         self.latency.add(lat if lat is not None else self.clock() - arrival)
 
     def _lock_phase(self, wait: float) -> None:
@@ -376,7 +357,7 @@ class EstimatorService:
         return TickStats(
             ticks=pacer.ticks if pacer else 0,
             missed=pacer.missed if pacer else 0,
-            elapsed=_elapsed(self._loop, self.clock()),
+            elapsed=elapsed(self._loop, self.clock()),
             grid_shift=pacer.shifted if isinstance(pacer, Pacer) else 0.0,
             syncs=pacer.syncs if isinstance(pacer, BusClock) else None,
             lateness=pacer.lateness if pacer else Histogram(),
@@ -417,20 +398,3 @@ class EstimatorService:
 
     def summary(self) -> str:
         return self.stats().summary()
-
-
-def _since(stamp: float | None, wall: float) -> float | None:
-    """Seconds from a frame's driver timestamp (wall clock) to ``wall``; None without a stamp
-    or when the difference is not plausible (the wall clock jumped)."""
-    if stamp is None:
-        return None
-    age = wall - stamp
-    return age if 0.0 <= age < 1.0 else None
-
-
-def _elapsed(loop: tuple[float, float], now: float) -> float:
-    """Seconds the tick loop has run (or ran): 0 before it starts."""
-    start, end = loop
-    if math.isnan(start):
-        return 0.0
-    return (now if math.isnan(end) else end) - start

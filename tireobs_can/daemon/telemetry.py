@@ -3,6 +3,7 @@ the tests and the demo (pure)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -52,3 +53,20 @@ class TickStats:
                 **({"syncs": self.syncs} if self.syncs is not None else {}),
                 "tick_lateness_us": self.lateness.figures_us(),
                 "latency_us": self.latency.figures_us()}
+
+
+def since(stamp: float | None, wall: float) -> float | None:
+    """Seconds from a frame's driver timestamp (wall clock) to ``wall``; None without a stamp
+    or when the difference is not plausible (the wall clock jumped)."""
+    if stamp is None:
+        return None
+    age = wall - stamp
+    return age if 0.0 <= age < 1.0 else None
+
+
+def elapsed(loop: tuple[float, float], now: float) -> float:
+    """Seconds the tick loop has run (or ran): 0 before it starts."""
+    start, end = loop
+    if math.isnan(start):
+        return 0.0
+    return (now if math.isnan(end) else end) - start

@@ -24,7 +24,8 @@ from firmware_sim.faults import FaultInjector
 from firmware_sim.scenario import Scenario
 from tireobs_can.config import Config
 from tireobs_can.core.types import health_names
-from tireobs_can.daemon.service import EstimatorService, bind, open_estimator_bus
+from tireobs_can.daemon.bus import bind, open_estimator_bus
+from tireobs_can.daemon.service import EstimatorService
 from tireobs_can.daemon.telemetry import TickStats
 from tireobs_can.offline.frames import estimate_frames
 from tireobs_can.offline.logs import read_log
