@@ -65,3 +65,15 @@ def test_the_front_page_example_runs():
     with contextlib.redirect_stdout(io.StringIO()):
         exec(compile(code, "README.md", "exec"), ns)
     assert ns["e"].v == pytest.approx(19.8, abs=0.05) and ns["e"].wheels[0].health & to.Health.VALID
+
+
+def test_without_the_kernel_the_reference_runs_and_says_so(monkeypatch):
+    # an install whose C did not build (or was built from other sources): the float
+    # reference runs, with a warning that says why; asking for the integer arithmetic fails
+    monkeypatch.setattr(kernel, "_LIB", None)
+    monkeypatch.setattr(kernel, "WHY_NOT", "not built (no C compiler at install?)")
+    with pytest.warns(RuntimeWarning, match="no C compiler"):
+        est = to.make_estimator()
+    assert est.backend == "python" and not est.fixed and "slow" in est.description
+    with pytest.raises(to.ConfigError, match="compiled kernel is unavailable"):
+        to.make_estimator(fixed=True)
