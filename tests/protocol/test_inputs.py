@@ -202,3 +202,23 @@ def test_counter_check_by_arrays_is_the_frame_by_frame_check(steps, start, split
     assert (many.lost, many.last, many.last_time, many.candidate) == \
         (one.lost, one.last, one.last_time, one.candidate)
     assert many.interval == one.interval
+
+
+def test_a_lockstep_receiver_times_gaps_in_plant_time():
+    # In a lockstep run a starved guest delivers the frames of one plant millisecond half a
+    # second apart on the kernel's stamps; timed on those, a dropped frame before the silence
+    # looks like a new sequence and is not counted lost. Timed in plant time it is.
+    from tireobs_can.protocol.network import Network, wheel_signals
+
+    net = Network()
+    ws = net["WheelSpeeds"]
+    frames = [ws.encode(dict.fromkeys(wheel_signals("WheelSpeeds"), 50.0), counter=c)
+              for c in range(4)]
+    for on_stamps, lost in ((True, 0), (False, 1)):
+        inp = Inputs(net)
+        inp.gaps_on_stamps = on_stamps
+        inp.receive(ws.frame_id, frames[0], 0.000, stamp=100.000)
+        inp.receive(ws.frame_id, frames[1], 0.001, stamp=100.001)
+        # frame 2 dropped; frame 3 comes after a 0.5 s stall of the guest, 2 ms of plant time
+        assert inp.receive(ws.frame_id, frames[3], 0.003, stamp=100.501) is None
+        assert inp.lost == lost

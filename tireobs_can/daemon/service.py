@@ -111,6 +111,7 @@ class EstimatorService:
             data=bytearray(self.lockstep.ack.length))
         if self.lockstep is not None:
             self.sent[SYNC_ACK] = 0
+            self.inputs.gaps_on_stamps = False  # plant time times the gaps, not a starved guest
         self.pacer: Pacer | BusClock | None = None
         self._slot = -1  # grid slot of the last tick (ticks + deadlines missed)
         self.phase = PhaseLock(self.period, cfg.service.phase_margin)
@@ -330,7 +331,7 @@ class EstimatorService:
                     next_status = now + status_interval
                 notifier.watchdog_due()  # from the loop: a stalled loop stops pinging
             if now >= next_log:
-                log.info("%s", self.summary())
+                log.info("%s", self.stats().summary())
                 next_log += scfg.log_interval
         end = self.clock()
         if isinstance(pacer, Pacer):
@@ -395,6 +396,3 @@ class EstimatorService:
 
     def mode_name(self) -> str:
         return self.mode.name.lower()
-
-    def summary(self) -> str:
-        return self.stats().summary()

@@ -126,6 +126,9 @@ class Inputs:
         self.name_of = {s.slot: s.name for s in srcs}  # slot -> message
         names = [s.name for s in srcs]
         self.reverse = False  # the car reverses (a wheel speed below zero, or a flag)
+        # the counter check and the rates time gaps with the driver's stamps; False: with the
+        # receiver's time ``t`` (a lockstep run, where the bus clock is the plant's)
+        self.gaps_on_stamps = True
         self.wheel_speed = [math.nan] * 4
         self.brake_pressure = [math.nan] * 4
         self.drive_torque = [math.nan] * 4
@@ -180,7 +183,8 @@ class Inputs:
             return self.reject(err.reason)
         monitor = self.monitors.get(frame_id)
         if monitor is not None:
-            status = monitor.check(src.counter_of(data) or 0, t if stamp is None else stamp)
+            gap_t = t if stamp is None or not self.gaps_on_stamps else stamp
+            status = monitor.check(src.counter_of(data) or 0, gap_t)
             if status in (CounterStatus.REPEATED, CounterStatus.WRONG_SEQUENCE):
                 self.last_error = f"counter: {src.name}: {status.name.lower()}"
                 return self.reject(Reject.COUNTER)
@@ -192,7 +196,7 @@ class Inputs:
         self.received_at[name] = t
         self.accepted[name] += 1
         meter = self.rates[name]
-        meter.arrived(t if stamp is None else stamp)
+        meter.arrived(t if stamp is None or not self.gaps_on_stamps else stamp)
         self.budget[name] = max(self.dbc_budget[name], STALE_INTERVALS * meter.interval)
         if src.slot == "wheel_speed":
             if self.new_wheel_speed:
