@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntFlag
-from typing import Protocol
 
 
 class Health(IntFlag):
@@ -57,23 +56,3 @@ class VehicleEstimate:
     v_valid: bool  # at least one wheel's own speed estimate was trusted and fresh
     wheels_used: int  # wheels that entered the fused speed
     wheels: tuple[WheelEstimate, ...]
-
-
-class WheelEstimator(Protocol):
-    """A per-wheel longitudinal estimator (the sliding-mode observer, float or fixed-point)."""
-
-    def reset(self, omega: float | None, v: float | None = None, force: float = 0.0) -> None:
-        """Re-initialise at a wheel speed (None: wait for the first valid sample)."""
-
-    def step(self, dt: float, wheel_speed: float | None, torque: float) -> WheelEstimate:
-        """Advance by ``dt`` s with a wheel speed (None/NaN: lost) and the held torque."""
-
-    def align_speed(self, v: float) -> None:
-        """Take the vehicle speed from outside (the fused speed) when the wheel lost it."""
-
-    def pull_speed(self, v: float, gain: float) -> None:
-        """Move the vehicle speed estimate toward the fused speed ``v`` by ``gain`` (0..1)."""
-
-    @property
-    def speed_trusted(self) -> bool:
-        """Whether the wheel's own speed estimate is informative (linear range, fresh)."""

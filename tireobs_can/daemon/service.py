@@ -26,8 +26,7 @@ from dataclasses import replace
 import can
 
 from tireobs_can.config import Config, load_profile, observer_params
-from tireobs_can.core.estimator import Estimator, make_estimator
-from tireobs_can.core.kernel import WHY_NOT
+from tireobs_can.core.estimator import Estimator, make_estimator, observer_description
 from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
 from tireobs_can.core.types import Health, VehicleEstimate
 from tireobs_can.daemon.bus import bind
@@ -392,7 +391,7 @@ class EstimatorService:
             return f"{self.binding.profile.name}: {self.vehicle.description}"
         if self.vehicle.backend == "c" or not self.cfg.service.compiled_kernel:
             return self.vehicle.description
-        return f"{self.vehicle.description}; compiled kernel {WHY_NOT}"
+        return observer_description()  # the reference, and why the kernel is not loaded
 
     def mode_name(self) -> str:
         return self.mode.name.lower()

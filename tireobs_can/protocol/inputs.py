@@ -181,9 +181,9 @@ class Inputs:
         except FrameError as err:
             self.last_error = str(err)
             return self.reject(err.reason)
+        gap_t = t if stamp is None or not self.gaps_on_stamps else stamp  # times the gaps
         monitor = self.monitors.get(frame_id)
         if monitor is not None:
-            gap_t = t if stamp is None or not self.gaps_on_stamps else stamp
             status = monitor.check(src.counter_of(data) or 0, gap_t)
             if status in (CounterStatus.REPEATED, CounterStatus.WRONG_SEQUENCE):
                 self.last_error = f"counter: {src.name}: {status.name.lower()}"
@@ -196,7 +196,7 @@ class Inputs:
         self.received_at[name] = t
         self.accepted[name] += 1
         meter = self.rates[name]
-        meter.arrived(t if stamp is None or not self.gaps_on_stamps else stamp)
+        meter.arrived(gap_t)
         self.budget[name] = max(self.dbc_budget[name], STALE_INTERVALS * meter.interval)
         if src.slot == "wheel_speed":
             if self.new_wheel_speed:
