@@ -22,7 +22,7 @@ from firmware_sim.simulate import Sample, Simulation
 log = logging.getLogger("firmware_sim.laps")
 
 KEEP = 16  # laps kept in a directory, the most recently used
-_PHYSICS = ("scenario.py", "simulate.py", "plant.py", "tire.py", "sensors.py")
+_PHYSICS = ("scenario.py", "simulate.py", "plant.py", "tire.py", "sensors.py", "abs.py")
 _WHEEL_FIELDS = ("wheel_speed", "brake_pressure", "drive_torque", "omega", "force", "slip", "mu")
 
 

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from firmware_sim.abs import AbsConfig
 from firmware_sim.plant import VehicleParams
 from firmware_sim.sensors import WheelSpeedSensorConfig
 from firmware_sim.tire import SURFACES
@@ -43,16 +44,6 @@ class RoadChange:
     t: float
     surface: str
     wheels: tuple[str, ...] = WHEELS
-
-
-@dataclass(frozen=True)
-class AbsConfig:
-    """Rule-based ABS pressure modulator acting on the true slip (the bench ECU's job)."""
-
-    release_slip: float = -0.12  # dump pressure below this slip
-    reapply_slip: float = -0.05  # build pressure back above this slip
-    dump_rate: float = 600.0  # bar/s
-    build_rate: float = 250.0  # bar/s
 
 
 @dataclass(frozen=True)

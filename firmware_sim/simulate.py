@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from firmware_sim.abs import AbsModulator
 from firmware_sim.plant import N_WHEELS, Plant, PlantState
 from firmware_sim.scenario import WHEELS, Scenario
 from firmware_sim.sensors import SensorSuite
@@ -64,7 +65,7 @@ class Simulation:
         self.plant = Plant(p, PlantState(0.0, sc.initial_speed, omega0, slip0))
         self.sensors = SensorSuite(sc.wheel_speed_sensor, sc.pressure_noise, sc.torque_noise,
                                    omega0, sc.seed)
-        self.pressure = np.zeros(N_WHEELS)  # pressure at the wheel after ABS modulation
+        self.abs = AbsModulator(sc.abs, N_WHEELS) if sc.abs is not None else None
         self.k = 0
         self.n_samples = sc.n_samples
 
@@ -72,15 +73,10 @@ class Simulation:
         sc = self.sc
         demand = np.array([max(sc.brake_pressure[w](t), 0.0) for w in WHEELS])
         drive = np.array([sc.drive_torque[w](t) for w in WHEELS])
-        if sc.abs is None:
-            self.pressure = demand
-        else:
-            a, dt = sc.abs, sc.sample_period
-            p = self.pressure
-            p = np.where(slip < a.release_slip, p - a.dump_rate * dt,
-                         np.where(slip > a.reapply_slip, p + a.build_rate * dt, p))
-            self.pressure = np.clip(p, 0.0, demand)
-        return self.pressure.copy(), drive
+        if self.abs is None:
+            return demand, drive
+        rw = self.sc.vehicle.radius * self.plant.state.omega
+        return self.abs.step(demand, slip, rw, self.plant.state.v, sc.sample_period), drive
 
     def step(self) -> Sample:
         """Read the sensors at the current time, then advance the plant one sample period."""
