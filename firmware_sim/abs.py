@@ -41,14 +41,14 @@ class Phase(IntEnum):
 class AbsModulator:
     """The pressure at each wheel, from the driver's demand and the wheel's motion."""
 
-    def __init__(self, cfg: AbsConfig, n_wheels: int) -> None:
+    def __init__(self, cfg: AbsConfig, shape: tuple[int, ...]) -> None:
         self.cfg = cfg
-        self.phase = np.zeros(n_wheels, dtype=np.int8)
-        self.pressure = np.zeros(n_wheels)
+        self.phase = np.zeros(shape, dtype=np.int8)  # ([cars,] wheels)
+        self.pressure = np.zeros(shape)
         self.rw_last: np.ndarray | None = None
 
-    def step(self, demand: np.ndarray, slip: np.ndarray, rw: np.ndarray, v: float, dt: float
-             ) -> np.ndarray:
+    def step(self, demand: np.ndarray, slip: np.ndarray, rw: np.ndarray,
+             v: float | np.ndarray, dt: float) -> np.ndarray:
         """Advance one sample period of ``dt``; ``rw`` is r times the wheel speed and ``v``
         the car's speed, m/s."""
         c, ph, p = self.cfg, self.phase, self.pressure
@@ -67,8 +67,7 @@ class AbsModulator:
         nxt[(ph == Phase.RECOVER) & back & spun_up] = Phase.REBUILD
         nxt[(ph == Phase.RECOVER) & ~back & spun_up] = Phase.DUMP  # stalled short of stable
         nxt[(ph == Phase.REBUILD) & dives] = Phase.HOLD
-        if v < c.cut_out_speed:
-            nxt[:] = Phase.PASS
+        nxt[np.broadcast_to(np.asarray(v)[..., None] < c.cut_out_speed, nxt.shape)] = Phase.PASS
         rate = np.select([nxt == Phase.PASS, nxt == Phase.DUMP, nxt == Phase.REBUILD],
                          [c.build_rate, -c.dump_rate, c.slow_build_rate], 0.0)
         p = np.clip(p + rate * dt, 0.0, demand)

@@ -254,7 +254,7 @@ class PlantNode:
                     self.tx_errors += 1
         self.samples += 1
         if self.record:
-            self.rows.append((t, t_bus, sample.v, *sample.omega, *sample.force,
+            self.rows.append((t, t_bus, float(sample.v), *sample.omega, *sample.force,
                               *sample.slip, *sample.mu, *sample.wheel_speed,
                               *sample.brake_pressure, *sample.drive_torque))
 
@@ -274,7 +274,7 @@ class PlantNode:
 
     def _values(self, name: str, sample: Sample) -> dict[str, float | None]:
         if name == TRUTH_MESSAGE:
-            return {"VehicleSpeedTrue": sample.v}
+            return {"VehicleSpeedTrue": float(sample.v)}
         if name in self.mapped:
             slot = self.mapped[name].slot
             vals = {"wheel_speed": sample.wheel_speed, "brake_pressure": sample.brake_pressure,

@@ -44,13 +44,14 @@ class PlantState:
     """Mutable state of the plant; arrays hold one entry per wheel (FL, FR, RL, RR)."""
 
     t: float
-    v: float
+    v: float | np.ndarray  # one car's speed, or one per car of a batch (arrays (cars, wheels))
     omega: np.ndarray
     slip: np.ndarray  # transient slip state s_i of eq. 5
     angle: np.ndarray = field(default_factory=lambda: np.zeros(N_WHEELS))  # wheel angle, rad
 
     def copy(self) -> PlantState:
-        return PlantState(self.t, self.v, self.omega.copy(), self.slip.copy(), self.angle.copy())
+        return PlantState(self.t, np.copy(self.v) if np.ndim(self.v) else self.v,
+                          self.omega.copy(), self.slip.copy(), self.angle.copy())
 
 
 class Plant:
@@ -89,10 +90,12 @@ class Plant:
         mass = N_WHEELS * p.quarter_mass
         drag = N_WHEELS * p.drag
         inv_sigma = 1.0 / p.relaxation_length
+        batch = np.ndim(st.v) > 0  # one car (a float) or many (an array, one per car)
+        v = np.asarray(st.v, dtype=float)
         for _ in range(substeps):
             rw = p.radius * st.omega
-            vs = rw - st.v
-            denom = np.maximum(np.maximum(abs(st.v), np.abs(rw)), p.low_speed)
+            vs = rw - v[..., None]
+            denom = np.maximum(np.maximum(np.abs(v)[..., None], np.abs(rw)), p.low_speed)
             # sigma s' = vs - denom s, implicit in the stiff decay term       (eq. 5)
             st.slip = (st.slip + h * inv_sigma * vs) / (1.0 + h * inv_sigma * denom)
             self.force = p.normal_load * magic_formula(st.slip, B, C, D, E)
@@ -103,7 +106,8 @@ class Plant:
             st.angle = st.angle + 0.5 * h * (st.omega + omega_new)
             st.omega = omega_new
             # M v' = sum F - Cx v^2; the car does not reverse under braking             (eq. 2)
-            st.v = max(st.v + h * (float(self.force.sum()) - drag * st.v * abs(st.v)) / mass, 0.0)
+            v = np.maximum(v + h * (self.force.sum(axis=-1) - drag * v * np.abs(v)) / mass, 0.0)
+            st.v = v if batch else float(v)
             t0 = st.t
             st.t = t0 + h
             if on_substep is not None:
@@ -112,5 +116,6 @@ class Plant:
     def kinematic_slip(self) -> np.ndarray:
         """Slip ratio (r w - v)/max(|v|, |r w|, v_low) of the current state."""
         rw = self.p.radius * self.state.omega
-        denom = np.maximum(np.maximum(abs(self.state.v), np.abs(rw)), self.p.low_speed)
-        return (rw - self.state.v) / denom
+        v = np.asarray(self.state.v)[..., None]
+        denom = np.maximum(np.maximum(np.abs(v), np.abs(rw)), self.p.low_speed)
+        return (rw - v) / denom

@@ -31,13 +31,12 @@ class ToneWheel:
     def __init__(self, cfg: WheelSpeedSensorConfig, omega0: np.ndarray) -> None:
         self.pitch = tau / cfg.teeth
         self.res = cfg.timer_resolution
-        n = len(omega0)
         w0 = np.maximum(omega0, 1e-3)
         # History as if the wheel had turned at omega0 before t = 0 (angle starts mid-tooth).
         self.last_edge = -0.5 * self.pitch / w0
         self.prev_edge = self.last_edge - self.pitch / w0
-        self.last_tooth = np.zeros(n)
-        self.prev_tooth = np.full(n, -1.0)
+        self.last_tooth = np.zeros(omega0.shape)
+        self.prev_tooth = np.full(omega0.shape, -1.0)
 
     def on_substep(self, t0: float, angle0: np.ndarray, st: PlantState) -> None:
         k0 = np.floor(angle0 / self.pitch)
@@ -62,7 +61,9 @@ class ToneWheel:
 
 
 class SensorSuite:
-    """Measurements the car's sensor nodes put on the bus at each sample."""
+    """Measurements the car's sensor nodes put on the bus at each sample: of one car (arrays
+    (wheels,), one seed) or of a batch (arrays (cars, wheels), one seed a car: each car's noise
+    is its own seed's, whatever the batch)."""
 
     def __init__(
         self,
@@ -70,29 +71,41 @@ class SensorSuite:
         pressure_noise: float,
         torque_noise: float,
         omega0: np.ndarray,
-        seed: int,
+        seed: int | list[int],
     ) -> None:
         self.cfg = wheel_speed
         self.pressure_noise = pressure_noise
         self.torque_noise = torque_noise
-        self.rng = np.random.default_rng(seed)
+        seeds = seed if isinstance(seed, list) else [seed]
+        self.rngs = [np.random.default_rng(s) for s in seeds]
+        self.batch = omega0.ndim > 1
         self.tone = ToneWheel(wheel_speed, omega0) if wheel_speed.model == "tone_wheel" else None
+
+    def _normal(self, std: float, shape: tuple[int, ...]) -> np.ndarray:
+        if not self.batch:
+            return self.rngs[0].normal(0.0, std, shape)
+        return np.stack([r.normal(0.0, std, shape[1:]) for r in self.rngs])
+
+    def _uniform(self, shape: tuple[int, ...]) -> np.ndarray:
+        if not self.batch:
+            return self.rngs[0].random(shape)
+        return np.stack([r.random(shape[1:]) for r in self.rngs])
 
     def wheel_speed(self, st: PlantState) -> np.ndarray:
         """Measured wheel speeds, rad/s; NaN marks a dropped sample."""
         w = self.tone.read(st.t) if self.tone is not None else st.omega.copy()
         if self.cfg.noise_std > 0.0:
-            w = w + self.rng.normal(0.0, self.cfg.noise_std, w.shape)
+            w = w + self._normal(self.cfg.noise_std, w.shape)
         if self.cfg.dropout > 0.0:
-            w = np.where(self.rng.random(w.shape) < self.cfg.dropout, np.nan, w)
+            w = np.where(self._uniform(w.shape) < self.cfg.dropout, np.nan, w)
         return w
 
     def brake_pressure(self, p: np.ndarray) -> np.ndarray:
         if self.pressure_noise > 0.0:
-            p = p + self.rng.normal(0.0, self.pressure_noise, p.shape)
+            p = p + self._normal(self.pressure_noise, p.shape)
         return np.maximum(p, 0.0)
 
     def drive_torque(self, tq: np.ndarray) -> np.ndarray:
         if self.torque_noise > 0.0:
-            tq = tq + self.rng.normal(0.0, self.torque_noise, tq.shape)
+            tq = tq + self._normal(self.torque_noise, tq.shape)
         return tq

@@ -7,7 +7,7 @@ The result holds both the measurements (what goes on the bus) and the truth (for
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,6 +17,7 @@ from firmware_sim.plant import N_WHEELS, Plant, PlantState
 from firmware_sim.scenario import WHEELS, Scenario
 from firmware_sim.sensors import SensorSuite
 from firmware_sim.tire import SURFACES, MagicFormula, mu_arrays
+from tireobs_can.errors import ScenarioError
 
 
 def slip_for_force(tire: MagicFormula, mu: float) -> float:
@@ -40,60 +41,92 @@ def slip_for_force(tire: MagicFormula, mu: float) -> float:
 class Sample:
     """One sample period of a run: measurements and truth at time ``t``."""
 
-    t: float
+    t: float  # arrays: (wheels,) for one car, (cars, wheels) for a batch
     wheel_speed: np.ndarray  # measured, rad/s (NaN = dropped)
     brake_pressure: np.ndarray  # measured, bar
     drive_torque: np.ndarray  # measured, N m (zeros when the signal is not available)
-    v: float  # true vehicle speed
+    v: float | np.ndarray  # true vehicle speed
     omega: np.ndarray  # true wheel speed
     force: np.ndarray  # true tire force
     slip: np.ndarray  # true kinematic slip
     mu: np.ndarray  # peak friction of the road under each wheel
 
 
+Tire = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # mu_arrays(): B, C, D, E
+
+
 class Simulation:
-    """Steps a scenario one sample period at a time (the bus emulator paces this in real time)."""
+    """Steps a scenario one sample period at a time (the bus emulator paces this in real time).
 
-    def __init__(self, sc: Scenario) -> None:
-        self.sc = sc
-        p = sc.vehicle
-        omega0 = (np.array(sc.initial_omega, dtype=float) if sc.initial_omega is not None
-                  else np.full(N_WHEELS, sc.initial_speed / p.radius))
-        surfaces = sc.surfaces_at(0.0)
-        slip0 = np.array([slip_for_force(SURFACES[s], sc.initial_force / p.normal_load)
-                          for s in surfaces])
-        self.plant = Plant(p, PlantState(0.0, sc.initial_speed, omega0, slip0))
-        self.sensors = SensorSuite(sc.wheel_speed_sensor, sc.pressure_noise, sc.torque_noise,
-                                   omega0, sc.seed)
-        self.abs = AbsModulator(sc.abs, N_WHEELS) if sc.abs is not None else None
+    Given several scenarios it steps them as one batch of cars, every array one row per car
+    (a family of hundreds runs in the time of a few); they must share the timing, the car and
+    the sensor models. Each car keeps its own seed's random streams, so a member of a batch
+    runs the same alone."""
+
+    def __init__(self, sc: Scenario | Sequence[Scenario]) -> None:
+        self.batch = not isinstance(sc, Scenario)
+        scs: list[Scenario] = [sc] if isinstance(sc, Scenario) else list(sc)
+        self.sc, self.scs = scs[0], scs
+        _check_batch(scs)
+        p = self.sc.vehicle
+        omega0 = np.array([np.array(s.initial_omega, dtype=float) if s.initial_omega is not None
+                           else np.full(N_WHEELS, s.initial_speed / p.radius) for s in scs])
+        slip0 = np.array([[slip_for_force(SURFACES[name], s.initial_force / p.normal_load)
+                           for name in s.surfaces_at(0.0)] for s in scs])
+        v0 = np.array([s.initial_speed for s in scs])
+        state = (PlantState(0.0, v0, omega0, slip0, np.zeros_like(omega0)) if self.batch else
+                 PlantState(0.0, float(v0[0]), omega0[0], slip0[0]))
+        self.plant = Plant(p, state)
+        self.sensors = SensorSuite(self.sc.wheel_speed_sensor, self.sc.pressure_noise,
+                                   self.sc.torque_noise, state.omega, [s.seed for s in scs])
+        shape = omega0.shape if self.batch else omega0.shape[1:]
+        self.has_abs = np.array([s.abs is not None for s in scs]).reshape((*shape[:-1], 1))
+        cfg = next((s.abs for s in scs if s.abs is not None), None)
+        self.abs = AbsModulator(cfg, shape) if cfg is not None else None
         self.k = 0
-        self.n_samples = sc.n_samples
+        self.n_samples = self.sc.n_samples
+        t = self.sc.sample_period * np.arange(self.n_samples)
+        # the driver's inputs on the sample grid, (samples, [cars,] wheels)
+        self.demand = np.maximum(_on_grid(scs, "brake_pressure", t, self.batch), 0.0)
+        self.drive = _on_grid(scs, "drive_torque", t, self.batch)
+        # the samples at which some car's road changes (a change lands on the first at or after)
+        dt = self.sc.sample_period
+        self.road_changes = {int(np.ceil(c.t / dt - 1e-9)) for s in scs for c in s.road}
 
-    def _inputs(self, t: float, slip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        sc = self.sc
-        demand = np.array([max(sc.brake_pressure[w](t), 0.0) for w in WHEELS])
-        drive = np.array([sc.drive_torque[w](t) for w in WHEELS])
+    def _inputs(self, slip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        demand, drive = self.demand[self.k], self.drive[self.k]
         if self.abs is None:
             return demand, drive
-        rw = self.sc.vehicle.radius * self.plant.state.omega
-        return self.abs.step(demand, slip, rw, self.plant.state.v, sc.sample_period), drive
+        st = self.plant.state
+        rw = self.sc.vehicle.radius * st.omega
+        modulated = self.abs.step(demand, slip, rw, st.v, self.sc.sample_period)
+        return np.where(self.has_abs, modulated, demand), drive
+
+    def _tire(self, t: float) -> Tire:
+        if not self.batch:
+            return mu_arrays(self.sc.surfaces_at(t))
+        if self.k == 0 or self.k in self.road_changes:  # (the batch's: only where one changes)
+            rows = [mu_arrays(s.surfaces_at(t)) for s in self.scs]
+            b, c, d, e = (np.array([r[i] for r in rows]) for i in range(4))
+            self.tire = (b, c, d, e)
+        return self.tire
 
     def step(self) -> Sample:
         """Read the sensors at the current time, then advance the plant one sample period."""
         sc, plant = self.sc, self.plant
         st = plant.state
         t = self.k * sc.sample_period
-        tire = mu_arrays(sc.surfaces_at(t))
+        tire = self._tire(t)
         plant.update_force(tire)
         slip = plant.kinematic_slip()
-        pressure, drive = self._inputs(t, slip)
+        pressure, drive = self._inputs(slip)
         sample = Sample(
             t=t,
             wheel_speed=self.sensors.wheel_speed(st),
             brake_pressure=self.sensors.brake_pressure(pressure),
             drive_torque=(self.sensors.drive_torque(drive) if sc.drive_torque_signal
-                          else np.zeros(N_WHEELS)),
-            v=st.v,
+                          else np.zeros_like(drive)),
+            v=np.copy(st.v) if self.batch else st.v,
             omega=st.omega.copy(),
             force=plant.force.copy(),
             slip=slip,
@@ -110,17 +143,58 @@ class Simulation:
             yield self.step()
 
 
+def _check_batch(scs: list[Scenario]) -> None:
+    """The cars of a batch share one plant step, one car and one set of sensor models."""
+    shared = ("duration", "sample_period", "substeps", "vehicle", "brake_gain",
+              "wheel_speed_sensor", "pressure_noise", "drive_torque_signal", "torque_noise")
+    first = scs[0]
+    for s in scs[1:]:
+        for name in shared:
+            if getattr(s, name) != getattr(first, name):
+                raise ScenarioError(f"{s.name}: {name} differs from {first.name}'s; a batch "
+                                    "of scenarios shares it")
+        if s.abs is not None and first.abs is not None and s.abs != first.abs:
+            raise ScenarioError(f"{s.name}: abs differs from {first.name}'s")
+
+
+def _on_grid(scs: list[Scenario], name: str, t: np.ndarray, batch: bool) -> np.ndarray:
+    grid = np.array([[np.interp(t, prof.t, prof.value) for prof in
+                      (getattr(s, name)[w] for w in WHEELS)] for s in scs])  # cars, wheels, t
+    grid = np.moveaxis(grid, -1, 0)
+    return grid if batch else grid[:, 0]
+
+
 def run(sc: Scenario) -> dict[str, np.ndarray]:
     """Whole run as CSV-ready columns: measurements plus ``*_true`` truth columns."""
-    samples = list(Simulation(sc))
+    return _columns(list(Simulation(sc)))
+
+
+def run_batch(scs: Sequence[Scenario]) -> list[dict[str, np.ndarray]]:
+    """:func:`run` of each scenario, stepped as one batch (:class:`Simulation`)."""
+    if not scs:
+        return []
+    batch = _columns(list(Simulation(scs)))  # (samples, cars) columns
+    return [{k: v if k == "t" else v[:, i] for k, v in batch.items()} for i in range(len(scs))]
+
+
+_MEASURED = (("wheel_speed", "omega"), ("brake_pressure", "brake_pressure"),
+             ("drive_torque", "drive_torque"))
+_TRUE = (("omega", "omega"), ("force", "F"), ("slip", "slip"), ("mu", "mu"))
+
+
+def _columns(samples: list[Sample]) -> dict[str, np.ndarray]:
+    """Columns of a run; of a batch, each (samples, cars)."""
+    def wheels(name: str) -> np.ndarray:
+        return np.array([getattr(s, name) for s in samples])  # samples, [cars,] wheels
+
     cols: dict[str, np.ndarray] = {"t": np.array([s.t for s in samples])}
+    measured = [(key, wheels(name)) for name, key in _MEASURED]
     for i, w in enumerate(WHEELS):
-        cols[f"omega_{w}"] = np.array([s.wheel_speed[i] for s in samples])
-        cols[f"brake_pressure_{w}"] = np.array([s.brake_pressure[i] for s in samples])
-        cols[f"drive_torque_{w}"] = np.array([s.drive_torque[i] for s in samples])
-    cols["v_true"] = np.array([s.v for s in samples])
-    for name in ("omega", "force", "slip", "mu"):
-        key = "F" if name == "force" else name
+        for key, m in measured:
+            cols[f"{key}_{w}"] = m[..., i]
+    cols["v_true"] = np.array([s.v for s in samples], dtype=float)
+    for name, key in _TRUE:
+        m = wheels(name)
         for i, w in enumerate(WHEELS):
-            cols[f"{key}_true_{w}"] = np.array([getattr(s, name)[i] for s in samples])
+            cols[f"{key}_true_{w}"] = m[..., i]
     return cols

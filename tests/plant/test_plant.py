@@ -5,11 +5,13 @@ from __future__ import annotations
 from dataclasses import fields, replace
 
 import numpy as np
+import pytest
 
 from firmware_sim.lap_cache import load_lap, precomputed_lap
 from firmware_sim.scenario import parse_scenario
-from firmware_sim.simulate import Simulation, run
+from firmware_sim.simulate import Simulation, run, run_batch
 from firmware_sim.tire import SURFACES, peak_slip
+from tireobs_can.errors import ScenarioError
 
 
 def test_magic_formula_presets_are_ordered_and_signed():
@@ -102,3 +104,17 @@ def test_a_resampled_scenario_keeps_its_physics_step():
     assert slow.sample_period == 0.01 and slow.substeps == 100
     assert slow.sample_period / slow.substeps == sc.sample_period / sc.substeps
     assert len(list(Simulation(slow))) == 101
+
+
+def test_a_batch_of_cars_runs_as_each_car_alone():
+    base = {"duration": 0.6, "sensors": {"wheel_speed": {"noise_std": 0.2, "dropout": 0.05}}}
+    scs = [parse_scenario({**base, "seed": 1, "brake_pressure": {"fl": [[0, 0], [0.2, 80]]}}),
+           parse_scenario({**base, "seed": 2, "initial": {"speed": 12.0},
+                           "road": [{"surface": "wet"}, {"t": 0.3, "surface": "ice"}],
+                           "drive_torque": {"rl": [[0, 0], [0.1, 300]]}})]
+    for alone, together in zip([run(s) for s in scs], run_batch(scs), strict=True):
+        assert alone.keys() == together.keys()
+        for k in alone:
+            np.testing.assert_array_equal(alone[k], together[k], err_msg=k)
+    with pytest.raises(ScenarioError, match="sample_period"):
+        run_batch([scs[0], parse_scenario({**base, "sample_period": 0.002})])
