@@ -34,13 +34,15 @@ def arrivals(t: np.ndarray, period: float, jitter: float, rng: np.random.Generat
 
 
 def as_on_the_bus(cols: dict[str, np.ndarray], period: float, jitter: float = 0.2,
-                  seed: int = 0) -> dict[str, np.ndarray]:
-    """The run's inputs at ``period`` with +-``jitter`` timing and the DBC's quantisation."""
+                  seed: int = 0, together: bool = False) -> dict[str, np.ndarray]:
+    """The run's inputs at ``period`` with +-``jitter`` timing and the DBC's quantisation;
+    ``together``: every input sampled at the same instants (one frame carries them all)."""
     rng = np.random.default_rng(seed)
     t = cols["t"]
     out = dict(cols)
+    common = arrivals(t, period, jitter, rng) if together else None
     for name, lsb in LSB.items():
-        rows = arrivals(t, period, jitter, rng)
+        rows = common if common is not None else arrivals(t, period, jitter, rng)
         for w in WHEELS:
             key = f"{name}_{w}"
             if key not in cols:

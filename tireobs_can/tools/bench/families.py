@@ -1,0 +1,143 @@
+"""What VALID is worth over a generated family of cases (firmware_sim.family).
+
+Each member's plant run (stepped in batches) goes on the bus at the member's input period and
+jitter, through the estimator with the member's model errors, and is scored against the truth:
+the share of its wheel samples VALID and wrong (the force off by more than 10 % of the wheel
+load, or the speed by more than 1 m/s), and the share of the samples where the force is
+observable that are VALID.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from firmware_sim.family import Member, batches
+from firmware_sim.simulate import run_batch
+from firmware_sim.tire import SURFACES, peak_slip
+from tireobs_can.core.estimator import Backend
+from tireobs_can.core.params import ObserverParams
+from tireobs_can.core.types import Health
+from tireobs_can.core.vehicle import WHEELS
+from tireobs_can.offline.estimation import estimate_columns
+from tireobs_can.tools.bench.rates import FORCE_BOUND, SPEED_BOUND, as_on_the_bus
+
+SETTLE = 0.5  # s: samples before are not scored
+OBSERVABLE_SPEED = 3.0  # m/s: slower, the force is not asked for
+# the peak slip of each surface, by its peak friction (the truth's mu column)
+_PEAK_SLIP = {m.D: abs(peak_slip(m)) for m in SURFACES.values()}
+
+
+@dataclass(frozen=True)
+class MemberScore:
+    member: Member
+    false_valid: float  # share of the scored wheel samples VALID and wrong
+    coverage: float  # share of the observable wheel samples that are VALID (nan: none)
+    f_rmse: float  # N, every scored wheel sample
+    f_rmse_valid: float  # N, the VALID ones (nan: none)
+    v_rmse: float  # m/s
+
+    def line(self) -> str:
+        m = self.member
+        return (f"seed {m.seed} member {m.index}: false VALID {100 * self.false_valid:.2f} %, "
+                f"VALID {100 * self.coverage:.0f} % of observable, F RMSE {self.f_rmse:.0f} N "
+                f"({self.f_rmse_valid:.0f} N VALID), v {self.v_rmse:.2f} m/s; {m.label}")
+
+
+def observer_params(m: Member) -> ObserverParams:
+    """The default observer with the member's model errors (factors on the car's values)."""
+    p = ObserverParams()
+    return replace(p, **{k: getattr(p, k) * f for k, f in m.model_error.items()})
+
+
+def observable(cols: dict[str, np.ndarray], w: str) -> np.ndarray:
+    """Where the wheel's force is observable: rolling, on the stable side of its road's peak."""
+    mu = cols[f"mu_true_{w}"]
+    peak = np.vectorize(lambda d: _PEAK_SLIP.get(float(d), 0.1))(mu)
+    return ((cols["t"] >= SETTLE) & (cols["v_true"] >= OBSERVABLE_SPEED)
+            & (np.abs(cols[f"slip_true_{w}"]) <= peak))
+
+
+def score_member(m: Member, cols: dict[str, np.ndarray], backend: Backend = "auto"
+                 ) -> MemberScore:
+    """The member's scores at the instants its wheel speeds arrive (what VALID claims: the
+    estimate corrected with a sample; between two, it is a prediction with the held torque)."""
+    bus = as_on_the_bus(cols, m.period, m.jitter, m.scenario.seed, m.together)
+    est = estimate_columns(bus, observer_params(m), m.scenario.brake_gain, backend=backend)
+    after0 = cols["t"] >= SETTLE
+    v_err = np.abs(est["v_hat"] - cols["v_true"])
+    load = m.scenario.vehicle.normal_load
+    false = valid_obs = obs = 0
+    sq, sq_valid = [], []
+    n = 0
+    for w in WHEELS:
+        after = after0 & np.isfinite(bus[f"omega_{w}"])
+        n += int(after.sum())
+        ok = (est[f"health_{w}"].astype(np.int64) & Health.VALID) != 0
+        f_err = np.abs(est[f"F_hat_{w}"] - cols[f"F_true_{w}"])
+        wrong = (f_err > FORCE_BOUND * load) | (v_err > SPEED_BOUND)
+        false += int(np.sum(ok & wrong & after))
+        o = observable(cols, w) & after
+        obs += int(o.sum())
+        valid_obs += int(np.sum(o & ok))
+        sq.append(f_err[after] ** 2)
+        sq_valid.append(f_err[after & ok] ** 2)
+    valid_sq = np.concatenate(sq_valid)
+    return MemberScore(m, false / n, valid_obs / obs if obs else float("nan"),
+                       float(np.sqrt(np.mean(np.concatenate(sq)))),
+                       float(np.sqrt(np.mean(valid_sq))) if valid_sq.size else float("nan"),
+                       float(np.sqrt(np.mean(v_err[after0] ** 2))))
+
+
+def score_family(members: Iterable[Member], batch: int = 100,
+                 progress: Callable[[int], None] | None = None, backend: Backend = "auto"
+                 ) -> list[MemberScore]:
+    """Every member's score, the plant stepped ``batch`` cars at a time."""
+    out: list[MemberScore] = []
+    for group in batches(list(members)):
+        for i in range(0, len(group), batch):
+            chunk = group[i:i + batch]
+            for m, cols in zip(chunk, run_batch([m.scenario for m in chunk]), strict=True):
+                out.append(score_member(m, cols, backend))
+            if progress is not None:
+                progress(len(chunk))
+    return sorted(out, key=lambda s: (s.member.index))
+
+
+__all__ = ["MemberScore", "observable", "observer_params", "score_family",
+           "score_member"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Score a family and print its worst members, each reproducible by ``--member``."""
+    import argparse
+
+    from firmware_sim.family import family, member
+
+    ap = argparse.ArgumentParser(prog="python -m tireobs_can.tools.bench.families",
+                                 description=__doc__)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--members", type=int, default=300)
+    ap.add_argument("--member", type=int, help="score this member of the family alone")
+    ap.add_argument("--worst", type=int, default=10, help="members to print")
+    args = ap.parse_args(argv)
+    members = ([member(args.seed, args.member)] if args.member is not None
+               else family(args.seed, args.members))
+    scores = score_family(members)
+    over = [s for s in scores if s.false_valid > FALSE_VALID_LIMIT]
+    cov = np.array([s.coverage for s in scores])
+    print(f"family {args.seed}, {len(scores)} members: {len(over)} over "
+          f"{100 * FALSE_VALID_LIMIT:.1f} % false VALID (worst "
+          f"{100 * max(s.false_valid for s in scores):.2f} %); VALID of observable median "
+          f"{100 * np.nanmedian(cov):.0f} %, {int(np.sum(cov < 0.8))} members below 80 %")
+    for s in sorted(scores, key=lambda s: -s.false_valid)[:args.worst]:
+        print("  " + s.line())
+    return 1 if over else 0
+
+
+FALSE_VALID_LIMIT = 0.002  # share of a member's samples VALID and wrong (issue's target)
+
+if __name__ == "__main__":
+    raise SystemExit(main())
