@@ -107,6 +107,8 @@ class Plant:
             st.omega = omega_new
             # M v' = sum F - Cx v^2; the car does not reverse under braking             (eq. 2)
             v = np.maximum(v + h * (self.force.sum(axis=-1) - drag * v * np.abs(v)) / mass, 0.0)
+            # stopped, wheel and car: no motion, no slip, no force (the brake only holds)
+            st.slip = np.where((v[..., None] == 0.0) & (st.omega == 0.0), 0.0, st.slip)
             st.v = v if batch else float(v)
             t0 = st.t
             st.t = t0 + h
