@@ -84,6 +84,7 @@ class FixedPointObserver(IntervalLearner):
     def __init__(self, params: ObserverParams | None = None) -> None:
         self.p = params or ObserverParams()
         self.g = FixedGains.from_params(self.p)
+        self.car, self.f_car = False, 0
         self.reset(None)
 
     def reset(self, omega: float | None, v: float | None = None, force: float = 0.0) -> None:
@@ -113,7 +114,26 @@ class FixedPointObserver(IntervalLearner):
         self.converged = False
         self.unconverged_for = 0
         self.anchored = True  # SlidingModeObserver.anchored
+        self.torque_in = self.t_sample = 0
+        self.sq = self.sq_sample = 0  # saturated int32
+        self.dy_sample = self.eq_last = self.eq_steps = 0
+        self.moving = self.failed = False
+        self._measured_speed()
         self._open_window(None)
+
+    def _measured_speed(self) -> None:
+        self.v_anchor, self.v_dyn, self.v_abs = self.v, 0, 0
+
+    def _dynamics(self, dv: int, size: int) -> None:
+        g = self.g
+        self.v_dyn = clip(self.v_dyn + mul(dv, g.h_q24, 24), -g.v_cap, g.v_cap)
+        self.v_abs = sat32(min(self.v_abs + mul(size, g.h_q24, 24), g.v_cap))
+
+    @property
+    def disputed(self) -> bool:
+        g = self.g
+        allowed = min(g.v_dispute + mul(g.m_unc, self.v_abs, 16), g.v_dispute_max)
+        return abs(self.v - self.v_anchor - self.v_dyn) > allowed
 
     def _open_window(self, y: int | None, keep: bool = False) -> None:
         self.prev = (self.y_win or 0, self.win_n, self.sf, self.sf2, self.sd, self.sd2) if keep \
@@ -150,12 +170,16 @@ class FixedPointObserver(IntervalLearner):
         g = self.g
         if y is not None:
             y = clip(y, 0, g.w_max)
+        if mul(abs(torque_q4 - self.t_sample), g.k_ir, 16) > g.f_slew:
+            self.moving = True  # a torque frame between two wheel speeds (D20)
         if n > g.max_gap_steps or (y is not None and self.since_meas + n > g.max_gap_steps):
             integrated = n <= g.max_gap_steps
             self._reset_q(y if y is not None else self.w, self.v, self.f)
             self.reset_for = g.reset_steps
             self.anchored = integrated
             n = 0
+        if n > 0:
+            self.torque_in = torque_q4
         for _ in range(n - 1):
             self._substep(None)
         if n > 0:
@@ -172,8 +196,9 @@ class FixedPointObserver(IntervalLearner):
         interval = self.since_meas + 1
         self.since_meas = 0 if y is not None else min(interval, STEP_CAP)
         self.unconverged_for = max(self.unconverged_for - 1, 0)
+        tr = mul(T, g.k_ir, 16) - mul(self.w, g.k_fwr, 28)
+        self.sq = sat32(self.sq + tr)
         if self.y_win is not None:  # the wheel equation's terms over the window (D15)
-            tr = mul(T, g.k_ir, 16) - mul(self.w, g.k_fwr, 28)
             self.win_n += 1
             self.sf += self.f
             self.sf2 += self.f * self.f
@@ -182,12 +207,19 @@ class FixedPointObserver(IntervalLearner):
         if y is not None:
             if self.y_last is not None:
                 if self._jumped(y, T, interval):
-                    # a jump: start over from the sample, free rolling
-                    self._reset_q(y, mul(y, g.r_q16, 16), 0)
+                    # a jump: start over from the sample, free rolling if faster than the
+                    # car, else with the speed kept, dead-reckoned
+                    ry = mul(y, g.r_q16, 16)
+                    slower = ry < self.v
+                    self._reset_q(y, self.v if slower else ry, 0)
                     self.reset_for = g.reset_steps
+                    self.anchored = not slower
                     return
                 self._learn_interval(interval)
+                self.dy_sample = sat32(y - self.y_last)
+                self.sq_sample = self.sq
             self.y_last = y
+            self.sq = 0
         d = self.design
         v = self.v
         was_locked = self.locked
@@ -200,14 +232,12 @@ class FixedPointObserver(IntervalLearner):
             # standstill: w = y, v = r y, F = 0
             self.anchored = True
             self.w, self.v, self.f, self.s = yl, mul(yl, g.r_q16, 16), 0, 0  # type: ignore
+            self._measured_speed()
             self.converged = False
             self._open_window(None)
             return
         if y is not None:
             self._check_window(y)
-            if abs(self.f - self.f_sample) > g.f_slew:  # one interval behind (D19)
-                self.unconverged_for = max(self.unconverged_for, interval)
-            self.f_sample = self.f
         # x1^' = -fw/J y - r/J x3^ + T/J + lambda1 s
         w_pred = clip(self.w + mul(T, g.k_tj, 24) - mul(self.f, g.k_fj, 24)
                       - mul(self.w, g.k_fw, 24), 0, g.w_max)  # never backwards
@@ -227,19 +257,26 @@ class FixedPointObserver(IntervalLearner):
             self.f = self.f_held
             self.converged = False
             self._open_window(None)
-            acc = mul(self.f, g.k_fm, 16) - mul(mul(v, v, 16), g.k_cx, 24)
-            self.v = clip(v + mul(clip(acc, -g.a_max, g.a_max), g.h_q24, 24), 0, I32_MAX)
+            acc = clip(mul(self.f, g.k_fm, 16) - mul(mul(v, v, 16), g.k_cx, 24), -g.a_max,
+                       g.a_max)
+            self.v = clip(v + mul(acc, g.h_q24, 24), 0, I32_MAX)
+            self._dynamics(acc, abs(acc))
             return
         rw = mul(g.r_q16, self.w, 16)
         vs = rw - v
         self.deep = abs(vs) > mul(g.deep_q16, max(v, rw, g.low_v), 16)
-        if (self.deep or not self.anchored) and abs(self.f) < g.free_f and abs(T) < g.free_t:
+        if ((self.deep or not self.anchored) and abs(self.f) < g.free_f and abs(T) < g.free_t
+                and self.converged):
             self.v = v = rw  # free rolling: re-anchor the speed on the wheel
             vs = 0
             self.deep = False
             self.anchored = True
         if self.deep and self.unconverged:
             self.anchored = False
+        if not self.deep and abs(self.f) < g.free_f and abs(T) < g.free_t:
+            self._measured_speed()
+        if not self.converged:
+            self._measured_speed()
         if self.deep:
             lam2 = 0
         else:
@@ -264,18 +301,23 @@ class FixedPointObserver(IntervalLearner):
         th1 = self.th1 + mul(mul(v, e3, 16), g.k_q1, 24)
         th2 = self.th2 - mul(mul(mul(v, self.f, 16), e3, 8), g.k_q2, 24)
         self.th2 = th2 = clip(th2, g.th2_min, g.th2_max)
+        fcm = mul(self.f_car if self.car else self.f, g.k_fm, 16)
+        acc0 = fcm - mul(mul(v, v, 16), g.k_cx, 24)
+        self._dynamics(clip(acc0, -g.a_max, g.a_max), abs(fcm))
         self.v = v_new
         self.f = f = clip(sat32(f_new), -g.f_max, g.f_max)
         self.th1 = clip(th1, mul(th2, min(f, 0), 16), mul(th2, max(f, 0), 16))
         if not self.deep:
             self.f_held = sat32(self.f_held + mul(self.f - self.f_held, g.k_hold, 16))
+        if y is not None:
+            self._check_slew(interval)
         self.saturated_for = self.saturated_for + 1 if abs(s) >= ONE_S else 0
         self.reset_for = max(self.reset_for - 1, 0)
         if self.saturated_for > g.divergence_steps and y is not None:
-            anchored = self.anchored
+            kept = self.anchored, self.v_anchor, self.v_dyn, self.v_abs
             self._reset_q(y, self.v, self.f_held)
             self.reset_for = g.reset_steps
-            self.anchored = anchored
+            self.anchored, self.v_anchor, self.v_dyn, self.v_abs = kept
 
     def _jumped(self, y: int, torque: int, interval: int) -> bool:
         """SlidingModeObserver._jumped in Q16 (omega, m/s) per nominal step."""
@@ -293,23 +335,44 @@ class FixedPointObserver(IntervalLearner):
             self._open_window(y)
             return
         if self.win_n >= g.window_steps:
-            self._judge(y - self.y_win, self.win_n, self.sf, self.sf2, self.sd, self.sd2)
+            self._judge(y - self.y_win, self.win_n, self.sf, self.sf2, self.sd, self.sd2, True)
             self._open_window(y, keep=True)
         elif self.prev is not None:
             y0, n, sf, sf2, sd, sd2 = self.prev
             self._judge(y - y0, n + self.win_n, sf + self.sf, sf2 + self.sf2, sd + self.sd,
-                        sd2 + self.sd2)
+                        sd2 + self.sd2, False)
 
-    def _judge(self, dy: int, n: int, sf: int, sf2: int, sd: int, sd2: int) -> None:
+    def _check_slew(self, interval: int) -> None:
+        """SlidingModeObserver._check_slew in Q4 force x steps (D19, D20)."""
+        g = self.g
+        torque_moved = mul(abs(self.torque_in - self.t_sample), g.k_ir, 16) > g.f_slew
+        half = 2 * interval >= g.window_steps
+        eq = self.sq_sample - mul(self.dy_sample, g.k_jr, 28)
+        settled = half and self.eq_steps > 0 and (
+            abs(self.f * interval - eq)
+            + (abs(eq - ratio(self.eq_last, self.eq_steps, 0) * interval) >> 1)
+            + mul(abs(self.dy_sample), g.k_ju, 28) <= g.f_tol * interval)
+        self.moving = torque_moved or (abs(self.f - self.f_sample) > g.f_slew and not settled)
+        if settled and not torque_moved and interval >= g.window_steps:
+            self.failed = False
+        self.eq_last = sat32(eq)
+        self.eq_steps = interval
+        self.f_sample = self.f
+        self.t_sample = self.torque_in
+
+    def _judge(self, dy: int, n: int, sf: int, sf2: int, sd: int, sd2: int,
+               alone: bool) -> None:
         g = self.g
         allowed = g.f_tol * n
         mean_err = sf - (sd - mul(dy, g.k_jr, 28))
         swing_f = sf2 * n - sf * sf
         swing_d = sd2 * n - sd * sd
-        if abs(mean_err) <= allowed and swing_f <= 2 * (allowed * allowed + swing_d):
+        if (abs(mean_err) + mul(abs(dy), g.k_ju, 28) <= allowed
+                and swing_f <= 2 * (allowed * allowed + swing_d)):
             self.converged = True
+            self.failed = self.failed and not alone
         else:
-            self.unconverged_for = g.reset_steps
+            self.failed = True
 
     def align_speed(self, v: float) -> None:
         if math.isfinite(v):
@@ -319,10 +382,12 @@ class FixedPointObserver(IntervalLearner):
         if math.isfinite(v):
             self.pull_q(q(v, 16), q(gain, 16))
 
-    def align_q(self, v: int) -> None:
-        """Take the car's speed (Q16): this wheel's own is not trusted."""
+    def align_q(self, v: int, dispute: int = 0, size: int = 0) -> None:
+        """Take the car's speed (Q16): this wheel's own is not trusted; with the trusted
+        wheels' dispute and dynamics size (D21)."""
         self.v = clip(v, 0, I32_MAX)
         self.anchored = True
+        self.v_anchor, self.v_dyn, self.v_abs = sat32(self.v - dispute), 0, size
 
     def pull_q(self, v: int, gain: int) -> None:
         """Move the speed toward the car's (Q16) by ``gain`` (Q16, 0..1)."""
@@ -331,11 +396,13 @@ class FixedPointObserver(IntervalLearner):
     @property
     def speed_trusted(self) -> bool:
         return not (self.deep or self.locked or self.since_meas > self.g.stale_steps[self.design]
-                    or self.reset_for > 0 or self.unconverged or not self.anchored)
+                    or self.reset_for > 0 or self.unconverged or not self.anchored
+                    or self.disputed)
 
     @property
     def unconverged(self) -> bool:
-        return not self.converged or self.unconverged_for > 0 or self.too_slow
+        return (not self.converged or self.unconverged_for > 0 or self.too_slow or self.moving
+                or self.failed)
 
     def health_bits(self) -> int:
         """The health bits (types.Health) as an integer: fxp_health."""
@@ -351,7 +418,7 @@ class FixedPointObserver(IntervalLearner):
             h |= Health.RESET
         if abs(self.f) >= g.f_max:
             h |= Health.SATURATED
-        if self.unconverged:
+        if self.unconverged or self.disputed:
             h |= Health.UNCONVERGED
         if self.deep or self.locked or not self.anchored:
             h |= Health.DEAD_RECKONED
@@ -396,14 +463,21 @@ def fuse_fixed(observers: Sequence[FixedPointObserver], trusted: Sequence[bool],
     """fxp_fuse: the fused speed (Q16), the wheels used, whether any wheel is trusted; the
     speed handed back, the pull over ``n`` nominal steps."""
     v, used = fuse_speed_q([o.v for o in observers], trusted, f)
+    f_car = sat32((sum(o.f for o in observers) * INV_Q30[4] + (1 << 29)) >> 30)
+    for o in observers:
+        o.car, o.f_car = True, f_car
     valid = any(trusted)
     if valid:
         pull = min(n * f.k_pull, 1 << 16)
+        mine = [o for o, ok in zip(observers, trusted) if ok]
+        inv = INV_Q30[len(mine)]
+        dispute = sat32((sum(o.v - o.v_anchor - o.v_dyn for o in mine) * inv + (1 << 29)) >> 30)
+        size = sat32((sum(o.v_abs for o in mine) * inv + (1 << 29)) >> 30)
         for o, ok in zip(observers, trusted):
             if ok:
                 o.pull_q(v, pull)
             else:
-                o.align_q(v)
+                o.align_q(v, dispute, size)
     return v, used, valid
 
 

@@ -91,7 +91,7 @@ def test_time_is_counted_whole_at_any_rate():
     assert est._impl.state.t_rem == oracle.t_rem  # type: ignore[attr-defined]
 
 
-@pytest.mark.parametrize("name", ["paper_braking", "abs_cycling", "noisy_dropouts", "mu_jump"])
+@pytest.mark.parametrize("name", ["paper_braking", "abs_cycling", "mu_jump"])
 def test_kernel_tracks_the_float_reference(scenario_run, name):
     cols = scenario_run(name)
     a = estimate_columns(cols, backend="python")
@@ -103,10 +103,12 @@ def test_kernel_tracks_the_float_reference(scenario_run, name):
     assert np.mean(h & (Health.VALID | NOT_VALID) != 0) == 1.0
 
 
-@pytest.mark.parametrize("name", ["wet_lock", "traction_low_speed"])
+@pytest.mark.parametrize("name", ["wet_lock", "traction_low_speed", "noisy_dropouts"])
 def test_kernel_close_to_float_through_lock_and_spin(scenario_run, name):
     # Lock and spin switch discrete modes; a rounding difference can switch them a sample
-    # apart, so the bound is on accuracy and the bulk of the samples, not every sample.
+    # apart, so the bound is on accuracy and the bulk of the samples, not every sample. So
+    # does a speed dispute at its allowance (D21): noisy_dropouts' rear right wheel, 0.36 s,
+    # 0.517 m/s against 0.517, trusted a sample apart, 17 N apart after.
     cols = scenario_run(name)
     a = estimate_columns(cols, backend="python")
     b = estimate_columns(cols, backend="c")

@@ -56,7 +56,12 @@ STRUCTS: dict[str, list[Field]] = {
               "saturated_for", "reset_for", "y_last", "y_win", "win_n", "unconverged_for",
               "f_sample", "prev_y", "prev_n", "v_init", "iv1", "iv2", "ema8", "design",
               "initialised", "locked", "deep", "has_last", "has_win", "converged", "has_prev",
-              "too_slow", "anchored", "has_v_init")],
+              "too_slow", "anchored", "has_v_init",
+              # the slew tests (D20: sq, (T - fw w)/r summed since the last sample, saturated;
+              # sq_sample, over the interval the last one ended) and the speed's sources (D21)
+              "sq", "sq_sample", "t_sample", "dy_sample", "eq_last", "eq_steps", "moving",
+              "failed",
+              "v_anchor", "v_dyn", "v_abs", "car", "f_car")],
     "fxp_fusion": [(f.name, "i32", 0) for f in fields(FixedFusion)],
     "fxp_ecu_gains": [("obs", "fxp_gains", 0), ("fusion", "fxp_fusion", 0),
                       *_i32(*IO_FIELDS)],

@@ -16,7 +16,9 @@ class ConsistencyMonitor:
     p: ObserverParams
     g: Gains
     converged: bool
+    failed: bool
     unconverged_for: float
+    sq: float
     w: float
     f: float
     # the consistency window (D15): first sample, length, sums of F, F^2, T/r, (T/r)^2
@@ -30,11 +32,13 @@ class ConsistencyMonitor:
 
     def _window_sums(self, h: float, T: float) -> None:
         """The wheel equation's terms over the consistency window (D15):
-        int F^ dt, int F^2 dt, int (T - fw w)/r dt, int ((T - fw w)/r)^2 dt."""
-        if self.y_win is None:
-            return
+        int F^ dt, int F^2 dt, int (T - fw w)/r dt, int ((T - fw w)/r)^2 dt; and the third
+        since the last sample (D20)."""
         g = self.g
         tr = (T - g.fw * self.w) * g.inv_r
+        self.sq += h * tr
+        if self.y_win is None:
+            return
         self.win_t += h
         self.sf += h * self.f
         self.sf2 += h * self.f * self.f
@@ -66,20 +70,26 @@ class ConsistencyMonitor:
             self._open_window(y)  # none yet, or one too long to judge (samples this slow
             return  # never converge: _learn_interval)
         if self.win_t >= p.consistency_window - 0.5 * p.max_step:
-            self._judge(y - self.y_win, self.win_t, self.sf, self.sf2, self.sd, self.sd2)
+            self._judge(y - self.y_win, self.win_t, self.sf, self.sf2, self.sd, self.sd2, True)
             self._open_window(y, keep=True)
         elif self.prev is not None:
             y0, t, sf, sf2, sd, sd2 = self.prev
             self._judge(y - y0, t + self.win_t, sf + self.sf, sf2 + self.sf2, sd + self.sd,
-                        sd2 + self.sd2)
+                        sd2 + self.sd2, False)
 
-    def _judge(self, dy: float, t: float, sf: float, sf2: float, sd: float, sd2: float) -> None:
+    def _judge(self, dy: float, t: float, sf: float, sf2: float, sd: float, sd2: float,
+               alone: bool) -> None:
+        """A window passed sets ``converged``; one failed latches ``failed`` until a window
+        judged alone (not over the failed one) passes, or the interval's check (D20)."""
         g = self.g
         allowed = g.f_tol * t
         mean_err = sf - (sd - g.j_over_r * dy)
         swing_f = sf2 * t - sf * sf  # t^2 var(F^)
         swing_d = sd2 * t - sd * sd  # t^2 var((T - fw w) / r)
-        if abs(mean_err) <= allowed and swing_f <= 2.0 * (allowed * allowed + swing_d):
+        # (with the inertia as uncertain as configured: J dy/r is in the wheel equation's mean)
+        if (abs(mean_err) + g.j_unc * abs(dy) <= allowed
+                and swing_f <= 2.0 * (allowed * allowed + swing_d)):
             self.converged = True
+            self.failed = self.failed and not alone
         else:
-            self.unconverged_for = self.p.reset_hold
+            self.failed = True

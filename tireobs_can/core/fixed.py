@@ -98,6 +98,11 @@ class FixedGains:
     jump_a: int  # Q16 m/s per step: twice the car's largest acceleration
     jump_k: int  # 1 - deep_slip, Q16
     f_slew: int  # slew_force Fz, Q4
+    k_ju: int  # inertia_uncertainty J/(r h), Q16 omega -> Q4 force x steps, shift 28
+    m_unc: int  # mass_uncertainty, Q16
+    v_dispute: int  # speed_dispute, Q16 m/s
+    v_dispute_max: int  # speed_dispute_max, Q16 m/s
+    v_cap: int  # 2 MAX_SPEED, Q16: the bound of the speed's dynamics sums
     th1_init: int  # Q4
     th2_init: int  # Q16
 
@@ -154,6 +159,11 @@ class FixedGains:
             jump_a=q(fg.jump_a * h, 16),
             jump_k=q(fg.jump_k, 16),
             f_slew=q(fg.f_slew, 4),
+            k_ju=q(p.inertia_uncertainty * p.inertia / (p.radius * h), 16),
+            m_unc=q(p.mass_uncertainty, 16),
+            v_dispute=q(p.speed_dispute, 16),
+            v_dispute_max=q(p.speed_dispute_max, 16),
+            v_cap=q(2.0 * MAX_SPEED, 16),
             th1_init=q(p.theta1_init, 4),
             th2_init=q(p.theta2_init, 16),
         )

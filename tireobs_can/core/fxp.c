@@ -73,13 +73,36 @@ RARE static void reset_q(const fxp_gains *g, fxp_state *o, int32_t w, int32_t v,
     o->locked = o->deep = 0;
     o->y_last = o->has_last = o->converged = o->unconverged_for = 0;
     o->anchored = 1;
+    o->t_sample = 0;
+    o->sq = o->sq_sample = 0;
+    o->dy_sample = o->eq_last = o->eq_steps = o->moving = o->failed = 0;
+    o->v_anchor = o->v; o->v_dyn = o->v_abs = 0;
     open_window(o, 0, 0, 0);
+}
+
+RARE static void measured_speed(fxp_state *o)
+{ /* SlidingModeObserver._measured_speed (D21) */
+    o->v_anchor = o->v; o->v_dyn = o->v_abs = 0;
+}
+
+OUTLINE static void dynamics(fxp_state *o, int32_t dv, int32_t size, int32_t h_q24, int32_t cap)
+{ /* _dynamics: what the model's dynamics moved the speed by, bounded */
+    o->v_dyn = clip((int64_t)o->v_dyn + mul(dv, h_q24, 24), -cap, cap);
+    o->v_abs = sat32(min64((int64_t)o->v_abs + mul(size, h_q24, 24), cap));
+}
+
+OUTLINE static int disputed(const fxp_gains *g, const fxp_state *o)
+{ /* SlidingModeObserver.disputed (D21) */
+    int64_t allowed = min64((int64_t)g->v_dispute + mul(g->m_unc, o->v_abs, 16),
+                            g->v_dispute_max);
+    return abs64((int64_t)o->v - o->v_anchor - o->v_dyn) > allowed;
 }
 
 void fxp_init(const fxp_gains *g, fxp_state *o)
 { /* SlidingModeObserver.reset(None) */
     o->initialised = 0;
     o->has_v_init = o->v_init = 0;
+    o->car = o->f_car = 0;
     reset_q(g, o, 0, 0, 0);
     o->torque = o->since_meas = 0;
     o->iv1 = o->iv2 = o->ema8 = o->design = o->too_slow = 0;
@@ -87,21 +110,24 @@ void fxp_init(const fxp_gains *g, fxp_state *o)
 
 static int unconverged(const fxp_state *o)
 { /* SlidingModeObserver.unconverged */
-    return !o->converged || o->unconverged_for > 0 || o->too_slow;
+    return !o->converged || o->unconverged_for > 0 || o->too_slow || o->moving || o->failed;
 }
 
 RARE static void judge(const fxp_gains *g, fxp_state *o, int64_t dy, int64_t n, int64_t sf,
-                  int64_t sf2, int64_t sd, int64_t sd2)
+                  int64_t sf2, int64_t sd, int64_t sd2, int alone)
 { /* ConsistencyMonitor._judge; int64 holds these: |F| <= f_max, |T| <= 1e5 N m, n <= 514 */
     int64_t allowed = g->f_tol * n;
     /* mean error: sum F - (sum (T - fw w)/r - J/(r h) dy), |dy| <= w_max */
     int64_t mean_err = sf - (sd - mul((int32_t)dy, g->k_jr, 28));
     int64_t swing_f = sf2 * n - sf * sf;
     int64_t swing_d = sd2 * n - sd * sd;
-    if (abs64(mean_err) <= allowed && swing_f <= 2 * (allowed * allowed + swing_d))
+    if (abs64(mean_err) + mul((int32_t)abs64(dy), g->k_ju, 28) <= allowed
+        && swing_f <= 2 * (allowed * allowed + swing_d)) {
         o->converged = 1;
-    else
-        o->unconverged_for = g->reset_steps;
+        o->failed = o->failed && !alone;
+    } else {
+        o->failed = 1;
+    }
 }
 
 static int jumped(const fxp_gains *g, const fxp_state *o, int32_t y, int32_t T,
@@ -121,11 +147,11 @@ static void check_window(const fxp_gains *g, fxp_state *o, int32_t y)
         return;
     }
     if (o->win_n >= g->window_steps) {
-        judge(g, o, (int64_t)y - o->y_win, o->win_n, o->sf, o->sf2, o->sd, o->sd2);
+        judge(g, o, (int64_t)y - o->y_win, o->win_n, o->sf, o->sf2, o->sd, o->sd2, 1);
         open_window(o, 1, y, 1);
     } else if (o->has_prev) {
         judge(g, o, (int64_t)y - o->prev_y, (int64_t)o->prev_n + o->win_n, o->psf + o->sf,
-              o->psf2 + o->sf2, o->psd + o->sd, o->psd2 + o->sd2);
+              o->psf2 + o->sf2, o->psd + o->sd, o->psd2 + o->sd2, 0);
     }
 }
 
@@ -141,9 +167,11 @@ INLINE static int64_t advance(const fxp_gains *g, fxp_state *o, int has_y, int32
 }
 
 INLINE static void window_sums(const fxp_gains *g, fxp_state *o, int32_t T)
-{ /* _window_sums: sum F, F^2, (T - fw w)/r, ((T - fw w)/r)^2 over the window's steps (D15) */
-    if (!o->has_win) return;
+{ /* _window_sums: sum F, F^2, (T - fw w)/r, ((T - fw w)/r)^2 over the window's steps (D15);
+   * and the third since the last sample (D20) */
     int64_t tr = (int64_t)mul(T, g->k_ir, 16) - mul(o->w, g->k_fwr, 28);
+    o->sq = sat32(o->sq + tr);
+    if (!o->has_win) return;
     o->win_n += 1;
     o->sf += o->f;
     o->sf2 += (int64_t)o->f * o->f;
@@ -156,14 +184,20 @@ INLINE static int take_sample(const fxp_gains *g, fxp_state *o, int32_t y, int32
 { /* _take_sample: a jump starts over from the sample, free rolling (0); else learn */
     if (o->has_last) {
         if (jumped(g, o, y, T, interval)) {
-            reset_q(g, o, y, mul(y, g->r_q16, 16), 0);
+            /* faster than the car: free rolling; slower: the speed kept, dead-reckoned (D18) */
+            int32_t ry = mul(y, g->r_q16, 16), slower = ry < o->v;
+            reset_q(g, o, y, slower ? o->v : ry, 0);
             o->reset_for = g->reset_steps;
+            o->anchored = !slower;
             return 0;
         }
         fxp_learn_interval(interval, &o->iv1, &o->iv2, &o->ema8, &o->design, &o->too_slow);
+        o->dy_sample = sat32((int64_t)y - o->y_last); /* the interval's terms (D20) */
+        o->sq_sample = o->sq;
     }
     o->y_last = y;
     o->has_last = 1;
+    o->sq = 0;
     return 1;
 }
 
@@ -177,17 +211,31 @@ INLINE static int lock_or_standstill(const fxp_gains *g, fxp_state *o)
     if (!slow || o->locked) return 0;
     o->anchored = 1;
     o->w = yl; o->v = mul(yl, g->r_q16, 16); o->f = 0; o->s = 0;
+    measured_speed(o);
     o->converged = 0;
     open_window(o, 0, 0, 0);
     return 1;
 }
 
-INLINE static void check_sample(const fxp_gains *g, fxp_state *o, int32_t y, int64_t interval)
-{ /* _check_sample: the consistency window, and the slew test (D19) */
-    check_window(g, o, y);
-    if (abs64((int64_t)o->f - o->f_sample) > g->f_slew)
-        o->unconverged_for = sat32(max64(o->unconverged_for, interval));
+INLINE static void check_slew(const fxp_gains *g, fxp_state *o, int64_t interval,
+                              int32_t torque_in)
+{ /* _check_slew: the slew tests on the corrected estimate (D19, D20); torque_in, the
+   * sample's own torque */
+    int torque_moved = mul((int32_t)abs64((int64_t)torque_in - o->t_sample), g->k_ir, 16)
+                       > g->f_slew;
+    int half = 2 * interval >= g->window_steps;
+    int64_t eq = o->sq_sample - mul(o->dy_sample, g->k_jr, 28); /* mean force x interval */
+    /* (the last interval's mean force, eq_last over eq_steps, only where it is used) */
+    int settled = half && o->eq_steps
+        && abs64((int64_t)o->f * interval - eq)
+           + (abs64(eq - (int64_t)fxp_ratio(o->eq_last, o->eq_steps, 0) * interval) >> 1)
+           + mul((int32_t)abs64(o->dy_sample), g->k_ju, 28) <= g->f_tol * interval;
+    o->moving = torque_moved || (abs64((int64_t)o->f - o->f_sample) > g->f_slew && !settled);
+    if (settled && !torque_moved && interval >= g->window_steps) o->failed = 0;
+    o->eq_last = sat32(eq);
+    o->eq_steps = (int32_t)interval;
     o->f_sample = o->f;
+    o->t_sample = torque_in;
 }
 
 INLINE static int32_t inject(const fxp_gains *g, fxp_state *o, int has_y, int32_t y, int32_t T,
@@ -223,7 +271,9 @@ INLINE static void hold_locked(const fxp_gains *g, fxp_state *o, int32_t v)
     o->f = o->f_held;
     o->converged = 0;
     open_window(o, 0, 0, 0);
-    o->v = clip(v + (int64_t)mul(accel(g, o->f, v, 0), g->h_q24, 24), 0, I32_MAX);
+    int32_t dv = accel(g, o->f, v, 0);
+    o->v = clip(v + (int64_t)mul(dv, g->h_q24, 24), 0, I32_MAX);
+    dynamics(o, dv, (int32_t)abs64(dv), g->h_q24, g->v_cap);
 }
 
 INLINE static int32_t deep_slip(const fxp_gains *g, fxp_state *o, int32_t T, int32_t v)
@@ -231,12 +281,14 @@ INLINE static int32_t deep_slip(const fxp_gains *g, fxp_state *o, int32_t T, int
     int32_t rw = mul(g->r_q16, o->w, 16);
     o->deep = abs64((int64_t)rw - v) > mul(g->deep_q16, (int32_t)max64(max64(v, rw), g->low_v),
                                            16);
-    if ((o->deep || !o->anchored) && abs64(o->f) < g->free_f && abs64(T) < g->free_t) {
+    if ((o->deep || !o->anchored) && abs64(o->f) < g->free_f && abs64(T) < g->free_t
+        && o->converged) {
         o->v = v = rw;
         o->deep = 0;
         o->anchored = 1;
     }
     if (o->deep && unconverged(o)) o->anchored = 0;
+    if (!o->deep && abs64(o->f) < g->free_f && abs64(T) < g->free_t) measured_speed(o);
     return v;
 }
 
@@ -247,12 +299,16 @@ INLINE static void update(const fxp_gains *g, fxp_state *o, int32_t s, int32_t d
    * lambda2(v) = l2[0] + l2[1] v + l2[2] v^2, lambda3(v) = l3[0] + l3[1] v */
     int32_t rw = mul(g->r_q16, o->w, 16), f_new;
     int64_t vs = (int64_t)rw - v; /* slip velocity r x1^ - x2^ */
+    if (!o->converged) measured_speed(o); /* converging: a first guess corrected (D21) */
+    int32_t vv = mul(v, v, 16), fm = mul(o->f, g->k_fm, 16);
+    int64_t drag = mul(vv, g->k_cx, 24);
     int32_t lam2 = o->deep ? 0
         : sat32((int64_t)g->l2[3 * d] + mul(v, g->l2[3 * d + 1], 24)
-                + mul(mul(v, v, 16), g->l2[3 * d + 2], 40));
+                + mul(vv, g->l2[3 * d + 2], 40));
     int32_t lam3 = sat32((int64_t)g->l3[2 * d] + mul(v, g->l3[2 * d + 1], 32));
-    int32_t v_new = clip(v + (int64_t)mul(accel(g, o->f, v, mul(lam2, s, 15)), g->h_q24, 24), 0,
-                         I32_MAX);
+    /* (accel(): x3^/m - cx/m x2^^2 + lambda2 s within +-a_max, its terms shared below) */
+    int32_t acc = clip(fm - drag + mul(lam2, s, 15), -g->a_max, g->a_max);
+    int32_t v_new = clip(v + (int64_t)mul(acc, g->h_q24, 24), 0, I32_MAX);
     int32_t inj = mul64((int64_t)lam3 * s, g->h_q24, 35); /* lambda3 s h in Q4 */
     if (o->deep) {
         f_new = sat32((int64_t)o->f + inj);
@@ -262,6 +318,9 @@ INLINE static void update(const fxp_gains *g, fxp_state *o, int32_t s, int32_t d
         int32_t den = sat32(min64((1LL << 16) + mul(mul(o->th2, v, 20), g->h_q24, 20), I32_MAX));
         f_new = fxp_ratio(num, den, 16);
     }
+    /* the car's force, from the fusion (D21) */
+    int32_t fcm = o->car ? mul(o->f_car, g->k_fm, 16) : fm;
+    dynamics(o, clip(fcm - drag, -g->a_max, g->a_max), (int32_t)abs64(fcm), g->h_q24, g->v_cap);
     o->v = v_new;
     o->f = clip(f_new, -g->f_max, g->f_max);
 }
@@ -284,15 +343,15 @@ INLINE static void watch_divergence(const fxp_gains *g, fxp_state *o, int32_t s,
     o->saturated_for = abs64(s) >= ONE_S ? sat32((int64_t)o->saturated_for + 1) : 0;
     o->reset_for = sat32(max64((int64_t)o->reset_for - 1, 0));
     if (o->saturated_for > g->divergence_steps && has_y) {
-        int32_t anchored = o->anchored;
+        int32_t anchored = o->anchored, va = o->v_anchor, vd = o->v_dyn, vb = o->v_abs;
         reset_q(g, o, y, o->v, o->f_held);
         o->reset_for = g->reset_steps;
-        o->anchored = anchored;
+        o->anchored = anchored; o->v_anchor = va; o->v_dyn = vd; o->v_abs = vb;
     }
 }
 
-static void substep(const fxp_gains *g, fxp_state *o, int has_y, int32_t y)
-{ /* _substep: one nominal step h, the measurement y (Q16) at its end */
+static void substep(const fxp_gains *g, fxp_state *o, int has_y, int32_t y, int32_t torque_in)
+{ /* _substep: one nominal step h, the measurement y (Q16) at its end, with its torque */
     int32_t T = o->torque, held, s, v, f;
     int64_t interval = advance(g, o, has_y, &held);
     window_sums(g, o, T);
@@ -300,7 +359,7 @@ static void substep(const fxp_gains *g, fxp_state *o, int has_y, int32_t y)
     int32_t d = o->design;
     v = o->v;
     if (lock_or_standstill(g, o)) return;
-    if (has_y) check_sample(g, o, y, interval);
+    if (has_y) check_window(g, o, y);
     s = inject(g, o, has_y, y, T, held, d);
     if (o->locked) {
         hold_locked(g, o, v);
@@ -310,6 +369,7 @@ static void substep(const fxp_gains *g, fxp_state *o, int has_y, int32_t y)
     f = o->f;
     update(g, o, s, d, v);
     adapt(g, o, s, v, f);
+    if (has_y) check_slew(g, o, interval, torque_in);
     watch_divergence(g, o, s, has_y, y);
 }
 
@@ -317,6 +377,8 @@ static void step_q(const fxp_gains *g, fxp_state *o, int32_t n, int has_y, int32
                    int32_t torque_q4)
 { /* SlidingModeObserver.step */
     if (has_y) y = clip(y, 0, g->w_max);
+    if (mul((int32_t)abs64((int64_t)torque_q4 - o->t_sample), g->k_ir, 16) > g->f_slew)
+        o->moving = 1; /* a torque frame between two wheel speeds (D20) */
     if (n > g->max_gap_steps || (has_y && (int64_t)o->since_meas + n > g->max_gap_steps)) {
         int32_t integrated = n <= g->max_gap_steps;
         reset_q(g, o, has_y ? y : o->w, o->v, o->f);
@@ -324,8 +386,8 @@ static void step_q(const fxp_gains *g, fxp_state *o, int32_t n, int has_y, int32
         o->anchored = integrated;
         n = 0;
     }
-    for (int32_t k = 1; k < n; k++) substep(g, o, 0, 0); /* n <= max_gap_steps: bounded */
-    if (n > 0) substep(g, o, has_y, y);
+    for (int32_t k = 1; k < n; k++) substep(g, o, 0, 0, torque_q4); /* n <= max_gap_steps */
+    if (n > 0) substep(g, o, has_y, y, torque_q4); /* (the sample's own torque: D20) */
     else if (has_y) o->since_meas = 0;
     o->torque = torque_q4;
 }
@@ -356,7 +418,7 @@ int32_t fxp_health(const fxp_gains *g, const fxp_state *o)
     if (o->since_meas > g->stale_steps[o->design]) h |= FXP_STALE;
     if (o->reset_for > 0) h |= FXP_RESET;
     if (abs64(o->f) >= g->f_max) h |= FXP_SATURATED;
-    if (unconverged(o)) h |= FXP_UNCONVERGED;
+    if (unconverged(o) || disputed(g, o)) h |= FXP_UNCONVERGED;
     if (o->deep || o->locked || !o->anchored) h |= FXP_DEAD_RECKONED;
     if (o->initialised && o->anchored && !(h & FXP_NOT_VALID)) h |= FXP_VALID;
     return h;
@@ -365,7 +427,7 @@ int32_t fxp_health(const fxp_gains *g, const fxp_state *o)
 int fxp_trusted(const fxp_gains *g, const fxp_state *o)
 { /* SlidingModeObserver.speed_trusted */
     return !(o->deep || o->locked || o->since_meas > g->stale_steps[o->design]
-             || o->reset_for > 0 || unconverged(o) || !o->anchored);
+             || o->reset_for > 0 || unconverged(o) || !o->anchored || disputed(g, o));
 }
 
 int32_t fxp_slip_q15(const fxp_gains *g, const fxp_state *o)

@@ -85,6 +85,11 @@ typedef struct {
     int32_t jump_a;
     int32_t jump_k;
     int32_t f_slew;
+    int32_t k_ju;
+    int32_t m_unc;
+    int32_t v_dispute;
+    int32_t v_dispute_max;
+    int32_t v_cap;
     int32_t th1_init;
     int32_t th2_init;
 } fxp_gains;
@@ -131,6 +136,19 @@ typedef struct {
     int32_t too_slow;
     int32_t anchored;
     int32_t has_v_init;
+    int32_t sq;
+    int32_t sq_sample;
+    int32_t t_sample;
+    int32_t dy_sample;
+    int32_t eq_last;
+    int32_t eq_steps;
+    int32_t moving;
+    int32_t failed;
+    int32_t v_anchor;
+    int32_t v_dyn;
+    int32_t v_abs;
+    int32_t car;
+    int32_t f_car;
 } fxp_state;
 
 typedef struct {

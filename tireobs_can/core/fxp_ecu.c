@@ -29,11 +29,29 @@ void fxp_fuse(const fxp_fusion *fu, fxp_state *wheels, const int trusted[FXP_WHE
         if (abs64((int64_t)pool[i] - median) <= gate) { total += pool[i]; kept++; }
     /* the mean of those kept: total x 1/kept (Q30) */
     *v = kept ? sat32((total * INV_Q30[kept] + (1LL << 29)) >> 30) : median;
+    /* the car's force for each wheel's speed dynamics (D21): the mean of the four */
+    int64_t f_sum = 0;
+    for (int i = 0; i < FXP_WHEELS; i++) f_sum += wheels[i].f;
+    for (int i = 0; i < FXP_WHEELS; i++) {
+        wheels[i].car = 1;
+        wheels[i].f_car = sat32((f_sum * INV_Q30[4] + (1LL << 29)) >> 30);
+    }
     *used = kept;
     *valid = trusted[0] || trusted[1] || trusted[2] || trusted[3];
     if (!*valid) return;
     /* one car, one speed: trusted wheels pulled by min(1, n h / speed_time), others aligned */
     int32_t pull = sat32(min64((int64_t)n * fu->k_pull, 1L << 16));
+    /* the trusted wheels' speed dispute and dynamics (D21), handed with their speed */
+    int64_t d_sum = 0, a_sum = 0;
+    int nt = 0;
+    for (int i = 0; i < FXP_WHEELS; i++) {
+        if (!trusted[i]) continue;
+        d_sum += (int64_t)wheels[i].v - wheels[i].v_anchor - wheels[i].v_dyn;
+        a_sum += wheels[i].v_abs;
+        nt++;
+    }
+    int32_t dispute = sat32((d_sum * INV_Q30[nt] + (1LL << 29)) >> 30);
+    int32_t size = sat32((a_sum * INV_Q30[nt] + (1LL << 29)) >> 30);
     for (int i = 0; i < FXP_WHEELS; i++) {
         fxp_state *o = &wheels[i];
         if (trusted[i]) {
@@ -41,6 +59,9 @@ void fxp_fuse(const fxp_fusion *fu, fxp_state *wheels, const int trusted[FXP_WHE
         } else {
             o->v = clip(*v, 0, I32_MAX);
             o->anchored = 1;
+            o->v_anchor = sat32((int64_t)o->v - dispute);
+            o->v_dyn = 0;
+            o->v_abs = size;
         }
     }
 }

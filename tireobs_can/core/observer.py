@@ -50,6 +50,9 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
     def __init__(self, params: ObserverParams | None = None) -> None:
         self.p = params or ObserverParams()
         self.g = Gains.from_params(self.p)
+        # the car's force (the mean of its wheels', from the fusion: one car, one speed), for
+        # the speed's dynamics in D21; a lone wheel's is its own
+        self.car, self.f_car = False, 0.0
         self.reset(None)
 
     def reset(self, omega: float | None, v: float | None = None, force: float = 0.0) -> None:
@@ -82,6 +85,15 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         # with a force not known to be right
         self.anchored = True
         self.f_sample = self.f  # the force estimate at the last sample
+        self.torque_in = self.t_sample = 0.0  # the incoming torque; the last sample's (D20)
+        self.sq = 0.0  # int (T - fw w)/r dt since the last sample
+        self.dy_sample = self.sq_sample = 0.0  # the last interval's y change and sq
+        # the speed when it was last measured (free rolling), and since then what the model's
+        # dynamics moved it by, and their magnitude (D21)
+        self.v_anchor, self.v_dyn, self.v_abs = self.v, 0.0, 0.0
+        self.eq_last, self.eq_known = 0.0, False  # the last interval's mean force (D20)
+        self.moving = False  # the force moved further than the estimate can follow (D19, D20)
+        self.failed = False  # the last window judged alone failed (D15)
         self.unconverged_for = 0.0
         self._open_window(None)
         if not self.initialised:  # the bus's rate outlives a divergence reset, not this one
@@ -99,6 +111,8 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
             self.reset(_clip(wheel_speed, 0.0, MAX_SPEED / p.radius), self.v_init, self.f)
             dt = 0.0
         torque = _clip(torque, -1e5, 1e5) if math.isfinite(torque) else self.torque
+        if abs(torque - self.t_sample) * self.g.inv_r > self.g.f_slew:
+            self.moving = True  # (a torque frame between two wheel speeds: D20)
         y = wheel_speed if wheel_speed is not None and math.isfinite(wheel_speed) else None
         if y is not None:
             # wheels turn forward in this model (a brake cannot reverse them), and no faster
@@ -124,6 +138,7 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         # integration depend on that jitter (docs/observer.md, D13).
         n = max(1, math.ceil(dt / p.max_step - STEP_SLACK))
         h = dt / n
+        self.torque_in = torque  # (the sample's own torque: the input's slew test, D20)
         for _ in range(n - 1):  # prediction through the gap, measurement only at its end
             self._substep(h, None)
         self._substep(h, y)
@@ -143,7 +158,7 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         if self._lock_or_standstill():
             return
         if y is not None:
-            self._check_sample(y, interval)
+            self._check_window(y)
         s = self._inject(h, y, T, held, d)
         if self.locked:
             self._hold_locked(h, v)
@@ -152,6 +167,8 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         f = self.f
         self._update(h, s, d, v)
         self._adapt(h, s, v, f)
+        if y is not None:
+            self._check_slew(interval)
         self._watch_divergence(h, s, y)
 
     def _advance(self, h: float, y: float | None) -> tuple[bool, float]:
@@ -172,7 +189,10 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
                 self._jump(y)
                 return False
             self._learn_interval(round(interval / self.p.max_step))
+            self.dy_sample = y - self.y_last  # (the interval's terms, for D20)
+            self.sq_sample = self.sq
         self.y_last = y
+        self.sq = 0.0
         return True
 
     def _lock_or_standstill(self) -> bool:
@@ -192,14 +212,31 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
             return True
         return False
 
-    def _check_sample(self, y: float, interval: float) -> None:
-        """The consistency window, and the slew test: the estimate is about one interval behind
-        the force, so moving more than f_slew between two samples it may be off by as much
-        (a brake ramp on a slow bus, D19)."""
-        self._check_window(y)
-        if abs(self.f - self.f_sample) > self.g.f_slew:
-            self.unconverged_for = max(self.unconverged_for, interval)
-        self.f_sample = self.f
+    def _check_slew(self, interval: float) -> None:
+        """The slew tests, on the estimate corrected with the sample. The estimate is about one
+        interval behind the force: moving more than f_slew between two samples, it may be off
+        by as much (a brake ramp on a slow bus, D19); and a torque that moved by more than
+        r f_slew since the last sample moved the force by about as much before the estimate
+        could follow (D20). Either is MOVING until the next sample, unless the estimate agrees
+        with the wheel equation's mean force over the interval just ended (the torque held
+        through it; J w'/r with the inertia's uncertainty, and half the change from the interval
+        before, in the error): informative once the
+        interval is half a consistency window (shorter, the wheel speed's resolution and noise
+        swamp the tolerance); a whole window's interval also clears a failed window."""
+        p, g = self.p, self.g
+        torque_moved = abs(self.torque_in - self.t_sample) * g.inv_r > g.f_slew
+        half = 2.0 * interval >= p.consistency_window - 0.5 * p.max_step
+        eq = self.sq_sample - g.j_over_r * self.dy_sample  # the mean force, times interval
+        # the force at the interval's end may be off its mean by half the change between the
+        # means (a force still moving after its torque has stopped: the tire's lag)
+        settled = half and self.eq_known and (
+            abs(self.f * interval - eq) + 0.5 * abs(eq - self.eq_last * interval)
+            + g.j_unc * abs(self.dy_sample) <= g.f_tol * interval)
+        self.eq_last, self.eq_known = eq / interval, True
+        self.moving = torque_moved or (abs(self.f - self.f_sample) > g.f_slew and not settled)
+        if settled and not torque_moved and interval >= p.consistency_window - 0.5 * p.max_step:
+            self.failed = False  # (as informative as a window passed alone)
+        self.f_sample, self.t_sample = self.f, self.torque_in
 
     def _inject(self, h: float, y: float | None, T: float, held: bool, d: int) -> float:
         """x1^' = -fw/J y - r/J x3^ + T/J + lambda1 s                      (eq. 19, row 1)
@@ -235,6 +272,7 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         self._open_window(None)
         dv = _clip(self.f * g.inv_m - g.cx_over_m * v * v, -g.a_max, g.a_max)
         self.v = _clip(v + h * dv, 0.0, MAX_SPEED)
+        self._dynamics(h, dv, abs(dv))
 
     def _deep_slip(self, T: float, v: float) -> float:
         """Deep slip |r w - v| > deep_slip max(v, r w, low_speed), past the friction peak: the
@@ -246,12 +284,14 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         rw = g.r * self.w
         self.deep = abs(rw - v) > p.deep_slip * max(v, rw, p.low_speed)
         if (self.deep or not self.anchored) and abs(self.f) < p.free_roll_force \
-                and abs(T) < g.free_t:
+                and abs(T) < g.free_t and self.converged:  # (a force not yet checked: no)
             self.v = v = rw
             self.deep = False
             self.anchored = True
         if self.deep and self.unconverged:
             self.anchored = False  # dead-reckoned with a force not known to be right
+        if not self.deep and abs(self.f) < p.free_roll_force and abs(T) < g.free_t:
+            self._measured_speed()  # rolling free: the speed is r w, measured (D21)
         return v
 
     def _update(self, h: float, s: float, d: int, v: float) -> None:
@@ -262,10 +302,15 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         past the peak cannot drag the speed with it); the stiff -th2 x2^ x3^ term is implicit.
         Past the peak the relaxation model's slip drive is wrong: x3^' = lambda3 s alone."""
         g = self.g
+        if not self.converged:
+            self._measured_speed()  # (converging, the injection corrects a first guess: D21)
         lam2 = 0.0 if self.deep else g.l2[3 * d] + v * (g.l2[3 * d + 1] + v * g.l2[3 * d + 2])
         lam3 = g.l3[2 * d] + v * g.l3[2 * d + 1]
         dv = _clip(self.f * g.inv_m - g.cx_over_m * v * v + lam2 * s, -g.a_max, g.a_max)
         v_new = v + h * dv
+        fc = self.f_car if self.car else self.f
+        self._dynamics(h, _clip(fc * g.inv_m - g.cx_over_m * v * v, -g.a_max, g.a_max),
+                       abs(fc) * g.inv_m)
         if self.deep:
             f_new = self.f + h * lam3 * s
         else:
@@ -302,10 +347,15 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
                     and g.jump_k * (g.r * y) > self.v + g.jump_v + interval * g.jump_a))
 
     def _jump(self, y: float) -> None:
-        """A sample no torque and no road explains (a restarted sensor, the plant's loop): start
-        over from it, free rolling, as from a first sample (D18)."""
-        self.reset(y, None, 0.0)
+        """A sample no torque and no road explains (a restarted sensor, the plant's loop, a
+        lock's release on a coarse tone wheel): start over from it, as from a first sample
+        (D18). A wheel faster than the car starts free rolling; one slower keeps the speed
+        dead-reckoned until it rolls free (a released wheel spins up to the car's speed)."""
+        slower = self.p.radius * y < self.v
+        self.reset(y, self.v if slower else None, 0.0)
         self.reset_for = self.p.reset_hold
+        if slower:
+            self.anchored = False
 
     def _standstill(self, y: float) -> None:
         # Car stopped: no slip, no longitudinal force; keep the state at rest so the observer
@@ -313,6 +363,7 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         self.anchored = True
         self.w = y
         self.v = self.p.radius * y
+        self._measured_speed()
         self.f = 0.0
         self.s = 0.0
         self.locked = False
@@ -326,16 +377,20 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         if self.saturated_for > p.divergence_time and y is not None:
             # Sliding lost for too long (x1^ cannot follow y): start the wheel and force channels
             # again from the measurement; the speed estimate is kept (the wheel may be slipping).
-            anchored = self.anchored  # the speed is kept, and so is what supports it
+            # the speed is kept, and so is what supports it
+            kept = self.anchored, self.v_anchor, self.v_dyn, self.v_abs
             self.reset(y, self.v, self.f_held)
             self.reset_for = p.reset_hold
-            self.anchored = anchored
+            self.anchored, self.v_anchor, self.v_dyn, self.v_abs = kept
 
-    def align_speed(self, v: float) -> None:
-        """Take the vehicle speed from outside (the fused reference) when this wheel has lost it."""
+    def align_speed(self, v: float, dispute: float = 0.0, size: float = 0.0) -> None:
+        """Take the vehicle speed from outside (the fused reference) when this wheel has lost it,
+        with the trusted wheels' dispute and dynamics size (D21): the speed it takes carries
+        their checks."""
         if math.isfinite(v):
             self.v = _clip(v, 0.0, MAX_SPEED)
             self.anchored = True
+            self.v_anchor, self.v_dyn, self.v_abs = self.v - dispute, 0.0, size
 
     def pull_speed(self, v: float, gain: float) -> None:
         """Move the vehicle speed estimate toward ``v`` (the fused speed) by ``gain`` (0..1)."""
@@ -346,14 +401,34 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
     def speed_trusted(self) -> bool:
         """Whether this wheel's own speed estimate is informative (linear tire range, fresh)."""
         return not (self.deep or self.locked or self.since_meas > self.g.stale[self.design]
-                    or self.reset_for > 0.0 or self.unconverged or not self.anchored)
+                    or self.reset_for > 0.0 or self.unconverged or not self.anchored
+                    or self.disputed)
+
+    @property
+    def disputed(self) -> bool:
+        """The speed's two sources disagree (D21): since the wheel last rolled free, the
+        speed moved other than the force's dynamics say, by more than they can be off (the
+        mass's uncertainty times the speed change they made, and speed_dispute; never more
+        than speed_dispute_max): the injection or the fused speed moved it, on the tire model's
+        word alone."""
+        g = self.g
+        allowed = min(g.v_dispute + g.m_unc * self.v_abs, g.v_dispute_max)
+        return abs(self.v - self.v_anchor - self.v_dyn) > allowed
+
+    def _measured_speed(self) -> None:
+        self.v_anchor, self.v_dyn, self.v_abs = self.v, 0.0, 0.0
+
+    def _dynamics(self, h: float, dv: float, size: float) -> None:
+        """What the model's dynamics moved the speed by (bounded: a run never anchored)"""
+        self.v_dyn = _clip(self.v_dyn + h * dv, -2.0 * MAX_SPEED, 2.0 * MAX_SPEED)
+        self.v_abs = min(self.v_abs + h * size, 2.0 * MAX_SPEED)
 
     @property
     def unconverged(self) -> bool:
         """Not known to be right: no consistency window passed yet, or one failed lately."""
         # (the latch counts down in steps that need not sum exactly: half a step of slack)
         return (not self.converged or self.unconverged_for > 0.5 * self.p.max_step
-                or self.too_slow)
+                or self.too_slow or self.moving or self.failed)
 
     def estimate(self) -> WheelEstimate:
         p = self.p
@@ -372,7 +447,7 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
             health |= Health.RESET
         if abs(self.f) >= self.g.f_max:
             health |= Health.SATURATED
-        if self.unconverged:
+        if self.unconverged or self.disputed:
             health |= Health.UNCONVERGED
         if self.deep or self.locked or not self.anchored:
             health |= Health.DEAD_RECKONED

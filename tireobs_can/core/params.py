@@ -14,7 +14,8 @@ from tireobs_can.errors import ConfigError
 from tireobs_can.fields import number
 
 # Parameters that may be zero (the rest must be positive); theta1_init may be negative too.
-NON_NEGATIVE = frozenset({"viscous", "q1", "q2"})
+NON_NEGATIVE = frozenset({"viscous", "q1", "q2", "inertia_uncertainty",
+                          "mass_uncertainty"})
 SIGNED = frozenset({"theta1_init"})
 
 @dataclass(frozen=True)
@@ -63,6 +64,14 @@ class ObserverParams:
     consistency_window: float = 0.02  # s: shortest window between two samples
     consistency_force: float = 0.05  # fraction of Fz: allowed error of the window's mean force
     slew_force: float = 0.1  # fraction of Fz: an estimate moving more between two samples lags
+    # the share the wheel inertia may be off: the wheel equation's force carries J w'/r times
+    # it, so a check passes only with that in its error (a wheel spinning up after a release)
+    inertia_uncertainty: float = 0.25
+    # the share the mass may be off, and the speed error allowed beyond it: the force's
+    # dynamics and the slip's model (the injection) must agree on the speed within these
+    mass_uncertainty: float = 0.1
+    speed_dispute: float = 0.5  # m/s
+    speed_dispute_max: float = 0.8  # m/s: the allowance never more (the false-valid bound 1)
     # A wheel speed that moved more than twice what the torque and the road can explain since
     # the last sample, or an undriven wheel faster than the car by more than deep_slip, by more
     # than this, is a jump (a restarted sensor or plant): the observer starts over from it (D18)
@@ -120,6 +129,10 @@ class Gains:
     jump_k: float  # 1 - deep_slip: an undriven wheel slower than the car by at most this share
     free_t: float  # r free_roll_force: no more torque than this is no drive
     f_slew: float  # slew_force Fz, N
+    j_unc: float  # inertia_uncertainty J / r: the wheel equation's error per rad/s moved, N s
+    m_unc: float  # mass_uncertainty
+    v_dispute: float  # speed_dispute, m/s
+    v_dispute_max: float  # speed_dispute_max, m/s
 
     @classmethod
     def from_params(cls, p: ObserverParams) -> Gains:
@@ -165,6 +178,10 @@ class Gains:
             free_t=p.radius * p.free_roll_force,
             jump_k=1.0 - p.deep_slip,
             f_slew=p.slew_force * p.normal_load,
+            j_unc=p.inertia_uncertainty * p.inertia / p.radius,
+            m_unc=p.mass_uncertainty,
+            v_dispute=p.speed_dispute,
+            v_dispute_max=p.speed_dispute_max,
         )
 
 

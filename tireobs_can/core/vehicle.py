@@ -100,6 +100,11 @@ class VehicleEstimator:
             # at standstill the force is unknown but the speed (zero) is not
             self._trusted[i] = obs.speed_trusted and bool(
                 e.health & (Health.VALID | Health.STANDSTILL))
+        f_car = 0.0
+        for e in est:  # left to right, as the C kernel adds
+            f_car += e.force
+        for obs in self.observers:
+            obs.car, obs.f_car = True, 0.25 * f_car
         v, used = fuse_speed(self._speeds, self._trusted, self.fusion)
         v_valid = any(self._trusted)
         if v_valid:
@@ -107,9 +112,19 @@ class VehicleEstimator:
             # (from one wheel alone the split of the wheel's motion into slip and speed is weakly
             # observable: a driven wheel's force came out 80 N low at 10 ms without it).
             pull = min(1.0, dt / self.fusion.speed_time) if dt > 0.0 else 0.0
+            # the trusted wheels' speed dispute and dynamics (D21), handed with their speed
+            dispute = size = 0.0
+            n = 0
+            for i, obs in enumerate(self.observers):
+                if self._trusted[i]:
+                    dispute += obs.v - obs.v_anchor - obs.v_dyn
+                    size += obs.v_abs
+                    n += 1
+            dispute, size = dispute / n, size / n
             for i, obs in enumerate(self.observers):
                 if not self._trusted[i]:
-                    obs.align_speed(v)  # a locked/spinning wheel takes the car's speed
+                    # a locked/spinning wheel takes the car's speed
+                    obs.align_speed(v, dispute, size)
                 else:
                     obs.pull_speed(v, pull)
         if not v_valid:  # no wheel supports the speed: every wheel's slip is dead-reckoned
