@@ -19,6 +19,7 @@ pytest.importorskip("distributed")
 pq = pytest.importorskip("pyarrow.parquet")
 
 from tireobs_can.cli import main  # noqa: E402
+from tireobs_can.core.types import Health  # noqa: E402
 from tireobs_can.offline.campaign import discover, output_paths  # noqa: E402
 from tireobs_can.offline.candump import write_input_log  # noqa: E402
 from tireobs_can.offline.columns import write_columns  # noqa: E402
@@ -76,7 +77,8 @@ def test_campaign_on_a_local_cluster_of_two_workers(logs, tmp_path, capsys, scen
         ref = estimate_columns(cols)
         np.testing.assert_array_equal(est["F_hat_fl"], ref["F_hat_fl"])
         assert row["f_rmse"] == pytest.approx(score(ref, cols).f_rmse)
-        assert 0.5 < row["valid_fl"] <= 1.0 and row["samples"] == len(ref["t"])
+        valid = np.mean(ref["health_fl"].astype(np.int64) & Health.VALID != 0)
+        assert row["valid_fl"] == pytest.approx(valid) and row["samples"] == len(ref["t"])
     # the candump log: frames counted, none rejected, and the speed as good as the columns'
     bus = rows["car2/paper_braking.log"]
     assert bus["status"] == "ok" and bus["frames"] > bus["samples"] > 4000

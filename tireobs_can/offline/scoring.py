@@ -32,6 +32,9 @@ def score(est: dict[str, np.ndarray], truth: dict[str, np.ndarray], settle: floa
              if k.startswith("F_hat") and k.replace("F_hat", "F_true") in truth]
     if not pairs or "v_true" not in truth:
         raise ValueError("truth columns F_true* and v_true are needed for scoring")
+    if not len(t):  # no rows to score
+        nan = float("nan")
+        return Accuracy(nan, nan, nan, nan, nan)
     f_err = np.stack([fh - ft for fh, ft in pairs])
     peak = max(float(np.max(np.abs(ft))) for _, ft in pairs)
     v_err = est["v_hat"] - truth["v_true"]
@@ -43,6 +46,9 @@ def score(est: dict[str, np.ndarray], truth: dict[str, np.ndarray], settle: floa
         t_band = float("inf")
     else:
         t_band = float(t[idx[-1] + 1])
+    if not after.any():  # nothing after the settle time: no figure (a run too short)
+        nan = float("nan")
+        return Accuracy(nan, nan, nan, nan, t_band)
     return Accuracy(
         f_rmse=float(np.sqrt(np.mean(f_err[:, after] ** 2))),
         f_max=float(np.max(np.abs(f_err[:, after]))),
