@@ -265,15 +265,15 @@ class FixedPointObserver(IntervalLearner):
         rw = mul(g.r_q16, self.w, 16)
         vs = rw - v
         self.deep = abs(vs) > mul(g.deep_q16, max(v, rw, g.low_v), 16)
-        if ((self.deep or not self.anchored) and abs(self.f) < g.free_f and abs(T) < g.free_t
-                and self.converged):
+        free = abs(self.f) < g.free_f and abs(T) < g.free_t
+        if (self.deep or not self.anchored) and free and self.converged:
             self.v = v = rw  # free rolling: re-anchor the speed on the wheel
             vs = 0
             self.deep = False
             self.anchored = True
         if self.deep and self.unconverged:
             self.anchored = False
-        if not self.deep and abs(self.f) < g.free_f and abs(T) < g.free_t:
+        if free and not self.deep:
             self._measured_speed()
         if not self.converged:
             self._measured_speed()

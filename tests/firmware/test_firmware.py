@@ -165,7 +165,7 @@ def test_cost_within_targets(elf, scenario_run):
     # (docs/observer.md) costs some 400 more, 2 140 at most (docs/firmware.md)
     assert mcu.instructions.max() / 4 <= 2200
     size = fw.sizes(elf)
-    # 8 KB was the target; D20 and D21 made it 9.3 KB (docs/firmware.md)
+    # 8 KB was the target; D20 and D21 made it 9.4 KB (docs/firmware.md)
     assert sum(size[o]["text"] + size[o]["data"] for o in fw.STEP_OBJECTS) <= 10 * 1024
     assert mcu.state_bytes <= 256
     depth, chain = fw.worst_stack(elf.parent)

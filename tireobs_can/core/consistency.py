@@ -69,7 +69,7 @@ class ConsistencyMonitor:
         if self.y_win is None or self.win_t > (WINDOW_CAP + 0.5) * p.max_step:
             self._open_window(y)  # none yet, or one too long to judge (samples this slow
             return  # never converge: _learn_interval)
-        if self.win_t >= p.consistency_window - 0.5 * p.max_step:
+        if self.win_t >= self.g.window:
             self._judge(y - self.y_win, self.win_t, self.sf, self.sf2, self.sd, self.sd2, True)
             self._open_window(y, keep=True)
         elif self.prev is not None:

@@ -281,14 +281,14 @@ INLINE static int32_t deep_slip(const fxp_gains *g, fxp_state *o, int32_t T, int
     int32_t rw = mul(g->r_q16, o->w, 16);
     o->deep = abs64((int64_t)rw - v) > mul(g->deep_q16, (int32_t)max64(max64(v, rw), g->low_v),
                                            16);
-    if ((o->deep || !o->anchored) && abs64(o->f) < g->free_f && abs64(T) < g->free_t
-        && o->converged) {
+    int free = abs64(o->f) < g->free_f && abs64(T) < g->free_t;
+    if ((o->deep || !o->anchored) && free && o->converged) { /* (a force checked) */
         o->v = v = rw;
         o->deep = 0;
         o->anchored = 1;
     }
     if (o->deep && unconverged(o)) o->anchored = 0;
-    if (!o->deep && abs64(o->f) < g->free_f && abs64(T) < g->free_t) measured_speed(o);
+    if (free && !o->deep) measured_speed(o); /* rolling free: the speed measured (D21) */
     return v;
 }
 

@@ -32,9 +32,10 @@ void fxp_fuse(const fxp_fusion *fu, fxp_state *wheels, const int trusted[FXP_WHE
     /* the car's force for each wheel's speed dynamics (D21): the mean of the four */
     int64_t f_sum = 0;
     for (int i = 0; i < FXP_WHEELS; i++) f_sum += wheels[i].f;
+    int32_t f_car = sat32((f_sum * INV_Q30[FXP_WHEELS] + (1LL << 29)) >> 30);
     for (int i = 0; i < FXP_WHEELS; i++) {
         wheels[i].car = 1;
-        wheels[i].f_car = sat32((f_sum * INV_Q30[4] + (1LL << 29)) >> 30);
+        wheels[i].f_car = f_car;
     }
     *used = kept;
     *valid = trusted[0] || trusted[1] || trusted[2] || trusted[3];

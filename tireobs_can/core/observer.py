@@ -223,9 +223,9 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         before, in the error): informative once the
         interval is half a consistency window (shorter, the wheel speed's resolution and noise
         swamp the tolerance); a whole window's interval also clears a failed window."""
-        p, g = self.p, self.g
+        g = self.g
         torque_moved = abs(self.torque_in - self.t_sample) * g.inv_r > g.f_slew
-        half = 2.0 * interval >= p.consistency_window - 0.5 * p.max_step
+        half = 2.0 * interval >= g.window
         eq = self.sq_sample - g.j_over_r * self.dy_sample  # the mean force, times interval
         # the force at the interval's end may be off its mean by half the change between the
         # means (a force still moving after its torque has stopped: the tire's lag)
@@ -234,7 +234,7 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
             + g.j_unc * abs(self.dy_sample) <= g.f_tol * interval)
         self.eq_last, self.eq_known = eq / interval, True
         self.moving = torque_moved or (abs(self.f - self.f_sample) > g.f_slew and not settled)
-        if settled and not torque_moved and interval >= p.consistency_window - 0.5 * p.max_step:
+        if settled and not torque_moved and interval >= g.window:
             self.failed = False  # (as informative as a window passed alone)
         self.f_sample, self.t_sample = self.f, self.torque_in
 
@@ -283,14 +283,14 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         p, g = self.p, self.g
         rw = g.r * self.w
         self.deep = abs(rw - v) > p.deep_slip * max(v, rw, p.low_speed)
-        if (self.deep or not self.anchored) and abs(self.f) < p.free_roll_force \
-                and abs(T) < g.free_t and self.converged:  # (a force not yet checked: no)
+        free = abs(self.f) < p.free_roll_force and abs(T) < g.free_t
+        if (self.deep or not self.anchored) and free and self.converged:  # (a force checked)
             self.v = v = rw
             self.deep = False
             self.anchored = True
         if self.deep and self.unconverged:
             self.anchored = False  # dead-reckoned with a force not known to be right
-        if not self.deep and abs(self.f) < p.free_roll_force and abs(T) < g.free_t:
+        if free and not self.deep:
             self._measured_speed()  # rolling free: the speed is r w, measured (D21)
         return v
 
@@ -306,11 +306,11 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
             self._measured_speed()  # (converging, the injection corrects a first guess: D21)
         lam2 = 0.0 if self.deep else g.l2[3 * d] + v * (g.l2[3 * d + 1] + v * g.l2[3 * d + 2])
         lam3 = g.l3[2 * d] + v * g.l3[2 * d + 1]
-        dv = _clip(self.f * g.inv_m - g.cx_over_m * v * v + lam2 * s, -g.a_max, g.a_max)
+        drag = g.cx_over_m * v * v
+        dv = _clip(self.f * g.inv_m - drag + lam2 * s, -g.a_max, g.a_max)
         v_new = v + h * dv
-        fc = self.f_car if self.car else self.f
-        self._dynamics(h, _clip(fc * g.inv_m - g.cx_over_m * v * v, -g.a_max, g.a_max),
-                       abs(fc) * g.inv_m)
+        fc = (self.f_car if self.car else self.f) * g.inv_m  # the car's force (D21)
+        self._dynamics(h, _clip(fc - drag, -g.a_max, g.a_max), abs(fc))
         if self.deep:
             f_new = self.f + h * lam3 * s
         else:

@@ -119,6 +119,9 @@ class Gains:
     inv_r: float
     j_over_r: float
     f_tol: float  # consistency_force * Fz: allowed error of a window's mean force, N
+    # consistency_window less half a step: a window (or interval) this long is one (a sum of
+    # steps is not exact, and the fixed-point twin counts whole steps)
+    window: float
     valid_v: float  # STANDSTILL below this v^ ...
     valid_rw: float  # ... and this r w
     jump_w: float  # jump_speed / r: the margin of the jump test, rad/s
@@ -168,6 +171,7 @@ class Gains:
             inv_r=1.0 / p.radius,
             j_over_r=p.inertia / p.radius,
             f_tol=p.consistency_force * p.normal_load,
+            window=p.consistency_window - 0.5 * p.max_step,
             valid_v=max(p.valid_speed, p.standstill_speed),
             valid_rw=max(p.valid_speed, p.lock_speed),
             jump_w=p.jump_speed / p.radius,

@@ -25,6 +25,7 @@ from tireobs_can.offline.estimation import estimate_columns
 from tireobs_can.tools.bench.rates import FORCE_BOUND, SPEED_BOUND, as_on_the_bus
 
 SETTLE = 0.5  # s: samples before are not scored
+FALSE_VALID_LIMIT = 0.002  # share of a member's samples VALID and wrong: the target
 OBSERVABLE_SPEED = 3.0  # m/s: slower, the force is not asked for
 # the peak slip of each surface, by its peak friction (the truth's mu column)
 _PEAK_SLIP = {m.D: abs(peak_slip(m)) for m in SURFACES.values()}
@@ -136,8 +137,6 @@ def main(argv: list[str] | None = None) -> int:
         print("  " + s.line())
     return 1 if over else 0
 
-
-FALSE_VALID_LIMIT = 0.002  # share of a member's samples VALID and wrong (issue's target)
 
 if __name__ == "__main__":
     raise SystemExit(main())
