@@ -70,10 +70,9 @@ def test_replay_of_the_log_in_every_format_gives_the_same_estimates(demo, tmp_pa
     ref = results[".log"]
     assert {"t", "v_hat", "F_hat_fl", "slip_hat_rr", "health_fl"} <= set(ref)
     assert len(ref["t"]) == sum(1 for m in msgs if m.arbitration_id == 0x0A0)
-    for suffix in (".asc", ".blf"):  # timestamps are stored to 1 us (asc) or 1 ns (blf)
-        diff = results[suffix]["F_hat_fl"] - ref["F_hat_fl"]
-        assert np.sqrt(np.mean(diff**2)) < 1.0 and np.max(np.abs(diff)) < 20.0, suffix
-        np.testing.assert_allclose(results[suffix]["v_hat"], ref["v_hat"], atol=0.01)
+    for suffix in (".asc", ".blf"):  # times stored to 1 us (asc: from the start) or 1 ns (blf)
+        for key in ("t", "v_hat", "F_hat_fl", "slip_hat_rr", "health_fl"):
+            np.testing.assert_array_equal(results[suffix][key], ref[key], err_msg=suffix)
     # the replayed estimates match the plant's truth, like the daemon's own frames did
     cols, _ = input_columns(msgs)
     t = read_columns(truth)

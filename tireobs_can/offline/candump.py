@@ -192,7 +192,10 @@ def frame_columns(accepted: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
     on, each message's values on its own rows and NaN on the others (the replay holds pressure
     and torque between their frames, and the observer predicts between wheel speeds, as the
     daemon does). A drive torque its sender marked not available counts as none (0 N m).
-    ``t0``: a later chunk of a log, whose first wheel-speed frame came at bus time ``t0``."""
+    ``t0``: a later chunk of a log, whose first wheel-speed frame came at bus time ``t0``.
+    ``t`` is rounded to the microsecond, the resolution of candump ``-L`` and .asc: an epoch
+    time and an .asc time relative to the start differ in their last bits, and an estimate's
+    decision at a threshold must not follow them."""
     ws_pos = accepted["WheelSpeeds"][0]
     if t0 is None and not len(ws_pos):
         raise LogError("no valid WheelSpeeds frame in the log")
@@ -203,7 +206,8 @@ def frame_columns(accepted: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
     if t0 is None:
         order = order[pos[order] >= ws_pos[0]]  # nothing to estimate before the first wheel speed
         t0 = float(t[order[0]])
-    cols = {"t": t[order] - t0, "t_bus": t[order], "wheel_speed_row": (
+    # to the microsecond every log format stores: one recording, the same estimates in each
+    cols = {"t": np.round((t[order] - t0) * 1e6) * 1e-6, "t_bus": t[order], "wheel_speed_row": (
         kind[order] == INPUT_MESSAGES.index("WheelSpeeds")).astype(np.float64)}
     for i, name in enumerate(INPUT_MESSAGES):
         own = accepted[name][2]
