@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tireobs_can.core.params import MAX_SPEED
 from tireobs_can.core.types import Health, VehicleEstimate, WheelEstimate
 from tireobs_can.core.vehicle import run_columns
 
@@ -70,7 +71,9 @@ class WheelSpeedReference:
         self.accel = 0.0
         self.ok_for = 0.0
         self.still_for = 0.0  # s every wheel has stood
-        self.v_last_valid = 0.0  # the speed when it was last valid
+        # the speed when it was last valid; none yet: as fast as a car goes (a car first seen on
+        # locked wheels stands only once it can have stopped from any speed)
+        self.v_last_valid = MAX_SPEED
         self.since = math.inf  # s since the last complete sample
         self.has_sample = False
         self.valid = False
@@ -144,7 +147,8 @@ class WheelSpeedReference:
         if stopped:
             v = 0.0
         self.v = v
-        self.valid = stopped or (self.ok_for >= p.settle and not standing)
+        # (a microsecond of slack: ten 20 ms intervals sum to 0.19999999999999998 s)
+        self.valid = stopped or (self.ok_for >= p.settle - 1e-6 and not standing)
 
     def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray | None = None,
             t_prev: float | None = None) -> dict[str, np.ndarray]:
