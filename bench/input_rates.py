@@ -1,7 +1,7 @@
 """Accuracy and honesty of VALID when the inputs come at production rates (1-50 ms).
 
     PYTHONPATH=. python3 bench/input_rates.py [--periods 1,10,20,50] [--jitter 0.2]
-        [--tick-misses 0.3]
+        [--tick-misses 0.3] [--backend python]
 
 Every shipped scenario, default configuration, replayed the way the daemon sees a production
 bus (tireobs_can.tools.bench.rates): wheel speeds, brake pressures and drive torques each every
@@ -35,6 +35,8 @@ def main() -> None:
     ap.add_argument("--jitter", type=float, default=0.2, help="timing jitter, of the period")
     ap.add_argument("--tick-misses", type=float, default=0.0,
                     help="share of the 1 kHz ticks that come 1-9 periods late")
+    ap.add_argument("--backend", choices=("auto", "c", "python"), default="auto",
+                    help="the compiled kernel (auto: when built) or the float reference")
     args = ap.parse_args()
     periods = [float(p) for p in args.periods.split(",")]
     print("| scenario |" + "".join(f" {p:g} ms: F / v RMSE; F RMSE if VALID; VALID, false VALID |"
@@ -51,7 +53,7 @@ def main() -> None:
             bus = as_on_the_bus(cols, p * 1e-3, args.jitter)
             if args.tick_misses:
                 bus = at_ticks(bus, ticks)
-            est = estimate_columns(bus, None, sc.brake_gain)
+            est = estimate_columns(bus, None, sc.brake_gain, backend=args.backend)
             truth = at_ticks(cols, ticks) if args.tick_misses else cols
             a, h = score(est, truth), honesty(est, truth, sc.vehicle.normal_load)
             worst = max(worst, h.false_valid_share)
