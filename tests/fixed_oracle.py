@@ -28,6 +28,7 @@ from tireobs_can.core.fixed import (
 from tireobs_can.core.interval import IntervalLearner
 from tireobs_can.core.params import (
     DEFAULT_BRAKE_GAIN,
+    DESIGNS,
     MAX_SPEED,
     WINDOW_CAP,
     FusionParams,
@@ -120,6 +121,56 @@ class FixedPointObserver(IntervalLearner):
         self.moving = self.failed = False
         self._measured_speed()
         self._open_window(None)
+        self._forget_ramp()
+
+    def _forget_ramp(self) -> None:
+        self.ramp_ok, self.ramp_from = False, 0
+        self.ew = self.ef = self.cw = self.cf = self.ea = 0
+
+    def _apply_ramp(self, interval: int, y: int) -> int:
+        """The interval's torque ramped from the last sample's (D22), as far as the wheel speed
+        bears it out; the last step's torque."""
+        if not self.ramp_ok or interval > DESIGNS:
+            return self.torque
+        g = self.g
+        n1 = interval - 1
+        c = mul(sat32(self.torque_in - self.ramp_from), g.k_recip[n1], 20)  # Q8 N m a step
+        dw = sat32(self.ew + mul(c, self.cw, 8))
+        resid = y - self.w
+        if dw == 0 or resid == 0 or (resid > 0) != (dw > 0):
+            share = 0
+        elif abs(resid) >= abs(dw):
+            share = ONE_S
+        else:
+            share = ratio(sat32(abs(resid)), sat32(abs(dw)), 15)
+        if share:
+            df = sat32(self.ef + mul(c, self.cf, 8))
+            ramp = (c * ((n1 * (n1 - 1)) >> 1)) >> 4
+            self.w = clip(self.w + mul(share, dw, 15), 0, g.w_max)
+            self.f = clip(self.f + mul(share, df, 15), -g.f_max, g.f_max)
+            self.sq = sat32(self.sq + mul(mul(sat32(self.ea + ramp), g.k_ir, 16), share, 15))
+        return sat32(self.ramp_from + ((c * n1) >> 4))
+
+    def _carry_ramp(self, y: int | None, T: int, tau: int, torque_in: int, done: bool) -> None:
+        g = self.g
+        if not done or y is not None:
+            self._forget_ramp()
+            if done:
+                self.ramp_ok, self.ramp_from = True, torque_in
+            return
+        known, ramp = sat32(self.ramp_from - T), sat32(tau << 4)
+        self.ew = sat32(self.ew - mul(self.ew, g.k_fw, 24) + mul(known, g.k_tj, 24)
+                        - mul(self.ef, g.k_fj, 24))
+        self.cw = sat32(self.cw - mul(self.cw, g.k_fw, 24) + mul(ramp, g.k_tj, 24)
+                        - mul(self.cf, g.k_fj, 24))
+        if not self.deep:
+            den = sat32(min((1 << 16) + mul(mul(self.th2, self.v, 20), g.h_q24, 20), I32_MAX))
+            rden = ratio(1 << 16, den, 16)  # (C computes it deep too, and does not use it)
+            self.ef = mul(sat32(self.ef + mul(mul(g.r_q16, self.ew, 16), g.k_kappa, 16)), rden,
+                          16)
+            self.cf = mul(sat32(self.cf + mul(mul(g.r_q16, self.cw, 16), g.k_kappa, 16)), rden,
+                          16)
+        self.ea = sat32(self.ea + known)
 
     def _measured_speed(self) -> None:
         self.v_anchor, self.v_dyn, self.v_abs = self.v, 0, 0
@@ -186,11 +237,17 @@ class FixedPointObserver(IntervalLearner):
             self._substep(y)
         elif y is not None:
             self.since_meas = 0
+            self.ramp_ok, self.ramp_from = True, torque_q4
         self.torque = torque_q4
 
     def _substep(self, y: int | None) -> None:
+        T, tau, torque_in = self.torque, self.since_meas, self.torque_in
+        if y is not None and tau > 0:
+            T = self._apply_ramp(tau + 1, y)
+        self._carry_ramp(y, T, tau, torque_in, self._phases(y, T))
+
+    def _phases(self, y: int | None, T: int) -> bool:
         g = self.g
-        T = self.torque
         d = self.design
         held = y is None and self.since_meas < g.hold_steps[d]  # s held between samples (D12)
         interval = self.since_meas + 1
@@ -214,7 +271,7 @@ class FixedPointObserver(IntervalLearner):
                     self._reset_q(y, self.v if slower else ry, 0)
                     self.reset_for = g.reset_steps
                     self.anchored = not slower
-                    return
+                    return False
                 self._learn_interval(interval)
                 self.dy_sample = sat32(y - self.y_last)
                 self.sq_sample = self.sq
@@ -235,7 +292,7 @@ class FixedPointObserver(IntervalLearner):
             self._measured_speed()
             self.converged = False
             self._open_window(None)
-            return
+            return False
         if y is not None:
             self._check_window(y)
         # x1^' = -fw/J y - r/J x3^ + T/J + lambda1 s
@@ -261,7 +318,7 @@ class FixedPointObserver(IntervalLearner):
                        g.a_max)
             self.v = clip(v + mul(acc, g.h_q24, 24), 0, I32_MAX)
             self._dynamics(acc, abs(acc))
-            return
+            return False
         rw = mul(g.r_q16, self.w, 16)
         vs = rw - v
         self.deep = abs(vs) > mul(g.deep_q16, max(v, rw, g.low_v), 16)
@@ -318,6 +375,7 @@ class FixedPointObserver(IntervalLearner):
             self._reset_q(y, self.v, self.f_held)
             self.reset_for = g.reset_steps
             self.anchored, self.v_anchor, self.v_dyn, self.v_abs = kept
+        return True
 
     def _jumped(self, y: int, torque: int, interval: int) -> bool:
         """SlidingModeObserver._jumped in Q16 (omega, m/s) per nominal step."""

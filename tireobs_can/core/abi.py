@@ -40,7 +40,7 @@ WHEELS = 4
 
 # the per-design tables of FixedGains (one entry per learned interval)
 _TABLES = {"k_s": DESIGNS, "l2": 3 * DESIGNS, "l3": 2 * DESIGNS, "stale_steps": DESIGNS,
-           "hold_steps": DESIGNS}
+           "hold_steps": DESIGNS, "k_recip": DESIGNS}
 
 
 def _i32(*names: str) -> list[Field]:
@@ -61,7 +61,11 @@ STRUCTS: dict[str, list[Field]] = {
               # sq_sample, over the interval the last one ended) and the speed's sources (D21)
               "sq", "sq_sample", "t_sample", "dy_sample", "eq_last", "eq_steps", "moving",
               "failed",
-              "v_anchor", "v_dyn", "v_abs", "car", "f_car")],
+              "v_anchor", "v_dyn", "v_abs", "car", "f_car",
+              # the interval's torque ramped between its samples (D22): from ramp_from; the
+              # wheel speed's and force's response to the known difference (ew, ef) and to a
+              # ramp of 1 N m a step (cw, cf), and the known difference summed (Q4 x steps)
+              "ramp_ok", "ramp_from", "ew", "ef", "cw", "cf", "ea")],
     "fxp_fusion": [(f.name, "i32", 0) for f in fields(FixedFusion)],
     "fxp_ecu_gains": [("obs", "fxp_gains", 0), ("fusion", "fxp_fusion", 0),
                       *_i32(*IO_FIELDS)],

@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from tireobs_can.core.params import MAX_SPEED, FusionParams, Gains, ObserverParams
+from tireobs_can.core.params import DESIGNS, MAX_SPEED, FusionParams, Gains, ObserverParams
 
 I32_MAX = 2**31 - 1
 I32_MIN = -(2**31)
@@ -81,6 +81,7 @@ class FixedGains:
     w_max: int  # Q16: MAX_SPEED / r
     stale_steps: tuple[int, ...]  # per design
     hold_steps: tuple[int, ...]  # per design: tau / h, how long s is held between samples
+    k_recip: tuple[int, ...]  # per design: 2^24 / steps, the ramp's slope over an interval (D22)
     divergence_steps: int
     reset_steps: int
     max_gap_steps: int
@@ -142,6 +143,7 @@ class FixedGains:
             w_max=q(MAX_SPEED / p.radius, 16),
             stale_steps=tuple(round(t / h) for t in fg.stale),
             hold_steps=tuple(round(tau / h) for tau in fg.layer),
+            k_recip=tuple(round((1 << 24) / n) for n in range(1, DESIGNS + 1)),
             divergence_steps=round(p.divergence_time / h),
             reset_steps=round(p.reset_hold / h),
             max_gap_steps=round(p.max_gap / h),

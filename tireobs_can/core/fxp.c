@@ -62,6 +62,12 @@ static void open_window(fxp_state *o, int32_t has, int32_t y, int keep)
     o->sf = o->sf2 = o->sd = o->sd2 = 0;
 }
 
+static void forget_ramp(fxp_state *o)
+{ /* SlidingModeObserver._forget_ramp (D22) */
+    o->ramp_ok = o->ramp_from = 0;
+    o->ew = o->ef = o->cw = o->cf = o->ea = 0;
+}
+
 RARE static void reset_q(const fxp_gains *g, fxp_state *o, int32_t w, int32_t v, int32_t f)
 { /* SlidingModeObserver.reset */
     o->w = w;
@@ -78,6 +84,7 @@ RARE static void reset_q(const fxp_gains *g, fxp_state *o, int32_t w, int32_t v,
     o->dy_sample = o->eq_last = o->eq_steps = o->moving = o->failed = 0;
     o->v_anchor = o->v; o->v_dyn = o->v_abs = 0;
     open_window(o, 0, 0, 0);
+    forget_ramp(o);
 }
 
 RARE static void measured_speed(fxp_state *o)
@@ -350,20 +357,79 @@ INLINE static void watch_divergence(const fxp_gains *g, fxp_state *o, int32_t s,
     }
 }
 
-static void substep(const fxp_gains *g, fxp_state *o, int has_y, int32_t y, int32_t torque_in)
-{ /* _substep: one nominal step h, the measurement y (Q16) at its end, with its torque */
-    int32_t T = o->torque, held, s, v, f;
+OUTLINE static int32_t mul_o(int32_t a, int32_t b, int shift)
+{ /* mul, not inlined: the ramp's products (D22), a few a step, save 450 B of code */
+    return mul(a, b, shift);
+}
+
+INLINE static int32_t apply_ramp(const fxp_gains *g, fxp_state *o, int64_t interval,
+                                 int32_t torque_in, int32_t y)
+{ /* _apply_ramp: at a sample y, the interval's torque the ramp from the last sample's, as far
+   * as the wheel speed bears it out; returns the torque of the step that ends at it (D22) */
+    if (!o->ramp_ok || interval > FXP_DESIGNS) return o->torque;
+    int64_t n1 = interval - 1;
+    /* the ramp's slope c, Q8 N m a step */
+    int32_t c = mul_o(sat32((int64_t)torque_in - o->ramp_from), g->k_recip[n1], 20);
+    int32_t dw = sat32((int64_t)o->ew + mul_o(c, o->cw, 8));
+    int64_t resid = (int64_t)y - o->w;
+    /* the share of the response the sample confirms, Q15 in [0, 1] */
+    int32_t share = dw == 0 || resid == 0 || (resid > 0) != (dw > 0) ? 0
+        : abs64(resid) >= abs64(dw) ? ONE_S
+        : fxp_ratio(sat32(abs64(resid)), sat32(abs64(dw)), 15);
+    if (share) {
+        int32_t df = sat32((int64_t)o->ef + mul_o(c, o->cf, 8));
+        /* the ramp's torque summed, c (n - 1)(n - 2) / 2 */
+        int64_t ramp = ((int64_t)c * ((n1 * (n1 - 1)) >> 1)) >> 4;
+        o->w = clip((int64_t)o->w + mul_o(share, dw, 15), 0, g->w_max);
+        o->f = clip((int64_t)o->f + mul_o(share, df, 15), -g->f_max, g->f_max);
+        o->sq = sat32((int64_t)o->sq
+                      + mul_o(mul_o(sat32(o->ea + ramp), g->k_ir, 16), share, 15));
+    }
+    return sat32((int64_t)o->ramp_from + (((int64_t)c * n1) >> 4));
+}
+
+OUTLINE static void respond(const fxp_gains *g, const fxp_state *o, int32_t *w, int32_t *f,
+                            int32_t torque, int32_t rden)
+{ /* one response of _carry_ramp: the step's wheel and force equations linearised, for the
+   * torque not held; (x3^' = kappa r w^ + ..., the stiff term implicit, as update()) */
+    *w = sat32((int64_t)*w - mul_o(*w, g->k_fw, 24) + mul_o(torque, g->k_tj, 24)
+               - mul_o(*f, g->k_fj, 24));
+    if (!o->deep)
+        *f = mul_o(sat32((int64_t)*f + mul_o(mul_o(g->r_q16, *w, 16), g->k_kappa, 16)), rden, 16);
+}
+
+INLINE static void carry_ramp(const fxp_gains *g, fxp_state *o, int has_y, int32_t T,
+                              int32_t tau, int32_t torque_in, int done)
+{ /* _carry_ramp: the response to the torque not held, to the known difference to the last
+   * sample's torque and to a ramp of 1 N m a step (D22) */
+    if (!done || has_y) {
+        forget_ramp(o);
+        if (done) { o->ramp_ok = 1; o->ramp_from = torque_in; }
+        return;
+    }
+    int32_t known = sat32((int64_t)o->ramp_from - T);
+    int32_t den = sat32(min64((1LL << 16) + mul(mul(o->th2, o->v, 20), g->h_q24, 20), I32_MAX));
+    int32_t rden = o->deep ? 0 : fxp_ratio(1 << 16, den, 16);
+    respond(g, o, &o->ew, &o->ef, known, rden);
+    respond(g, o, &o->cw, &o->cf, sat32((int64_t)tau << 4), rden);
+    o->ea = sat32((int64_t)o->ea + known);
+}
+
+INLINE static int phases(const fxp_gains *g, fxp_state *o, int has_y, int32_t y, int32_t T,
+                         int32_t torque_in)
+{ /* _phases: 0 when the step ended early (a jump, a lock, standstill) */
+    int32_t held, s, v, f;
     int64_t interval = advance(g, o, has_y, &held);
     window_sums(g, o, T);
-    if (has_y && !take_sample(g, o, y, T, interval)) return;
+    if (has_y && !take_sample(g, o, y, T, interval)) return 0;
     int32_t d = o->design;
     v = o->v;
-    if (lock_or_standstill(g, o)) return;
+    if (lock_or_standstill(g, o)) return 0;
     if (has_y) check_window(g, o, y);
     s = inject(g, o, has_y, y, T, held, d);
     if (o->locked) {
         hold_locked(g, o, v);
-        return;
+        return 0;
     }
     v = deep_slip(g, o, T, v);
     f = o->f;
@@ -371,6 +437,15 @@ static void substep(const fxp_gains *g, fxp_state *o, int has_y, int32_t y, int3
     adapt(g, o, s, v, f);
     if (has_y) check_slew(g, o, interval, torque_in);
     watch_divergence(g, o, s, has_y, y);
+    return 1;
+}
+
+static void substep(const fxp_gains *g, fxp_state *o, int has_y, int32_t y, int32_t torque_in)
+{ /* _substep: one nominal step h, the measurement y (Q16) at its end, with its torque: the
+   * interval's torque ramped at a sample, the phases, the ramp's response carried (D22) */
+    int32_t T = o->torque, tau = o->since_meas;
+    if (has_y && tau > 0) T = apply_ramp(g, o, (int64_t)tau + 1, torque_in, y); /* (0: none) */
+    carry_ramp(g, o, has_y, T, tau, torque_in, phases(g, o, has_y, y, T, torque_in));
 }
 
 static void step_q(const fxp_gains *g, fxp_state *o, int32_t n, int has_y, int32_t y,
@@ -388,7 +463,10 @@ static void step_q(const fxp_gains *g, fxp_state *o, int32_t n, int has_y, int32
     }
     for (int32_t k = 1; k < n; k++) substep(g, o, 0, 0, torque_q4); /* n <= max_gap_steps */
     if (n > 0) substep(g, o, has_y, y, torque_q4); /* (the sample's own torque: D20) */
-    else if (has_y) o->since_meas = 0;
+    else if (has_y) {
+        o->since_meas = 0;
+        o->ramp_ok = 1; o->ramp_from = torque_q4;
+    }
     o->torque = torque_q4;
 }
 

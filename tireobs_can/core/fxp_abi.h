@@ -68,6 +68,7 @@ typedef struct {
     int32_t w_max;
     int32_t stale_steps[FXP_DESIGNS];
     int32_t hold_steps[FXP_DESIGNS];
+    int32_t k_recip[FXP_DESIGNS];
     int32_t divergence_steps;
     int32_t reset_steps;
     int32_t max_gap_steps;
@@ -149,6 +150,13 @@ typedef struct {
     int32_t v_abs;
     int32_t car;
     int32_t f_car;
+    int32_t ramp_ok;
+    int32_t ramp_from;
+    int32_t ew;
+    int32_t ef;
+    int32_t cw;
+    int32_t cf;
+    int32_t ea;
 } fxp_state;
 
 typedef struct {

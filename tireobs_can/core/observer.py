@@ -31,6 +31,7 @@ import math
 from tireobs_can.core.consistency import ConsistencyMonitor
 from tireobs_can.core.interval import IntervalLearner
 from tireobs_can.core.params import (
+    DESIGNS,
     MAX_SPEED,
     STEP_SLACK,
     Gains,
@@ -92,12 +93,63 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         # dynamics moved it by, and their magnitude (D21)
         self.v_anchor, self.v_dyn, self.v_abs = self.v, 0.0, 0.0
         self.eq_last, self.eq_known = 0.0, False  # the last interval's mean force (D20)
+        self._forget_ramp()
         self.moving = False  # the force moved further than the estimate can follow (D19, D20)
         self.failed = False  # the last window judged alone failed (D15)
         self.unconverged_for = 0.0
         self._open_window(None)
         if not self.initialised:  # the bus's rate outlives a divergence reset, not this one
             self._forget_interval()
+
+    def _forget_ramp(self) -> None:
+        """No sample to ramp the torque from (D22): the interval is predicted as held."""
+        self.ramp_ok, self.ramp_from = False, 0.0
+        # the wheel speed's and the force's response to the torque the prediction did not
+        # hold: to ramp_from - T (known; ea its integral), to a ramp of unit slope (times the
+        # slope, which the next sample tells)
+        self.ew = self.ef = self.ea = self.cw = self.cf = 0.0
+
+    def _carry_ramp(self, h: float, y: float | None, T: float, tau: float, torque_in: float,
+                    done: bool) -> None:
+        """The prediction's response to the torque it did not hold (D22), to first order: the
+        step's wheel and force equations linearised about the state (T held, s not a torque's)
+        for the known difference to the last sample's torque and for the ramp's, tau after it;
+        at a sample the ramp starts from its torque ``torque_in`` (kept through a restart)."""
+        if not done:  # (locked, standstill, started over: this interval is not ramped)
+            self._forget_ramp()
+            return
+        if y is not None:
+            self._forget_ramp()
+            self.ramp_ok, self.ramp_from = True, torque_in
+            return
+        g = self.g
+        a, k = 1.0 - h * g.inv_j * g.fw, h * g.inv_j
+        known, ramp = self.ramp_from - T, tau
+        self.ew = a * self.ew + k * (known - g.r * self.ef)
+        self.cw = a * self.cw + k * (ramp - g.r * self.cf)
+        if not self.deep:  # (x3^' = kappa r w^ + ..., the stiff term implicit, as _update)
+            den = 1.0 / (1.0 + h * self.th2 * self.v)
+            self.ef = (self.ef + h * g.kappa * g.r * self.ew) * den
+            self.cf = (self.cf + h * g.kappa * g.r * self.cw) * den
+        self.ea += h * known
+
+    def _apply_ramp(self, interval: float, h: float, y: float) -> float:
+        """At a sample ``y``: the interval's torque is the ramp from the last sample's torque to
+        this one's (D22). The wheel speed and the force take its response, the wheel
+        equation's sum its integral, as far as the wheel speed bears it out: the share of the
+        response that the sample confirms (0 to 1; a locked wheel, whose brake torque is static
+        friction, confirms none). Returns the torque of the step that ends at the sample."""
+        if not self.ramp_ok or interval > (DESIGNS + STEP_SLACK) * self.p.max_step:
+            return self.torque  # (slower than every design: never VALID, the torque held)
+        g = self.g
+        c = (self.torque_in - self.ramp_from) / interval
+        t0 = interval - h  # (the ramp's integral over the steps before the last, which has it)
+        dw = self.ew + c * self.cw
+        share = _clip((y - self.w) / dw, 0.0, 1.0) if dw != 0.0 else 0.0
+        self.w = _clip(self.w + share * dw, 0.0, MAX_SPEED / self.p.radius)
+        self.f = _clip(self.f + share * (self.ef + c * self.cf), -g.f_max, g.f_max)
+        self.sq += share * (self.ea + c * 0.5 * t0 * (t0 - h)) * g.inv_r
+        return self.ramp_from + c * t0
 
     def step(self, dt: float, wheel_speed: float | None, torque: float) -> WheelEstimate:
         p = self.p
@@ -132,6 +184,7 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
             self.torque = torque
             if y is not None:
                 self.since_meas = 0.0
+                self.ramp_ok, self.ramp_from = True, torque
             return self.estimate()
         # Up to 10 % over max_step is one step: bus timestamps jitter by microseconds and the
         # phase-locked tick moves by up to 50 us, and splitting such a step in two would make the
@@ -146,23 +199,30 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         return self.estimate()
 
     def _substep(self, h: float, y: float | None) -> None:
-        """One step of at most max_step, the sample ``y`` (None: none) at its end, in the
-        phases of the observer; each phase's equation is above it."""
-        T = self.torque
+        """One step of at most max_step, the sample ``y`` (None: none) at its end: at a sample
+        the interval's torque ramped (D22), the phases, the ramp's response carried."""
+        T, tau, torque_in = self.torque, self.since_meas, self.torque_in
+        if y is not None and tau > 0.0:  # (after a sample a step: no ramp to apply)
+            T = self._apply_ramp(tau + h, h, y)
+        self._carry_ramp(h, y, T, tau, torque_in, self._phases(h, y, T))
+
+    def _phases(self, h: float, y: float | None, T: float) -> bool:
+        """The observer's phases, each one's equation above it; False: ended early (a jump,
+        a lock, standstill)."""
         held, interval = self._advance(h, y)
         self._window_sums(h, T)
         if y is not None and not self._take_sample(y, T, interval):
-            return  # a jump: started over from the sample
+            return False  # a jump: started over from the sample
         d = self.design  # the sample's own interval counts at once
         v = self.v
         if self._lock_or_standstill():
-            return
+            return False
         if y is not None:
             self._check_window(y)
         s = self._inject(h, y, T, held, d)
         if self.locked:
             self._hold_locked(h, v)
-            return
+            return False
         v = self._deep_slip(T, v)
         f = self.f
         self._update(h, s, d, v)
@@ -170,6 +230,7 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         if y is not None:
             self._check_slew(interval)
         self._watch_divergence(h, s, y)
+        return True
 
     def _advance(self, h: float, y: float | None) -> tuple[bool, float]:
         """Time since the last sample, and whether the injection is held (zero-order hold of s)

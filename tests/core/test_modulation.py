@@ -1,0 +1,58 @@
+"""A brake torque that modulates (tireobs_can.tools.bench.square, bench/torque_square.py): the
+torque a sample brings ramps the interval it ends (D22), and VALID sits on the right samples
+(D20; docs/observer.md)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tireobs_can.core.params import DEFAULT_BRAKE_GAIN
+from tireobs_can.offline.estimation import estimate_columns
+from tireobs_can.tools.bench.rates import LSB, arrivals
+from tireobs_can.tools.bench.square import score_square, square_run
+
+
+@pytest.fixture(scope="module")
+def square() -> dict[str, np.ndarray]:
+    return square_run()
+
+
+@pytest.mark.parametrize(("period", "jitter", "bound"),
+                         [(0.010, 0.0, 60.0), (0.012, 0.2, 90.0), (0.020, 0.0, 120.0)])
+def test_the_step_sample_is_not_one_interval_late(square, period, jitter, bound):
+    """F RMSE over every sample within the issue's targets (measured 49 / 61 / 103 N; 92 / 151
+    / 363 N when the step reached the estimate an interval late), over the VALID ones within
+    40 N (13 / 16 / 31 N), nothing VALID and wrong, and most of the samples VALID (81 / 79 /
+    80 %)."""
+    s = score_square(square, period, jitter)
+    assert s.f_rmse <= bound and s.f_rmse_valid <= 40.0
+    assert s.false_valid == 0.0 and s.valid >= 0.75
+
+
+@pytest.mark.parametrize("model", [1.25, 0.75])
+def test_mass_and_inertia_off_are_never_valid_and_wrong(square, model):
+    assert score_square(square, 0.010, 0.0, model).false_valid <= 0.002
+
+
+@pytest.mark.parametrize(("period", "bound"), [(0.010, 55.0), (0.020, 110.0), (0.050, 130.0)])
+@pytest.mark.parametrize("backend", ["c", "python"])
+def test_the_ramp_as_the_wheel_bears_it_out_beats_the_torque_interpolated(square, period, bound,
+                                                                        backend):
+    """D22 takes the ramp's effect to first order, as far as the sample's wheel speed bears it
+    out, instead of integrating the interval again: at the samples its force from torque
+    samples every ``period`` is closer to the truth than the one from the same torque
+    interpolated at every 1 ms tick (measured 49 / 103 / 119 N against 52 / 117 / 162 N)."""
+    t = square["t"]
+    rows = arrivals(t, period, 0.0, np.random.default_rng(0))
+    omega = np.full(len(t), np.nan)
+    omega[rows] = np.round(square["omega_true_fl"][rows] / LSB["omega"]) * LSB["omega"]
+    sampled = -DEFAULT_BRAKE_GAIN * square["brake_pressure_fl"][rows]
+    held = np.full(len(t), np.nan)
+    held[rows] = sampled
+    at = rows[t[rows] >= 0.5]
+    rmse = []
+    for torque in (held, np.interp(t, t[rows], sampled)):
+        est = estimate_columns({"t": t, "omega": omega, "torque": torque}, backend=backend)
+        rmse.append(np.sqrt(np.mean((est["F_hat"][at] - square["F_true_fl"][at]) ** 2)))
+    assert rmse[0] <= bound and rmse[0] <= rmse[1]
