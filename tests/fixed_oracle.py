@@ -322,7 +322,8 @@ class FixedPointObserver(IntervalLearner):
         rw = mul(g.r_q16, self.w, 16)
         vs = rw - v
         self.deep = abs(vs) > mul(g.deep_q16, max(v, rw, g.low_v), 16)
-        free = abs(self.f) < g.free_f and abs(T) < g.free_t
+        free = (abs(self.f) < g.free_f and abs(T) < g.free_t
+                and (abs(T) * v >> 4) < g.free_tv)
         if (self.deep or not self.anchored) and free and self.converged:
             self.v = v = rw  # free rolling: re-anchor the speed on the wheel
             vs = 0

@@ -1,14 +1,17 @@
 """A brake torque that modulates (tireobs_can.tools.bench.square, bench/torque_square.py): the
 torque a sample brings ramps the interval it ends (D22), and VALID sits on the right samples
-(D20; docs/observer.md)."""
+(D20); and generated members whose speed no wheel measures (D24; docs/observer.md)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from firmware_sim.family import member
+from firmware_sim.simulate import run
 from tireobs_can.core.params import DEFAULT_BRAKE_GAIN
 from tireobs_can.offline.estimation import estimate_columns
+from tireobs_can.tools.bench.families import score_member
 from tireobs_can.tools.bench.rates import LSB, arrivals
 from tireobs_can.tools.bench.square import score_square, square_run
 
@@ -56,3 +59,14 @@ def test_the_ramp_as_the_wheel_bears_it_out_beats_the_torque_interpolated(square
         est = estimate_columns({"t": t, "omega": omega, "torque": torque}, backend=backend)
         rmse.append(np.sqrt(np.mean((est["F_hat"][at] - square["F_true_fl"][at]) ** 2)))
     assert rmse[0] <= bound and rmse[0] <= rmse[1]
+
+
+@pytest.mark.parametrize(("seed", "index"), [(1, 108), (2, 1), (2, 133), (2, 167)])
+def test_gentle_torque_on_every_wheel_on_ice_is_no_free_rolling_anchor(seed, index):
+    """D24: generated members (firmware_sim.family) that brake or drive every wheel gently on
+    ice (12-133 N m). At 120 N ice slips 4 %, a metre a second at 25 m/s: the wheels counted
+    as rolling free and anchored the speed that far off, VALID (3.2 / 61 / 79 / 64 % of the
+    samples VALID and wrong). A free-rolling anchor now needs a torque small enough for the
+    softest road: the speed is disputed instead of VALID and wrong."""
+    m = member(seed, index)
+    assert score_member(m, run(m.scenario)).false_valid == 0.0

@@ -288,7 +288,9 @@ INLINE static int32_t deep_slip(const fxp_gains *g, fxp_state *o, int32_t T, int
     int32_t rw = mul(g->r_q16, o->w, 16);
     o->deep = abs64((int64_t)rw - v) > mul(g->deep_q16, (int32_t)max64(max64(v, rw), g->low_v),
                                            16);
-    int free = abs64(o->f) < g->free_f && abs64(T) < g->free_t;
+    int free = abs64(o->f) < g->free_f && abs64(T) < g->free_t
+        /* (a torque so small that the softest road's slip costs at most anchor_error: D24) */
+        && (abs64(T) * v >> 4) < g->free_tv;
     if ((o->deep || !o->anchored) && free && o->converged) { /* (a force checked) */
         o->v = v = rw;
         o->deep = 0;

@@ -65,6 +65,7 @@ typedef struct {
     int32_t deep_q16;
     int32_t free_f;
     int32_t free_t;
+    int32_t free_tv;
     int32_t w_max;
     int32_t stale_steps[FXP_DESIGNS];
     int32_t hold_steps[FXP_DESIGNS];

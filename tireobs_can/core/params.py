@@ -45,6 +45,11 @@ class ObserverParams:
     theta2_max: float = 600.0  # kappa / (0.7 Fz): an icy road
     low_speed: float = 0.5  # m/s, slip denominator floor (as the plant's)
     free_roll_force: float = 120.0  # N: below this (and torque below r times it) slip is ~0
+    # ... and the speed a free-rolling wheel measures, r w, off by at most this on the softest
+    # road: ice's slip stiffness (B C D of its Magic Formula, times Fz) turns F into F / C of
+    # slip, v F / C of speed (D24)
+    anchor_error: float = 0.2  # m/s
+    softest_slip_stiffness: float = 0.8  # per unit slip, of Fz
     lock_hold_time: float = 0.1  # s: low-pass time constant of the force held at lock
     deep_slip: float = 0.25  # |slip| beyond which the speed is dead-reckoned (past the peak)
     lock_speed: float = 0.3  # m/s: r*y below this while the car moves is a locked wheel
@@ -131,6 +136,7 @@ class Gains:
     jump_a: float  # 2 a_max: twice the car's largest acceleration
     jump_k: float  # 1 - deep_slip: an undriven wheel slower than the car by at most this share
     free_t: float  # r free_roll_force: no more torque than this is no drive
+    free_fv: float  # anchor_error C_softest: |T| v / r below this rolls free on any road
     f_slew: float  # slew_force Fz, N
     j_unc: float  # inertia_uncertainty J / r: the wheel equation's error per rad/s moved, N s
     m_unc: float  # mass_uncertainty
@@ -180,6 +186,7 @@ class Gains:
             jump_v=p.jump_speed,
             jump_a=2.0 * p.mu_max * p.normal_load / p.mass,
             free_t=p.radius * p.free_roll_force,
+            free_fv=p.anchor_error * p.softest_slip_stiffness * p.normal_load,
             jump_k=1.0 - p.deep_slip,
             f_slew=p.slew_force * p.normal_load,
             j_unc=p.inertia_uncertainty * p.inertia / p.radius,
