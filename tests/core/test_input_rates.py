@@ -77,12 +77,13 @@ def test_every_scenario_at_every_interval_is_bounded_and_honest(scenario_run, na
 @pytest.mark.parametrize("name", ["paper_braking", "abs_cycling", "traction_dry"])
 def test_accuracy_at_10_and_20_ms_meets_the_targets(scenario_run, name):
     """docs/accuracy.md, Input rates: F RMSE at 10 and 20 ms within the targets (paper 8 / 15 N,
-    traction 20 / 30 N), but where this design falls short and the bound is the measured figure
-    and a tenth (paper at 20 ms: 16.8 N; abs_cycling, an ABS cycling through the peak at 4 Hz,
-    118 / 116 N above 3 m/s, where the ABS works: below, it locks the wheels to the stop)."""
+    measured 7.5 / 14.9 N since D22; traction 20 / 30 N), but where this design falls short and
+    the bound is the measured figure and a tenth (abs_cycling, an ABS cycling through the peak
+    at 4 Hz, 120 / 117 N above 3 m/s, where the ABS works: below, it locks the wheels to the
+    stop)."""
     cols = scenario_run(name)
     after = (cols["t"] >= 0.5) & ((cols["v_true"] > 3.0) if name == "abs_cycling" else True)
-    target = {"paper_braking": (8.0, 18.5), "abs_cycling": (130.0, 130.0),
+    target = {"paper_braking": (8.0, 15.0), "abs_cycling": (130.0, 130.0),
               "traction_dry": (20.0, 30.0)}[name]
     for period, bound in zip((10, 20), target):
         est = estimate_columns(as_on_the_bus(cols, period * 1e-3))
