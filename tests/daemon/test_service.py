@@ -127,7 +127,12 @@ def test_slow_production_input_rate_still_ticks_at_1khz(tmp):
     assert s.sent["TireForces"] == s.ticks
     assert abs(s.ticks + s.missed - (s.elapsed - s.grid_shift) / 1e-3) <= 1  # exactly
     assert s.accepted["WheelSpeeds"] == res.plant_sent["WheelSpeeds"]
-    assert res.plant_sent["WheelSpeeds"] == pytest.approx(4.0 / 10e-3, abs=2)
+    # a frame for every 10 ms the plant's samples cover: it keeps sim time on the wall clock,
+    # so a stall longer than an input period merges that period's frames (bus_node.run; a
+    # loaded CI host sent 394 of 400). Counted from the samples it kept the truth of.
+    k = np.round(res.truth["t"] / 1e-3).astype(np.int64)
+    covered = int(k[0] % 10 == 0) + int(np.sum(k[1:] // 10 > k[:-1] // 10))
+    assert res.plant_sent["WheelSpeeds"] == covered >= 0.9 * 4.0 / 10e-3
     # The daemon's frames against the offline figure of the same run with the same 10 ms
     # inputs (bench/input_rates.py's bus model, no jitter) and the estimate frames' resolution
     # (TireForce 4 N, VehicleSpeed 0.01 m/s): default config, within 20 % (measured: 4.7 N
