@@ -165,7 +165,7 @@ class FixedPointObserver(IntervalLearner):
                         - mul(self.cf, g.k_fj, 24))
         if not self.deep:
             den = sat32(min((1 << 16) + mul(mul(self.th2, self.v, 20), g.h_q24, 20), I32_MAX))
-            rden = ratio(1 << 16, den, 16)  # (C computes it deep too, and does not use it)
+            rden = ratio(1 << 16, den, 16)
             self.ef = mul(sat32(self.ef + mul(mul(g.r_q16, self.ew, 16), g.k_kappa, 16)), rden,
                           16)
             self.cf = mul(sat32(self.cf + mul(mul(g.r_q16, self.cw, 16), g.k_kappa, 16)), rden,

@@ -78,7 +78,7 @@ class FixedGains:
     deep_q16: int
     free_f: int  # Q4
     free_t: int  # r * free_roll_force, Q4
-    free_tv: int  # r free_fv: |T| v (Q4 x Q16 >> 4) below it, Q16 N m m/s (D24)
+    free_tv: int  # free_tv: |T| v (Q4 x Q16 >> 4) below it, Q16 N m m/s (D24)
     w_max: int  # Q16: MAX_SPEED / r
     stale_steps: tuple[int, ...]  # per design
     hold_steps: tuple[int, ...]  # per design: tau / h, how long s is held between samples
@@ -141,7 +141,7 @@ class FixedGains:
             deep_q16=q(p.deep_slip, 16),
             free_f=q(p.free_roll_force, 4),
             free_t=q(p.radius * p.free_roll_force, 4),
-            free_tv=q(p.radius * fg.free_fv, 16),
+            free_tv=q(fg.free_tv, 16),
             w_max=q(MAX_SPEED / p.radius, 16),
             stale_steps=tuple(round(t / h) for t in fg.stale),
             hold_steps=tuple(round(tau / h) for tau in fg.layer),

@@ -409,9 +409,12 @@ INLINE static void carry_ramp(const fxp_gains *g, fxp_state *o, int has_y, int32
         if (done) { o->ramp_ok = 1; o->ramp_from = torque_in; }
         return;
     }
-    int32_t known = sat32((int64_t)o->ramp_from - T);
-    int32_t den = sat32(min64((1LL << 16) + mul(mul(o->th2, o->v, 20), g->h_q24, 20), I32_MAX));
-    int32_t rden = o->deep ? 0 : fxp_ratio(1 << 16, den, 16);
+    int32_t known = sat32((int64_t)o->ramp_from - T), rden = 0;
+    if (!o->deep) { /* (past the peak the force takes no response: no divisor) */
+        int32_t den = sat32(min64((1LL << 16) + mul(mul(o->th2, o->v, 20), g->h_q24, 20),
+                                  I32_MAX));
+        rden = fxp_ratio(1 << 16, den, 16);
+    }
     respond(g, o, &o->ew, &o->ef, known, rden);
     respond(g, o, &o->cw, &o->cf, sat32((int64_t)tau << 4), rden);
     o->ea = sat32((int64_t)o->ea + known);

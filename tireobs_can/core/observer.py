@@ -347,7 +347,7 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         # (and a torque so small that on the softest road its slip costs at most anchor_error:
         # D24; the force estimate's own, a car's drag on a lone wheel, is no slip)
         free = (abs(self.f) < p.free_roll_force and abs(T) < g.free_t
-                and abs(T) * v < g.r * g.free_fv)
+                and abs(T) * v < g.free_tv)
         if (self.deep or not self.anchored) and free and self.converged:  # (a force checked)
             self.v = v = rw
             self.deep = False

@@ -136,7 +136,7 @@ class Gains:
     jump_a: float  # 2 a_max: twice the car's largest acceleration
     jump_k: float  # 1 - deep_slip: an undriven wheel slower than the car by at most this share
     free_t: float  # r free_roll_force: no more torque than this is no drive
-    free_fv: float  # anchor_error C_softest: |T| v / r below this rolls free on any road
+    free_tv: float  # r anchor_error C_softest: |T| v below this rolls free on any road
     f_slew: float  # slew_force Fz, N
     j_unc: float  # inertia_uncertainty J / r: the wheel equation's error per rad/s moved, N s
     m_unc: float  # mass_uncertainty
@@ -186,7 +186,7 @@ class Gains:
             jump_v=p.jump_speed,
             jump_a=2.0 * p.mu_max * p.normal_load / p.mass,
             free_t=p.radius * p.free_roll_force,
-            free_fv=p.anchor_error * p.softest_slip_stiffness * p.normal_load,
+            free_tv=p.radius * p.anchor_error * p.softest_slip_stiffness * p.normal_load,
             jump_k=1.0 - p.deep_slip,
             f_slew=p.slew_force * p.normal_load,
             j_unc=p.inertia_uncertainty * p.inertia / p.radius,
