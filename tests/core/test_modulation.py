@@ -9,11 +9,9 @@ import pytest
 
 from firmware_sim.family import member
 from firmware_sim.simulate import run
-from tireobs_can.core.params import DEFAULT_BRAKE_GAIN
 from tireobs_can.offline.estimation import estimate_columns
 from tireobs_can.tools.bench.families import score_member
-from tireobs_can.tools.bench.rates import LSB, arrivals
-from tireobs_can.tools.bench.square import score_square, square_run
+from tireobs_can.tools.bench.square import sampled, score_square, square_run
 
 
 @pytest.fixture(scope="module")
@@ -47,15 +45,12 @@ def test_the_ramp_as_the_wheel_bears_it_out_beats_the_torque_interpolated(square
     samples every ``period`` is closer to the truth than the one from the same torque
     interpolated at every 1 ms tick (measured 49 / 103 / 119 N against 52 / 117 / 162 N)."""
     t = square["t"]
-    rows = arrivals(t, period, 0.0, np.random.default_rng(0))
-    omega = np.full(len(t), np.nan)
-    omega[rows] = np.round(square["omega_true_fl"][rows] / LSB["omega"]) * LSB["omega"]
-    sampled = -DEFAULT_BRAKE_GAIN * square["brake_pressure_fl"][rows]
+    rows, omega, frames = sampled(square, period)
     held = np.full(len(t), np.nan)
-    held[rows] = sampled
+    held[rows] = frames
     at = rows[t[rows] >= 0.5]
     rmse = []
-    for torque in (held, np.interp(t, t[rows], sampled)):
+    for torque in (held, np.interp(t, t[rows], frames)):
         est = estimate_columns({"t": t, "omega": omega, "torque": torque}, backend=backend)
         rmse.append(np.sqrt(np.mean((est["F_hat"][at] - square["F_true_fl"][at]) ** 2)))
     assert rmse[0] <= bound and rmse[0] <= rmse[1]

@@ -41,6 +41,18 @@ def square_run() -> dict[str, np.ndarray]:
                                "brake_pressure": {"all": square()}}))
 
 
+def sampled(cols: dict[str, np.ndarray], period: float, jitter: float = 0.0
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The front-left wheel as one frame every ``period`` s (+-``jitter`` of it) carries it:
+    the rows of the frames, the wheel speed at the DBC's resolution on those rows (NaN between)
+    and the wheel torque of each frame."""
+    t = cols["t"]
+    rows = arrivals(t, period, jitter, np.random.default_rng(0))
+    omega = np.full(len(t), np.nan)
+    omega[rows] = np.round(cols["omega_true_fl"][rows] / LSB["omega"]) * LSB["omega"]
+    return rows, omega, -DEFAULT_BRAKE_GAIN * cols["brake_pressure_fl"][rows]
+
+
 @dataclass(frozen=True)
 class SquareScore:
     f_rmse: float  # N, over every sample
@@ -55,10 +67,9 @@ def score_square(cols: dict[str, np.ndarray], period: float, jitter: float = 0.0
     """The front-left wheel's scores, inputs every ``period`` s (+-``jitter`` of it), the
     observer's mass and inertia times ``model``."""
     t = cols["t"]
-    rows = arrivals(t, period, jitter, np.random.default_rng(0))
-    omega, torque = np.full(len(t), np.nan), np.full(len(t), np.nan)
-    omega[rows] = np.round(cols["omega_true_fl"][rows] / LSB["omega"]) * LSB["omega"]
-    torque[rows] = -DEFAULT_BRAKE_GAIN * cols["brake_pressure_fl"][rows]
+    rows, omega, frames = sampled(cols, period, jitter)
+    torque = np.full(len(t), np.nan)
+    torque[rows] = frames
     p = ObserverParams()
     p = dataclasses.replace(p, mass=p.mass * model, inertia=p.inertia * model)
     est = estimate_columns({"t": t, "omega": omega, "torque": torque}, p)
