@@ -87,18 +87,27 @@ class EstimatorService:
             params, fixed=cfg.fixed_point, brake_gain=cfg.brake_gain,
             backend="auto" if cfg.service.compiled_kernel else "python") if self.has_torque \
             else WheelSpeedReference(ReferenceParams(radius=params.radius))
+        # A car's torque is not always known (braking unseen, a shift): the speed then comes
+        # from the wheel speeds alone, as on a car without torque (docs/vehicles.md)
+        self.reference = WheelSpeedReference(ReferenceParams(radius=params.radius)) \
+            if self.has_torque and self.binding.vehicle is not None else None
+        self.ref_estimate: VehicleEstimate | None = None
         self._speed_name = self.inputs.name_of["wheel_speed"]
+        self._torque_was_defined = True  # a start waits for its first wheel speed anyway
         self.estimate: VehicleEstimate | None = None
+        self.health: list[int] = [0] * 4
         self.mode = Mode.STARTING
         self.latency = Histogram(bin_width=10e-6, span=0.1)
         self.tx_errors = 0
         self.sent: dict[str, int] = {}
         # Transmit schedule: (codec, message object reused every send, period in ticks, phase)
         self.schedule: list[tuple[MessageCodec, can.Message, int, int]] = []
+        cycles = dict(self.binding.profile.estimate_cycles)  # a car's bus: 10-20 ms
         for i, name in enumerate(("TireForces", "VehicleSpeedEst", "EstimatorStatus",
                                   "EstimatorDiag")):
             codec = self.net[name]
-            every = max(1, round(codec.cycle_time / self.period)) if codec.cycle_time else 1
+            cycle = cycles.get(name, codec.cycle_time)
+            every = max(1, round(cycle / self.period)) if cycle else 1
             msg = can.Message(arbitration_id=codec.frame_id, is_extended_id=False,
                               data=bytearray(codec.length))
             self.schedule.append((codec, msg, every, (i * 3) % every))
@@ -158,13 +167,21 @@ class EstimatorService:
         got_wheel_speed = inp.new_wheel_speed
         arrival, stamp = inp.wheel_speed_time, inp.wheel_speed_stamp
         speeds = inp.take_wheel_speed()
+        torque_ok = inp.torque_known(now)  # fresh, at the wheels, no ESC flag against it
+        defined = inp.torque_defined(now)
+        if defined and not self._torque_was_defined and self.has_torque:
+            self.vehicle.reset()  # what the observers made of a torque not the wheels': over
+        self._torque_was_defined = defined
         est = self.vehicle.step(dt, speeds if speeds is not None else (None,) * 4,
                                 inp.brake_pressure, inp.drive_torque)
         self.estimate = est
-        torque_ok = inp.fresh_slot("brake_pressure", now) and inp.fresh_slot("drive_torque", now)
+        if self.reference is not None:
+            self.ref_estimate = self.reference.step(dt, speeds if speeds is not None
+                                                    else (None,) * 4)
         health = [self._health(int(e.health), i, torque_ok) for i, e in enumerate(est.wheels)]
         if inp.reverse:  # the car reverses: nothing here holds backwards (docs/vehicles.md)
             health = [(h & ~VALID) | STALE for h in health]
+        self.health = health  # as sent (the estimator's, with the inputs' verdict)
         valid = [h & VALID != 0 for h in health]
         if not inp.started():
             self.mode = Mode.STARTING
@@ -240,18 +257,28 @@ class EstimatorService:
         if name == "VehicleSpeedEst":
             speed_ok = self.speed_valid(est, now)
             # without torque the slips are against the reference speed: valid with it
-            return payloads.vehicle_speed(est, valid, speed_ok,
-                                          None if self.has_torque else [speed_ok] * 4)
+            src = self.speed_source(est, now)
+            return payloads.vehicle_speed(src, valid, speed_ok,
+                                          None if src is est and self.has_torque
+                                          else [speed_ok] * 4)
         if name == "EstimatorStatus":
             return payloads.status(health, self.speed_valid(est, now), self.mode,
                                    self.pacer.missed if self.pacer else 0,
                                    self.inputs.rejected_total)
         return self._diag_page(page)
 
+    def speed_source(self, est: VehicleEstimate, now: float) -> VehicleEstimate:
+        """The observers' speed, or while a car's wheel torque is not known (a wrong torque
+        moves the observers' speed too) the wheel-speed reference's."""
+        if self.reference is not None and self.ref_estimate is not None and \
+                not self.inputs.torque_known(now):
+            return self.ref_estimate
+        return est
+
     def speed_valid(self, est: VehicleEstimate, now: float) -> bool:
         """The fused speed may be used: trusted, fresh wheel speeds, the car not reversing."""
-        return est.v_valid and self.inputs.fresh(self._speed_name, now) and \
-            not self.inputs.reverse
+        return self.speed_source(est, now).v_valid and \
+            self.inputs.fresh(self._speed_name, now) and not self.inputs.reverse
 
     def _diag_page(self, page: int | None) -> payloads.Values:
         if page == 0:

@@ -9,6 +9,8 @@ are integrated by the observer. Other columns are ignored.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from tireobs_can.core.estimator import Backend, Estimator, make_estimator
@@ -54,6 +56,7 @@ class StreamEstimator:
         self._ref: WheelSpeedReference | None = None
         self._held: dict[str, float] = {}  # each held column's last value
         self._t_prev: float | None = None
+        self._known_last = 1.0  # the last chunk's torque_known
 
     def _hold(self, cols: dict[str, np.ndarray], name: str) -> np.ndarray:
         out = held(cols[name], self._held.get(name, 0.0))
@@ -72,6 +75,30 @@ class StreamEstimator:
             return drive - self.brake_gain * np.where(p < 0.0, 0.0, p)
         raise ColumnsError(f"missing column torque{suffix} (or brake_pressure{suffix})")
 
+    def _run_restarting(self, cols: dict[str, np.ndarray], t: np.ndarray, omega: np.ndarray,
+                        torque: np.ndarray) -> dict[str, np.ndarray]:
+        """The estimator's run, started over where a car's bus defines the wheel torque again
+        after it did not (``torque_defined`` 0 -> 1, as the daemon does): what the observers
+        made of a torque that was not the wheels' is not carried into the estimate."""
+        assert self._est is not None
+        known = cols.get("torque_defined")
+        if known is None:
+            return self._est.run(t, omega, torque, self._t_prev)
+        was = np.concatenate([[self._known_last], known[:-1]]) if len(known) else known
+        cuts = [0, *np.nonzero((known == 1.0) & (was == 0.0))[0].tolist(), len(t)]
+        parts, t_prev = [], self._t_prev
+        for a, b in itertools.pairwise(cuts):
+            if a and a < b:
+                self._est.reset()
+            if a < b:
+                parts.append(self._est.run(t[a:b], omega[:, a:b], torque[:, a:b], t_prev))
+                t_prev = float(t[b - 1])
+        if len(known):
+            self._known_last = float(known[-1])
+        if len(parts) == 1:
+            return parts[0]
+        return {k: np.concatenate([p[k] for p in parts], axis=-1) for k in parts[0]}
+
     @property
     def description(self) -> str:
         """What estimates, for a summary line (once the first rows are fed)."""
@@ -87,13 +114,14 @@ class StreamEstimator:
                 len(t) and self._t_prev is not None and t[0] < self._t_prev):
             raise ColumnsError("column t must be finite and non-decreasing")
         omega = np.array([cols[f"omega{s}"] for s in suffixes], dtype=np.float64)
+        t_prev = self._t_prev
         if self.torque:
             if self._est is None:
                 self._est = make_estimator(self.params, fixed=self.fixed, backend=self.backend,
                                            brake_gain=self.brake_gain)
             wheel_torque = np.array([self._wheel_torque(cols, s) for s in suffixes],
                                     dtype=np.float64)
-            res = self._est.run(t, omega, wheel_torque, self._t_prev)
+            res = self._run_restarting(cols, t, omega, wheel_torque)
             # the fused speed is trusted unless every wheel is dead-reckoned (vehicle.step)
             res["v_valid"] = ~np.all(res["health"] & int(Health.DEAD_RECKONED) != 0, axis=0)
         else:
@@ -101,6 +129,16 @@ class StreamEstimator:
                 radius = (self.params or ObserverParams()).radius
                 self._ref = WheelSpeedReference(ReferenceParams(radius=radius))
             res = self._ref.run(t, omega, t_prev=self._t_prev)
+        if "torque_known" in cols and self.torque:  # the daemon's: no force VALID, and the
+            unknown = cols["torque_known"] == 0.0  # speed from the wheel speeds alone, where
+            if self._ref is None:                  # a car's wheel torque is not known
+                radius = (self.params or ObserverParams()).radius
+                self._ref = WheelSpeedReference(ReferenceParams(radius=radius))
+            ref = self._ref.run(t, omega, t_prev=t_prev)
+            for k in ("v_hat", "v_valid", "slip_hat"):
+                res[k] = np.where(unknown, np.asarray(ref[k], dtype=res[k].dtype), res[k])
+            res["health"] = np.where(unknown, (res["health"] & ~int(Health.VALID))
+                                     | int(Health.STALE), res["health"])
         if len(t):
             self._t_prev = float(t[-1])
         if "reverse" in cols:  # backwards: nothing is VALID (the wheel speeds' magnitude was used)
@@ -126,7 +164,9 @@ def estimate_columns(cols: dict[str, np.ndarray], params: ObserverParams | None 
     (:func:`make_estimator`'s ``fixed`` and ``backend``: the compiled kernel when built, the
     same numbers bit for bit). ``torque=False``: the input has no wheel torque (a car whose bus
     carries none): the speed from the wheel speeds alone, no force (F_hat NaN, health STALE).
-    A ``reverse`` column (1: the car reverses) takes VALID and v_valid away on its rows."""
+    A ``reverse`` column (1: the car reverses) takes VALID and v_valid away on its rows, a
+    ``torque_known`` column (0: a car's wheel torque is not known there) the forces' VALID
+    and v_valid."""
     wheel_layout(cols)
     if len(cols["t"]) == 0:
         raise ColumnsError("no rows")

@@ -22,6 +22,7 @@ from typing import Any
 import can
 import numpy as np
 
+from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.errors import LogError
 from tireobs_can.offline.candump import Accepted, candump_blocks, fast_readable, frame_columns
 from tireobs_can.protocol.inputs import SLOTS, Inputs
@@ -63,14 +64,18 @@ class FrameDecoder:
         self.inputs = Inputs(sources)
         self.inputs.other = 0
         # each slot's frames under the project's message name (the replay's columns)
-        self.name_of = {fid: INPUT_MESSAGES[SLOTS.index(src.slot)]
-                        for fid, src in self.inputs.sources.items()}
+        # (a message of other signals only, an engine speed, a flag: "aux", no rows of its own)
+        self.name_of = {fid: INPUT_MESSAGES[SLOTS.index(src.slot)] if src.slot in SLOTS
+                        else "aux" for fid, src in self.inputs.sources.items()}
+        # a crank torque is brought to the wheels at each wheel speed: on the wheel speed's
+        # row, as the daemon steps with both
+        self.composed = self.inputs.driveline is not None
         self.t0: float | None = None  # bus time of the log's first accepted wheel-speed frame
         self.position = 0  # frames fed so far
         self.damage = ""  # why the log ended before its end (a truncated file), if it did
 
-    def columns(self, accepted: Accepted, reverse: np.ndarray | None = None
-                ) -> dict[str, np.ndarray] | None:
+    def columns(self, accepted: Accepted, reverse: np.ndarray | None = None,
+                known: np.ndarray | None = None) -> dict[str, np.ndarray] | None:
         """The replay's rows of a batch's accepted frames; None before the first wheel speed."""
         if self.t0 is None and not len(accepted["WheelSpeeds"][0]):
             return None
@@ -81,6 +86,12 @@ class FrameDecoder:
             rows = cols["wheel_speed_row"] == 1.0
             cols["reverse"] = np.zeros(len(rows))
             cols["reverse"][rows] = reverse  # every wheel-speed frame has its row
+        if known is not None:  # at each wheel speed: the wheel torque known (fresh and
+            rows = cols["wheel_speed_row"] == 1.0  # defined, inputs.torque_known) and defined
+            cols["torque_known"] = np.ones(len(rows))
+            cols["torque_defined"] = np.ones(len(rows))
+            cols["torque_known"][rows] = known == 2
+            cols["torque_defined"][rows] = known >= 1
         return cols
 
     def feed(self, messages: Iterable[can.Message]) -> dict[str, np.ndarray] | None:
@@ -90,6 +101,8 @@ class FrameDecoder:
         latest = {"WheelSpeeds": inputs.wheel_speed, "BrakePressures": inputs.brake_pressure,
                   "DriveTorque": inputs.drive_torque}
         reverse: list[bool] = []
+        known: list[int] = []  # 2: torque known, 1: defined but stale, 0: not defined
+        drive: list[list[float]] = []
         other = 0
         k = self.position - 1
         for k, msg in enumerate(messages, start=self.position):
@@ -100,20 +113,32 @@ class FrameDecoder:
             t = float(msg.timestamp)
             if inputs.receive(msg.arbitration_id, msg.data, t, is_remote=msg.is_remote_frame,
                               is_error=msg.is_error_frame, is_fd=msg.is_fd) is None:
+                if name == "aux" or (name == "DriveTorque" and self.composed):
+                    continue  # taken in by the inputs; its rows are the wheel speeds'
+                if name == "WheelSpeeds" and self.composed:
+                    drive.append(list(inputs.drive_torque))
                 pos, stamps, values = frames[name]
                 pos.append(k)
                 stamps.append(t)
                 values.append(list(latest[name]))
                 if name == "WheelSpeeds":
                     reverse.append(inputs.reverse)
+                    known.append(inputs.torque_known(t) + inputs.torque_defined(t))
                 inputs.new_wheel_speed = False
         self.position = k + 1
         inputs.other += other
         accepted = {n: (np.array(p, dtype=np.int64), np.array(t, dtype=np.float64),
                         np.array(v, dtype=np.float64).reshape(-1, 4))
                     for n, (p, t, v) in frames.items()}
-        return self.columns(accepted, np.array(reverse, dtype=np.float64)
-                            if isinstance(self.network, Binding) else None)
+        car = isinstance(self.network, Binding)
+        cols = self.columns(accepted, np.array(reverse, dtype=np.float64) if car else None,
+                            np.array(known, dtype=np.float64) if car else None)
+        if cols is not None and self.composed:  # one composed torque per wheel-speed row
+            rows = cols["wheel_speed_row"] == 1.0
+            composed = np.array(drive, dtype=np.float64).reshape(-1, 4)
+            for i, w in enumerate(WHEELS):
+                cols[f"drive_torque_{w}"][rows] = composed[:, i]
+        return cols
 
 
 def input_columns(messages: Iterable[can.Message], network: Network | Binding | None = None

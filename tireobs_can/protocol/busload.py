@@ -13,7 +13,7 @@ EstimatorDiag pages do).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 
 from cantools.database.can import Database
@@ -40,11 +40,15 @@ class LoadRow:
         return self.frames_per_cycle * self.bits / (self.cycle_ms * 1e-3) / bitrate
 
 
-def bus_load(db: Database, periods_ms: Mapping[str, float] | None = None) -> list[LoadRow]:
-    """One row per cyclic message; ``periods_ms`` overrides cycle times by message name."""
+def bus_load(db: Database, periods_ms: Mapping[str, float] | None = None,
+             only: Collection[str] | None = None) -> list[LoadRow]:
+    """One row per cyclic message (of ``only``'s names); ``periods_ms`` overrides cycle times
+    by message name."""
     periods_ms = periods_ms or {}
     rows = []
     for m in db.messages:
+        if only is not None and m.name not in only:
+            continue
         cycle = periods_ms.get(m.name, m.cycle_time)
         if not cycle:
             continue
@@ -54,8 +58,9 @@ def bus_load(db: Database, periods_ms: Mapping[str, float] | None = None) -> lis
 
 
 def bus_load_table(db: Database, periods_ms: Mapping[str, float] | None = None,
-                   bitrates: tuple[float, ...] = (500e3, 1e6)) -> str:
-    rows = bus_load(db, periods_ms)
+                   bitrates: tuple[float, ...] = (500e3, 1e6),
+                   only: Collection[str] | None = None) -> str:
+    rows = bus_load(db, periods_ms, only)
     head = "| message | ID | bytes | cycle ms | frames/cycle | worst bits |" + "".join(
         f" load @ {b / 1e3:g} kbit/s |" for b in bitrates)
     lines = [head, "|" + "---|" * (6 + len(bitrates))]

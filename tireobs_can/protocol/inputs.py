@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import Protocol
+from typing import Any, Protocol
 
+from tireobs_can.core.driveline import Driveline
 from tireobs_can.errors import FrameError, Reject
 from tireobs_can.protocol.e2e import CounterMonitor, CounterStatus
 from tireobs_can.protocol.network import (
@@ -153,6 +154,20 @@ class Inputs:
         self._targets = {"wheel_speed": self.wheel_speed, "brake_pressure": self.brake_pressure,
                          "drive_torque": self.drive_torque}
         self._reversing: dict[str, bool] = {}
+        # A crank (or percent) torque: brought to the wheels at each wheel speed, through the
+        # ratio measured with it (core.driveline); held while it is unknown, as the observers
+        # hold a missing torque, with drive_known False.
+        drive: Any = next((s for s in srcs if getattr(s, "driveline", None) is not None), None)
+        self.driveline = Driveline(drive.driveline) if drive is not None else None
+        self.split = drive.spec.share if drive is not None else (0.0,) * 4
+        self.drive_known = self.driveline is None
+        self.driven = [i for i in range(4) if self.split[i] > 0.0]
+        # brake flags (the ESC brakes on its own, an ABS modulates): the brake torque is not
+        # known until unknown_hold s after the last raised flag
+        brake: Any = next((s for s in srcs if s.slot == "brake_pressure"), None)
+        self.unknown_hold = getattr(getattr(brake, "spec", None), "unknown_hold", 0.0)
+        self.brake_unknown_until = -math.inf
+        self.brake_unknown_since = math.inf  # start of the last stretch the flag was up
 
     @property
     def rejected_total(self) -> int:
@@ -188,7 +203,13 @@ class Inputs:
             if status in (CounterStatus.REPEATED, CounterStatus.WRONG_SEQUENCE):
                 self.last_error = f"counter: {src.name}: {status.name.lower()}"
                 return self.reject(Reject.COUNTER)
-        self._targets[src.slot][:] = values
+        taps = getattr(src, "taps", ())
+        if taps:
+            self._tap(taps, src.tapped, t)  # type: ignore[attr-defined]
+        if src.slot == "drive_torque" and self.driveline is not None:
+            self.driveline.torque_sample(t, values[0])
+        elif src.slot != "aux":
+            self._targets[src.slot][:] = values
         if src.reverse or self._reversing:
             self._reversing[src.name] = src.reverse
             self.reverse = any(self._reversing.values())
@@ -199,12 +220,68 @@ class Inputs:
         meter.arrived(gap_t)
         self.budget[name] = max(self.dbc_budget[name], STALE_INTERVALS * meter.interval)
         if src.slot == "wheel_speed":
+            if self.driveline is not None:
+                self._drive_at(t, values)
             if self.new_wheel_speed:
                 self.superseded += 1
             self.new_wheel_speed = True
             self.wheel_speed_time = t
             self.wheel_speed_stamp = stamp
         return None
+
+    def _tap(self, taps: Sequence[Any], values: Sequence[float], t: float) -> None:
+        """Another signal an input needs, from an accepted frame (NaN: not in this frame)."""
+        dl = self.driveline
+        for tap, x in zip(taps, values):
+            if not math.isfinite(x):
+                continue
+            role = tap.role
+            if tap.flag:
+                if x:
+                    if t > self.brake_unknown_until:
+                        self.brake_unknown_since = t
+                    self.brake_unknown_until = t + self.unknown_hold
+            elif dl is None:
+                continue
+            elif role == "engine_speed":
+                dl.engine_speed(t, x)
+            elif role == "turbine_speed":
+                dl.turbine_speed(t, x)
+            elif role == "gear":
+                dl.gear_value(t, x)
+            elif role == "reference":
+                dl.reference_torque(t, x)
+
+    def _drive_at(self, t: float, wheel_speed: Sequence[float]) -> None:
+        """The drive torque at the wheels with this wheel speed (the ratio's)."""
+        assert self.driveline is not None
+        ws = [wheel_speed[i] for i in self.driven if math.isfinite(wheel_speed[i])]
+        total = self.driveline.wheel_torque(t, sum(ws) / len(ws) if ws else math.nan)
+        self.drive_known = math.isfinite(total)
+        if self.drive_known:
+            split = self.split
+            for i in range(4):
+                self.drive_torque[i] = total * split[i]
+        elif not math.isfinite(self.drive_torque[0]):
+            self.drive_torque[:] = [0.0] * 4  # none known yet: the observers' own start
+
+    def brake_known(self, t: float) -> bool:
+        """No flag says the brake signal misses the wheels' brake torque (within the hold)."""
+        return t >= self.brake_unknown_until
+
+    def torque_defined(self, t: float) -> bool:
+        """The bus defines the wheel torque (the drive torque at the wheels, no flag against
+        the brake); unlike a frame's staleness, what the observers were given meanwhile was
+        not the wheels' torque at all."""
+        return self.drive_known and self.brake_known(t)
+
+    def torque_known(self, t: float) -> bool:
+        """The wheel torque is known: its inputs fresh, the drive torque brought to the wheels,
+        no flag against the brake (the daemon's condition for a VALID force)."""
+        return (self.fresh_slot("brake_pressure", t) and self.fresh_slot("drive_torque", t)
+                and self.drive_known and self.brake_known(t)
+                and all(math.isfinite(x) for x in self.brake_pressure)
+                and all(math.isfinite(x) for x in self.drive_torque))
 
     def reject(self, reason: Reject) -> Reject:
         self.rejected[reason] += 1

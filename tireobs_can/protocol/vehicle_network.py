@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from cantools.database.can import Database, Message
@@ -50,7 +50,43 @@ TORQUE_MAX = 1e5  # N m
 PRESSURE_MAX = 1000.0  # bar
 # The estimator's input slots, and the kind of each mapped input that fills it.
 SLOT_OF = {"wheel_speed": "wheel_speed", "brake_pressure": "brake_pressure",
-           "brake_torque": "brake_pressure", "drive_torque": "drive_torque"}
+           "brake_torque": "brake_pressure", "drive_torque": "drive_torque", "aux": "aux"}
+
+
+@dataclass(frozen=True)
+class Tap:
+    """One more signal of a message that an input needs (an engine speed, a gear, a flag):
+    read after the frame passed its checks, in the signal's physical value."""
+
+    role: str  # engine_speed, turbine_speed, gear, reference; brake_unknown:<means>
+    field: BitField
+    scale: float
+    offset: float
+    mux: tuple[BitField, frozenset[int]] | None = None  # only in frames of these mux values
+    value: int = 1  # brake_unknown: the raw value that raises the flag
+
+    @property
+    def flag(self) -> bool:
+        return self.role.startswith("brake_unknown")
+
+    def read(self, little: int, big: int) -> float:
+        """The value; NaN if this frame's multiplexer does not carry the signal."""
+        if self.mux is not None and self.mux[0].get(little, big) not in self.mux[1]:
+            return math.nan
+        raw = self.field.get(little, big)
+        if self.flag:
+            return 1.0 if raw == self.value else 0.0
+        return raw * self.scale + self.offset
+
+    @classmethod
+    def of(cls, role: str, message: Message, name: str, value: int = 1) -> Tap:
+        sig = message.get_signal_by_name(name)
+        mux = None
+        if sig.multiplexer_ids:
+            mux_sig = message.get_signal_by_name(sig.multiplexer_signal)  # type: ignore
+            mux = (BitField.of(mux_sig, message.length), frozenset(sig.multiplexer_ids))
+        return cls(role, BitField.of(sig, message.length), float(sig.conversion.scale),
+                   float(sig.conversion.offset), mux, value)
 
 
 Checksum = Callable[[bytearray], int]
@@ -61,7 +97,8 @@ class MappedInput:
 
     def __init__(self, spec: InputMap, message: Message, checksum: Checksum | None,
                  checksum_field: BitField | None, counter: Sequence[BitField],
-                 radius: tuple[float, float], obs_radius: float, brake_gain: float) -> None:
+                 radius: tuple[float, float], obs_radius: float, brake_gain: float,
+                 taps: Sequence[Tap] = ()) -> None:
         self.spec = spec
         self.kind = spec.kind
         self.slot = SLOT_OF[spec.kind]
@@ -89,10 +126,21 @@ class MappedInput:
                                             *(f for f, _ in self.reverse_flags),
                                             *((checksum_field,) if checksum_field else ())))
         self.gain = self._gains(spec, radius, obs_radius, brake_gain)
+        # the plant's frames of an uncalibrated pressure: one bar per unit of the signal
+        self.uncalibrated = spec.unit == "raw" and spec.raw_scale is None
+        self.tx_gain = self._gains(replace(spec, raw_scale=1.0), radius, obs_radius,
+                                   brake_gain) if self.uncalibrated else self.gain
         self.limit = {"wheel_speed": OMEGA_MAX, "drive_torque": TORQUE_MAX}.get(
             self.slot, PRESSURE_MAX)
         self.reverse = False  # the last accepted frame said the car reverses
         self.values = [math.nan] * 4
+        # a crank or percent torque: what brings it to the wheels, in rad/s of the observers
+        self.driveline = (replace(spec.driveline, radius=obs_radius)
+                          if spec.driveline is not None else None)
+        self.taps = tuple(taps)
+        self.tapped = [math.nan] * len(self.taps)  # the last frame's tap values
+        self.need_big = self.need_big or any(t.field.big or (t.mux is not None and t.mux[0].big)
+                                             for t in self.taps)
 
     @staticmethod
     def _gains(spec: InputMap, radius: tuple[float, float], obs_radius: float,
@@ -105,12 +153,16 @@ class MappedInput:
             k = ANGULAR_UNITS[spec.unit]  # an angular one: the axle's rolling radius first
             return tuple(k * r / obs_radius for r in axle)  # type: ignore[return-value]
         if spec.kind == "brake_pressure":
-            bar = PRESSURE_TO_BAR[spec.unit]
+            # uncalibrated (unit raw, no scale): zero while the pedal flag says released, and
+            # unknown otherwise (inputs.Inputs)
+            bar = (spec.raw_scale or 0.0) if spec.unit == "raw" else PRESSURE_TO_BAR[spec.unit]
             if spec.shared:  # N m per bar of the axle, as a pressure for the estimator's gain
                 return tuple(bar * g / brake_gain for g in spec.share)  # type: ignore
             return (bar, bar, bar, bar)
         if spec.kind == "brake_torque":  # N m of brake torque, as a pressure
             return tuple(s / brake_gain for s in spec.share)  # type: ignore[return-value]
+        if spec.kind == "aux" or spec.at != "wheels":  # the driveline brings it to the wheels
+            return (1.0, 1.0, 1.0, 1.0)
         return spec.share  # drive torque: the split (and ratio) of a shared signal, else 1
 
     def decode(self, data: bytes | bytearray) -> list[float]:
@@ -126,6 +178,11 @@ class MappedInput:
             raise FrameError(Reject.CRC, f"{self.name}: checksum mismatch")
         available = all(f.get(little, big) != v for f, v in self.invalid)
         out = self.values
+        tapped = self.tapped
+        for k, tap in enumerate(self.taps):
+            tapped[k] = tap.read(little, big)
+        if not self.fields:  # a message of taps only
+            return out
         shared = len(self.fields) == 1
         for i in range(4):
             f = self.fields[0 if shared else i]
@@ -160,20 +217,23 @@ class MappedInput:
 
     # -- transmit side (the plant emulator speaking this car's format) -------------------------
 
-    def encode(self, values: Sequence[float], counter: int) -> bytearray:
+    def encode(self, values: Sequence[float], counter: int,
+               taps: dict[str, float] | None = None) -> bytearray:
         """A frame of ``values`` (estimator units, FL FR RL RR; NaN: the first invalid raw
-        value) with ``counter`` and the make's checksum written."""
+        value) and ``taps`` (by role) with ``counter`` and the make's checksum written."""
         frame = bytearray(self.length)
+        if taps:
+            self.put_taps(frame, taps)
         shared = len(self.fields) == 1
         for i, f in enumerate(self.fields):
             scale, offset = self.conv[i]
-            x = values[i] if not shared else _shared_value(values, self.gain)
+            x = values[i] if not shared else _shared_value(values, self.tx_gain)
             if not math.isfinite(x):
                 if not self.invalid_raw:
                     raise ValueError(f"{self.name}: no invalid raw value for {x!r}")
                 raw = min(self.invalid_raw)
             else:
-                phys = x / self.gain[i] if not shared else x
+                phys = x / self.tx_gain[i] if not shared else x
                 raw = round((phys - offset) / scale)
                 lo = -(f.sign_bit or 0)
                 raw = min(max(raw, lo), (f.mask >> 1) if f.sign_bit else f.mask)
@@ -181,6 +241,23 @@ class MappedInput:
         self.put_counter(frame, counter)
         self.protect(frame)
         return frame
+
+    def put_taps(self, frame: bytearray, values: dict[str, float]) -> None:
+        """Write the taps' values (physical; a flag's 1.0 or 0.0) into a frame, before
+        :meth:`protect`; a multiplexed tap's multiplexer is set to its first value."""
+        for tap in self.taps:
+            x = values.get(tap.role, math.nan)
+            if not math.isfinite(x):
+                continue
+            if tap.mux is not None:
+                tap.mux[0].put(frame, min(tap.mux[1]))
+            if tap.flag:
+                raw = tap.value if x else (0 if tap.value else 1)
+            else:
+                f = tap.field
+                raw = round((x - tap.offset) / tap.scale)
+                raw = min(max(raw, -(f.sign_bit or 0)), (f.mask >> 1) if f.sign_bit else f.mask)
+            tap.field.put(frame, raw)
 
     def put_counter(self, frame: bytearray, value: int) -> None:
         """Write the counter into its field(s), low bits first (as :meth:`counter_of` reads)."""
@@ -232,15 +309,31 @@ class VehicleNetwork:
             db = load_dbc(profile.dbc, strict=False)
         self.db = db
         self.inputs: dict[str, MappedInput] = {}
+        # the other signals the inputs need, by message: (role, signal, flag value, checks)
+        extra: dict[str, list[tuple[str, str, int, tuple[str, ...]]]] = {}
+        for spec in profile.inputs.values():
+            for role, ref in spec.signal_refs:
+                extra.setdefault(ref.message, []).append((role, ref.signal, 1, ref.checks))
+            for ref, value, means in spec.unknown_when:
+                extra.setdefault(ref.message, []).append(
+                    (f"brake_unknown:{means}", ref.signal, value, ref.checks))
+        own = {spec.message for spec in profile.inputs.values()}
         for kind, spec in profile.inputs.items():
-            self.inputs[kind] = self._bind(kind, spec, obs_radius, brake_gain)
+            self.inputs[kind] = self._bind(kind, spec, obs_radius, brake_gain,
+                                           extra.get(spec.message, []))
+        for message, taps in extra.items():  # messages of other signals only
+            if message not in own:
+                checks = tuple(sorted({c for *_, cs in taps for c in cs}))
+                spec = InputMap("aux", message, (), "", checks)
+                self.inputs[f"aux:{message}"] = self._bind("aux", spec, obs_radius,
+                                                           brake_gain, taps)
         ids = [m.frame_id for m in self.inputs.values()]
         if len(set(ids)) != len(ids):
             raise ProfileError(f"{profile.name}: two inputs in one message; map each message "
                                "once")
 
-    def _bind(self, kind: str, spec: InputMap, obs_radius: float, brake_gain: float
-              ) -> MappedInput:
+    def _bind(self, kind: str, spec: InputMap, obs_radius: float, brake_gain: float,
+              extra: Sequence[tuple[str, str, int, tuple[str, ...]]] = ()) -> MappedInput:
         key = f"{self.profile.name}: inputs.{kind}"
         try:
             msg = self.db.get_message_by_name(spec.message)
@@ -249,7 +342,7 @@ class VehicleNetwork:
                                f"{self.profile.dbc}") from None
         names = {s.name for s in msg.signals}
         for sig in (*spec.signals, *spec.counter, *(n for n, _ in spec.invalid_when),
-                    *(n for n, _ in spec.reverse_when)):
+                    *(n for n, _ in spec.reverse_when), *(n for _, n, _, _ in extra)):
             if sig not in names:
                 raise ProfileError(f"{key}: signal {sig} is not in message {msg.name}")
         checksum: Checksum | None = None
@@ -273,8 +366,9 @@ class VehicleNetwork:
         if "counter" not in spec.checks:
             counter_names = []
         counter = [BitField.of(msg.get_signal_by_name(n), msg.length) for n in counter_names]
+        taps = [Tap.of(role, msg, name, value) for role, name, value, _ in extra]
         return MappedInput(spec, msg, checksum, checksum_field, counter,
-                           self.profile.vehicle.rolling_radius, obs_radius, brake_gain)
+                           self.profile.vehicle.rolling_radius, obs_radius, brake_gain, taps)
 
     def input_ids(self) -> list[int]:
         return [m.frame_id for m in self.inputs.values()]

@@ -9,6 +9,7 @@ bus and ``candump -L``.
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
 import time
@@ -47,16 +48,19 @@ class DemoResult:
     plant_sent: dict[str, int]
     frames: dict[str, dict[str, np.ndarray]]  # the log, decoded by message
     has_torque: bool = True  # the bus carries the wheel torque: forces are estimated
+    own_network: bool = True  # the project's network: the torque always known, VALID targeted
 
     def verdict(self) -> str:
-        """PASS or FAIL against :data:`TARGETS`, with each figure and its bound."""
+        """PASS or FAIL against :data:`TARGETS`, with each figure and its bound. On a car's
+        bus the torque is known only part of the time: the forces are scored where they were
+        sent VALID, if anywhere, and their share is not a target."""
         a, checks = self.accuracy, []
-        if self.has_torque:
+        if self.has_torque and (self.own_network or math.isfinite(a.f_rmse)):
             checks.append((a.f_rmse <= TARGETS["f_rmse"],
                            f"F RMSE (VALID samples) {a.f_rmse:.1f} <= {TARGETS['f_rmse']:g} N"))
         checks.append((a.v_rmse <= TARGETS["v_rmse"],
                        f"v RMSE {a.v_rmse:.3f} <= {TARGETS['v_rmse']:g} m/s"))
-        if self.has_torque:
+        if self.has_torque and self.own_network:
             checks.append((self.valid_fraction >= TARGETS["valid"],
                            f"VALID {100 * self.valid_fraction:.1f} >= "
                            f"{100 * TARGETS['valid']:g} % of the frames"))
@@ -129,7 +133,7 @@ def run_demo(sc: Scenario, cfg: Config, log_path: Path, duration: float | None =
     acc, frac = score_frames(frames, truth)
     n = sum(len(f.get("t_bus", ())) for f in frames.values())
     return DemoResult(acc, frac, svc.stats(), log_path, n, truth, dict(plant.sent), frames,
-                      binding.has_torque)
+                      binding.has_torque, binding.profile.own_network)
 
 
 def _live_line(plant: PlantNode, svc: EstimatorService) -> str | None:
@@ -138,7 +142,8 @@ def _live_line(plant: PlantNode, svc: EstimatorService) -> str | None:
         return None
     w = e.wheels[0]
     force = f"est {w.force:7.0f}" if svc.has_torque else "no force on this bus"
-    return (f"t={plant.t_offset + s.t:4.1f} s  v {s.v:5.2f} m/s (est {e.v:5.2f})  "
+    v_sent = svc.speed_source(e, svc.clock()).v  # a car's unknown torque: the reference's
+    return (f"t={plant.t_offset + s.t:4.1f} s  v {s.v:5.2f} m/s (est {v_sent:5.2f})  "
             f"F_fl {s.force[0]:7.0f} N ({force})  "
             f"slip_fl {s.slip[0]:+.3f} (est {w.slip:+.3f})  health_fl "
-            f"{health_names(int(w.health))}")
+            f"{health_names(svc.health[0])}")  # as sent: a car's unknown torque is STALE
