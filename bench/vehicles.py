@@ -8,8 +8,10 @@ through the profile exactly as the daemon reads them, and the estimates are comp
 plant's truth at each wheel-speed frame: the share of frames whose speed is VALID, the speed
 error over those (RMSE and worst), the worst error relative to the tolerance VALID promises
 (above 1.00 would be a false VALID: on wheel speeds alone 0.15 m/s or 1 % of the speed; with
-the observers the false-VALID bound of docs/accuracy.md, 1 m/s), the share of wheel samples
-with a force VALID and the share of those off by more than 10 % of the wheel load. Then a city
+the observers the false-VALID bound of docs/accuracy.md, 1 m/s), the share of frames whose
+wheel torque the car's bus gives (the drive torque at the wheels, no flag against the brake),
+the share of wheel samples with a force VALID, their F RMSE and the share of them off by more
+than 10 % of the wheel load. Then a city
 drive of our own making on wheel speeds alone, and the cost of decoding and checking one input
 frame of each profile against one of the project's own (median of 7 runs of 20 000 frames).
 """
@@ -51,14 +53,17 @@ def replay(profile_name: str, scenario: str) -> dict[str, float]:
     v_true = np.interp(t_bus, truth["t_bus"], truth["v_true"])
     err = est["v_hat"][keep] - v_true
     valid = est["v_valid"][keep] == 1.0
-    bound = np.maximum(0.15, 0.01 * v_true) if not binding.has_torque else np.ones_like(v_true)
+    known = cols["torque_known"][keep] == 1.0
+    # the observers' speed promises 1 m/s; where the torque is unknown the wheel speeds' does
+    bound = np.where(known, 1.0, np.maximum(0.15, 0.01 * v_true))
     ok = np.array([(est[f"health_{w}"][keep].astype(int) & 1) != 0 for w in WHEELS])
     f_err = np.array([est[f"F_hat_{w}"][keep] - np.interp(t_bus, truth["t_bus"],
                                                           truth[f"F_true_{w}"])
                       for w in WHEELS])
     f_false = float(np.mean(np.abs(f_err[ok]) > 0.1 * params.normal_load)) if ok.any() else 0.0
     f_valid = float(ok.mean())
-    return {"valid": float(valid.mean()),
+    f_rmse = float(np.sqrt(np.mean(f_err[ok] ** 2))) if ok.any() else np.nan
+    return {"valid": float(valid.mean()), "known": float(known.mean()), "f_rmse": f_rmse,
             "rmse": float(np.sqrt(np.mean(err[valid] ** 2))) if valid.any() else np.nan,
             "max": float(np.max(np.abs(err[valid]))) if valid.any() else np.nan,
             "ratio": float(np.max(np.abs(err[valid]) / bound[valid])) if valid.any() else 0.0,
@@ -114,8 +119,8 @@ def main() -> None:
     args = ap.parse_args()
     profiles = args.profiles.split(",")
     print("| profile | scenario | speed VALID | v RMSE if VALID | worst if VALID | worst / "
-          "tolerance | force VALID | of which off > 10 % Fz |")
-    print("|---|---|---|---|---|---|---|---|")
+          "tolerance | torque known | force VALID | F RMSE if VALID | of which off > 10 % Fz |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     worst = 0.0
     for name in profiles:
         for scenario in args.scenarios.split(","):
@@ -123,7 +128,8 @@ def main() -> None:
             worst = max(worst, r["ratio"])
             print(f"| {Path(name).stem} | {scenario} | {100 * r['valid']:.1f} % | "
                   f"{r['rmse']:.3f} m/s | {r['max']:.3f} m/s | {r['ratio']:.2f} | "
-                  f"{100 * r['f_valid']:.1f} % | {100 * r['f_false']:.2f} % |")
+                  f"{100 * r['known']:.0f} % | {100 * r['f_valid']:.1f} % | "
+                  f"{r['f_rmse']:.0f} N | {100 * r['f_false']:.2f} % |")
     print(f"\nworst error on a VALID speed, of its tolerance: {worst:.2f} (above 1: false VALID)")
     share, rms = city_drive()
     print(f"\ncity drive on wheel speeds alone (60 s, turns, up to 2.5 m/s^2): speed VALID "

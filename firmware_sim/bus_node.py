@@ -25,6 +25,7 @@ from typing import Any
 import can
 import numpy as np
 
+from firmware_sim.car import CarSignals, car_scenario
 from firmware_sim.faults import CarProtection, FaultInjector
 from firmware_sim.lap_cache import precomputed_lap
 from firmware_sim.scenario import WHEELS, Scenario
@@ -32,7 +33,7 @@ from firmware_sim.simulate import Sample, Simulation
 from tireobs_can.errors import BusError, ConfigError, FrameError
 from tireobs_can.protocol.lockstep import LockstepCodec, to_us
 from tireobs_can.protocol.network import TRUTH_MESSAGE, Network, wheel_signals
-from tireobs_can.protocol.vehicle_network import Binding, MappedInput
+from tireobs_can.protocol.vehicle_network import Binding, MappedInput, VehicleNetwork
 from tireobs_can.runtime.bus import BusLink, ReopenPolicy
 from tireobs_can.runtime.timing import Histogram, Pacer
 
@@ -62,11 +63,23 @@ class PlantNode:
         # vehicle: a car's profile: its input messages instead of the project's (the truth
         # frame stays the project's)
         self.link = BusLink(bus, opener, REOPEN, "plant bus")
-        self.sc = scenario
         self.net = vehicle.network if vehicle is not None else network or Network()
         self.mapped: dict[str, MappedInput] = {
             m.name: m for m in (vehicle.vehicle.inputs.values()
                                 if vehicle is not None and vehicle.vehicle else ())}
+        # a car's format: the scenario on that car (its wheel, brake balance, drive split),
+        # its powertrain and flags from the lap (so the lap is computed first)
+        self.car = vehicle.profile if self.mapped and vehicle is not None else None
+        self.sc = car_scenario(scenario, self.car) if self.car is not None else scenario
+        if self.car is not None and vehicle is not None and vehicle.vehicle is not None and \
+                self.sc.vehicle.radius != scenario.vehicle.radius:  # signals of the car's wheel
+            cars = VehicleNetwork(self.car, self.sc.vehicle.radius, self.sc.brake_gain,
+                                  vehicle.vehicle.db)
+            self.mapped = {m.name: m for m in cars.inputs.values()}
+        scenario = self.sc
+        self.signals: CarSignals | None = None
+        if self.car is not None and any(m.taps or m.driveline for m in self.mapped.values()):
+            precompute = True
         self.faults = faults
         self.loop = loop
         self.precompute = precompute or lap_cache is not None
@@ -108,6 +121,7 @@ class PlantNode:
         self.rows: list[tuple[float, ...]] = []  # truth and measurements of every sample
         self.t_offset = 0.0
         self.latest: Sample | None = None  # the last Sample, for live displays
+        self._k = 0  # its index in the lap
         self._msgs = {n: can.Message(arbitration_id=self._frame_id(n), is_extended_id=False)
                       for n in self.messages}
 
@@ -123,6 +137,8 @@ class PlantNode:
         """Compute the precomputed lap now (else the first ``run`` step does)."""
         if self.precompute and self._lap is None:
             self._lap = precomputed_lap(self.sc, self.lap_cache)
+        if self.car is not None and self.signals is None and self._lap is not None:
+            self.signals = CarSignals(self.car, self._lap, self.sc.vehicle.radius)
 
     def _samples(self) -> Iterator[tuple[int, Sample]]:
         """(sample index in the lap, sample), lap after lap when looping."""
@@ -242,6 +258,7 @@ class PlantNode:
         """Send the frames due at sample ``k`` or at the ``skipped`` samples before it
         (``quiet``: no new fault) and keep its truth."""
         self.latest = sample
+        self._k = k
         for name in self.messages:
             if k % self.every[name] <= skipped:
                 self._send(name, self._values(name, sample), quiet)
@@ -276,9 +293,18 @@ class PlantNode:
         if name == TRUTH_MESSAGE:
             return {"VehicleSpeedTrue": float(sample.v)}
         if name in self.mapped:
-            slot = self.mapped[name].slot
-            vals = {"wheel_speed": sample.wheel_speed, "brake_pressure": sample.brake_pressure,
-                    "drive_torque": sample.drive_torque}[slot]
+            m = self.mapped[name]
+            car = self.signals
+            if m.slot == "aux":
+                return {}
+            vals: Any
+            if m.slot == "wheel_speed" or car is None:
+                vals = {"wheel_speed": sample.wheel_speed, "brake_pressure":
+                        sample.brake_pressure, "drive_torque": sample.drive_torque}[m.slot]
+            elif m.slot == "brake_pressure":
+                vals = car.brake_values(m.spec, sample)
+            else:
+                vals = car.drive_values(self._k, sample)
             return dict(zip(("FL", "FR", "RL", "RR"), vals))
         vals = {"WheelSpeeds": sample.wheel_speed, "BrakePressures": sample.brake_pressure,
                 "DriveTorque": sample.drive_torque}[name]
@@ -293,7 +319,9 @@ class PlantNode:
             if not mapped.invalid_raw and not all(math.isfinite(x) for x in xs):
                 self.sent[name] += 1  # a dropped sensor sample: the frame is lost on the bus
                 return
-            frame = bytes(mapped.encode(xs, counter))
+            taps = (self.signals.taps(self._k, self.latest)  # type: ignore[arg-type]
+                    if mapped.taps and self.signals is not None else None)
+            frame = bytes(mapped.encode(xs, counter, taps))
             protection: Any = CarProtection(mapped)
         else:
             codec = self.net[name]

@@ -67,6 +67,9 @@ class Scenario:
     pressure_noise: float = 0.0  # bar
     drive_torque_signal: bool = True
     torque_noise: float = 0.0  # N m
+    # pressure the ESC applies on its own (a cruise control's brake), bar per wheel: at the
+    # wheels (their own pressure sensors see it) but not in a car's master cylinder
+    esc_brake: dict[str, Profile] | None = None
 
     @property
     def n_samples(self) -> int:
@@ -192,6 +195,8 @@ def parse_scenario(raw: Any, name: str = "scenario") -> Scenario:
         abs=None if abs_raw is None else _dataclass(AbsConfig, abs_raw, "abs"),
         brake_pressure=_per_wheel(raw.get("brake_pressure"), "brake_pressure", 0.0),
         drive_torque=_per_wheel(raw.get("drive_torque"), "drive_torque", 0.0),
+        esc_brake=(_per_wheel(raw["esc_brake"], "esc_brake", 0.0) if "esc_brake" in raw
+                   else None),
         wheel_speed_sensor=wss,
         pressure_noise=_number(sensors.get("pressure_noise", 0.0), "sensors.pressure_noise", 0.0),
         drive_torque_signal=bool(dts.get("available", True)),

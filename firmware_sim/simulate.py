@@ -50,6 +50,12 @@ class Sample:
     force: np.ndarray  # true tire force
     slip: np.ndarray  # true kinematic slip
     mu: np.ndarray  # peak friction of the road under each wheel
+    # what a car's own signals show (firmware_sim.bus_node in a car's format): the driver's
+    # pressure (a master cylinder's, before the ABS and without the ESC's), whether the ABS
+    # modulates or the ESC brakes on its own (per car)
+    brake_demand: np.ndarray | None = None
+    abs_active: bool | np.ndarray = False
+    esc_active: bool | np.ndarray = False
 
 
 Tire = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # mu_arrays(): B, C, D, E
@@ -88,6 +94,8 @@ class Simulation:
         t = self.sc.sample_period * np.arange(self.n_samples)
         # the driver's inputs on the sample grid, (samples, [cars,] wheels)
         self.demand = np.maximum(_on_grid(scs, "brake_pressure", t, self.batch), 0.0)
+        self.esc = (np.maximum(_on_grid(scs, "esc_brake", t, self.batch), 0.0)
+                    if any(s.esc_brake is not None for s in scs) else None)
         self.drive = _on_grid(scs, "drive_torque", t, self.batch)
         # the samples at which some car's road changes (a change lands on the first at or after)
         dt = self.sc.sample_period
@@ -120,6 +128,12 @@ class Simulation:
         plant.update_force(tire)
         slip = plant.kinematic_slip()
         pressure, drive = self._inputs(slip)
+        demand = self.demand[self.k]
+        abs_active = np.any(pressure != demand, axis=-1)
+        esc_active: bool | np.ndarray = False
+        if self.esc is not None:
+            pressure = pressure + self.esc[self.k]
+            esc_active = np.any(self.esc[self.k] > 0.0, axis=-1)
         sample = Sample(
             t=t,
             wheel_speed=self.sensors.wheel_speed(st),
@@ -131,6 +145,9 @@ class Simulation:
             force=plant.force.copy(),
             slip=slip,
             mu=tire[2].copy(),
+            brake_demand=demand,
+            abs_active=abs_active,
+            esc_active=esc_active,
         )
         hook = self.sensors.tone.on_substep if self.sensors.tone is not None else None
         plant.advance(sc.sample_period / sc.substeps, sc.substeps, pressure * sc.brake_gain,
@@ -158,8 +175,9 @@ def _check_batch(scs: list[Scenario]) -> None:
 
 
 def _on_grid(scs: list[Scenario], name: str, t: np.ndarray, batch: bool) -> np.ndarray:
-    grid = np.array([[np.interp(t, prof.t, prof.value) for prof in
-                      (getattr(s, name)[w] for w in WHEELS)] for s in scs])  # cars, wheels, t
+    grid = np.array([[np.interp(t, prof.t, prof.value) if prof is not None else np.zeros_like(t)
+                      for prof in (getattr(s, name)[w] if getattr(s, name) else None
+                                   for w in WHEELS)] for s in scs])  # cars, wheels, t
     grid = np.moveaxis(grid, -1, 0)
     return grid if batch else grid[:, 0]
 

@@ -308,7 +308,9 @@ def test_the_demo_reads_as_prose_with_a_verdict(tmp_path):
     assert "faults injected: crc " in out
     r = _run("tireobs-can", "demo", "--duration", "1.5", "--vehicle", "toyota", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    assert "(no force on this bus)" in r.stdout and "(est " not in r.stdout.split("F_fl")[1][:30]
+    # paper_braking on a RAV4's bus: the pedal is pressed throughout and its pressure has no
+    # scale, so the brake torque is unknown: every force goes out STALE, the health as sent
+    assert "health_fl STALE" in r.stdout and "health_fl VALID" not in r.stdout
     assert "{" not in r.stdout and "verdict: " in r.stdout
 
 

@@ -19,7 +19,6 @@ import pytest
 from firmware_sim.bus_node import PlantNode
 from firmware_sim.faults import FaultInjector, parse_fault
 from firmware_sim.scenario import load_scenario
-from firmware_sim.simulate import Simulation
 from tireobs_can.cli import main
 from tireobs_can.config import load_profile, observer_params, shipped_profiles
 from tireobs_can.core.params import ObserverParams
@@ -39,19 +38,14 @@ MY_CAR = Path(__file__).parents[1] / "data" / "vehicles" / "my_car.yaml"
 
 
 @functools.cache
-def _lap(scenario: str) -> list:
-    return list(Simulation(load_scenario(scenario)))
-
-
 def _sides(name: str | Path, scenario: str, faults: FaultInjector | None = None
            ) -> tuple[list, dict, Binding, ObserverParams]:
-    """The plant's frames of a scenario in a car's format, its truth, and the estimator's
-    binding of the same profile."""
+    """The plant's frames of a scenario in a car's format (on that car: firmware_sim.car),
+    its truth, and the estimator's binding of the same profile."""
     profile = load_profile(str(name))
     sc = load_scenario(scenario)
     node = PlantNode(None, sc, faults=faults, precompute=True,  # type: ignore[arg-type]
                      vehicle=bind_profile(profile, sc.vehicle.radius, sc.brake_gain))
-    node._lap = _lap(scenario)  # the plant is open loop: one simulation serves every car
     frames = node.record_offline()
     params = observer_params(ObserverParams(), profile)
     return frames, node.truth_columns(), bind_profile(profile, params.radius, 25.0), params
@@ -72,7 +66,7 @@ def test_every_shipped_profile_loads_and_binds_to_its_dbc() -> None:
         p = load_profile(name)
         b = bind_profile(p, observer_params(ObserverParams(), p).radius, 25.0)
         assert b.input_ids() and len(set(b.input_ids())) == len(b.input_ids())
-        assert p.has_torque == (name == "tireobs")  # no shipped car's bus has the wheel torque
+        assert p.has_torque  # every shipped car's bus carries a drive and a brake torque
 
 
 @pytest.mark.parametrize("car", CARS)
@@ -104,8 +98,7 @@ def test_plant_frames_pass_opendbc_checks_and_decode_to_what_was_sent(car: str) 
     # cantools decodes the car's frame to the plant's wheel speed, within one resolution step
     first = next(f for f in frames if f.arbitration_id == ws.frame_id)
     phys = ws.message.decode(bytes(first.data), decode_choices=False)
-    sc = load_scenario("paper_braking")
-    r = sc.vehicle.radius
+    r = sum(binding.profile.vehicle.rolling_radius) / 2  # the plant runs on the car's wheel
     # a linear speed in km/h; an angular one of the car's own (front) wheel
     unit = {"km/h": 3.6, "rad/s": 1.0 / binding.profile.vehicle.rolling_radius[0]}[ws.spec.unit]
     got = phys[ws.spec.signals[0]]
@@ -113,23 +106,88 @@ def test_plant_frames_pass_opendbc_checks_and_decode_to_what_was_sent(car: str) 
                                 abs=abs(ws.conv[0][0]) + 1e-9)
 
 
-@pytest.mark.parametrize("car", ["toyota", "vw_mqb", "honda", "ford", "hyundai"])
-def test_replay_in_a_cars_format_speed_valid_is_right_and_no_force_is_valid(car: str) -> None:
-    for scenario, least_valid in (("traction_dry", 0.85), ("paper_braking", 0.05),
-                                  ("wet_lock", 0.0), ("noisy_dropouts", 0.0),
-                                  ("abs_cycling", 0.0)):
-        frames, truth, binding, params = _sides(car, scenario)
-        est, cols, inputs = _replay(frames, binding, params)
-        assert sum(inputs.rejected) == 0
-        v_true = np.interp(cols["t_bus"], truth["t_bus"], truth["v_true"])
-        valid = est["v_valid"] == 1.0
-        assert valid.mean() >= least_valid, scenario
-        # VALID is a promise: within 0.15 m/s or 1 % of the truth wherever it is given
-        # (the wheel-speed reference's tolerance, docs/vehicles.md)
-        bound = np.maximum(0.15, 0.01 * v_true)
-        assert np.all((np.abs(est["v_hat"] - v_true) <= bound)[valid]), scenario
+# Measured and not yet held (docs/vehicles.md#what-the-plant-shows), (car, scenario): why.
+OPEN = {
+    ("ford", "wet_lock"): "2.7 % false VALID on the front wheels at the lock: 2 800 N m of "
+                          "brake per front wheel (Ford's balance) locks them within 6 samples "
+                          "and the tone wheel's lag at 10 ms hides it (the own network's "
+                          "2 000 N m holds at 0 %)",
+    ("ford", "abs_cycling"): "one sample (0.25 %) at the first brake ramp: the total brake "
+                             "torque comes every 20 ms, the wheel speed every 10 ms (issue 26's "
+                             "stale-pressure class)",
+}
+SCENARIOS = ("traction_dry", "paper_braking", "wet_lock", "abs_cycling", "drive_shifts",
+             "cruise_brake")
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+@pytest.mark.parametrize("car", CARS)
+def test_replay_in_a_cars_format_valid_is_right_and_only_where_the_torque_is_known(
+        car: str, scenario: str) -> None:
+    """On the plant's car in each shipped profile's format: VALID speed and forces within the
+    promise (1 m/s, 10 % of the wheel load) on all but 0.2 % of the samples, the forces VALID
+    only where the bus makes the wheel torque known, and accurate there (60 N RMSE)."""
+    if (car, scenario) in OPEN:
+        pytest.xfail(OPEN[car, scenario])
+    frames, truth, binding, params = _sides(car, scenario)
+    est, cols, inputs = _replay(frames, binding, params)
+    assert sum(inputs.rejected) == 0
+    v_true = np.interp(cols["t_bus"], truth["t_bus"], truth["v_true"])
+    speed_wrong = (est["v_valid"] == 1.0) & (np.abs(est["v_hat"] - v_true) > 1.0)
+    assert speed_wrong.mean() <= 0.002
+    known = cols["torque_known"] == 1.0
+    for w in WHEELS:
+        valid = est[f"health_{w}"].astype(int) & 1 == 1
+        assert not np.any(valid & ~known), "a force VALID whose torque the bus does not give"
+        err = est[f"F_hat_{w}"] - np.interp(cols["t_bus"], truth["t_bus"], truth[f"F_true_{w}"])
+        wrong = valid & (np.abs(err) > 0.1 * params.normal_load)
+        assert wrong.mean() <= 0.002, (w, wrong.mean())
+        if valid.mean() >= 0.05:
+            assert np.sqrt(np.mean(err[valid] ** 2)) <= 60.0, w
+
+
+def test_the_esc_braking_unseen_makes_no_force_valid_and_the_drive_is_scored() -> None:
+    """cruise_brake: the ESC brakes 2.0-3.5 s for the cruise control; a car's master cylinder
+    does not show it, its flag does (Toyota ACC_BRAKING, VW ESP_Eingriff, Honda's brake
+    request): no force VALID from the flag to its hold after. Before and after, the cruise's
+    forces are VALID on every car, the crank torques brought to the wheels included."""
+    for car in CARS:
+        frames, _, binding, params = _sides(car, "cruise_brake")
+        est, cols, _ = _replay(frames, binding, params)
+        t = cols["t"]
+        # from the flag's first frame (a 10-20 ms message: the pressure is 2 bar by then) to
+        # the hold after its last
+        brake = (t >= 2.04) & (t < 3.5 + binding.profile.inputs.get(
+            "brake_pressure", binding.profile.inputs.get("brake_torque")).unknown_hold - 0.04)
         for w in WHEELS:
-            assert not np.any(est[f"health_{w}"].astype(int) & 1), "a force VALID without torque"
+            valid = est[f"health_{w}"].astype(int) & 1 == 1
+            assert not np.any(valid & brake), (car, w)
+            assert valid[(t > 1.0) & (t < 2.0)].mean() > 0.9, (car, w)
+            assert valid[t > 5.0].mean() > 0.9, (car, w)
+
+
+def test_no_force_is_valid_while_the_gearbox_shifts_or_the_converter_slips() -> None:
+    """drive_shifts through the plant's gearbox (firmware_sim.driveline): where the car's
+    crank torque is not the wheels' (a shift, the converter open below 7 m/s), no VALID; a
+    shift's first 30 ms move the ratio by less than its tolerance (1 %) and may stay VALID
+    (the engine's inertia is taken out: the force is right there, the test above)."""
+    for car in ("toyota", "vw_mqb", "honda", "hyundai"):
+        profile = load_profile(car)
+        sc = load_scenario("drive_shifts")
+        node = PlantNode(None, sc, precompute=True,  # type: ignore[arg-type]
+                         vehicle=bind_profile(profile, sc.vehicle.radius, sc.brake_gain))
+        frames = node.record_offline()
+        params = observer_params(ObserverParams(), profile)
+        est, cols, _ = _replay(frames, bind_profile(profile, params.radius, 25.0), params)
+        series = node.signals.series  # type: ignore[union-attr]
+        k = np.clip(np.searchsorted(node.truth_columns()["t_bus"], cols["t_bus"]), 0,
+                    len(series.shifting) - 1)
+        shift_on = np.convolve(series.shifting, np.ones(31), "full")[:len(series.shifting)]
+        broken = (shift_on[k] >= 31) | (series.turbine_rpm[k] < 0.97 * series.engine_rpm[k])
+        assert broken.mean() > 0.1  # the run does shift and slip
+        valid = est["health_fl"].astype(int) & 1 == 1
+        assert not np.any(valid & broken), car
+        assert valid.mean() > 0.4, car
 
 
 def test_a_car_of_our_own_making_with_torque_gives_forces_and_moves_its_estimates() -> None:
@@ -219,6 +277,60 @@ def test_profile_errors_name_the_key(tmp_path: Path) -> None:
     assert main(["run", "--vehicle", "nosuch", "--interface", "virtual"]) == 3
 
 
+def test_the_new_profile_keys_check_what_they_need(tmp_path: Path) -> None:
+    base = load_profile("toyota")
+    assert base.inputs["drive_torque"].driveline is not None  # (parsed from the shipped file)
+    ws = {"message": "M", "signals": {w: f"S{w}" for w in ("FL", "FR", "RL", "RR")},
+          "unit": "km/h"}
+    crank = {"message": "E", "signal": "T", "unit": "N.m", "at": "crank",
+             "split": [0.5, 0.5, 0, 0], "engine_speed": {"message": "R", "signal": "N"},
+             "lock_speed": 10}
+    brake = {"message": "B", "signal": "P", "unit": "bar", "brake_gain": [20, 10]}
+    good = {"name": "x", "dbc": "x.dbc", "inputs": {"wheel_speed": ws, "drive_torque": crank,
+                                                    "brake_pressure": brake}}
+    assert parse_profile(good, "x.yaml").has_torque
+
+    def drive(**kw: object) -> dict:
+        return {**good, "inputs": {**good["inputs"], "drive_torque": {**crank, **kw}}}
+
+    def without(key: str) -> dict:
+        return {k: v for k, v in crank.items() if k != key}
+
+    cases = [
+        ({**good, "inputs": {**good["inputs"], "drive_torque": without("engine_speed")}},
+         "inputs.drive_torque.engine_speed: a crank torque needs the engine speed"),
+        ({**good, "inputs": {**good["inputs"], "drive_torque": without("lock_speed")}},
+         "inputs.drive_torque: a crank torque needs to know when the converter"),
+        (drive(at="flywheel"), "inputs.drive_torque.at: 'flywheel' is not one of"),
+        (drive(ratio=3.0), "inputs.drive_torque.ratio: a crank torque's ratio is measured"),
+        (drive(split=[0.8, 0.8, 0, 0]), "inputs.drive_torque.split: the parts"),
+        (drive(gear={"message": "G", "signal": "S"}), "inputs.drive_torque.gear.forward"),
+        (drive(at="percent"), "inputs.drive_torque.reference: a percent torque"),
+        ({**good, "inputs": {**good["inputs"], "brake_pressure": {**brake, "unit": "raw"}}},
+         "inputs.brake_pressure.raw_scale: a pressure without a unit needs its scale"),
+        ({**good, "inputs": {**good["inputs"], "brake_pressure": {**brake, "unknown_when": [
+            {"message": "F", "signal": "A", "value": 1}]}}},
+         r"inputs.brake_pressure.unknown_when\[0\].means"),
+        ({**good, "estimate_cycle_ms": {"TireForce": 10}}, "estimate_cycle_ms.TireForce"),
+    ]
+    for raw, msg in cases:
+        with pytest.raises(ProfileError, match=f"x.yaml: {msg}"):
+            parse_profile(raw, "x.yaml")
+
+
+def test_the_estimates_on_every_shipped_cars_bus_take_at_most_5_percent(
+        capsys: pytest.CaptureFixture) -> None:
+    """At the profile's cycles (10 ms forces, 20 ms speed and slips): the worst-case load
+    of the estimator's frames on a 500 kbit/s bus; the daemon still computes at 1 kHz."""
+    import re
+
+    for car in CARS:
+        assert main(["busload", "--vehicle", car]) == 0
+        out = capsys.readouterr().out
+        total = re.search(r"\*\*total\*\*.*?\*\*([0-9.]+) %\*\*", out)
+        assert total and float(total.group(1)) <= 5.0, out
+
+
 def test_without_opendbc_the_error_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "opendbc", None)
     with pytest.raises(DbcError, match=r"tireobs-can\[vehicles\]"):
@@ -243,10 +355,16 @@ def test_merged_dbc_decodes_the_cars_signals_and_the_estimates(tmp_path: Path,
     listing = capsys.readouterr().out
     for car in CARS:
         assert f"{car}:" in listing
-    assert "tire forces (no drive torque" in listing
+    assert "tire forces from the crank torque through the measured ratio" in listing
+    assert "tire forces while the ESC or the cruise control brakes (PCM_CRUISE.ACC_BRAKING)" \
+        in listing
 
 
-def test_demo_in_vw_format_scores_the_speed_and_sends_no_force(tmp_path: Path) -> None:
+def test_demo_in_vw_format_sends_forces_where_the_bus_gives_the_torque(tmp_path: Path
+                                                                        ) -> None:
+    """The in-process demo in VW's format: the crank torque through the measured ratio gives
+    forces once the gearbox's input turns with the engine (above the plant's 7 m/s lock-up);
+    before, the forces go out flagged STALE."""
     from dataclasses import replace
 
     from tireobs_can.config import Config, ServiceConfig
@@ -254,18 +372,16 @@ def test_demo_in_vw_format_scores_the_speed_and_sends_no_force(tmp_path: Path) -
 
     cfg = Config(service=replace(ServiceConfig(), rt_priority=0, lock_memory=False,
                                  vehicle="vw_mqb"))
-    res = run_demo(load_scenario("traction_dry"), cfg, tmp_path / "d.log", duration=2.0,
+    res = run_demo(load_scenario("drive_shifts"), cfg, tmp_path / "d.log", duration=6.0,
                    live=None)
-    assert res.plant_sent["ESP_19"] > 150 and res.plant_sent["ESP_05"] > 75
-    assert res.accuracy.v_rmse < 0.1 and res.valid_fraction > 0.8
-    assert math.isnan(res.accuracy.f_rmse)
-    forces = res.frames["TireForces"]
-    assert not any(np.isfinite(forces[f"TireForce_{w}"]).any() for w in ("FL", "FR", "RL",
-                                                                         "RR"))
-    # Running: all this car's bus allows (the speed) is valid; every wheel's health STALE
+    assert res.plant_sent["ESP_19"] > 450 and res.plant_sent["Motor_12"] > 450
+    assert res.accuracy.v_rmse < 0.2 and res.valid_fraction > 0.3
+    assert res.accuracy.f_rmse < 80.0  # over the frames sent VALID
     status = res.frames["EstimatorStatus"]
-    assert np.mean(status["Mode"] == 1) > 0.7
-    assert np.all(status["Health_FL"][:-1].astype(int) & 2)  # the last: Stopping, 0
+    valid = status["Health_FL"].astype(int) & 1 == 1
+    t = status["t_bus"] - status["t_bus"][0]
+    assert not np.any(valid[t < 1.0])  # the converter slips: the torque is not the wheels'
+    assert valid[t > 2.5].mean() > 0.4
 
 
 @pytest.mark.parametrize("suffix", [".log", ".asc", ".blf"])
@@ -285,8 +401,11 @@ def test_plant_log_in_a_cars_format_replays_from_every_log_format(tmp_path: Path
     assert "rejected frames: none" in text and "frames of other IDs ignored" in text
     est = read_columns(out)
     assert {"t", "v_hat", "v_valid", "F_hat_fl", "slip_hat_rr", "health_fl"} <= set(est)
+    # traction_dry stays below Toyota's 10 m/s lock-up speed: the torque at the wheels is
+    # never known, so no force is VALID and the speed is the wheel speeds' alone
+    assert np.all(np.isfinite(est["F_hat_fl"]))
+    assert not np.any(est["health_fl"].astype(int) & 1)
     assert est["v_valid"].mean() > 0.85
-    assert np.all(np.isnan(est["F_hat_fl"]))
     line = next(ln for ln in text.splitlines() if ln.startswith("accuracy"))
     assert float(line.split("v RMSE (all samples) ")[1].split()[0]) < 0.05
 

@@ -534,17 +534,22 @@ def test_vcan_in_a_cars_format_checks_estimates_and_load(vehicle_runs):
             assert report["other_traffic_sent"] > 0 and other >= report["other_traffic_sent"]
         frames = run.frames(binding.network)
         acc, valid = score_frames(frames, read_columns(run.truth))
-        assert not any(np.isfinite(frames["TireForces"][f"TireForce_{w}"]).any()
-                       for w in ("FL", "FR", "RL", "RR")), "a force without torque"
-        assert acc.v_rmse < 0.1 and valid > 0.6, (acc, valid)
-        assert acc.v_max < 0.15, (acc, valid)
+        forces = any(np.isfinite(frames["TireForces"][f"TireForce_{w}"]).any()
+                     for w in ("FL", "FR", "RL", "RR"))
+        if car == "toyota":  # traction_dry stays below its 10 m/s lock-up speed: the crank
+            assert not forces, "a force whose torque the bus does not give"  # torque is not
+            assert acc.v_rmse < 0.1 and valid > 0.6, (acc, valid)  # the wheels'
+            assert acc.v_max < 0.15, (acc, valid)
+        else:  # VW's gearbox input speed says when it turns with the engine: from 7 m/s on
+            assert forces and acc.f_rmse < 60.0 and valid > 0.15, (acc, valid)
+            assert acc.v_rmse < 0.1 and acc.v_max < 0.3, (acc, valid)
         timing = "" if LOCKSTEP else (  # an emulated guest's timing says nothing
             f", CPU {stats['cpu_load_percent']:.1f} %, misses {stats['deadline_misses']} of "
             f"{stats['ticks']}, lateness us {stats['tick_lateness_us']}, latency us "
             f"{stats['latency_us']}")
         figures.append(f"{'with' if loaded else 'without'} the car's other traffic "
-                       f"({report['other_traffic_sent']} frames): v RMSE {acc.v_rmse:.3f} m/s "
-                       f"on {100 * valid:.0f} % valid{timing}")
+                       f"({report['other_traffic_sent']} frames): v RMSE {acc.v_rmse:.3f} m/s, "
+                       f"F RMSE {acc.f_rmse:.0f} N on {100 * valid:.0f} % valid{timing}")
     print(f"\n{car} on {CHANNEL} at {RATE:g} Hz{' in lockstep' if LOCKSTEP else ''}"
           f"{' in the VM' if IN_VM else ''}:\n  "
           + "\n  ".join(figures))

@@ -1,9 +1,19 @@
 # Honda (Civic 2016-2018 and the Nidec family): opendbc's composed DBC.
 # WHEEL_SPEEDS 0x1D0: four 15-bit Motorola signals, 0.01 km/h, 50 Hz, the 4-bit Honda checksum
-# (opendbc's honda_checksum), no counter in this message. No brake pressure and no torque.
+# (opendbc's honda_checksum), no counter in this message.
+# GAS_PEDAL_2 0x130 ENGINE_TORQUE_ESTIMATE: the engine's (crank) torque, 16 bit signed, N m;
+# ENGINE_DATA 0x158 ENGINE_RPM; GEARBOX_AUTO 0x1A3 TRANS_TARGET_GEAR (1-10 forward). No turbine
+# speed: the converter counts as locked above a lock-up speed only. Front-wheel drive.
+# BRAKE_PRESSURE 0x1E7 BRAKE_PRESSURE1 has no unit (x 0.015625 - 103): uncalibrated, the brake
+# is known only while POWERTRAIN_DATA BRAKE_PRESSED says released (then it is zero), and
+# not while the cruise control asks the brakes for a deceleration (BRAKE_COMMAND 0x1FA
+# COMPUTER_BRAKE_REQUEST: the pedal stays up). No signal here says the VSA brakes on its own.
 name: honda
 description: Honda Civic 2016-18 (Nidec) bus
 dbc: honda_civic_touring_2016_can_generated
+# on the car's 500 kbit/s bus: 4.4 % worst case (tireobs-can busload --vehicle ...)
+estimate_cycle_ms: {TireForces: 10, VehicleSpeedEst: 20, EstimatorStatus: 100,
+                    EstimatorDiag: 1000}
 vehicle:
   rolling_radius: 0.322   # m, 215/55 R16
   wheel_load: [4000, 2800]
@@ -15,3 +25,27 @@ inputs:
     unit: km/h
     checks: [checksum]
     cycle_ms: 20
+  brake_pressure:
+    message: BRAKE_PRESSURE
+    signal: BRAKE_PRESSURE1
+    unit: raw
+    brake_gain: [22, 10]      # N m per bar, front and rear wheel (nominal)
+    checks: [checksum, counter]
+    unknown_when:
+      - {message: POWERTRAIN_DATA, signal: BRAKE_PRESSED, value: 1, means: pedal,
+         checks: [checksum, counter]}
+      - {message: BRAKE_COMMAND, signal: COMPUTER_BRAKE_REQUEST, value: 1, means: esc,
+         checks: [checksum, counter]}
+  drive_torque:
+    message: GAS_PEDAL_2
+    signal: ENGINE_TORQUE_ESTIMATE
+    unit: N.m
+    checks: [checksum, counter]
+    at: crank
+    split: [0.5, 0.5, 0, 0]   # front-wheel drive, open differential
+    efficiency: 0.9
+    delay_ms: 100
+    engine_speed: {message: ENGINE_DATA, signal: ENGINE_RPM, checks: [checksum, counter]}
+    gear: {message: GEARBOX_AUTO, signal: TRANS_TARGET_GEAR, checks: [checksum, counter],
+           forward: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]}
+    lock_speed: 10            # m/s: the converter is locked above it
