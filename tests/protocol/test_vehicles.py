@@ -399,6 +399,7 @@ def test_plant_log_in_a_cars_format_replays_from_every_log_format(tmp_path: Path
                  "--truth", str(truth)]) == 0
     text = capsys.readouterr().out
     assert "rejected frames: none" in text and "frames of other IDs ignored" in text
+    assert "wheel torque known on 0.0 %, forces VALID on 0.0 %" in text  # below its lock-up
     est = read_columns(out)
     assert {"t", "v_hat", "v_valid", "F_hat_fl", "slip_hat_rr", "health_fl"} <= set(est)
     # traction_dry stays below Toyota's 10 m/s lock-up speed: the torque at the wheels is

@@ -122,9 +122,12 @@ def run(args: argparse.Namespace) -> int:
     if line:
         print(line)
     if args.vehicle:
+        forces = ("; forces: none (this bus carries no wheel torque)" if not rep.torque else
+                  f"; wheel torque known on {100 * rep.torque_known / rep.samples:.1f} %, "
+                  "forces VALID on " + ", ".join(
+                      f"{100 * n / rep.samples:.1f} %" for n in rep.valid.values()))
         print(f"vehicle speed VALID {100 * rep.v_valid / rep.samples:.1f} % of the wheel-speed "
-              "frames" + ("" if rep.torque else
-                          "; forces: none (this bus carries no wheel torque)"))
+              "frames" + forces)
     if args.plot is not None and rep.plot is not None:
         from tireobs_can.offline.plot import plot_run
 

@@ -32,6 +32,8 @@ def _inputs(profile: VehicleProfile) -> list[str]:
         how = "per wheel" if not m.shared else f"one signal {m.signals[0]}"
         checks = ", ".join(m.checks) or "no checks"
         out.append(f"{kind} <- {m.message} ({how}, {m.unit}; {checks})")
+        for role, ref in m.signal_refs:  # what brings a crank torque to the wheels
+            out.append(f"  {role} <- {ref.message}.{ref.signal}")
     return out
 
 

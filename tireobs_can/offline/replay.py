@@ -68,6 +68,7 @@ class Replayed:
     seconds: float = 0.0  # the estimation alone
     valid: dict[str, int] = field(default_factory=dict)  # VALID samples by wheel suffix
     v_valid: int = 0  # samples with the fused speed VALID
+    torque_known: int = 0  # samples whose wheel torque a car's bus gave (all on ours)
     shift: float | None = None  # s added to a log's times to meet its truth's (None: no truth)
     damage: str = ""  # a log that ended before its end (truncated): what was read of it
     observer: str = ""  # what estimated (the compiled kernel, or the float reference)
@@ -219,6 +220,8 @@ def _gather(rep: Replayed, est: dict[str, np.ndarray], cols: dict[str, np.ndarra
         h = est[f"health{s}"].astype(np.int64)
         rep.valid[s] = rep.valid.get(s, 0) + int(np.count_nonzero(h & int(Health.VALID)))
     rep.v_valid += int(np.count_nonzero(est["v_valid"]))
+    known = cols.get("torque_known")
+    rep.torque_known += len(t) if known is None else int(np.count_nonzero(known == 1.0))
     rep.accuracy.add(est, cols)
     if rep.plot is not None:
         rep.plot.add({**est, **{k: v for k, v in cols.items()
