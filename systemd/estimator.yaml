@@ -8,6 +8,8 @@ service:
   # dbc: /etc/tireobs/tireobs.dbc   # default: the DBC shipped with the package
   # vehicle: vw_mqb     # read a car's own frames (tireobs-can vehicles; docs/vehicles.md)
   # base_id: 0x600      # the estimate frames' first ID, where the car uses 0x0C0-0x0C9
+  # output_channel: can1       # the estimates on a second bus; none: listen-only. With a
+  # transmit_on_car_bus: true  # vehicle, they go on its own bus only when this says so
   tick_rate: 1000.0     # Hz
   rt_priority: 50       # SCHED_FIFO priority, granted with the realtime.conf drop-in
   lock_memory: true

@@ -49,6 +49,12 @@ class ServiceConfig:
     # "monotonic": real time (production); "bus": a lockstep test run, the ticks paced by the
     # plant's BenchSync frames (tireobs-plant --lockstep; docs/can.md#lockstep)
     clock: str = "monotonic"
+    # Where the estimates go: None, the input channel (on a car's bus only with
+    # transmit_on_car_bus: a prototype on a production car's powertrain bus must not transmit
+    # there unless asked); a channel name, a second bus of the same interface (a second CAN,
+    # a vcan bridged to the controller); "none", nowhere (listen-only).
+    output_channel: str | None = None
+    transmit_on_car_bus: bool = False
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -225,3 +225,45 @@ def test_phase_margin_grows_with_the_senders_jitter():
     assert late < 0.015, late  # the margin tracks the 99th percentile of the lateness
     assert np.median(waits[-1000:]) < 0.6e-3  # and the margin stays well inside the period
     assert svc.phase.target > 2 * CFG.service.phase_margin  # it did widen
+
+
+@pytest.mark.parametrize(("output", "transmit", "on_input", "on_second"), [
+    (None, False, 0, 0),  # a car's own bus: listen-only unless asked
+    (None, True, 1, 0),   # asked: on the car's bus
+    ("second", False, 0, 1),  # a second bus (a vcan bridged to the controller)
+    ("none", True, 0, 0),  # listen-only, whatever else is set
+])
+def test_a_cars_bus_gets_estimates_only_when_asked(output, transmit, on_input, on_second):
+    """A prototype on a production car's powertrain bus must not transmit there unless the
+    config says so; the estimates can go to a second channel instead (or nowhere)."""
+    import can
+
+    from tireobs_can.config import load_profile, observer_params
+    from tireobs_can.core.params import ObserverParams
+    from tireobs_can.daemon.service import EstimatorService
+    from tireobs_can.protocol.vehicle_network import bind_profile
+
+    pytest.importorskip("opendbc")
+    profile = load_profile("ford")
+    binding = bind_profile(profile, observer_params(ObserverParams(), profile).radius, 25.0)
+    channel = f"car-{output}-{transmit}"
+    scfg = ServiceConfig(interface="virtual", channel=channel, rt_priority=0,
+                         lock_memory=False, output_channel=output, transmit_on_car_bus=transmit)
+    bus, second = (can.Bus(interface="virtual", channel=c) for c in (channel, channel + "-out"))
+    car_side, out_side = (can.Bus(interface="virtual", channel=c)
+                          for c in (channel, channel + "-out"))
+    svc = EstimatorService(Config(service=scfg), bus, binding,
+                           output=second if output == "second" else None)
+    for k in range(30):  # 30 ticks: TireForces every 10 ms
+        svc.tick(0.001 * k, 0.001)
+    seen = {}
+    for name, side in (("input", car_side), ("second", out_side)):
+        ids = []
+        while (msg := side.recv(0.05)) is not None:
+            ids.append(msg.arbitration_id)
+        seen[name] = ids.count(binding.network["TireForces"].frame_id)
+    for b in (bus, second, car_side, out_side):
+        b.shutdown()
+    assert (seen["input"] > 0, seen["second"] > 0) == (bool(on_input), bool(on_second)), seen
+    assert (svc.withheld > 0) == (not on_input and not on_second)
+    assert svc.destination().startswith("estimates not sent") == (not on_input and not on_second)

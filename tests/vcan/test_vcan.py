@@ -134,8 +134,10 @@ class Run:
         car = ("--vehicle", vehicle) if vehicle else ()
         with open(self.log, "w") as dump, open(daemon_log, "w") as daemon_err:
             self.candump = subprocess.Popen(["candump", "-L", channel], stdout=dump)
-            self.daemon = subprocess.Popen([*daemon_command(channel, cfg, self.stats), *car],
-                                           stderr=daemon_err, env=env)
+            # on a car's own bus the daemon is listen-only unless asked: this bench asks
+            send = ("--transmit-on-car-bus",) if vehicle else ()
+            self.daemon = subprocess.Popen([*daemon_command(channel, cfg, self.stats), *car,
+                                            *send], stderr=daemon_err, env=env)
             self._wait_for(daemon_log, "estimating on", 120.0)
             plant = [*plant_command(channel, scenario, tmp.parent / "laps"),
                      "--truth", str(self.truth), "--report", str(self.report), "--seed", "5",

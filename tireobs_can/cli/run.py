@@ -13,6 +13,8 @@ import threading
 from dataclasses import replace
 from pathlib import Path
 
+import can
+
 from tireobs_can.cli.common import add_bus_arguments
 from tireobs_can.config import CLOCKS, load_config
 from tireobs_can.daemon.bus import bind, open_estimator_bus
@@ -20,6 +22,7 @@ from tireobs_can.daemon.realtime import request_realtime
 from tireobs_can.daemon.sdnotify import SystemdNotifier
 from tireobs_can.daemon.service import EstimatorService
 from tireobs_can.errors import writing
+from tireobs_can.runtime.bus import open_bus
 
 log = logging.getLogger("tireobs_can")
 
@@ -35,6 +38,11 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
                    help="read a car's own frames: a vehicle profile (tireobs-can vehicles)")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--stats", help="write the run's counters and timing to this JSON at exit")
+    p.add_argument("--output-channel", metavar="NAME|none",
+                   help="send the estimates on this channel (same interface), or none "
+                   "(listen-only); default: the input channel, not a car's own bus")
+    p.add_argument("--transmit-on-car-bus", action="store_true",
+                   help="with a vehicle profile, send the estimates on the car's own bus")
     p.add_argument("--clock", choices=CLOCKS,
                    help="tick clock: monotonic (real time, the default) or bus (a lockstep test "
                    "run: ticks paced by tireobs-plant --lockstep's sync frames, never on a car)")
@@ -45,7 +53,10 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     over = {k: v for k, v in (("interface", args.interface), ("channel", args.channel),
                               ("dbc", args.dbc), ("vehicle", args.vehicle),
-                              ("clock", args.clock)) if v is not None}
+                              ("clock", args.clock), ("output_channel", args.output_channel))
+            if v is not None}
+    if args.transmit_on_car_bus:
+        over["transmit_on_car_bus"] = True
     cfg = replace(cfg, service=replace(cfg.service, **over),
                   fixed_point=cfg.fixed_point or args.fixed)
     scfg = cfg.service
@@ -60,20 +71,31 @@ def run(args: argparse.Namespace) -> int:
         timer.daemon = True
         timer.start()
     notifier = SystemdNotifier()
+    out = scfg.output_channel or scfg.channel
+    second = out not in ("none", scfg.channel)  # a second bus: it receives nothing
+
+    def open_output() -> can.BusABC:
+        return open_bus(scfg.interface, out, receive_ids=())
+
     svc = EstimatorService(cfg, bus, net,
                            opener=lambda: open_estimator_bus(scfg.interface, scfg.channel, net,
-                                                             lockstep))
+                                                             lockstep),
+                           output=open_output() if second else None,
+                           output_opener=open_output if second else None)
     try:
         rt = request_realtime(scfg.rt_priority, scfg.lock_memory)
-        log.info("estimating on %s %s at %g Hz%s (%s; vehicle %s); %s%s", scfg.interface,
+        log.info("estimating on %s %s at %g Hz%s (%s; vehicle %s; %s); %s%s", scfg.interface,
                  scfg.channel, scfg.tick_rate,
                  ", LOCKSTEP: ticks paced by the plant's sync frames (a test mode)"
-                 if lockstep else "", svc.kernel_name(), net.profile.name, rt,
+                 if lockstep else "", svc.kernel_name(), net.profile.name, svc.destination(),
+                 rt,
                  f"; systemd watchdog every {notifier.watchdog_interval:g} s"
                  if notifier.watchdog_interval else "")
         svc.run(stop, notifier=notifier)
     finally:
         svc.link.shutdown()
+        if svc.out_link is not svc.link:
+            svc.out_link.shutdown()
         notifier.close()
     stats = svc.stats()
     log.info("stopped: %s", stats.summary())

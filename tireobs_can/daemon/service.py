@@ -58,7 +58,9 @@ class EstimatorService:
 
     def __init__(self, cfg: Config, bus: can.BusABC, network: Network | Binding | None = None,
                  clock: Callable[[], float] = time.monotonic,
-                 opener: Callable[[], can.BusABC] | None = None) -> None:
+                 opener: Callable[[], can.BusABC] | None = None,
+                 output: can.BusABC | None = None,
+                 output_opener: Callable[[], can.BusABC] | None = None) -> None:
         self.cfg = cfg
         self.warn = RateLimitedLog(log)
         # opener: opens the bus again after a bus fault (None: never reopen)
@@ -71,6 +73,16 @@ class EstimatorService:
         else:
             self.binding = bind(cfg)
         self.net = self.binding.network
+        # the estimates' bus: a second one (output), the input's, or none (listen-only: the
+        # default on a car's own bus, docs/vehicles.md#where-the-estimates-go)
+        out = cfg.service.output_channel
+        car = self.binding.vehicle is not None
+        self.transmit = out != "none" and (output is not None or not car
+                                           or cfg.service.transmit_on_car_bus)
+        self.out_link = self.link if output is None else BusLink(
+            output, output_opener, ReopenPolicy(*REOPEN, cfg.service.bus_give_up),
+            str(out), self.warn)
+        self.withheld = 0  # estimate frames not sent: listen-only
         self.clock = clock
         self.period = 1.0 / cfg.service.tick_rate
         self.inputs = Inputs(self.binding.sources, cfg.service.stale_cycles,
@@ -296,11 +308,15 @@ class EstimatorService:
         return payloads.diag_rejections(page or 0, self.inputs.rejected, self.inputs.lost)
 
     def _send(self, name: str, msg: can.Message, now: float) -> None:
-        if not self.link.up:
+        link = self.link if name == SYNC_ACK else self.out_link  # (the bench's ack: its bus)
+        if name != SYNC_ACK and not self.transmit:
+            self.withheld += 1
+            return
+        if not link.up:
             self.tx_errors += 1
             return
         try:
-            self.link.bus.send(msg, timeout=0.0005)
+            link.bus.send(msg, timeout=0.0005)
             self.sent[name] += 1
         except (can.CanError, OSError) as err:  # ENOBUFS, interface down: count, report, go on
             self.tx_errors += 1
@@ -335,6 +351,8 @@ class EstimatorService:
         while not stop.is_set():
             got = pacer.wait()
             self.link.try_reopen(self.clock())
+            if self.out_link is not self.link:
+                self.out_link.try_reopen(self.clock())
             if got is None:  # lockstep: no sync yet, or one to answer again
                 if isinstance(pacer, BusClock) and pacer.answer is not None:
                     self._answer(pacer.answer, self.clock())
@@ -377,6 +395,17 @@ class EstimatorService:
         assert self.lockstep is not None and self._ack is not None
         self._ack.data = self.lockstep.ack_frame(t_us)
         self._send(SYNC_ACK, self._ack, now)
+
+    def destination(self) -> str:
+        """Where the estimates go, for the start line."""
+        out = self.cfg.service.output_channel
+        if not self.transmit:
+            why = "listen-only" if out == "none" else (
+                "a car's own bus: set service.output_channel or transmit_on_car_bus")
+            return f"estimates not sent ({why})"
+        if self.out_link is not self.link:
+            return f"estimates on {out}"
+        return f"estimates on {self.cfg.service.channel}"
 
     def stats(self) -> TickStats:
         pacer = self.pacer

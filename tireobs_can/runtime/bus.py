@@ -34,9 +34,13 @@ RECEIVE_BUFFER = 1 << 20  # bytes: a few thousand frames, so a stalled tick lose
 def open_bus(interface: str, channel: str, receive_ids: Iterable[int] | None = None
              ) -> can.BusABC:
     """A python-can bus; with ``receive_ids`` it receives only those standard IDs (filtered in
-    the kernel for socketcan, so other traffic never wakes the process)."""
-    filters = None if receive_ids is None else [
-        {"can_id": i, "can_mask": 0x7FF, "extended": False} for i in receive_ids]
+    the kernel for socketcan, so other traffic never wakes the process); with none of them, a
+    bus to send on (python-can takes an empty filter list for no filter: the one extended ID
+    0x1FFFFFFF is the filter then)."""
+    ids = None if receive_ids is None else list(receive_ids)
+    filters = None if ids is None else [
+        {"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids] or [
+        {"can_id": 0x1FFFFFFF, "can_mask": 0x1FFFFFFF, "extended": True}]
     try:
         bus = can.Bus(interface=interface, channel=channel, can_filters=filters)
     except (can.CanError, OSError, ValueError, ImportError) as err:

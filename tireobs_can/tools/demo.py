@@ -14,7 +14,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import can
@@ -75,6 +75,8 @@ def run_demo(sc: Scenario, cfg: Config, log_path: Path, duration: float | None =
     """Run the scenario (or its first ``duration`` s); ``faults`` and ``periods`` (s, by message
     name) go to the plant node."""
     binding = bind(cfg)  # service.vehicle: the car's frames (the project's network by default)
+    # the emulated car's bus is the demo's own: the estimates go out on it to be scored
+    cfg = replace(cfg, service=replace(cfg.service, transmit_on_car_bus=True))
     net = binding.network
     # the plant's wheel is the scenario's: the car's linear wheel speeds stay the true ones
     plant_side = bind_profile(binding.profile, sc.vehicle.radius, sc.brake_gain,
