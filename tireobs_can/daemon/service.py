@@ -104,6 +104,7 @@ class EstimatorService:
         self.reference = WheelSpeedReference(ReferenceParams(radius=params.radius)) \
             if self.has_torque and self.binding.vehicle is not None else None
         self.ref_estimate: VehicleEstimate | None = None
+        self.torque_ok = False  # the last tick's: the wheel torque known
         self._speed_name = self.inputs.name_of["wheel_speed"]
         self._torque_was_defined = True  # a start waits for its first wheel speed anyway
         self.estimate: VehicleEstimate | None = None
@@ -180,6 +181,7 @@ class EstimatorService:
         arrival, stamp = inp.wheel_speed_time, inp.wheel_speed_stamp
         speeds = inp.take_wheel_speed()
         torque_ok = inp.torque_known(now)  # fresh, at the wheels, no ESC flag against it
+        self.torque_ok = torque_ok
         defined = inp.torque_defined(now)
         if defined and not self._torque_was_defined and self.has_torque:
             self.vehicle.reset()  # what the observers made of a torque not the wheels': over
@@ -283,7 +285,7 @@ class EstimatorService:
         """The observers' speed, or while a car's wheel torque is not known (a wrong torque
         moves the observers' speed too) the wheel-speed reference's."""
         if self.reference is not None and self.ref_estimate is not None and \
-                not self.inputs.torque_known(now):
+                not self.torque_ok:  # (this tick's)
             return self.ref_estimate
         return est
 

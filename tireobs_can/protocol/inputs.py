@@ -86,12 +86,18 @@ class InputSource(Protocol):
 
     def counter_of(self, data: bytes | bytearray) -> int | None: ...
 
+    @property
+    def taps(self) -> Sequence[Any]:
+        """Other signals of the message an input needs (vehicle_network.Tap); () for ours."""
+        ...
+
 
 class OwnInput:
     """An input message of the project's own network (E2E profile 2, per-wheel signals)."""
 
     counter_bits = 4
     reverse = False  # the network's wheel speeds are unsigned
+    taps: tuple[()] = ()  # no other signals: every input per wheel in its own message
 
     def __init__(self, codec: MessageCodec, slot: str) -> None:
         self.codec = codec
@@ -203,7 +209,7 @@ class Inputs:
             if status in (CounterStatus.REPEATED, CounterStatus.WRONG_SEQUENCE):
                 self.last_error = f"counter: {src.name}: {status.name.lower()}"
                 return self.reject(Reject.COUNTER)
-        taps = getattr(src, "taps", ())
+        taps = src.taps
         if taps:
             self._tap(taps, src.tapped, t)  # type: ignore[attr-defined]
         if src.slot == "drive_torque" and self.driveline is not None:
