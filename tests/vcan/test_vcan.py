@@ -93,7 +93,7 @@ def plant_command(channel: str, scenario: str, laps: Path, wall: bool = False) -
     """The plant emulator: in lockstep at 1 kHz, on the wall clock at :func:`wall_rate`; in the
     VM its lap precomputed and kept in ``TIREOBS_VCAN_LAPS`` (else ``laps``): half a minute of
     the emulated guest's CPU for each lap it computes."""
-    assert scenario in (WALL_SCENARIO if wall else LOCKSTEP_SCENARIOS), \
+    assert scenario in (WALL_SCENARIO if wall else (*LOCKSTEP_SCENARIOS, VEHICLE_SCENARIO)), \
         "a scenario the VM's laps are computed for"
     cmd = [entry_point("tireobs-plant"), "--channel", channel, "--scenario", scenario]
     rate = wall_rate() if wall else RATE
@@ -109,6 +109,7 @@ def plant_command(channel: str, scenario: str, laps: Path, wall: bool = False) -
 def laps_for_the_guest(directory: Path) -> None:
     vcan_vm.plant_laps(directory, LOCKSTEP_SCENARIOS, 1.0 / RATE)
     vcan_vm.plant_laps(directory, (WALL_SCENARIO,), 1.0 / WALL_VM_RATE)
+    vcan_vm.plant_laps(directory, (VEHICLE_SCENARIO,), 1.0 / RATE, VEHICLES)  # on each car
 
 
 def daemon_command(channel: str, cfg: Path, stats: Path, wall: bool = False) -> list[str]:
@@ -472,15 +473,24 @@ VEHICLE_FAULTS = {  # what each format can detect: VW's ESP_05 has a checksum an
 }
 
 
-@pytest.fixture(scope="module", params=["vw_mqb", "toyota"])
+VEHICLES = ("vw_mqb", "toyota")
+# cruising at 22 m/s: above both cars' lock-up speeds, the torque known from the start, until
+# the ESC brakes at 2.0 s; the runs end there
+VEHICLE_SCENARIO, VEHICLE_SECONDS = "cruise_brake", 2.0
+
+
+@pytest.fixture(scope="module", params=VEHICLES)
 def vehicle_runs(request, vcan, tmp_path_factory) -> tuple[str, list[Run]]:
     """The car's frames with the rest of its DBC's traffic; for VW also the same run without
     it, to compare the daemon's figures (each run costs about a minute in the VM)."""
     car = request.param
-    kinds = (("quiet", ()), ("loaded", ("--all-traffic",))) if car == "vw_mqb" else (
-        ("loaded", ("--all-traffic",)),)
-    return car, [Run(tmp_path_factory.mktemp(f"{car}-{kind}"), vcan, 3.0, VEHICLE_FAULTS[car],
-                     vehicle=car, scenario="traction_dry", plant_args=extra)
+    # VW without the other traffic too, for the daemon's figures: a native run's only (an
+    # emulated guest's timing says nothing, and each run costs it minutes on a busy host)
+    kinds = (("quiet", ()), ("loaded", ("--all-traffic",))) if car == "vw_mqb" and not IN_VM \
+        else (("loaded", ("--all-traffic",)),)
+    return car, [Run(tmp_path_factory.mktemp(f"{car}-{kind}"), vcan, VEHICLE_SECONDS,
+                     VEHICLE_FAULTS[car],
+                     vehicle=car, scenario=VEHICLE_SCENARIO, plant_args=extra)
                  for kind, extra in kinds]
 
 
@@ -538,13 +548,9 @@ def test_vcan_in_a_cars_format_checks_estimates_and_load(vehicle_runs):
         acc, valid = score_frames(frames, read_columns(run.truth))
         forces = any(np.isfinite(frames["TireForces"][f"TireForce_{w}"]).any()
                      for w in ("FL", "FR", "RL", "RR"))
-        if car == "toyota":  # traction_dry stays below its 10 m/s lock-up speed: the crank
-            assert not forces, "a force whose torque the bus does not give"  # torque is not
-            assert acc.v_rmse < 0.1 and valid > 0.6, (acc, valid)  # the wheels'
-            assert acc.v_max < 0.15, (acc, valid)
-        else:  # VW's gearbox input speed says when it turns with the engine: from 7 m/s on
-            assert forces and acc.f_rmse < 60.0 and valid > 0.15, (acc, valid)
-            assert acc.v_rmse < 0.1 and acc.v_max < 0.3, (acc, valid)
+        # the crank torque through the measured ratio: forces sent valid once converged
+        assert forces and acc.f_rmse < 60.0 and valid > 0.5, (acc, valid)
+        assert acc.v_rmse < 0.1 and acc.v_max < 0.3, (acc, valid)
         timing = "" if LOCKSTEP else (  # an emulated guest's timing says nothing
             f", CPU {stats['cpu_load_percent']:.1f} %, misses {stats['deadline_misses']} of "
             f"{stats['ticks']}, lateness us {stats['tick_lateness_us']}, latency us "

@@ -219,14 +219,21 @@ exit $rc
 """
 
 
-def plant_laps(directory: Path, scenarios: tuple[str, ...], sample_period: float) -> None:
+def plant_laps(directory: Path, scenarios: tuple[str, ...], sample_period: float,
+               vehicles: tuple[str, ...] = ()) -> None:
     """A guest plant's laps, computed here about 12 times faster than its emulated CPU would
-    (a lap that does not match there, another numpy say, is computed there)."""
+    (a lap that does not match there, another numpy say, is computed there); ``vehicles``:
+    each scenario on each of those cars instead (firmware_sim.car)."""
+    from firmware_sim.car import car_scenario
     from firmware_sim.lap_cache import precomputed_lap
     from firmware_sim.scenario import load_scenario
+    from tireobs_can.config import load_profile
 
     for name in scenarios:
-        precomputed_lap(load_scenario(name).resampled(sample_period), directory)
+        sc = load_scenario(name).resampled(sample_period)
+        for car in vehicles or (None,):
+            precomputed_lap(sc if car is None else car_scenario(sc, load_profile(car)),
+                            directory)
 
 
 @dataclass
