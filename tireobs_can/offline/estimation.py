@@ -56,7 +56,7 @@ class StreamEstimator:
         self._ref: WheelSpeedReference | None = None
         self._held: dict[str, float] = {}  # each held column's last value
         self._t_prev: float | None = None
-        self._known_last = 1.0  # the last chunk's torque_known
+        self._known_last = 1.0  # the last chunk's torque_defined
 
     def _hold(self, cols: dict[str, np.ndarray], name: str) -> np.ndarray:
         out = held(cols[name], self._held.get(name, 0.0))
@@ -99,6 +99,14 @@ class StreamEstimator:
             return parts[0]
         return {k: np.concatenate([p[k] for p in parts], axis=-1) for k in parts[0]}
 
+    def _reference(self) -> WheelSpeedReference:
+        """The wheel-speed reference (made once): a bus without torque, or a car's torque
+        unknown for the moment."""
+        if self._ref is None:
+            radius = (self.params or ObserverParams()).radius
+            self._ref = WheelSpeedReference(ReferenceParams(radius=radius))
+        return self._ref
+
     @property
     def description(self) -> str:
         """What estimates, for a summary line (once the first rows are fed)."""
@@ -125,16 +133,10 @@ class StreamEstimator:
             # the fused speed is trusted unless every wheel is dead-reckoned (vehicle.step)
             res["v_valid"] = ~np.all(res["health"] & int(Health.DEAD_RECKONED) != 0, axis=0)
         else:
-            if self._ref is None:
-                radius = (self.params or ObserverParams()).radius
-                self._ref = WheelSpeedReference(ReferenceParams(radius=radius))
-            res = self._ref.run(t, omega, t_prev=self._t_prev)
+            res = self._reference().run(t, omega, t_prev=self._t_prev)
         if "torque_known" in cols and self.torque:  # the daemon's: no force VALID, and the
             unknown = cols["torque_known"] == 0.0  # speed from the wheel speeds alone, where
-            if self._ref is None:                  # a car's wheel torque is not known
-                radius = (self.params or ObserverParams()).radius
-                self._ref = WheelSpeedReference(ReferenceParams(radius=radius))
-            ref = self._ref.run(t, omega, t_prev=t_prev)
+            ref = self._reference().run(t, omega, t_prev=t_prev)  # the torque is not known
             for k in ("v_hat", "v_valid", "slip_hat"):
                 res[k] = np.where(unknown, np.asarray(ref[k], dtype=res[k].dtype), res[k])
             res["health"] = np.where(unknown, (res["health"] & ~int(Health.VALID))

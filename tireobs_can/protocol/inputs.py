@@ -173,7 +173,6 @@ class Inputs:
         brake: Any = next((s for s in srcs if s.slot == "brake_pressure"), None)
         self.unknown_hold = getattr(getattr(brake, "spec", None), "unknown_hold", 0.0)
         self.brake_unknown_until = -math.inf
-        self.brake_unknown_since = math.inf  # start of the last stretch the flag was up
 
     @property
     def rejected_total(self) -> int:
@@ -244,8 +243,6 @@ class Inputs:
             role = tap.role
             if tap.flag:
                 if x:
-                    if t > self.brake_unknown_until:
-                        self.brake_unknown_since = t
                     self.brake_unknown_until = t + self.unknown_hold
             elif dl is None:
                 continue
