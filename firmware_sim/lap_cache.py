@@ -26,6 +26,7 @@ _PHYSICS = ("scenario.py", "simulate.py", "plant.py", "tire.py", "sensors.py", "
 _WHEEL_FIELDS = ("wheel_speed", "brake_pressure", "drive_torque", "omega", "force", "slip", "mu",
                  "brake_demand")
 _FLAGS = ("abs_active", "esc_active")
+_CAR = ("accel", "grade")  # one value per car
 
 
 @functools.cache
@@ -57,18 +58,20 @@ def load_lap(directory: Path, sc: Scenario) -> list[Sample] | None:
     with contextlib.suppress(OSError):  # recently used (unless only readable here)
         os.utime(path)
     n = sc.n_samples
-    if table.shape != (n, 2 + len(_FLAGS) + 4 * len(_WHEEL_FIELDS)):
+    head = 2 + len(_FLAGS) + len(_CAR)
+    if table.shape != (n, head + 4 * len(_WHEEL_FIELDS)):
         return None
-    wheels = table[:, 2 + len(_FLAGS):].reshape(n, len(_WHEEL_FIELDS), 4)
+    wheels = table[:, head:].reshape(n, len(_WHEEL_FIELDS), 4)
     return [Sample(t=float(row[0]), v=float(row[1]), abs_active=bool(row[2]),
-                   esc_active=bool(row[3]),
+                   esc_active=bool(row[3]), accel=float(row[4]), grade=float(row[5]),
                    **{k: wheels[i, j] for j, k in enumerate(_WHEEL_FIELDS)})
             for i, row in enumerate(table)]
 
 
 def store_lap(directory: Path, sc: Scenario, lap: list[Sample]) -> None:
-    """One row a sample: t, v, the flags, then each per-wheel field's four wheels."""
-    table = np.array([[s.t, s.v, *(float(getattr(s, k)) for k in _FLAGS),
+    """One row a sample: t, v, the flags, accel and grade, then each per-wheel field's four
+    wheels."""
+    table = np.array([[s.t, s.v, *(float(getattr(s, k)) for k in (*_FLAGS, *_CAR)),
                        *np.concatenate([getattr(s, k) for k in _WHEEL_FIELDS])] for s in lap])
     path = _path(directory, sc)
     try:

@@ -4,7 +4,7 @@ Each wheel is the paper's one-wheel model; the four share one vehicle speed (a r
 quarter-car masses), so a split-mu or single-wheel event is felt by the whole car:
 
     J w_i'  = T_drive_i - T_brake_i - fw w_i - r F_i        (eq. 1, brake opposes rotation)
-    M v'    = sum_i F_i - Cx v^2,  M = 4 m, Cx = 4 cx        (eq. 2, summed over the quarter cars)
+    M v'    = sum_i F_i - Cx v^2 - M g sin(grade)             (eq. 2 summed, M = 4 m, Cx = 4 cx)
     sigma s_i' = (r w_i - v) - max(|v|, |r w_i|, v_low) s_i  (eq. 5, transient slip)
     F_i     = Fz_i * mu_i(s_i)                               (Magic Formula)
 
@@ -23,6 +23,7 @@ import numpy as np
 from firmware_sim.tire import magic_formula
 
 N_WHEELS = 4
+G = 9.81  # m/s^2
 
 
 @dataclass(frozen=True)
@@ -78,12 +79,14 @@ class Plant:
         drive_torque: np.ndarray,
         tire: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
         on_substep: object | None = None,
+        slope: float | np.ndarray = 0.0,
     ) -> None:
         """Integrate ``substeps`` steps of ``h`` seconds with the given per-wheel inputs.
 
         ``brake_torque`` is the brake's torque magnitude (>= 0), ``tire`` the per-wheel Magic
-        Formula coefficient arrays. ``on_substep(t0, angle0, state)`` is called after each step
-        (used by the tone-wheel sensor to time tooth edges).
+        Formula coefficient arrays, ``slope`` g sin(grade) in m/s^2 (uphill positive, one per
+        car). ``on_substep(t0, angle0, state)`` is called after each step (used by the
+        tone-wheel sensor to time tooth edges).
         """
         p, st = self.p, self.state
         B, C, D, E = tire
@@ -105,8 +108,9 @@ class Plant:
             angle0 = st.angle.copy() if on_substep is not None else st.angle
             st.angle = st.angle + 0.5 * h * (st.omega + omega_new)
             st.omega = omega_new
-            # M v' = sum F - Cx v^2; the car does not reverse under braking             (eq. 2)
-            v = np.maximum(v + h * (self.force.sum(axis=-1) - drag * v * np.abs(v)) / mass, 0.0)
+            # M v' = sum F - Cx v^2 - M g sin(grade); no reversing under braking      (eq. 2)
+            v = np.maximum(v + h * ((self.force.sum(axis=-1) - drag * v * np.abs(v)) / mass
+                                    - slope), 0.0)
             # stopped, wheel and car: no motion, no slip, no force (the brake only holds)
             st.slip = np.where((v[..., None] == 0.0) & (st.omega == 0.0), 0.0, st.slip)
             st.v = v if batch else float(v)
@@ -114,6 +118,13 @@ class Plant:
             st.t = t0 + h
             if on_substep is not None:
                 on_substep(t0, angle0, st)  # type: ignore[operator]
+
+    def specific_force(self) -> float | np.ndarray:
+        """What an accelerometer on the body reads, v' + g sin(grade) = (sum F - Cx v^2) / M."""
+        p, v = self.p, np.asarray(self.state.v)
+        a = (self.force.sum(axis=-1) - N_WHEELS * p.drag * v * np.abs(v)) / (N_WHEELS
+                                                                         * p.quarter_mass)
+        return a if np.ndim(a) else float(a)
 
     def kinematic_slip(self) -> np.ndarray:
         """Slip ratio (r w - v)/max(|v|, |r w|, v_low) of the current state."""

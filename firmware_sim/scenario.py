@@ -17,7 +17,7 @@ import numpy as np
 
 from firmware_sim.abs import AbsConfig
 from firmware_sim.plant import VehicleParams
-from firmware_sim.sensors import WheelSpeedSensorConfig
+from firmware_sim.sensors import AccelerometerConfig, WheelSpeedSensorConfig
 from firmware_sim.tire import SURFACES
 from tireobs_can import fields as checks
 from tireobs_can.config import read_yaml
@@ -70,6 +70,8 @@ class Scenario:
     # pressure the ESC applies on its own (a cruise control's brake), bar per wheel: at the
     # wheels (their own pressure sensors see it) but not in a car's master cylinder
     esc_brake: dict[str, Profile] | None = None
+    grade: Profile = Profile((0.0,), (0.0,))  # road grade along the run, percent (uphill +)
+    accelerometer: AccelerometerConfig = field(default_factory=AccelerometerConfig)
 
     @property
     def n_samples(self) -> int:
@@ -143,6 +145,7 @@ def parse_scenario(raw: Any, name: str = "scenario") -> Scenario:
     """Validate a scenario mapping (as read from YAML) into a :class:`Scenario`."""
     top = {f.name for f in fields(Scenario)} - {"wheel_speed_sensor", "pressure_noise",
                                                 "drive_torque_signal", "torque_noise",
+                                                "accelerometer",
                                                 "initial_speed", "initial_omega", "initial_force"}
     raw = _mapping(raw, "scenario", top | {"initial", "sensors"})
     if "duration" not in raw:
@@ -171,7 +174,13 @@ def parse_scenario(raw: Any, name: str = "scenario") -> Scenario:
             raise ScenarioError(f"road[{i}].wheels: expected names from {WHEELS}")
         road.append(RoadChange(_number(ch.get("t", 0.0), f"road[{i}].t", 0.0), surface, wheels))
     sensors = _mapping(raw.get("sensors", {}), "sensors",
-                       {"wheel_speed", "pressure_noise", "drive_torque"})
+                       {"wheel_speed", "pressure_noise", "drive_torque", "accelerometer"})
+    accel = _dataclass(AccelerometerConfig, sensors.get("accelerometer"), "sensors.accelerometer")
+    if accel.noise < 0.0 or abs(accel.bias) > 5.0:
+        raise ScenarioError("sensors.accelerometer: noise >= 0 and |bias| <= 5 m/s^2 expected")
+    grade = _profile(raw["grade"], "grade") if "grade" in raw else Profile((0.0,), (0.0,))
+    if any(abs(g) > 30.0 for g in grade.value):
+        raise ScenarioError("grade: percent, within +-30 expected")
     wss = _dataclass(WheelSpeedSensorConfig, sensors.get("wheel_speed"), "sensors.wheel_speed")
     if wss.model not in ("ideal", "tone_wheel"):
         raise ScenarioError("sensors.wheel_speed.model: expected 'ideal' or 'tone_wheel'")
@@ -201,6 +210,8 @@ def parse_scenario(raw: Any, name: str = "scenario") -> Scenario:
         pressure_noise=_number(sensors.get("pressure_noise", 0.0), "sensors.pressure_noise", 0.0),
         drive_torque_signal=bool(dts.get("available", True)),
         torque_noise=_number(dts.get("noise", 0.0), "sensors.drive_torque.noise", 0.0),
+        grade=grade,
+        accelerometer=accel,
     )
 
 

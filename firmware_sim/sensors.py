@@ -8,6 +8,7 @@ locking wheel reads zero instead of holding its last speed (the usual ABS sensor
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from math import tau
 
@@ -60,6 +61,16 @@ class ToneWheel:
         return np.minimum(speed, bound)
 
 
+@dataclass(frozen=True)
+class AccelerometerConfig:
+    """The ESC's longitudinal accelerometer: the body's specific force v' + g sin(grade), with
+    a zero error and white noise (its own random stream: the other sensors' stay the same)."""
+
+    available: bool = True
+    noise: float = 0.05  # m/s^2, standard deviation of a sample
+    bias: float = 0.0  # m/s^2, zero error
+
+
 class SensorSuite:
     """Measurements the car's sensor nodes put on the bus at each sample: of one car (arrays
     (wheels,), one seed) or of a batch (arrays (cars, wheels), one seed a car: each car's noise
@@ -72,12 +83,15 @@ class SensorSuite:
         torque_noise: float,
         omega0: np.ndarray,
         seed: int | list[int],
+        accelerometer: AccelerometerConfig | None = None,
     ) -> None:
         self.cfg = wheel_speed
         self.pressure_noise = pressure_noise
         self.torque_noise = torque_noise
         seeds = seed if isinstance(seed, list) else [seed]
         self.rngs = [np.random.default_rng(s) for s in seeds]
+        self.accel_cfg = accelerometer or AccelerometerConfig()
+        self.accel_rngs = [np.random.default_rng([s, 0xACC]) for s in seeds]
         self.batch = omega0.ndim > 1
         self.tone = ToneWheel(wheel_speed, omega0) if wheel_speed.model == "tone_wheel" else None
 
@@ -104,6 +118,16 @@ class SensorSuite:
         if self.pressure_noise > 0.0:
             p = p + self._normal(self.pressure_noise, p.shape)
         return np.maximum(p, 0.0)
+
+    def acceleration(self, specific_force: float | np.ndarray) -> float | np.ndarray:
+        """The accelerometer's reading (one per car), m/s^2; NaN when the car has none."""
+        c = self.accel_cfg
+        if not c.available:
+            return np.full(np.shape(specific_force), np.nan) if self.batch else math.nan
+        if not self.batch:
+            return float(specific_force) + c.bias + float(self.accel_rngs[0].normal(0.0, c.noise))
+        noise = np.array([r.normal(0.0, c.noise) for r in self.accel_rngs])
+        return np.asarray(specific_force) + c.bias + noise
 
     def drive_torque(self, tq: np.ndarray) -> np.ndarray:
         if self.torque_noise > 0.0:

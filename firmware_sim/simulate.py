@@ -7,13 +7,14 @@ The result holds both the measurements (what goes on the bus) and the truth (for
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from firmware_sim.abs import AbsModulator
-from firmware_sim.plant import N_WHEELS, Plant, PlantState
+from firmware_sim.plant import N_WHEELS, G, Plant, PlantState
 from firmware_sim.scenario import WHEELS, Scenario
 from firmware_sim.sensors import SensorSuite
 from firmware_sim.tire import SURFACES, MagicFormula, mu_arrays
@@ -56,6 +57,10 @@ class Sample:
     brake_demand: np.ndarray | None = None
     abs_active: bool | np.ndarray = False
     esc_active: bool | np.ndarray = False
+    # the body's accelerometer (v' + g sin(grade) + its error), m/s^2, and the road's grade
+    # (percent) under the car: one per car
+    accel: float | np.ndarray = math.nan
+    grade: float | np.ndarray = 0.0
 
 
 Tire = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # mu_arrays(): B, C, D, E
@@ -84,7 +89,8 @@ class Simulation:
                  PlantState(0.0, float(v0[0]), omega0[0], slip0[0]))
         self.plant = Plant(p, state)
         self.sensors = SensorSuite(self.sc.wheel_speed_sensor, self.sc.pressure_noise,
-                                   self.sc.torque_noise, state.omega, [s.seed for s in scs])
+                                   self.sc.torque_noise, state.omega, [s.seed for s in scs],
+                                   self.sc.accelerometer)
         shape = omega0.shape if self.batch else omega0.shape[1:]
         self.has_abs = np.array([s.abs is not None for s in scs]).reshape((*shape[:-1], 1))
         cfg = next((s.abs for s in scs if s.abs is not None), None)
@@ -97,6 +103,9 @@ class Simulation:
         self.esc = (np.maximum(_on_grid(scs, "esc_brake", t, self.batch), 0.0)
                     if any(s.esc_brake is not None for s in scs) else None)
         self.drive = _on_grid(scs, "drive_torque", t, self.batch)
+        grade = np.array([np.interp(t, s.grade.t, s.grade.value) for s in scs]).T  # t, cars
+        self.grade = grade if self.batch else grade[:, 0]
+        self.slope = G * np.sin(np.arctan(self.grade / 100.0))  # g sin(grade), m/s^2
         # the samples at which some car's road changes (a change lands on the first at or after)
         dt = self.sc.sample_period
         self.road_changes = {int(np.ceil(c.t / dt - 1e-9)) for s in scs for c in s.road}
@@ -148,10 +157,12 @@ class Simulation:
             brake_demand=demand,
             abs_active=abs_active,
             esc_active=esc_active,
+            accel=self.sensors.acceleration(plant.specific_force()),
+            grade=self.grade[self.k],
         )
         hook = self.sensors.tone.on_substep if self.sensors.tone is not None else None
         plant.advance(sc.sample_period / sc.substeps, sc.substeps, pressure * sc.brake_gain,
-                      drive, tire, hook)
+                      drive, tire, hook, self.slope[self.k])
         self.k += 1
         return sample
 
@@ -163,7 +174,8 @@ class Simulation:
 def _check_batch(scs: list[Scenario]) -> None:
     """The cars of a batch share one plant step, one car and one set of sensor models."""
     shared = ("duration", "sample_period", "substeps", "vehicle", "brake_gain",
-              "wheel_speed_sensor", "pressure_noise", "drive_torque_signal", "torque_noise")
+              "wheel_speed_sensor", "pressure_noise", "drive_torque_signal", "torque_noise",
+              "accelerometer")
     first = scs[0]
     for s in scs[1:]:
         for name in shared:
@@ -211,6 +223,8 @@ def _columns(samples: list[Sample]) -> dict[str, np.ndarray]:
         for key, m in measured:
             cols[f"{key}_{w}"] = m[..., i]
     cols["v_true"] = np.array([s.v for s in samples], dtype=float)
+    cols["accel"] = np.array([s.accel for s in samples], dtype=float)
+    cols["grade_true"] = np.array([s.grade for s in samples], dtype=float)
     for name, key in _TRUE:
         m = wheels(name)
         for i, w in enumerate(WHEELS):
