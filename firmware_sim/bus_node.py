@@ -32,7 +32,13 @@ from firmware_sim.scenario import WHEELS, Scenario
 from firmware_sim.simulate import Sample, Simulation
 from tireobs_can.errors import BusError, ConfigError, FrameError
 from tireobs_can.protocol.lockstep import LockstepCodec, to_us
-from tireobs_can.protocol.network import TRUTH_MESSAGE, Network, wheel_signals
+from tireobs_can.protocol.network import (
+    ACCEL_MESSAGE,
+    ACCEL_SIGNAL,
+    TRUTH_MESSAGE,
+    Network,
+    wheel_signals,
+)
 from tireobs_can.protocol.vehicle_network import Binding, MappedInput, VehicleNetwork
 from tireobs_can.runtime.bus import BusLink, ReopenPolicy
 from tireobs_can.runtime.timing import Histogram, Pacer
@@ -87,7 +93,9 @@ class PlantNode:
         self.record = record  # keep every sample's truth (off for endless runs without --truth)
         self.samples = 0
         self._lap: list[Sample] | None = None
-        inputs = tuple(self.mapped) or PLANT_MESSAGES[:-1]
+        inputs = tuple(self.mapped) or (*PLANT_MESSAGES[:-1], *(
+            (ACCEL_MESSAGE,) if ACCEL_MESSAGE in self.net.codecs
+            and scenario.accelerometer.available else ()))
         self.messages = (*inputs, TRUTH_MESSAGE) if truth else inputs
         h = scenario.sample_period
         periods = dict(periods or {})
@@ -292,6 +300,8 @@ class PlantNode:
     def _values(self, name: str, sample: Sample) -> dict[str, float | None]:
         if name == TRUTH_MESSAGE:
             return {"VehicleSpeedTrue": float(sample.v)}
+        if name == ACCEL_MESSAGE:
+            return {ACCEL_SIGNAL: _na(float(sample.accel))}
         if name in self.mapped:
             m = self.mapped[name]
             car = self.signals

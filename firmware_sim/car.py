@@ -43,8 +43,10 @@ def car_scenario(sc: Scenario, profile: VehicleProfile) -> Scenario:
     radius, load = sum(v.rolling_radius) / 2, sum(v.wheel_load) / 2
     omega0 = (None if sc.initial_omega is None else
               tuple(w * sc.vehicle.radius / radius for w in sc.initial_omega))
+    drag = v.drag / 4 if v.drag is not None else sc.vehicle.drag
     sc = replace(sc, vehicle=replace(sc.vehicle, radius=radius, normal_load=load,
-                                     quarter_mass=load / 9.81, inertia=v.wheel_inertia),
+                                     quarter_mass=load / 9.81, inertia=v.wheel_inertia,
+                                     drag=drag),
                  initial_omega=omega0)
     brake = profile.inputs.get("brake_pressure") or profile.inputs.get("brake_torque")
     drive = profile.inputs.get("drive_torque")
@@ -90,7 +92,8 @@ class CarSignals:
                    (sample.brake_demand if sample.brake_demand is not None
                     else sample.brake_pressure) > PEDAL)),
                "brake_unknown:abs": float(bool(sample.abs_active)),
-               "brake_unknown:esc": float(bool(sample.esc_active))}
+               "brake_unknown:esc": float(bool(sample.esc_active)),
+               "acceleration": float(sample.accel)}
         s = self.series
         if s is not None:
             gear = int(s.gear[k])

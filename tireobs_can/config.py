@@ -180,4 +180,5 @@ def observer_params(params: ObserverParams, profile: VehicleProfile) -> Observer
     v = profile.vehicle
     load = sum(v.wheel_load) / 2
     return replace(params, radius=sum(v.rolling_radius) / 2, normal_load=load,
-                   mass=load / 9.81, inertia=v.wheel_inertia)
+                   mass=load / 9.81, inertia=v.wheel_inertia,
+                   drag=v.drag / 4 if v.drag is not None else params.drag)

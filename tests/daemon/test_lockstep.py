@@ -95,7 +95,7 @@ def test_a_lockstep_run_is_the_same_run_however_slow_the_receiver():
         assert node.samples == node.syncs == stats.syncs == stats.ticks == 1001
         assert stats.missed == 0 and stats.lost == 0 and stats.tx_errors == 0
         assert stats.accepted == {"WheelSpeeds": 1001, "BrakePressures": 1001,
-                                  "DriveTorque": 101}
+                                  "DriveTorque": 101, "VehicleAccel": 101}
         assert stats.sent["BenchSyncAck"] == 1001
         frames = estimate_frames(msgs, NET, lockstep=True)
         # one estimate a tick, stamped with its sample's plant time

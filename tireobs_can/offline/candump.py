@@ -18,7 +18,14 @@ from tireobs_can.errors import LogError
 from tireobs_can.protocol import e2e
 from tireobs_can.protocol.e2e import CounterStatus
 from tireobs_can.protocol.inputs import Inputs, Reject
-from tireobs_can.protocol.network import INPUT_MESSAGES, MessageCodec, Network, wheel_signals
+from tireobs_can.protocol.network import (
+    ACCEL_MESSAGE,
+    ACCEL_SIGNAL,
+    INPUT_MESSAGES,
+    MessageCodec,
+    Network,
+    wheel_signals,
+)
 
 # The replay's column of each input message's per-wheel signals (``<column>_<wheel>``).
 INPUT_COLUMN = {"WheelSpeeds": "omega", "BrakePressures": "brake_pressure",
@@ -124,7 +131,7 @@ def candump_blocks(path: str | Path, network: Network, inputs: Inputs,
     frames, comments) ends the iteration with its byte offset: the general reader goes on from
     there. Each block comes with the byte offset it ends at. A last line cut short (a log
     copied while it was written) is left out and said in ``damage``."""
-    wanted = {network[n].frame_id: n for n in INPUT_MESSAGES}
+    wanted = {network[n].frame_id: n for n in network.input_messages}
     first = 0  # position of the block's first frame in the log
     offset = 0  # byte offset of the block's text
     with open(path, "rb") as fh:
@@ -181,8 +188,29 @@ def candump_input_columns(path: str | Path, network: Network | None = None
         parts.append(item[0])
     accepted = {n: tuple(np.concatenate([p[n][j] for p in parts]) if parts else
                          (np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 4)))[j]
-                         for j in range(3)) for n in INPUT_MESSAGES}
-    return frame_columns(accepted), inputs  # type: ignore[arg-type]
+                         for j in range(3)) for n in net.input_messages}
+    cols = frame_columns(accepted)  # type: ignore[arg-type]
+    if ACCEL_MESSAGE in accepted:
+        cols["accel"] = accel_at_wheel_speeds(accepted, cols, inputs)  # type: ignore[arg-type]
+    return cols, inputs
+
+
+def accel_at_wheel_speeds(accepted: Accepted, cols: dict[str, np.ndarray], inputs: Inputs
+                          ) -> np.ndarray:
+    """The acceleration at each wheel-speed row of ``cols``, as
+    :meth:`Inputs.logged_acceleration` gives it (the last accepted reading within its DBC
+    budget; ``inputs`` holds the one before this batch), NaN on the other rows."""
+    pos, t, values = accepted[ACCEL_MESSAGE]
+    ws_pos, ws_t = accepted["WheelSpeeds"][0], accepted["WheelSpeeds"][1]
+    t_all = np.concatenate([[inputs.received_at[ACCEL_MESSAGE]], t])
+    a_all = np.concatenate([[inputs.acceleration], values[:, 0]])
+    idx = np.searchsorted(pos, ws_pos)  # readings before each wheel speed (+1: the held one)
+    at = np.where(ws_t - t_all[idx] <= inputs.dbc_budget[ACCEL_MESSAGE], a_all[idx], np.nan)
+    if len(t):
+        inputs.acceleration, inputs.received_at[ACCEL_MESSAGE] = float(values[-1, 0]), t[-1]
+    out = np.full(len(cols["t"]), np.nan)
+    out[cols["wheel_speed_row"] == 1.0] = at
+    return out
 
 
 def frame_columns(accepted: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
@@ -264,16 +292,23 @@ def write_input_log(path: str | Path, cols: dict[str, np.ndarray],
     net = network or Network()
     t = cols["t"]
     step = float(np.median(np.diff(t))) if len(t) > 1 else 1e-3
-    every = {n: max(1, round(net[n].cycle_time / step)) for n in INPUT_COLUMN}
+    names = [*INPUT_COLUMN, *((ACCEL_MESSAGE,) if "accel" in cols
+                              and ACCEL_MESSAGE in net.codecs else ())]
+    every = {n: max(1, round(net[n].cycle_time / step)) for n in names}
     count = 0
     with open(path, "w") as fh:
         for k in range(len(t)):
-            for name, col in INPUT_COLUMN.items():
+            for name in names:
                 if k % every[name]:
                     continue
                 codec = net[name]
-                vals = {s: (None if math.isnan(x := float(cols[f"{col}_{w}"][k])) else x)
-                        for s, w in zip(wheel_signals(name), WHEELS)}
+                if name == ACCEL_MESSAGE:
+                    x = float(cols["accel"][k])
+                    vals: dict[str, float | None] = {ACCEL_SIGNAL: None if math.isnan(x) else x}
+                else:
+                    col = INPUT_COLUMN[name]
+                    vals = {s: (None if math.isnan(x := float(cols[f"{col}_{w}"][k])) else x)
+                            for s, w in zip(wheel_signals(name), WHEELS)}
                 fh.write(f"({t_epoch + t[k]:.6f}) vcan0 {codec.frame_id:03X}#"
                          f"{codec.encode(vals).hex().upper()}\n")
                 count += 1

@@ -12,6 +12,7 @@ import numpy as np
 from tireobs_can.errors import FrameError, LogError, Reject
 from tireobs_can.protocol.lockstep import WRAP_US, LockstepCodec
 from tireobs_can.protocol.network import (
+    ACCEL_MESSAGE,
     OUTPUT_MESSAGES,
     SYNC_ACK_MESSAGE,
     SYNC_MESSAGE,
@@ -31,7 +32,7 @@ def estimate_frames(messages: Iterable[can.Message], network: Network | None = N
     net = network or Network()
     names = ("TireForces", "VehicleSpeedEst", "EstimatorStatus", "EstimatorDiag",
              "VehicleSpeedRef", "WheelSpeeds", "BrakePressures", "DriveTorque",
-             SYNC_MESSAGE, SYNC_ACK_MESSAGE)
+             ACCEL_MESSAGE, SYNC_MESSAGE, SYNC_ACK_MESSAGE)
     ids = {net[n].frame_id: net[n] for n in names if n in net.codecs}
     rows: dict[str, list[dict[str, float]]] = {n: [] for n in names}
     msgs = list(messages)

@@ -24,9 +24,15 @@ import numpy as np
 
 from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.errors import LogError
-from tireobs_can.offline.candump import Accepted, candump_blocks, fast_readable, frame_columns
+from tireobs_can.offline.candump import (
+    Accepted,
+    accel_at_wheel_speeds,
+    candump_blocks,
+    fast_readable,
+    frame_columns,
+)
 from tireobs_can.protocol.inputs import SLOTS, Inputs
-from tireobs_can.protocol.network import INPUT_MESSAGES, Network
+from tireobs_can.protocol.network import ACCEL_MESSAGE, INPUT_MESSAGES, Network
 from tireobs_can.protocol.vehicle_network import Binding
 
 
@@ -82,6 +88,8 @@ class FrameDecoder:
         cols = frame_columns(accepted, self.t0)
         if self.t0 is None:
             self.t0 = float(cols["t_bus"][0])
+        if ACCEL_MESSAGE in accepted:  # the vectorised reader's: at each wheel speed
+            cols["accel"] = accel_at_wheel_speeds(accepted, cols, self.inputs)
         if reverse is not None:
             rows = cols["wheel_speed_row"] == 1.0
             cols["reverse"] = np.zeros(len(rows))
@@ -103,6 +111,7 @@ class FrameDecoder:
         reverse: list[bool] = []
         known: list[int] = []  # 2: torque known, 1: defined but stale, 0: not defined
         drive: list[list[float]] = []
+        accel: list[float] = []  # the acceleration at each wheel speed
         other = 0
         k = self.position - 1
         for k, msg in enumerate(messages, start=self.position):
@@ -122,6 +131,7 @@ class FrameDecoder:
                 stamps.append(t)
                 values.append(list(latest[name]))
                 if name == "WheelSpeeds":
+                    accel.append(inputs.logged_acceleration(t))
                     reverse.append(inputs.reverse)
                     known.append(inputs.torque_known(t) + inputs.torque_defined(t))
                 inputs.new_wheel_speed = False
@@ -133,6 +143,9 @@ class FrameDecoder:
         car = isinstance(self.network, Binding)
         cols = self.columns(accepted, np.array(reverse, dtype=np.float64) if car else None,
                             np.array(known, dtype=np.float64) if car else None)
+        if cols is not None and inputs.has_acceleration:
+            cols["accel"] = np.full(len(cols["t"]), np.nan)
+            cols["accel"][cols["wheel_speed_row"] == 1.0] = accel
         if cols is not None and self.composed:  # one composed torque per wheel-speed row
             rows = cols["wheel_speed_row"] == 1.0
             composed = np.array(drive, dtype=np.float64).reshape(-1, 4)

@@ -21,13 +21,13 @@ from tireobs_can.core.driveline import Driveline
 from tireobs_can.errors import FrameError, Reject
 from tireobs_can.protocol.e2e import CounterMonitor, CounterStatus
 from tireobs_can.protocol.network import (
-    INPUT_MESSAGES,
     MessageCodec,
     Network,
     wheel_signals,
 )
 
 __all__ = [
+    "ACCEL_SLOT",
     "MIN_STALE_BUDGET",
     "SLOTS",
     "InputSource",
@@ -38,6 +38,7 @@ __all__ = [
 ]
 
 SLOTS = ("wheel_speed", "brake_pressure", "drive_torque")
+ACCEL_SLOT = "acceleration"  # optional: the body's longitudinal acceleration (m/s^2)
 
 
 MIN_STALE_BUDGET = 0.05  # s: never flag an input stale sooner (production inputs come at 10-20 ms)
@@ -110,12 +111,16 @@ class OwnInput:
     def decode(self, data: bytes | bytearray) -> list[float]:
         values, out = self.codec.decode(data), self.values
         k = self.keys
+        if len(k) == 1:  # the accelerometer: one value for the car
+            out[0] = values[k[0]]
+            return out
         out[0], out[1], out[2], out[3] = values[k[0]], values[k[1]], values[k[2]], values[k[3]]
         return out
 
 
 def own_sources(network: Network) -> list[OwnInput]:
-    return [OwnInput(network[n], slot) for n, slot in zip(INPUT_MESSAGES, SLOTS)]
+    slots = (*SLOTS, ACCEL_SLOT)
+    return [OwnInput(network[n], slots[i]) for i, n in enumerate(network.input_messages)]
 
 
 class Inputs:
@@ -131,6 +136,9 @@ class Inputs:
                                        else sources)
         self.sources = {s.frame_id: s for s in srcs}
         self.name_of = {s.slot: s.name for s in srcs}  # slot -> message
+        for s in srcs:  # a car's accelerometer: one more signal of a message
+            if any(tap.role == "acceleration" for tap in s.taps):
+                self.name_of[ACCEL_SLOT] = s.name
         names = [s.name for s in srcs]
         self.reverse = False  # the car reverses (a wheel speed below zero, or a flag)
         # the counter check and the rates time gaps with the driver's stamps; False: with the
@@ -139,6 +147,11 @@ class Inputs:
         self.wheel_speed = [math.nan] * 4
         self.brake_pressure = [math.nan] * 4
         self.drive_torque = [math.nan] * 4
+        self.acceleration = math.nan  # m/s^2, forward positive (NaN: none on this bus yet)
+        self.has_acceleration = ACCEL_SLOT in self.name_of
+        # messages the estimator runs without: the accelerometer's alone
+        self.optional = {s.name for s in srcs if s.slot == ACCEL_SLOT or (
+            s.slot == "aux" and all(tap.role == "acceleration" for tap in s.taps))}
         self.new_wheel_speed = False  # a WheelSpeeds frame arrived since take_wheel_speed()
         self.wheel_speed_time = -math.inf  # arrival of the freshest accepted WheelSpeeds
         self.wheel_speed_stamp: float | None = None  # and its driver timestamp (wall clock)
@@ -171,7 +184,11 @@ class Inputs:
         # brake flags (the ESC brakes on its own, an ABS modulates): the brake torque is not
         # known until unknown_hold s after the last raised flag
         brake: Any = next((s for s in srcs if s.slot == "brake_pressure"), None)
-        self.unknown_hold = getattr(getattr(brake, "spec", None), "unknown_hold", 0.0)
+        spec = getattr(brake, "spec", None)
+        self.unknown_hold = getattr(spec, "unknown_hold", 0.0)
+        # a pedal flag counts for an uncalibrated pressure only (a calibrated one is known
+        # while pressed)
+        self.pedal_counts = getattr(brake, "uncalibrated", False)
         self.brake_unknown_until = -math.inf
 
     @property
@@ -213,6 +230,8 @@ class Inputs:
             self._tap(taps, src.tapped, t)  # type: ignore[attr-defined]
         if src.slot == "drive_torque" and self.driveline is not None:
             self.driveline.torque_sample(t, values[0])
+        elif src.slot == ACCEL_SLOT:
+            self.acceleration = values[0]
         elif src.slot != "aux":
             self._targets[src.slot][:] = values
         if src.reverse or self._reversing:
@@ -241,7 +260,9 @@ class Inputs:
             if not math.isfinite(x):
                 continue
             role = tap.role
-            if tap.flag:
+            if role == "acceleration":
+                self.acceleration = x
+            elif tap.flag:
                 if x:
                     self.brake_unknown_until = t + self.unknown_hold
             elif dl is None:
@@ -306,8 +327,20 @@ class Inputs:
         return name is not None and self.fresh(name, t)
 
     def started(self) -> bool:
-        """Every input message has been received at least once."""
-        return all(n > 0 for n in self.accepted.values())
+        """Every input message but the optional accelerometer has been received once."""
+        return all(n > 0 for name, n in self.accepted.items() if name not in self.optional)
+
+    def fresh_acceleration(self, t: float) -> float:
+        """The acceleration if its message is fresh, else NaN."""
+        return self.acceleration if self.fresh_slot(ACCEL_SLOT, t) else math.nan
+
+    def logged_acceleration(self, t: float) -> float:
+        """The acceleration within its DBC's budget, else NaN (a replay's: the same
+        whichever reader decoded the log)."""
+        name = self.name_of.get(ACCEL_SLOT)
+        if name is None or t - self.received_at[name] > self.dbc_budget[name]:
+            return math.nan
+        return self.acceleration
 
 
 def format_rejections(counts: Sequence[int] | Mapping[str, int]) -> str:

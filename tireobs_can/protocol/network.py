@@ -32,6 +32,8 @@ from tireobs_can.protocol.layout import FrameLayout
 WHEEL_SUFFIXES = ("FL", "FR", "RL", "RR")
 # Message roles: what the estimator reads and what it sends.
 INPUT_MESSAGES = ("WheelSpeeds", "BrakePressures", "DriveTorque")
+# An optional input: the body's longitudinal acceleration (one signal, not per wheel).
+ACCEL_MESSAGE, ACCEL_SIGNAL = "VehicleAccel", "LongAccel"
 OUTPUT_MESSAGES = ("TireForces", "VehicleSpeedEst", "EstimatorStatus", "EstimatorDiag")
 TRUTH_MESSAGE = "VehicleSpeedRef"
 # Test bench only, lockstep runs (docs/can.md#lockstep): the plant's "sample sent" and the
@@ -46,7 +48,10 @@ WHEEL_SIGNAL = {"WheelSpeeds": "WheelSpeed", "BrakePressures": "BrakePressure",
 
 @cache
 def wheel_signals(message: str) -> tuple[str, ...]:
-    """The per-wheel signal names of a message, FL FR RL RR (made once: the tick asks often)."""
+    """The per-wheel signal names of a message, FL FR RL RR (made once: the tick asks often);
+    the accelerometer's one signal for its message."""
+    if message == ACCEL_MESSAGE:
+        return (ACCEL_SIGNAL,)
     return tuple(f"{WHEEL_SIGNAL[message]}_{w}" for w in WHEEL_SUFFIXES)
 
 
@@ -181,7 +186,12 @@ class Network:
         return self.codecs[name]
 
     def input_ids(self) -> list[int]:
-        return [self.codecs[n].frame_id for n in INPUT_MESSAGES]
+        return [self.codecs[n].frame_id for n in self.input_messages]
+
+    @property
+    def input_messages(self) -> tuple[str, ...]:
+        """The inputs this DBC has: the three per-wheel ones, and the accelerometer's if there."""
+        return (*INPUT_MESSAGES, *((ACCEL_MESSAGE,) if ACCEL_MESSAGE in self.codecs else ()))
 
 
 def relocated(db: Database, base_id: int) -> Database:

@@ -20,13 +20,14 @@ from tireobs_can.errors import ConfigError, TireobsError
 from tireobs_can.fields import mapping, number
 
 WHEELS = ("FL", "FR", "RL", "RR")
-KINDS = ("wheel_speed", "brake_pressure", "brake_torque", "drive_torque")
+KINDS = ("wheel_speed", "brake_pressure", "brake_torque", "drive_torque", "acceleration")
 # Units a signal may carry, to the estimator's unit (rad/s for angular, m/s for linear speeds).
 SPEED_UNITS = {"km/h": 1 / 3.6, "m/s": 1.0, "mph": 0.44704}  # linear: omega = v / radius
 ANGULAR_UNITS = {"rad/s": 1.0, "rpm": 2 * 3.141592653589793 / 60}
 UNITS = {"wheel_speed": (*SPEED_UNITS, *ANGULAR_UNITS),
          "brake_pressure": ("bar", "kPa", "MPa", "raw"),
-         "brake_torque": ("N.m",), "drive_torque": ("N.m",)}
+         "brake_torque": ("N.m",), "drive_torque": ("N.m",), "acceleration": ("m/s^2", "g")}
+ACCEL_TO_MS2 = {"m/s^2": 1.0, "g": 9.81}
 PRESSURE_TO_BAR = {"bar": 1.0, "kPa": 0.01, "MPa": 10.0}
 CHECKS = ("checksum", "counter", "e2e")
 TORQUE_AT = ("wheels", "crank", "percent")
@@ -68,6 +69,8 @@ class InputMap:
     # unit "raw": the signal's value to bar (a calibration); None: uncalibrated, the brake is
     # known only while its pedal flag says released (and then it is zero)
     raw_scale: float | None = None
+    # acceleration: m/s^2 added after the sign (the sensor's known zero error)
+    offset: float = 0.0
 
     @property
     def shared(self) -> bool:
@@ -88,6 +91,8 @@ class VehicleParams:
     rolling_radius: tuple[float, float] = (0.3, 0.3)  # m, front and rear axle
     wheel_load: tuple[float, float] = (4000.0, 4000.0)  # N on one wheel, front and rear
     wheel_inertia: float = 1.0  # kg m^2
+    drag: float | None = None  # Cx, N s^2/m^2 of the car (0.5 rho cd A); None: the observers'
+    rolling_resistance: float = 0.0  # N, the four tires': in the forces, not in M a + drag
 
 
 @dataclass(frozen=True)
@@ -141,7 +146,7 @@ class VehicleProfile:
         said = {"pedal": "the pedal is pressed", "abs": "the ABS modulates",
                 "esc": "the ESC or the cruise control brakes"}
         for ref, _, means in brake.unknown_when:
-            if not (means == "pedal" and uncalibrated):
+            if means != "pedal":  # (a pedal flag counts only for an uncalibrated pressure)
                 out.append(f"tire forces while {said[means]} ({ref.message}.{ref.signal}), and "
                            f"{brake.unknown_hold * 1e3:.0f} ms after")
         dl = self.inputs["drive_torque"].driveline
@@ -186,6 +191,7 @@ _INPUT_KEYS = {"message", "signals", "signal", "unit", "checks", "brake_gain", "
 _DRIVE_KEYS = {"at", "efficiency", "engine_inertia", "delay_ms", "gear_ratios", "lock_speed",
                "lock_slip", "ratio_tolerance", "steady_ms", "min_speed", *RATIO_SIGNALS}
 _BRAKE_KEYS = {"unknown_when", "unknown_hold_ms", "raw_scale"}
+_ACCEL_KEYS = {"sign", "offset"}
 
 
 def _signal_ref(raw: Any, key: str, extra: frozenset[str] | set[str] = frozenset()
@@ -306,7 +312,7 @@ def _brake(raw: dict[str, Any], kind: str, key: str
 
 
 def _input(kind: str, raw: Any, key: str) -> InputMap:
-    raw = mapping(raw, key, _INPUT_KEYS | _DRIVE_KEYS | _BRAKE_KEYS)
+    raw = mapping(raw, key, _INPUT_KEYS | _DRIVE_KEYS | _BRAKE_KEYS | _ACCEL_KEYS)
     if not isinstance(raw.get("message"), str) or not raw["message"]:
         raise ConfigError(f"{key}.message: expected the message's name")
     if ("signals" in raw) == ("signal" in raw):
@@ -343,6 +349,20 @@ def _input(kind: str, raw: Any, key: str) -> InputMap:
         for k in ("brake_gain", "split", "ratio"):
             if k in raw:
                 raise ConfigError(f"{key}.{k}: only for one signal shared by the wheels")
+    offset = 0.0
+    if kind == "acceleration":
+        if len(signals) != 1:
+            raise ConfigError(f"{key}.signal: the car's one longitudinal acceleration")
+        sign = raw.get("sign", 1)
+        if sign not in (1, -1):
+            raise ConfigError(f"{key}.sign: 1 (braking reads negative) or -1 (it reads "
+                              f"positive), got {sign!r}")
+        share = (sign * ACCEL_TO_MS2[unit],) * 4
+        offset = number(raw.get("offset", 0.0), f"{key}.offset", -5.0, 5.0)
+    else:
+        for k in _ACCEL_KEYS:
+            if k in raw:
+                raise ConfigError(f"{key}.{k}: only for the acceleration")
     invalid_raw = raw.get("invalid_raw", [])
     if not isinstance(invalid_raw, list) or any(
             isinstance(x, bool) or not isinstance(x, int) for x in invalid_raw):
@@ -362,7 +382,7 @@ def _input(kind: str, raw: Any, key: str) -> InputMap:
         _flags(raw.get("reverse_when", {}), f"{key}.reverse_when"),
         tuple(invalid_raw),
         None if cycle is None else number(cycle, f"{key}.cycle_ms", positive=True) / 1e3,
-        at, driveline, refs, unknown, hold, raw_scale)
+        at, driveline, refs, unknown, hold, raw_scale, offset)
 
 
 _TOP_KEYS = {"name", "description", "dbc", "inputs", "vehicle", "estimates_base_id",
@@ -386,13 +406,17 @@ def parse_profile(raw: Any, source: str) -> VehicleProfile:
         if "brake_pressure" in inputs and "brake_torque" in inputs:
             raise ConfigError("inputs: brake_pressure or brake_torque, not both")
         veh = mapping(raw.get("vehicle") or {}, "vehicle",
-                      {"rolling_radius", "wheel_load", "wheel_inertia"})
+                      {"rolling_radius", "wheel_load", "wheel_inertia", "drag",
+                       "rolling_resistance"})
         d = VehicleParams()
         params = VehicleParams(
             _pair(veh.get("rolling_radius", list(d.rolling_radius)), "vehicle.rolling_radius"),
             _pair(veh.get("wheel_load", list(d.wheel_load)), "vehicle.wheel_load"),
             number(veh.get("wheel_inertia", d.wheel_inertia), "vehicle.wheel_inertia",
-                   positive=True))
+                   positive=True),
+            number(veh["drag"], "vehicle.drag", 0.0, 10.0) if "drag" in veh else None,
+            number(veh.get("rolling_resistance", 0.0), "vehicle.rolling_resistance", 0.0,
+                   5000.0))
         base = raw.get("estimates_base_id")
         if base is not None and (isinstance(base, bool) or not isinstance(base, int)
                                  or not 0 <= base <= 0x7F0):

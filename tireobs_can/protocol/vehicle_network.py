@@ -58,7 +58,7 @@ class Tap:
     """One more signal of a message that an input needs (an engine speed, a gear, a flag):
     read after the frame passed its checks, in the signal's physical value."""
 
-    role: str  # engine_speed, turbine_speed, gear, reference; brake_unknown:<means>
+    role: str  # engine_speed, turbine_speed, gear, reference, acceleration; brake_unknown:..
     field: BitField
     scale: float
     offset: float
@@ -317,10 +317,16 @@ class VehicleNetwork:
             for ref, value, means in spec.unknown_when:
                 extra.setdefault(ref.message, []).append(
                     (f"brake_unknown:{means}", ref.signal, value, ref.checks))
-        own = {spec.message for spec in profile.inputs.values()}
+        # the accelerometer: one more signal of a message (often one an input reads already)
+        accel = profile.inputs.get("acceleration")
+        if accel is not None:
+            extra.setdefault(accel.message, []).append(
+                ("acceleration", accel.signals[0], 1, accel.checks))
+        own = {spec.message for kind, spec in profile.inputs.items() if kind != "acceleration"}
         for kind, spec in profile.inputs.items():
-            self.inputs[kind] = self._bind(kind, spec, obs_radius, brake_gain,
-                                           extra.get(spec.message, []))
+            if kind != "acceleration":
+                self.inputs[kind] = self._bind(kind, spec, obs_radius, brake_gain,
+                                               extra.get(spec.message, []))
         for message, taps in extra.items():  # messages of other signals only
             if message not in own:
                 checks = tuple(sorted({c for *_, cs in taps for c in cs}))
@@ -367,6 +373,11 @@ class VehicleNetwork:
             counter_names = []
         counter = [BitField.of(msg.get_signal_by_name(n), msg.length) for n in counter_names]
         taps = [Tap.of(role, msg, name, value) for role, name, value, _ in extra]
+        accel = self.profile.inputs.get("acceleration")
+        for i, tap in enumerate(taps):
+            if tap.role == "acceleration" and accel is not None:  # its sign, unit, zero
+                k = accel.share[0]
+                taps[i] = replace(tap, scale=tap.scale * k, offset=tap.offset * k + accel.offset)
         return MappedInput(spec, msg, checksum, checksum_field, counter,
                            self.profile.vehicle.rolling_radius, obs_radius, brake_gain, taps)
 

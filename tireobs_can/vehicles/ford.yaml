@@ -16,6 +16,8 @@ vehicle:
   rolling_radius: 0.36
   wheel_load: [4800, 3800]
   wheel_inertia: 1.4
+  drag: 0.55                # N s^2/m^2: 0.5 rho cd A (cd 0.35, 2.6 m^2), nominal
+  rolling_resistance: 205   # N: 0.012 M g, nominal (tireobs-can calibrate)
 inputs:
   wheel_speed:
     message: WheelSpeed
@@ -30,6 +32,10 @@ inputs:
     unknown_when:
       - {message: DesiredTorqBrk, signal: AbsActv_B_Actl, value: 1, means: abs}
       - {message: DesiredTorqBrk, signal: StabCtlBrkActv_B_Actl, value: 1, means: esc}
+  acceleration:               # compensated longitudinal acceleration, 20 ms
+    message: BrakeSnData_3
+    signal: VehLongComp_A_Actl
+    unit: m/s^2
   drive_torque:
     message: VehicleOperatingModes
     signal: PrplWhlTot2_Tq_Actl

@@ -18,6 +18,8 @@ vehicle:
   rolling_radius: 0.322   # m, 215/55 R16
   wheel_load: [4000, 2800]
   wheel_inertia: 1.0
+  drag: 0.37                # N s^2/m^2: 0.5 rho cd A (cd 0.27, 2.3 m^2), nominal
+  rolling_resistance: 165   # N: 0.012 M g, nominal (tireobs-can calibrate)
 inputs:
   wheel_speed:
     message: WHEEL_SPEEDS
@@ -36,6 +38,11 @@ inputs:
          checks: [checksum, counter]}
       - {message: BRAKE_COMMAND, signal: COMPUTER_BRAKE_REQUEST, value: 1, means: esc,
          checks: [checksum, counter]}
+  acceleration:               # the DBC's factor -0.02 gives it forward positive
+    message: KINEMATICS
+    signal: LONG_ACCEL
+    unit: m/s^2
+    checks: [checksum, counter]
   drive_torque:
     message: GAS_PEDAL_2
     signal: ENGINE_TORQUE_ESTIMATE

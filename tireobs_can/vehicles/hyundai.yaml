@@ -17,6 +17,8 @@ vehicle:
   rolling_radius: 0.33
   wheel_load: [4300, 3300]
   wheel_inertia: 1.1
+  drag: 0.42                # N s^2/m^2: 0.5 rho cd A (cd 0.30, 2.3 m^2), nominal
+  rolling_resistance: 180   # N: 0.012 M g, nominal (tireobs-can calibrate)
 inputs:
   wheel_speed:
     message: WHL_SPD11
@@ -36,6 +38,10 @@ inputs:
     unknown_when:
       - {message: TCS11, signal: ABS_ACT, value: 1, means: abs}
       - {message: TCS11, signal: ESP_CTL, value: 1, means: esc}
+  acceleration:               # in the brake pressure's message
+    message: ESP12
+    signal: LONG_ACCEL
+    unit: m/s^2
   drive_torque:
     message: EMS11
     signal: TQI_ACOR

@@ -22,6 +22,8 @@ vehicle:
   rolling_radius: 0.355   # m, 225/65 R17
   wheel_load: [4400, 3700]  # N per wheel, front and rear
   wheel_inertia: 1.6
+  drag: 0.52                # N s^2/m^2: 0.5 rho cd A (cd 0.33, 2.6 m^2), nominal
+  rolling_resistance: 190   # N: 0.012 M g, nominal (tireobs-can calibrate)
 inputs:
   wheel_speed:
     message: WHEEL_SPEEDS
@@ -37,6 +39,11 @@ inputs:
       - {message: BRAKE_MODULE, signal: BRAKE_PRESSED, value: 1, means: pedal}
       - {message: PCM_CRUISE, signal: ACC_BRAKING, value: 1, means: esc, checks: [checksum]}
       - {message: VSC1S07, signal: FABS, value: 1, means: abs}
+  acceleration:               # the body's; it decodes with the opposite sign (braking +)
+    message: KINEMATICS
+    signal: ACCEL_X
+    unit: m/s^2
+    sign: -1
   drive_torque:
     message: GAS_PEDAL
     signal: ETQREAL

@@ -20,6 +20,8 @@ vehicle:
   rolling_radius: 0.316   # m, 205/55 R16
   wheel_load: [4300, 3000]
   wheel_inertia: 0.9
+  drag: 0.36                # N s^2/m^2: 0.5 rho cd A (cd 0.27, 2.2 m^2), nominal
+  rolling_resistance: 175   # N: 0.012 M g, nominal (tireobs-can calibrate)
 inputs:
   wheel_speed:
     message: ESP_19
@@ -41,6 +43,11 @@ inputs:
          checks: [checksum, counter]}
       - {message: ESP_21, signal: ESP_Eingriff, value: 1, means: esc,
          checks: [checksum, counter]}
+  acceleration:
+    message: ESP_02
+    signal: ESP_Laengsbeschl
+    unit: m/s^2
+    checks: [checksum, counter]
   drive_torque:
     message: Motor_11
     signal: MO_Mom_Ist_Summe

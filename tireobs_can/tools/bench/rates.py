@@ -50,6 +50,10 @@ def as_on_the_bus(cols: dict[str, np.ndarray], period: float, jitter: float = 0.
             col = np.full(len(t), np.nan)
             col[rows] = np.round(cols[key][rows] / lsb) * lsb
             out[key] = col
+    if "accel" in cols:  # the accelerometer's frames (VehicleAccel, 0.01 m/s^2), as often
+        rows = common if common is not None else arrivals(t, period, jitter, rng)
+        out["accel"] = np.full(len(t), np.nan)
+        out["accel"][rows] = np.round(cols["accel"][rows] / 0.01) * 0.01
     return out
 
 
