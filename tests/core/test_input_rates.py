@@ -228,8 +228,10 @@ def test_hand_set_poles_are_used_at_every_interval():
 
 def _looped(cols: dict[str, np.ndarray], times: int) -> dict[str, np.ndarray]:
     """The run ``times`` over, end to start, as the plant's --loop sends it: from standstill
-    straight back to the start's speed (a restarted sensor or plant, D18)."""
-    out = {k: np.concatenate([v] * times) for k, v in cols.items()}
+    straight back to the start's speed (a restarted sensor or plant, D18). Without the
+    accelerometer: no car jumps from standstill to speed (the aid would rightly hold the
+    forces' VALID while its speed and the wheels' disagree)."""
+    out = {k: np.concatenate([v] * times) for k, v in cols.items() if k != "accel"}
     out["t"] = np.arange(len(out["t"])) * (cols["t"][1] - cols["t"][0])
     return out
 

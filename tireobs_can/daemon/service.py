@@ -26,6 +26,7 @@ from dataclasses import replace
 import can
 
 from tireobs_can.config import Config, load_profile, observer_params
+from tireobs_can.core.acceleration import AccelerationAid, accel_params
 from tireobs_can.core.estimator import Estimator, make_estimator, observer_description
 from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
 from tireobs_can.core.types import Health, VehicleEstimate
@@ -104,6 +105,11 @@ class EstimatorService:
         self.reference = WheelSpeedReference(ReferenceParams(radius=params.radius)) \
             if self.has_torque and self.binding.vehicle is not None else None
         self.ref_estimate: VehicleEstimate | None = None
+        # the accelerometer, where the bus has one: the speed while every wheel slips, the
+        # forces' balance with the car's acceleration (core.acceleration)
+        self.aid = AccelerationAid(accel_params(
+            params, self.binding.profile.vehicle.rolling_resistance)) \
+            if self.inputs.has_acceleration else None
         self.torque_ok = False  # the last tick's: the wheel torque known
         self._speed_name = self.inputs.name_of["wheel_speed"]
         self._torque_was_defined = True  # a start waits for its first wheel speed anyway
@@ -192,6 +198,12 @@ class EstimatorService:
         if self.reference is not None:
             self.ref_estimate = self.reference.step(dt, speeds if speeds is not None
                                                     else (None,) * 4)
+        if self.aid is not None:
+            self.aid.reading(inp.fresh_acceleration(now))
+            if self.ref_estimate is None or torque_ok:
+                est = self.estimate = self.aid.step(dt, est)
+            else:  # the speed is the reference's while the torque is unknown
+                self.ref_estimate = self.aid.step(dt, self.ref_estimate)
         health = [self._health(int(e.health), i, torque_ok) for i, e in enumerate(est.wheels)]
         if inp.reverse:  # the car reverses: nothing here holds backwards (docs/vehicles.md)
             health = [(h & ~VALID) | STALE for h in health]

@@ -13,6 +13,7 @@ import itertools
 
 import numpy as np
 
+from tireobs_can.core.acceleration import AccelerationAid, accel_params, aid_columns
 from tireobs_can.core.estimator import Backend, Estimator, make_estimator
 from tireobs_can.core.params import DEFAULT_BRAKE_GAIN, ObserverParams
 from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
@@ -49,7 +50,8 @@ class StreamEstimator:
 
     def __init__(self, params: ObserverParams | None = None,
                  brake_gain: float = DEFAULT_BRAKE_GAIN, *, fixed: bool = False,
-                 backend: Backend = "auto", torque: bool = True) -> None:
+                 backend: Backend = "auto", torque: bool = True, rolling: float = 0.0
+                 ) -> None:
         self.params, self.brake_gain, self.torque = params, brake_gain, torque
         self.fixed, self.backend = fixed, backend
         self._est: Estimator | None = None
@@ -57,6 +59,9 @@ class StreamEstimator:
         self._held: dict[str, float] = {}  # each held column's last value
         self._t_prev: float | None = None
         self._known_last = 1.0  # the last chunk's torque_defined
+        # the accelerometer (an ``accel`` column, four wheels): the speed while every wheel
+        # slips, the forces' balance (core.acceleration)
+        self._aid = AccelerationAid(accel_params(params or ObserverParams(), rolling))
 
     def _hold(self, cols: dict[str, np.ndarray], name: str) -> np.ndarray:
         out = held(cols[name], self._held.get(name, 0.0))
@@ -141,6 +146,9 @@ class StreamEstimator:
                 res[k] = np.where(unknown, np.asarray(ref[k], dtype=res[k].dtype), res[k])
             res["health"] = np.where(unknown, (res["health"] & ~int(Health.VALID))
                                      | int(Health.STALE), res["health"])
+        if "accel" in cols and len(suffixes) == 4:
+            aid_columns(self._aid, t, np.asarray(cols["accel"], dtype=np.float64), omega, res,
+                        t_prev)
         if len(t):
             self._t_prev = float(t[-1])
         if "reverse" in cols:  # backwards: nothing is VALID (the wheel speeds' magnitude was used)

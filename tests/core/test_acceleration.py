@@ -1,0 +1,156 @@
+"""The accelerometer beside the wheel observers (core.acceleration): the speed while every wheel
+slips, the forces' balance, and what the car profiles read of it."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from firmware_sim.scenario import load_scenario
+from firmware_sim.sensors import AccelerometerConfig
+from firmware_sim.simulate import run
+from tireobs_can.core.acceleration import AccelerationAid, AccelParams
+from tireobs_can.core.types import Health, VehicleEstimate, WheelEstimate
+from tireobs_can.core.vehicle import WHEELS
+from tireobs_can.offline.estimation import estimate_columns
+from tireobs_can.tools.bench.rates import FORCE_BOUND, as_on_the_bus
+
+
+def _speed_rmse(cols: dict[str, np.ndarray], est: dict[str, np.ndarray]) -> float:
+    return float(np.sqrt(np.mean((est["v_hat"] - cols["v_true"]) ** 2)))
+
+
+def _false_valid(cols, est, load: float = 4000.0) -> float:
+    ok = np.array([(est[f"health_{w}"].astype(int) & Health.VALID) != 0 for w in WHEELS])
+    err = np.array([np.abs(est[f"F_hat_{w}"] - cols[f"F_true_{w}"]) for w in WHEELS])
+    return float(np.mean(ok & (err > FORCE_BOUND * load)))
+
+
+@pytest.fixture(scope="module")
+def wet_lock():
+    return run(load_scenario("wet_lock"))
+
+
+@pytest.mark.parametrize("period", [1, 10, 20])
+def test_the_lock_s_speed_comes_from_the_accelerometer(wet_lock, period):
+    """Every wheel locked for 1.6 s: the observers dead-reckon the car 0.9-1.4 m/s RMS wrong
+    (2.1-2.4 m/s at worst); with the accelerometer the speed stays within 0.3 m/s RMS."""
+    bus = as_on_the_bus(wet_lock, period * 1e-3) if period > 1 else wet_lock
+    without = estimate_columns({k: v for k, v in bus.items() if k != "accel"})
+    aided = estimate_columns(bus)
+    assert _speed_rmse(wet_lock, without) > 0.8  # the case is a real one
+    assert _speed_rmse(wet_lock, aided) <= 0.3
+    assert np.max(np.abs(aided["v_hat"] - wet_lock["v_true"])) <= 0.5
+    # the dead-reckoned speed is never called valid, and no force is VALID on it
+    locked = wet_lock["t"] > 0.7
+    assert not np.any(aided["v_valid"][locked & (wet_lock["t"] < 2.0)])
+
+
+def test_a_grade_and_a_zero_error_are_learnt_before_the_lock():
+    """On a 6 % downhill with a sensor reading 0.2 m/s^2 high, the offset (grade and zero
+    error, 0.79 m/s^2) is learnt from the wheels before the brakes go on."""
+    sc = load_scenario("wet_lock")
+    sc = replace(sc, grade=replace(sc.grade, value=(-6.0,)),
+                 accelerometer=AccelerometerConfig(noise=0.1, bias=0.2))
+    cols = run(sc)
+    est = estimate_columns(cols)
+    assert _speed_rmse(cols, est) <= 0.3
+    assert np.all(cols["grade_true"] == -6.0)
+    # the plant: the reading is v' + g sin(grade) + bias, so the mean gap is the offset
+    dv = np.gradient(cols["v_true"], cols["t"])
+    offset = float(np.mean(cols["accel"] - dv))
+    assert offset == pytest.approx(0.2 - 9.81 * math.sin(math.atan(0.06)), abs=0.02)
+
+
+def test_no_reading_changes_nothing(wet_lock):
+    cols = {**wet_lock, "accel": np.full(len(wet_lock["t"]), np.nan)}
+    none = estimate_columns({k: v for k, v in wet_lock.items() if k != "accel"})
+    nan = estimate_columns(cols)
+    for k in none:
+        assert np.array_equal(none[k], nan[k], equal_nan=True), k
+
+
+def test_a_reading_that_stops_is_not_dead_reckoned_on(wet_lock):
+    """The accelerometer's frames stop before the lock: its last reading is stale by then,
+    so the speed is the observers' own (not an old acceleration integrated)."""
+    cols = dict(wet_lock)
+    cols["accel"] = np.where(wet_lock["t"] < 0.3, wet_lock["accel"], np.nan)
+    stale = estimate_columns(cols)
+    none = estimate_columns({k: v for k, v in wet_lock.items() if k != "accel"})
+    late = wet_lock["t"] > 0.5
+    assert np.array_equal(stale["v_hat"][late], none["v_hat"][late])
+
+
+@pytest.mark.parametrize("scenario", ["paper_braking", "abs_cycling", "wet_abs", "mu_jump"])
+def test_a_brake_gain_30_percent_high_is_seen_in_the_balance(scenario):
+    """The estimator's brake gain 30 % above the car's: every braked force too large by the
+    same share. The forces' balance against the accelerometer takes most of those VALIDs
+    away (what remains are errors below its gate: the car's mass is known to 15 %)."""
+    sc = load_scenario(scenario)
+    cols = run(sc)
+    without = estimate_columns({k: v for k, v in cols.items() if k != "accel"},
+                               brake_gain=1.3 * sc.brake_gain)
+    aided = estimate_columns(cols, brake_gain=1.3 * sc.brake_gain)
+    before, after = _false_valid(cols, without), _false_valid(cols, aided)
+    assert before > 0.05
+    assert after <= 0.3 * before and after <= 0.025, (before, after)
+    # and with the right gain it costs little VALID
+    right = estimate_columns(cols)
+    plain = estimate_columns({k: v for k, v in cols.items() if k != "accel"})
+    share = [np.mean([(r[f"health_{w}"].astype(int) & 1) != 0 for w in WHEELS])
+             for r in (right, plain)]
+    assert share[0] >= share[1] - 0.08, share
+
+
+def _estimate(v: float, forces: tuple[float, ...], valid: bool = True) -> VehicleEstimate:
+    h = Health.VALID if valid else Health.UNCONVERGED
+    wheels = tuple(WheelEstimate(v / 0.3, v, f, 0.0, 0.0, 0.0, h) for f in forces)
+    return VehicleEstimate(v, True, 4, wheels)
+
+
+def test_the_balance_withdraws_valid_and_gives_it_back():
+    aid = AccelerationAid(AccelParams(mass=1600.0, drag=0.0))
+    right, wrong = (-1600.0,) * 4, (-2600.0,) * 4  # M a = -6400 N at -4 m/s^2
+    for _ in range(300):  # 0.3 s: the speed filter learns nothing (not quiet), no matter
+        aid.reading(-4.0)
+        out = aid.step(0.001, _estimate(20.0, right))
+    assert all(e.health & Health.VALID for e in out.wheels) and aid.balance_ok
+    aid.reading(-4.0)
+    out = aid.step(0.001, _estimate(20.0, wrong))  # 4 kN off: the residual's low-pass ...
+    assert all(e.health & Health.VALID for e in out.wheels)
+    for _ in range(100):  # ... crosses the gate (1560 N) within 0.1 s, held 30 ms
+        aid.reading(-4.0)
+        out = aid.step(0.001, _estimate(20.0, wrong))
+    assert not aid.balance_ok
+    assert not any(e.health & Health.VALID for e in out.wheels)
+    assert all(e.health & Health.UNCONVERGED for e in out.wheels)
+    for _ in range(400):
+        aid.reading(-4.0)
+        out = aid.step(0.001, _estimate(20.0, right))
+    assert aid.balance_ok and all(e.health & Health.VALID for e in out.wheels)
+
+
+def test_a_car_profile_reads_its_accelerometer_with_its_sign():
+    """Toyota's KINEMATICS ACCEL_X decodes braking positive (the profile's sign -1); the plant
+    writes it in that format and the estimator reads the car's deceleration as negative."""
+    from tireobs_can.config import load_profile
+    from tireobs_can.protocol.inputs import Inputs
+    from tireobs_can.protocol.vehicle_network import bind_profile
+
+    for name in ("toyota", "vw_mqb", "honda", "ford", "hyundai"):
+        binding = bind_profile(load_profile(name), 0.3, 20.0)
+        src = next(s for s in binding.sources
+                   if any(t.role == "acceleration" for t in s.taps))
+        inputs = Inputs(binding.sources)
+        frame = src.encode([math.nan] * 4 if src.slot == "aux" else [0.0] * 4, 0,
+                           {"acceleration": -4.2})
+        if name == "toyota":  # braking reads positive on the wire
+            tap = next(t for t in src.taps if t.role == "acceleration")
+            raw = tap.field.get(int.from_bytes(frame, "little"), int.from_bytes(frame, "big"))
+            assert raw * 0.03589 - 18.375 == pytest.approx(4.2, abs=0.02)
+        inputs.receive(src.frame_id, frame, 1.0)
+        assert inputs.fresh_acceleration(1.0) == pytest.approx(-4.2, abs=0.04), name
+        assert math.isnan(inputs.fresh_acceleration(5.0))  # stale

@@ -1,0 +1,254 @@
+"""The car's longitudinal accelerometer beside the wheel observers (pure, no I/O, no clock).
+
+An accelerometer on the body reads the specific force along the car,
+
+    a_m = v' + g sin(grade) + bias,
+
+which no wheel can fool: it is how the speed is known while every wheel slips, and the check of
+the four forces' sum. Two uses (docs/observer.md#the-accelerometer):
+
+**Speed.** While the wheels give the speed (the estimate's speed is valid), a second-order
+complementary filter follows it and learns the reading's offset b = g sin(grade) + bias:
+
+    v_a' = a_m - b + 2 wn (v - v_a),    b' = -wn^2 (v - v_a)        (critically damped, wn)
+
+While no wheel gives it (locked or spinning, the release of a lock) v_a runs on a_m - b alone,
+b frozen, and is the car's speed; its error grows with the offset's change since (a grade that
+changes, the body's pitch under braking): 0.1 m/s^2 for 2 s is 0.2 m/s. When the wheels give a
+speed again it is taken only once it agrees with v_a within ``agree`` plus that growth: a wheel
+observer restarted on a wrong speed after a lock says "valid" of a speed that is not.
+
+**Balance.** The tires push the car: sum F = M a_m + Cx v^2 + F_roll (the grade is in a_m; the
+rolling resistance is in every wheel's force, as the wheel equation sees it). Both sides are
+low-passed alike over ``balance_time``; where they differ by more than
+
+    gate = balance_abs + balance_rel * |M a_m|
+
+for ``balance_hold`` s, no force is VALID (health UNCONVERGED): one of them is wrong, and which
+one the balance cannot tell. The gate is the reading's zero error and noise times the mass, and
+the mass's own uncertainty.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from tireobs_can.core.params import ObserverParams
+from tireobs_can.core.types import Health, VehicleEstimate, WheelEstimate
+
+G = 9.81
+
+
+@dataclass(frozen=True)
+class AccelParams:
+    mass: float = 1600.0  # M, kg: the car's
+    drag: float = 1.2  # Cx, N s^2/m^2: the car's aerodynamic drag
+    rolling: float = 0.0  # F_roll, N: the four tires' rolling resistance
+    radius: float = 0.3  # m: the observers' wheel (the slips in a dead-reckoned speed)
+    low_speed: float = 0.5  # m/s: slip denominator floor (as the observers')
+    wn: float = 1.0  # rad/s: the speed filter's bandwidth, once the offset is learnt
+    learn_time: float = 0.05  # s of valid wheel speed before the offset is known ...
+    learn_window: float = 2.0  # ... its mean over this long first, then the filter
+    offset_max: float = 3.0  # m/s^2: |b| beyond (a 30 % grade) is a broken sensor
+    agree: float = 0.5  # m/s: the wheels' speed taken back within this of v_a ...
+    agree_rate: float = 0.15  # ... plus this per s the speed was dead-reckoned
+    retake_time: float = 0.3  # s of disagreement before the wheels' speed is taken back
+    quiet_accel: float = 1.0  # m/s^2: the offset is learnt only below this acceleration ...
+    steady: float = 0.3  # m/s^2 ... within this of its mean over steady_time
+    steady_time: float = 0.1  # s
+    dead_reckon_max: float = 5.0  # s: then the wheels' speed is taken whatever it is
+    stale: float = 0.1  # s without a reading before it is not used
+    balance_time: float = 0.05  # s: low-pass of both sides of the balance
+    balance_abs: float = 600.0  # N
+    balance_rel: float = 0.15
+    balance_hold: float = 0.03  # s the balance must fail before the forces lose VALID
+    balance_clear: float = 0.1  # s it must hold again before they may be VALID
+    balance_memory: float = 0.2  # s a failed balance is remembered while it cannot be checked
+    min_speed: float = 2.0  # m/s: below, the drag and the standing wheels make no balance
+
+
+def accel_params(params: ObserverParams, rolling: float = 0.0) -> AccelParams:
+    """The car of the observers' parameters (four quarter cars)."""
+    return AccelParams(mass=4.0 * params.mass, drag=4.0 * params.drag, rolling=rolling,
+                       radius=params.radius, low_speed=params.low_speed)
+
+
+class AccelerationAid:
+    """The accelerometer's speed and the forces' balance, one tick at a time (``step``)."""
+
+    def __init__(self, params: AccelParams | None = None) -> None:
+        self.p = params or AccelParams()
+        self.reset()
+
+    def reset(self) -> None:
+        self.a = math.nan  # m/s^2, the freshest reading
+        self.a_lp = 0.0  # m/s^2, its mean over steady_time
+        self.since = math.inf  # s since it arrived
+        self.v = 0.0  # v_a
+        self.offset = 0.0  # b
+        self.learnt = 0.0  # s of valid wheel speed followed
+        self.integral = 0.0  # the learning's sum of a_m dt - dv
+        self.v_prev = 0.0  # the estimate's speed at the previous tick
+        self.prev_valid = False  # and whether it was valid
+        self.disagree_for = 0.0  # s the wheels' valid speed has disagreed with v_a
+        self.dead_reckoned = 0.0  # s v_a has been the speed; 0: the wheels give it
+        self.lp_force = self.lp_ma = 0.0  # both sides of the balance, low-passed
+        self.bad_for = self.good_for = 0.0
+        self.since_bad = math.inf  # s since the balance last failed
+        self.balance_ok = True
+        self.residual = 0.0  # N: sum F - (M a + Cx v^2 + F_roll), low-passed
+        self.balanced = False  # the balance was checked this tick
+        self.primed = False  # the low-passes hold a value
+
+    def reading(self, a: float) -> None:
+        """A reading of the accelerometer, m/s^2 (forward positive); NaN: not available."""
+        if math.isfinite(a):
+            self.a, self.since = a, 0.0
+
+    @property
+    def fresh(self) -> bool:
+        return self.since <= self.p.stale
+
+    def step(self, dt: float, est: VehicleEstimate) -> VehicleEstimate:
+        """The estimate with the accelerometer's speed where the wheels give none and the
+        forces' VALID withdrawn where they do not balance the car; itself without a reading."""
+        p = self.p
+        self.since += dt
+        self.balanced = False
+        if not self.fresh or dt <= 0.0:
+            if not self.fresh:
+                self.learnt = self.integral = self.dead_reckoned = 0.0
+            self.v_prev, self.prev_valid = est.v, est.v_valid
+            return est
+        a = self.a
+        self.a_lp += min(1.0, dt / p.steady_time) * (a - self.a_lp) if self.prev_valid else 0.0
+        if not self.prev_valid:
+            self.a_lp = a
+        dr = self.dead_reckoned
+        if est.v_valid and dr > 0.0 and abs(est.v - self.v) > p.agree + p.agree_rate * dr:
+            # the wheels say valid of a speed the accelerometer disagrees with: a wheel observer
+            # restarted wrong after a lock, or the reading's offset wrong; the wheels win after
+            # retake_time (or dead_reckon_max), and meanwhile no force is VALID
+            self.disagree_for += dt
+            if self.disagree_for < p.retake_time and dr < p.dead_reckon_max:
+                self.v = max(self.v + dt * (a - self.offset), 0.0)
+                self.dead_reckoned += dt
+                self.v_prev, self.prev_valid = est.v, est.v_valid
+                return _withdraw(self._speed(est))
+        self.disagree_for = 0.0
+        v_kernel = est.v
+        if est.v_valid:
+            # quiet: a small acceleration that does not change (the wheels' speed, a filter's
+            # output, lags a change)
+            quiet = abs(a - self.offset) <= p.quiet_accel and abs(a - self.a_lp) <= p.steady
+            if self.learnt < p.learn_time:
+                self.v = v_kernel
+            else:  # the complementary filter: the wheels' speed slowly, the reading's quickly
+                e = v_kernel - self.v
+                self.v += dt * (a - self.offset + 2.0 * p.wn * e)
+                if quiet and self.learnt >= p.learn_window:
+                    self.offset -= dt * p.wn * p.wn * e
+            # the offset is learnt only where the car barely accelerates (the wheels' speed
+            # is right there): first the mean of a_m dt - dv over the quiet steps (no
+            # derivative taken), then the filter's
+            if quiet and self.learnt < p.learn_window and self.prev_valid:
+                self.integral += dt * a - (v_kernel - self.v_prev)
+                self.learnt += dt
+                self.offset = self.integral / self.learnt
+            self.offset = min(max(self.offset, -p.offset_max), p.offset_max)
+            self.dead_reckoned = 0.0
+            if self.learnt >= p.learn_window:  # (a short window's offset is too rough)
+                est = self._speed(est, dead_reckoned=False)
+        elif self.learnt >= p.learn_time:
+            self.v = max(self.v + dt * (a - self.offset), 0.0)
+            self.dead_reckoned += dt
+            est = self._speed(est)
+        self.v_prev, self.prev_valid = v_kernel, est.v_valid
+        est = self._balance(dt, a, est)
+        return est
+
+    def _speed(self, est: VehicleEstimate, dead_reckoned: bool = True) -> VehicleEstimate:
+        """The estimate with v_a and the slips it gives; dead-reckoned, never VALID."""
+        v, p = self.v, self.p
+        wheels = []
+        for e in est.wheels:
+            rw = p.radius * e.omega
+            slip = (rw - v) / max(v, rw, p.low_speed)
+            health = e.health
+            if dead_reckoned:  # (a VALID taken away says why: not known to be right)
+                health = (health & ~Health.VALID) | Health.DEAD_RECKONED | (
+                    Health.UNCONVERGED if health & Health.VALID else Health(0))
+            wheels.append(replace(e, v=v, slip=slip, health=health))
+        return VehicleEstimate(v, est.v_valid and not dead_reckoned, est.wheels_used,
+                               tuple(wheels))
+
+    def _balance(self, dt: float, a: float, est: VehicleEstimate) -> VehicleEstimate:
+        """Checked where the four forces are VALID (their sum is the car's then), primed
+        anew each time they become so; a failed balance is remembered ``balance_memory`` s
+        (the forces that failed it come back VALID, not right)."""
+        p = self.p
+        self.since_bad += dt
+        if len(est.wheels) != 4 or est.v < p.min_speed or not all(
+                e.health & Health.VALID for e in est.wheels):
+            self.primed, self.bad_for = False, 0.0
+            if self.since_bad > p.balance_memory:
+                self.balance_ok = True
+            return est if self.balance_ok else _withdraw(est)
+        force = 0.0
+        for e in est.wheels:
+            force += e.force
+        v = est.v
+        first = not self.primed
+        k = 1.0 if first else min(1.0, dt / p.balance_time)
+        self.primed = True
+        ma = p.mass * a
+        self.lp_force += k * (force - self.lp_force)
+        self.lp_ma += k * (ma + p.drag * v * v + p.rolling - self.lp_ma)
+        self.residual = self.lp_force - self.lp_ma
+        self.balanced = True
+        if abs(self.residual) > p.balance_abs + p.balance_rel * abs(ma):
+            self.bad_for += dt
+            self.good_for = 0.0
+            if first or self.bad_for >= p.balance_hold:  # (a first look needs no second)
+                self.balance_ok, self.since_bad = False, 0.0
+        else:
+            self.good_for += dt
+            self.bad_for = 0.0
+            if self.good_for >= p.balance_clear:
+                self.balance_ok = True
+        return est if self.balance_ok else _withdraw(est)
+
+
+def _withdraw(est: VehicleEstimate) -> VehicleEstimate:
+    """Every force's VALID withdrawn (UNCONVERGED: not known to be right)."""
+    if not any(e.health & Health.VALID for e in est.wheels):
+        return est
+    wheels = tuple(replace(e, health=(e.health & ~Health.VALID) | Health.UNCONVERGED)
+                   for e in est.wheels)
+    return VehicleEstimate(est.v, est.v_valid, est.wheels_used, wheels)
+
+
+def aid_columns(aid: AccelerationAid, t: np.ndarray, accel: np.ndarray, omega: np.ndarray,
+                res: dict[str, np.ndarray], t_prev: float | None = None) -> None:
+    """:meth:`AccelerationAid.step` over a run's rows, in place: ``res`` as the estimators'
+    ``run`` gives it with ``v_valid`` (``v_hat, v_valid, F_hat, v_wheel, slip_hat, health``),
+    ``accel`` one reading a row (NaN: none new), ``omega`` (4, rows)."""
+    v_hat, v_valid, health = res["v_hat"], res["v_valid"], res["health"]
+    force, v_wheel, slip = res["F_hat"], res["v_wheel"], res["slip_hat"]
+    prev = t_prev if t_prev is not None else (float(t[0]) if len(t) else 0.0)
+    for k in range(len(t)):
+        wheels = tuple(WheelEstimate(float(omega[i, k]), float(v_wheel[i, k]),
+                                     float(force[i, k]), float(slip[i, k]), 0.0, 0.0,
+                                     Health(int(health[i, k]))) for i in range(4))
+        est = VehicleEstimate(float(v_hat[k]), bool(v_valid[k]), 4, wheels)
+        aid.reading(float(accel[k]))
+        out = aid.step(float(t[k]) - prev, est)
+        prev = float(t[k])
+        if out is est:
+            continue
+        v_hat[k], v_valid[k] = out.v, out.v_valid
+        for i, e in enumerate(out.wheels):
+            v_wheel[i, k], slip[i, k], health[i, k] = e.v, e.slip, int(e.health)
