@@ -263,7 +263,7 @@ class Inputs:
             if role == "acceleration":
                 self.acceleration = x
             elif tap.flag:
-                if x:
+                if x and (self.pedal_counts or role != "brake_unknown:pedal"):
                     self.brake_unknown_until = t + self.unknown_hold
             elif dl is None:
                 continue
