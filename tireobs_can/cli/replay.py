@@ -128,6 +128,8 @@ def run(args: argparse.Namespace) -> int:
                       f"{100 * n / rep.samples:.1f} %" for n in rep.valid.values()))
         print(f"vehicle speed VALID {100 * rep.v_valid / rep.samples:.1f} % of the wheel-speed "
               "frames" + forces)
+    if rep.balance is not None and rep.balance.moving and rep.torque:
+        print(rep.balance.line())
     if args.plot is not None and rep.plot is not None:
         from tireobs_can.offline.plot import plot_run
 

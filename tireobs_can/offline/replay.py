@@ -23,13 +23,14 @@ from typing import Any
 import numpy as np
 
 from tireobs_can.config import load_config, load_profile, observer_params
+from tireobs_can.core.acceleration import accel_params
 from tireobs_can.core.params import ObserverParams
 from tireobs_can.core.types import Health
 from tireobs_can.errors import ColumnsError, Reject, UsageError, writing
 from tireobs_can.offline.estimation import StreamEstimator
 from tireobs_can.offline.formats import COLUMN_SUFFIXES, column_chunks
 from tireobs_can.offline.logs import log_chunks
-from tireobs_can.offline.scoring import RunningScore
+from tireobs_can.offline.scoring import ForceBalance, RunningScore
 from tireobs_can.offline.threads import BackgroundWriter, prefetch
 from tireobs_can.offline.writers import ESTIMATE_SUFFIXES, EstimateWriter, estimate_writer
 from tireobs_can.protocol.network import Network, load_database
@@ -73,6 +74,7 @@ class Replayed:
     damage: str = ""  # a log that ended before its end (truncated): what was read of it
     observer: str = ""  # what estimated (the compiled kernel, or the float reference)
     accuracy: RunningScore = field(default_factory=RunningScore)
+    balance: ForceBalance | None = None  # the forces against the accelerometer (no truth)
     plot: Sampler | None = None  # a thinned copy of the estimates and the truth, for figures
 
 
@@ -148,10 +150,14 @@ def replay_stream(path: str | Path, out: str | Path, opts: ReplayOptions, *,
     length."""
     params, brake_gain, fixed, vehicle = resolve(opts)
     path, out = Path(path), Path(out)
+    rolling = vehicle.profile.vehicle.rolling_resistance if vehicle is not None else 0.0
+    car = accel_params(params, rolling)
     rep = Replayed(torque=vehicle is None or vehicle.has_torque,
-                   plot=Sampler() if sample else None)
+                   plot=Sampler() if sample else None,
+                   balance=ForceBalance(car.mass, car.drag, car.rolling))
     chunks, decoder = _input_chunks(path, opts, vehicle)
-    stream = StreamEstimator(params, brake_gain, fixed=fixed, torque=rep.torque)
+    stream = StreamEstimator(params, brake_gain, fixed=fixed, torque=rep.torque,
+                             rolling=rolling)
     tmp = out.with_name(f".{out.name}.part{out.suffix}")
     if out.suffix.lower() not in ESTIMATE_SUFFIXES:  # said of the name given, not the temporary
         raise UsageError(f"{out}: unknown output format {out.suffix or '(none)'} "
@@ -223,6 +229,8 @@ def _gather(rep: Replayed, est: dict[str, np.ndarray], cols: dict[str, np.ndarra
     known = cols.get("torque_known")
     rep.torque_known += len(t) if known is None else int(np.count_nonzero(known == 1.0))
     rep.accuracy.add(est, cols)
+    if rep.balance is not None:
+        rep.balance.add(est, cols)
     if rep.plot is not None:
         rep.plot.add({**est, **{k: v for k, v in cols.items()
                                 if "_true" in k or k.startswith("omega")}})

@@ -162,3 +162,79 @@ class RunningScore:
     @property
     def v_rmse_valid(self) -> float:
         return float(np.sqrt(self.v_sq_valid / self.v_n_valid)) if self.v_n_valid else math.nan
+
+
+class ForceBalance:
+    """A drive scored without truth: the four estimated forces' sum against what the car's
+    accelerometer says they are, M a + Cx v^2 + F_roll (core.acceleration), accumulated chunk
+    by chunk over the rows with a reading and the car moving (``min_speed``). Where all four
+    forces are VALID: the residual's bias and rms, the slope of the sum against M a + drag
+    (least squares through the origin's offset: y = slope x + c), and the share of those rows
+    off by more than ``off`` N."""
+
+    def __init__(self, mass: float, drag: float, rolling: float = 0.0, off: float = 800.0,
+                 min_speed: float = 2.0) -> None:
+        self.mass, self.drag, self.rolling = mass, drag, rolling
+        self.off, self.min_speed = off, min_speed
+        self.moving = 0  # rows with a reading, the car moving
+        self.defined = 0  # ... and the wheel torque defined by the bus (no unseen braking)
+        self.n = 0  # ... and all four forces VALID
+        self.n_off = 0
+        self.sx = self.sy = self.sxx = self.sxy = self.sr = self.srr = 0.0
+
+    def add(self, est: dict[str, np.ndarray], cols: dict[str, np.ndarray]) -> None:
+        keys = [f"F_hat_{w}" for w in WHEELS]
+        if "accel" not in cols or any(k not in est for k in keys):
+            return
+        a, v = np.asarray(cols["accel"], dtype=np.float64), est["v_hat"]
+        moving = np.isfinite(a) & (v >= self.min_speed)
+        valid = moving.copy()
+        for w in WHEELS:
+            valid &= (est[f"health_{w}"].astype(np.int64) & int(Health.VALID)) != 0
+        defined = cols.get("torque_defined")
+        self.moving += int(moving.sum())
+        self.defined += int((moving & (defined == 1.0)).sum()) if defined is not None \
+            else int(moving.sum())
+        x = self.mass * a[valid] + self.drag * v[valid] ** 2 + self.rolling
+        y = np.sum([est[k][valid] for k in keys], axis=0)
+        r = y - x
+        self.n += int(valid.sum())
+        self.n_off += int(np.count_nonzero(np.abs(r) > self.off))
+        self.sx += float(x.sum())
+        self.sy += float(y.sum())
+        self.sxx += float((x * x).sum())
+        self.sxy += float((x * y).sum())
+        self.sr += float(r.sum())
+        self.srr += float((r * r).sum())
+
+    @property
+    def bias(self) -> float:
+        return self.sr / self.n if self.n else math.nan
+
+    @property
+    def rms(self) -> float:
+        return math.sqrt(self.srr / self.n) if self.n else math.nan
+
+    @property
+    def slope(self) -> float:
+        den = self.n * self.sxx - self.sx * self.sx
+        return (self.n * self.sxy - self.sx * self.sy) / den if self.n > 1 and den > 0 \
+            else math.nan
+
+    @property
+    def valid_share(self) -> float:
+        """VALID (all four) of the moving rows where the bus defines the wheel torque."""
+        return self.n / self.defined if self.defined else math.nan
+
+    @property
+    def off_share(self) -> float:
+        return self.n_off / self.n if self.n else math.nan
+
+    def line(self) -> str:
+        if not self.moving:
+            return "force balance: no accelerometer reading while the car moved"
+        return (f"force balance (the four forces against M a + drag, no truth needed): bias "
+                f"{self.bias:+.0f} N, rms {self.rms:.0f} N, slope {self.slope:.3f} over "
+                f"{self.n} samples with every force VALID ({100 * self.valid_share:.1f} % of "
+                f"the moving ones outside unseen braking); {100 * self.off_share:.2f} % of "
+                f"them off by more than {self.off:.0f} N")
