@@ -154,22 +154,64 @@ def shipped_profiles() -> dict[str, Path]:
 
 def load_profile(name_or_path: str | None) -> VehicleProfile:
     """A shipped profile by name, or a profile file (YAML); None: the project's own network.
-    A DBC path in a profile file is taken relative to that file."""
+    A DBC path in a profile file is taken relative to that file. A file with ``base: NAME``
+    (a shipped profile or another file) is an overlay: its keys over the base's, mappings
+    merged key by key (what ``tireobs-can calibrate`` writes)."""
     name = name_or_path or DEFAULT_PROFILE
+    path = _profile_path(name)
+    return parse_profile(_profile_raw(path), str(path))
+
+
+def _profile_path(name: str, overlay: Path | None = None) -> Path:
     shipped = shipped_profiles()
-    path = shipped.get(name) or Path(name)
+    path = shipped.get(name) or (overlay.parent / name if overlay is not None else Path(name))
     if name not in shipped and not path.is_file():
         close = difflib.get_close_matches(name, list(shipped), n=2)
         hint = f"did you mean {' or '.join(close)}? " if close else ""
-        raise ProfileError(f"{name}: no shipped vehicle profile of that name ({hint}shipped: "
-                           f"{', '.join(shipped)}) and no such file")
-    profile = parse_profile(read_yaml(path, "vehicle profile", ProfileError), str(path))
-    dbc = Path(profile.dbc)
-    if profile.own_network and name in shipped:
-        return profile
-    if dbc.suffix.lower() == ".dbc" and not dbc.is_absolute():
-        return replace(profile, dbc=str(path.parent / dbc))
-    return profile
+        where = f"{overlay}: base: " if overlay is not None else ""
+        raise ProfileError(f"{where}{name}: no shipped vehicle profile of that name ({hint}"
+                           f"shipped: {', '.join(shipped)}) and no such file")
+    return path
+
+
+def _profile_raw(path: Path, depth: int = 0) -> Any:
+    """A profile file's mapping, its overlays resolved, its DBC path made absolute."""
+    raw = read_yaml(path, "vehicle profile", ProfileError)
+    if not isinstance(raw, dict):
+        return raw
+    if "base" in raw:
+        base = raw["base"]
+        if not isinstance(base, str) or not base:
+            raise ProfileError(f"{path}: base: expected a profile's name or file")
+        if depth >= 4:
+            raise ProfileError(f"{path}: base: overlays more than 4 deep")
+        merged = _merged(_profile_raw(_profile_path(base, path), depth + 1),
+                         {k: v for k, v in raw.items() if k != "base"})
+        if "dbc" in raw:
+            merged["dbc"] = _dbc_of(raw, path)
+        return merged
+    if "dbc" in raw:
+        raw["dbc"] = _dbc_of(raw, path)
+    return raw
+
+
+def _dbc_of(raw: dict[str, Any], path: Path) -> Any:
+    """A DBC file named relative to its profile's file, made absolute (a shipped profile of our
+    own network names the package's DBC; an opendbc name is not a file)."""
+    dbc = raw["dbc"]
+    if not isinstance(dbc, str) or not dbc.lower().endswith(".dbc") or Path(dbc).is_absolute():
+        return dbc
+    if raw.get("own_network") and path in shipped_profiles().values():
+        return dbc
+    return str(path.parent / dbc)
+
+
+def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merged(base[k], v) if isinstance(v, dict) and isinstance(
+            base.get(k), dict) else v
+    return out
 
 
 def observer_params(params: ObserverParams, profile: VehicleProfile) -> ObserverParams:

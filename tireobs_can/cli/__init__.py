@@ -12,10 +12,10 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from tireobs_can.cli import bench, busload, demo, replay, run, simulate, vehicles
+from tireobs_can.cli import bench, busload, calibrate, demo, replay, run, simulate, vehicles
 from tireobs_can.cli.common import add_common_arguments, add_debug, run_main
 
-SUBCOMMANDS = (simulate, bench, replay, demo, run, busload, vehicles)
+SUBCOMMANDS = (simulate, bench, replay, demo, run, busload, vehicles, calibrate)
 
 
 def build_parser() -> argparse.ArgumentParser:
