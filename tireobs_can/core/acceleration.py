@@ -59,6 +59,7 @@ class AccelParams:
     quiet_accel: float = 1.0  # m/s^2: the offset is learnt only below this acceleration ...
     steady: float = 0.3  # m/s^2 ... within this of its mean over steady_time
     steady_time: float = 0.1  # s
+    rolling_slip: float = 0.03  # every |slip| below: the wheels roll, their speed is the car's
     dead_reckon_max: float = 5.0  # s: then the wheels' speed is taken whatever it is
     stale: float = 0.1  # s without a reading before it is not used
     balance_time: float = 0.05  # s: low-pass of both sides of the balance
@@ -144,12 +145,16 @@ class AccelerationAid:
             # quiet: a small acceleration that does not change (the wheels' speed, a filter's
             # output, lags a change)
             quiet = abs(a - self.offset) <= p.quiet_accel and abs(a - self.a_lp) <= p.steady
+            # every wheel rolls: the wheels' speed is the car's (the filter follows it, its
+            # offset the grade); one slips (an ABS stop): the filter's is (the wheels' only
+            # slowly, the reading's quickly)
+            rolling = all(abs(w.slip) <= p.rolling_slip for w in est.wheels)
             if self.learnt < p.learn_time:
                 self.v = v_kernel
-            else:  # the complementary filter: the wheels' speed slowly, the reading's quickly
+            else:  # the complementary filter
                 e = v_kernel - self.v
                 self.v += dt * (a - self.offset + 2.0 * p.wn * e)
-                if quiet and self.learnt >= p.learn_window:
+                if rolling and self.learnt >= p.learn_window:
                     self.offset -= dt * p.wn * p.wn * e
             # the offset is learnt only where the car barely accelerates (the wheels' speed
             # is right there): first the mean of a_m dt - dv over the quiet steps (no
@@ -160,8 +165,8 @@ class AccelerationAid:
                 self.offset = self.integral / self.learnt
             self.offset = min(max(self.offset, -p.offset_max), p.offset_max)
             self.dead_reckoned = 0.0
-            if self.learnt >= p.learn_window:  # (a short window's offset is too rough)
-                est = self._speed(est, dead_reckoned=False)
+            if not rolling and self.learnt >= p.learn_window:  # (a short window's offset is
+                est = self._speed(est, dead_reckoned=False)   # too rough)
         elif self.learnt >= p.learn_time:
             self.v = max(self.v + dt * (a - self.offset), 0.0)
             self.dead_reckoned += dt
