@@ -31,7 +31,10 @@ def report(fit: Fit) -> str:
             f"{_said('drive torque x', fit.drive_scale, '.3f')}, "
             f"{_said('brake x', fit.brake_scale, '.3f')}, rolling resistance "
             f"{fit.rolling:.0f} N; the four forces against M a + drag: {fit.rms_before:.0f} N "
-            f"rms with the profile as it was, {fit.rms_after:.0f} N fitted (R^2 {fit.r2:.3f})")
+            f"rms with the profile as it was, {fit.rms_after:.0f} N fitted (R^2 {fit.r2:.3f})"
+            + "".join(f"; {k} at its bound, not written (the drive or the profile is wrong "
+                      "in a way no scale fixes)" for k in fit.bounded if k != "rolling"
+                      or fit.rolling > 0.0))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -41,8 +41,11 @@ from tireobs_can.protocol.vehicle_network import bind_profile
 SMOOTH = 0.1  # s: every series averaged over this (the accelerometer's noise, the frames' skew)
 MIN_SPEED = 3.0  # m/s
 MAX_ACCEL = 4.0  # m/s^2: harder is past the tires' linear range (slip, pitch)
-MIN_ROWS = 200  # samples that excite a parameter before it is fitted
+MIN_ROWS = 200  # samples to fit on
+MIN_EXCITED = 100  # samples that excite a parameter before it is fitted
 EXCITE_TORQUE = 100.0  # N m at the wheels: a sample that pulls or brakes at least this
+# what a drive may move: beyond, the drive or the profile is wrong in a way no scale fixes
+BOUNDS = {"drive": (0.5, 1.5), "brake": (0.2, 5.0), "rolling": (0.0, 1000.0)}
 
 
 @dataclass(frozen=True)
@@ -53,6 +56,7 @@ class Fit:
     drive_scale: float | None  # k_d; None: not excited
     brake_scale: float | None  # k_b
     rolling: float  # N
+    bounded: tuple[str, ...]  # fitted beyond its bounds (clipped, not written): drive, ...
     rms_before: float  # N: the four forces' balance with the profile as it is
     rms_after: float
     r2: float
@@ -94,8 +98,9 @@ def drive_rows(path: str | Path, profile: VehicleProfile, params: ObserverParams
     for cols, _ in chunks:
         est = stream.feed(cols)
         keep = cols["wheel_speed_row"] == 1.0
-        for w in WHEELS:  # each on its own frames' rows: held, as the estimator holds it
-            key = f"brake_pressure_{w}"
+        for key in (f"{c}_{w}" for c in ("brake_pressure", "drive_torque") for w in WHEELS):
+            # each on its own frames' rows (a torque at the wheels too): held, as the
+            # estimator holds it
             cols[key] = held(cols[key], last.get(key, 0.0))
             last[key] = float(cols[key][-1]) if len(cols[key]) else last.get(key, 0.0)
         part = {k: np.asarray(cols[k], dtype=np.float64)[keep] for k in (
@@ -135,43 +140,57 @@ def fit(drives: Sequence[dict[str, np.ndarray]], params: ObserverParams, rolling
     pull, drag = np.maximum(rows["drive"], 0.0), np.minimum(rows["drive"], 0.0)
     y = (car.mass * rows["a"] + car.drag * rows["v"] ** 2 + j * rows["wdot"] / r_fit
          - drag / r_fit)
+    # a torque too seldom there to fit: its samples are left out, not fitted with it fixed
+    fit_drive = np.count_nonzero(pull > EXCITE_TORQUE) >= MIN_EXCITED
+    fit_brake = np.count_nonzero(rows["brake"] > EXCITE_TORQUE) >= MIN_EXCITED
+    use = np.ones(n, dtype=bool)
+    if not fit_drive:
+        use &= pull <= 0.1 * EXCITE_TORQUE
+    if not fit_brake:
+        use &= rows["brake"] <= 0.1 * EXCITE_TORQUE
+    if np.count_nonzero(use) < MIN_ROWS:
+        raise UsageError(f"{np.count_nonzero(use)} samples to fit on once those of an "
+                         f"unfitted torque are left out: at least {MIN_ROWS} are needed")
     columns, names = [], []
-    if np.count_nonzero(pull > EXCITE_TORQUE) >= MIN_ROWS:
+    if fit_drive:
         columns.append(pull / r_fit)
         names.append("drive")
-    if np.count_nonzero(rows["brake"] > EXCITE_TORQUE) >= MIN_ROWS:
+    if fit_brake:
         columns.append(-rows["brake"] / r_fit)
         names.append("brake")
     columns.append(-np.ones(n))
     names.append("rolling")
-    known = sum((pull if k == "drive" else -rows["brake"]) / r_fit
-                for k in ("drive", "brake") if k not in names)
-    theta = np.linalg.lstsq(np.column_stack(columns), y - known, rcond=None)[0]
+    design = np.column_stack(columns)
+    theta = np.linalg.lstsq(design[use], y[use], rcond=None)[0]
     got = dict(zip(names, theta.tolist()))
-    kd = float(np.clip(got["drive"], 0.5, 1.5)) if "drive" in got else None
-    kb = float(np.clip(got["brake"], 0.2, 5.0)) if "brake" in got else None
-    f_roll = float(np.clip(got["rolling"], 0.0, 1000.0))
-    forces = ((kd or 1.0) * pull + drag - (kb or 1.0) * rows["brake"]) / r_fit \
-        - j * rows["wdot"] / r_fit
-    rhs = car.mass * rows["a"] + car.drag * rows["v"] ** 2
+    bounded = tuple(k for k, (lo, hi) in BOUNDS.items() if k in got and not lo < got[k] < hi)
+    kd, kb, f_roll = (float(np.clip(got[k], *BOUNDS[k])) if k in got else None
+                      for k in ("drive", "brake", "rolling"))
+    assert f_roll is not None
+    forces = (((kd or 1.0) * pull + drag - (kb or 1.0) * rows["brake"]) / r_fit
+              - j * rows["wdot"] / r_fit)[use]
+    rhs = (car.mass * rows["a"] + car.drag * rows["v"] ** 2)[use]
     after = forces - (rhs + f_roll)
-    nominal = (rows["drive"] - rows["brake"] - j * rows["wdot"]) / r - (rhs + rolling)
+    nominal = ((rows["drive"] - rows["brake"] - j * rows["wdot"]) / r)[use] - (rhs + rolling)
     r2 = 1.0 - float(np.var(after)) / float(np.var(forces)) if np.var(forces) > 0 else math.nan
-    return Fit(n, kd, kb, f_roll, float(np.sqrt(np.mean(nominal ** 2))),
-               float(np.sqrt(np.mean(after ** 2))), r2)
+    return Fit(int(np.count_nonzero(use)), kd, kb, f_roll, bounded,
+               float(np.sqrt(np.mean(nominal ** 2))), float(np.sqrt(np.mean(after ** 2))), r2)
 
 
 def overlay(base: str, profile: VehicleProfile, fitted: Fit) -> dict[str, Any]:
     """The profile overlay the fit gives: the keys it changes, over ``base``."""
     out: dict[str, Any] = {"base": base}
-    out["vehicle"] = {"rolling_resistance": round(fitted.rolling)}
+    if "rolling" not in fitted.bounded or fitted.rolling == 0.0:  # (a negative one: none)
+        out["vehicle"] = {"rolling_resistance": round(fitted.rolling)}
     inputs: dict[str, Any] = {}
     drive = profile.inputs.get("drive_torque")
-    if fitted.drive_scale is not None and drive is not None and drive.driveline is not None:
+    if fitted.drive_scale is not None and "drive" not in fitted.bounded and drive is not None \
+            and drive.driveline is not None:
         eta = drive.driveline.efficiency * fitted.drive_scale
         inputs["drive_torque"] = {"efficiency": round(min(max(eta, 0.5), 1.0), 3)}
     brake = profile.inputs.get("brake_pressure")
-    if fitted.brake_scale is not None and brake is not None and brake.shared:
+    if fitted.brake_scale is not None and "brake" not in fitted.bounded and brake is not None \
+            and brake.shared:
         k = fitted.brake_scale
         if brake.unit == "raw":
             inputs["brake_pressure"] = {"raw_scale": round((brake.raw_scale or 1.0) * k, 4)}
@@ -183,6 +202,14 @@ def overlay(base: str, profile: VehicleProfile, fitted: Fit) -> dict[str, Any]:
     return out
 
 
+def _through_zero(profile: VehicleProfile) -> bool:
+    """The brake signal's DBC conversion has no offset (zero pressure, zero value)."""
+    params = observer_params(ObserverParams(), profile)
+    binding = bind_profile(profile, params.radius, DEFAULT_BRAKE_GAIN)
+    assert binding.vehicle is not None
+    return all(offset == 0.0 for _, offset in binding.vehicle.inputs["brake_pressure"].conv)
+
+
 def calibrate(logs: Sequence[str | Path], vehicle: str) -> tuple[Fit, dict[str, Any]]:
     """Fit the profile ``vehicle`` (a name or file) to the drives ``logs``."""
     profile = load_profile(vehicle)
@@ -191,8 +218,11 @@ def calibrate(logs: Sequence[str | Path], vehicle: str) -> tuple[Fit, dict[str, 
                          "network has no drive to fit")
     brake = profile.inputs.get("brake_pressure")
     fitting = profile
-    if brake is not None and brake.unit == "raw" and brake.raw_scale is None:
-        # an unscaled pressure: fitted in units of its signal (scale 1 while fitting)
+    if brake is not None and brake.unit == "raw" and brake.raw_scale is None and \
+            _through_zero(profile):
+        # an unscaled pressure: fitted in units of its signal (scale 1 while fitting); one
+        # with an offset (Honda's) has no scale through zero to fit: it stays known only
+        # while the pedal is up, and those samples alone are fitted on
         fitting = replace(profile, inputs={**profile.inputs,
                                            "brake_pressure": replace(brake, raw_scale=1.0)})
     params = observer_params(ObserverParams(), fitting)
