@@ -47,7 +47,7 @@ def main() -> None:
             print(f"| {label} | {kind} | {a.f_rmse:.1f} | {a.f_max:.0f} | {a.v_rmse:.3f} "
                   f"| {a.v_max:.2f} | {a.t_band:.3f} |")
             if args.plots and backend == "c" and params is BASE and name in (
-                    "paper_braking", "abs_cycling", "wet_abs", "wet_lock"):
+                    "paper_braking", "abs_cycling", "wet_abs", "wet_lock", "city_drive"):
                 from tireobs_can.offline.plot import plot_run
 
                 Path(args.plots).mkdir(parents=True, exist_ok=True)

@@ -3,13 +3,14 @@ written as an overlay that ``--vehicle`` takes; and the replay's force balance (
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import can
 import pytest
 
 from firmware_sim.bus_node import PlantNode
-from firmware_sim.scenario import parse_scenario
+from firmware_sim.scenario import WHEELS, Profile, load_scenario
 from tireobs_can.cli import main
 from tireobs_can.config import load_profile
 from tireobs_can.errors import UsageError
@@ -18,22 +19,14 @@ from tireobs_can.offline.replay import ReplayOptions, replay_stream
 from tireobs_can.protocol.profile import ProfileError
 from tireobs_can.protocol.vehicle_network import bind_profile
 
-PULL = [[0.0, 250.0], [5.0, 250.0], [5.3, -30.0], [7.0, -30.0], [7.1, 0.0], [10.0, 0.0],
-        [10.3, 150.0], [15.0, 150.0], [15.3, 300.0], [20.0, 300.0], [20.3, -30.0],
-        [22.0, -30.0], [22.1, 0.0], [25.0, 0.0], [25.3, 200.0]]
-PEDAL = [[0.0, 0.0], [7.2, 0.0], [7.6, 20.0], [9.5, 20.0], [9.9, 0.0], [22.2, 0.0],
-         [22.6, 30.0], [24.5, 30.0], [24.9, 0.0]]
-
 
 def _drive(tmp: Path, name: str, brake: bool = True, seed: int = 1) -> Path:
-    """30 s of a RAV4 in its own frames: pulling, coasting, braking with the pedal (a plant
-    drive: efficiency 0.9 and one bar per unit of the unscaled pressure, no rolling
-    resistance)."""
-    sc = parse_scenario({
-        "name": name, "duration": 30.0, "seed": seed, "initial": {"speed": 12.0},
-        "drive_torque": {"all": [[0.0, 0.0]], "fl": PULL, "fr": PULL},
-        "brake_pressure": {"all": PEDAL if brake else [[0.0, 0.0]]},
-        "sensors": {"wheel_speed": {"model": "tone_wheel", "teeth": 48}}})
+    """The city drive (30 s: pulling, coasting, braking with the pedal, up and down hill) of a
+    RAV4 in its own frames: a plant drive, efficiency 0.9, one bar per unit of the unscaled
+    pressure, no rolling resistance."""
+    sc = replace(load_scenario("city_drive"), name=name, seed=seed)
+    if not brake:
+        sc = replace(sc, brake_pressure=dict.fromkeys(WHEELS, Profile((0.0,), (0.0,))))
     node = PlantNode(None, sc,  # type: ignore[arg-type]
                      vehicle=bind_profile(load_profile("toyota"), sc.vehicle.radius,
                                           sc.brake_gain))
