@@ -108,16 +108,16 @@ def test_plant_frames_pass_opendbc_checks_and_decode_to_what_was_sent(car: str) 
 
 # Measured and not yet held (docs/vehicles.md#what-the-plant-shows), (car, scenario): why.
 OPEN = {
-    ("ford", "wet_lock"): "2.7 % false VALID on the front wheels at the lock: 2 800 N m of "
-                          "brake per front wheel (Ford's balance) locks them within 6 samples "
-                          "and the tone wheel's lag at 10 ms hides it (the own network's "
-                          "2 000 N m holds at 0 %)",
+    ("ford", "wet_lock"): "no VALID force off by 10 % of Fz since the accelerometer's balance "
+                          "(2.1 % before), but the front wheels' VALID samples are 96 N RMS off "
+                          "(target 60): the lock's onset, 2 800 N m of brake per front wheel "
+                          "(Ford's balance) at 10 ms wheel speeds",
     ("ford", "abs_cycling"): "one sample (0.25 %) at the first brake ramp: the total brake "
                              "torque comes every 20 ms, the wheel speed every 10 ms (issue 26's "
                              "stale-pressure class)",
 }
 SCENARIOS = ("traction_dry", "paper_braking", "wet_lock", "abs_cycling", "drive_shifts",
-             "cruise_brake")
+             "cruise_brake", "city_drive")
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
@@ -358,6 +358,9 @@ def test_merged_dbc_decodes_the_cars_signals_and_the_estimates(tmp_path: Path,
     assert "tire forces from the crank torque through the measured ratio" in listing
     assert "tire forces while the ESC or the cruise control brakes (PCM_CRUISE.ACC_BRAKING)" \
         in listing
+    assert listing.count("from the accelerometer (") == len(CARS)
+    assert "the speed while every wheel slips (locked, spinning), from the accelerometer " \
+        "(KINEMATICS.ACCEL_X)" in listing
 
 
 def test_demo_in_vw_format_sends_forces_where_the_bus_gives_the_torque(tmp_path: Path

@@ -117,8 +117,15 @@ class VehicleProfile:
     def can_estimate(self) -> list[str]:
         """What this profile's inputs allow, one phrase each (``tireobs-can vehicles``)."""
         out = ["vehicle speed and slips from the wheel speeds"]
+        accel = self.inputs.get("acceleration")
+        if accel is not None:
+            out.append(f"the speed while every wheel slips (locked, spinning), from the "
+                       f"accelerometer ({accel.message}.{accel.signals[0]})")
         if not self.has_torque:
             return out
+        if accel is not None:
+            out.append("the forces checked against the accelerometer: their sum and M a + drag "
+                       "(no force VALID where they disagree beyond 600 N + 15 % of M a)")
         drive = self.inputs["drive_torque"]
         how = {"wheels": "the torque at the wheels", "crank": "the crank torque",
                "percent": "the percent torque of a reference"}[drive.at]
@@ -138,11 +145,14 @@ class VehicleProfile:
             return [f"tire forces (no {' and no '.join(m.replace('_', ' ') for m in missing)} "
                     "on this bus): sent as the invalid value, health STALE"]
         out = []
+        if "acceleration" not in self.inputs:
+            out.append("the speed while every wheel slips (no accelerometer mapped): "
+                       "dead-reckoned, not valid")
         brake = self.inputs.get("brake_pressure") or self.inputs["brake_torque"]
         uncalibrated = brake.unit == "raw" and brake.raw_scale is None
         if uncalibrated:
             out.append("tire forces while braking (an uncalibrated pressure: known only "
-                       "released)")
+                       "released; tireobs-can calibrate gives it its scale)")
         said = {"pedal": "the pedal is pressed", "abs": "the ABS modulates",
                 "esc": "the ESC or the cruise control brakes"}
         for ref, _, means in brake.unknown_when:
