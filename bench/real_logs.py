@@ -25,7 +25,6 @@ import tempfile
 from dataclasses import replace
 from pathlib import Path
 
-import can
 import yaml
 
 from firmware_sim.bus_node import PlantNode
@@ -45,12 +44,7 @@ def plant_drive(car: str, seed: int, folder: Path) -> Path:
     sc = replace(load_scenario("city_drive"), seed=seed)
     node = PlantNode(None, sc,  # type: ignore[arg-type]
                      vehicle=bind_profile(load_profile(car), sc.vehicle.radius, sc.brake_gain))
-    path = folder / f"{car}-city_drive-{seed}.log"
-    writer = can.Logger(str(path))
-    for msg in node.record_offline():
-        writer.on_message_received(msg)
-    writer.stop()
-    return path
+    return node.record_log(folder / f"{car}-city_drive-{seed}.log")
 
 
 def balance(log: Path, vehicle: str, folder: Path) -> ForceBalance:

@@ -296,6 +296,16 @@ class PlantNode:
         self.missed = 0
         return capture.frames
 
+    def record_log(self, path: str | Path, t0: float = 1.7e9) -> Path:
+        """:meth:`record_offline` written to a log (any format python-can writes, by suffix)."""
+        writer = can.Logger(str(path))
+        try:
+            for msg in self.record_offline(t0):
+                writer.on_message_received(msg)
+        finally:
+            writer.stop()
+        return Path(path)
+
 
     def _values(self, name: str, sample: Sample) -> dict[str, float | None]:
         if name == TRUTH_MESSAGE:

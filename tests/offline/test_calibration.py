@@ -6,7 +6,6 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-import can
 import pytest
 
 from firmware_sim.bus_node import PlantNode
@@ -30,12 +29,7 @@ def _drive(tmp: Path, name: str, brake: bool = True, seed: int = 1) -> Path:
     node = PlantNode(None, sc,  # type: ignore[arg-type]
                      vehicle=bind_profile(load_profile("toyota"), sc.vehicle.radius,
                                           sc.brake_gain))
-    path = tmp / f"{name}.log"
-    writer = can.Logger(str(path))
-    for msg in node.record_offline():
-        writer.on_message_received(msg)
-    writer.stop()
-    return path
+    return node.record_log(tmp / f"{name}.log")
 
 
 @pytest.fixture(scope="module")
