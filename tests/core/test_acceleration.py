@@ -116,20 +116,20 @@ def test_the_balance_withdraws_valid_and_gives_it_back():
     right, wrong = (-1600.0,) * 4, (-2600.0,) * 4  # M a = -6400 N at -4 m/s^2
     for _ in range(300):  # 0.3 s: the speed filter learns nothing (not quiet), no matter
         aid.reading(-4.0)
-        out = aid.step(0.001, _estimate(20.0, right))
+        out = aid.step(0.001, _estimate(20.0, right), [20.0 / 0.3] * 4)
     assert all(e.health & Health.VALID for e in out.wheels) and aid.balance_ok
-    aid.reading(-4.0)
-    out = aid.step(0.001, _estimate(20.0, wrong))  # 4 kN off: the residual's low-pass ...
+    aid.reading(-4.0)  # 4 kN off: the residual's low-pass ...
+    out = aid.step(0.001, _estimate(20.0, wrong), [20.0 / 0.3] * 4)
     assert all(e.health & Health.VALID for e in out.wheels)
     for _ in range(100):  # ... crosses the gate (1560 N) within 0.1 s, held 30 ms
         aid.reading(-4.0)
-        out = aid.step(0.001, _estimate(20.0, wrong))
+        out = aid.step(0.001, _estimate(20.0, wrong), [20.0 / 0.3] * 4)
     assert not aid.balance_ok
     assert not any(e.health & Health.VALID for e in out.wheels)
     assert all(e.health & Health.UNCONVERGED for e in out.wheels)
     for _ in range(400):
         aid.reading(-4.0)
-        out = aid.step(0.001, _estimate(20.0, right))
+        out = aid.step(0.001, _estimate(20.0, right), [20.0 / 0.3] * 4)
     assert aid.balance_ok and all(e.health & Health.VALID for e in out.wheels)
 
 

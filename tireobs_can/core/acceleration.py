@@ -32,6 +32,7 @@ the mass's own uncertainty.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -50,8 +51,9 @@ class AccelParams:
     radius: float = 0.3  # m: the observers' wheel (the slips in a dead-reckoned speed)
     low_speed: float = 0.5  # m/s: slip denominator floor (as the observers')
     wn: float = 1.0  # rad/s: the speed filter's bandwidth, once the offset is learnt
-    learn_time: float = 0.05  # s of valid wheel speed before the offset is known ...
+    learn_time: float = 0.05  # s of quiet valid speed before the offset is known ...
     learn_window: float = 2.0  # ... its mean over this long first, then the filter
+    offset_sigma: float = 0.05  # m/s^2: the shortest learning dead-reckons only this well known
     offset_max: float = 3.0  # m/s^2: |b| beyond (a 30 % grade) is a broken sensor
     agree: float = 0.5  # m/s: the wheels' speed taken back within this of v_a ...
     agree_rate: float = 0.15  # ... plus this per s the speed was dead-reckoned
@@ -59,6 +61,7 @@ class AccelParams:
     quiet_accel: float = 1.0  # m/s^2: the offset is learnt only below this acceleration ...
     steady: float = 0.3  # m/s^2 ... within this of its mean over steady_time
     steady_time: float = 0.1  # s
+    jump: float = 0.1  # m/s: the wheels' speed moving more in a step is no step to learn from
     rolling_slip: float = 0.03  # every |slip| below: the wheels roll, their speed is the car's
     dead_reckon_max: float = 5.0  # s: then the wheels' speed is taken whatever it is
     stale: float = 0.1  # s without a reading before it is not used
@@ -86,14 +89,19 @@ class AccelerationAid:
 
     def reset(self) -> None:
         self.a = math.nan  # m/s^2, the freshest reading
+        self.latest_wheel_speed = [math.nan] * 4  # aid_columns': held across its chunks
         self.a_lp = 0.0  # m/s^2, its mean over steady_time
         self.since = math.inf  # s since it arrived
         self.v = 0.0  # v_a
         self.offset = 0.0  # b
         self.learnt = 0.0  # s of valid wheel speed followed
         self.integral = 0.0  # the learning's sum of a_m dt - dv
-        self.v_prev = 0.0  # the estimate's speed at the previous tick
-        self.prev_valid = False  # and whether it was valid
+        self.s_rt = self.s_tt = self.s_rr = 0.0  # its least squares' sums
+        self.n_learnt = 0
+        self.tracking = False  # v_a has followed a valid speed
+        self.quiet_before = False  # the last step was one to learn from ...
+        self.w_prev = 0.0  # ... with this speed (m/s)
+        self.prev_valid = False  # the estimate's speed was valid at the previous tick
         self.disagree_for = 0.0  # s the wheels' valid speed has disagreed with v_a
         self.dead_reckoned = 0.0  # s v_a has been the speed; 0: the wheels give it
         self.lp_force = self.lp_ma = 0.0  # both sides of the balance, low-passed
@@ -113,16 +121,35 @@ class AccelerationAid:
     def fresh(self) -> bool:
         return self.since <= self.p.stale
 
-    def step(self, dt: float, est: VehicleEstimate) -> VehicleEstimate:
+    @property
+    def offset_sigma(self) -> float:
+        """The learnt offset's standard error (m/s^2), from the fit's residuals; inf unknown."""
+        if self.n_learnt < 3 or self.s_tt <= 0.0:
+            return math.inf
+        sse = max(self.s_rr - self.s_rt * self.s_rt / self.s_tt, 0.0)
+        return math.sqrt(sse / (self.n_learnt - 1) / self.s_tt)
+
+    @property
+    def offset_known(self) -> bool:
+        """Learnt long and well enough to dead-reckon on (or learnt by the filter since)."""
+        return self.learnt >= self.p.learn_window or (
+            self.learnt >= self.p.learn_time and self.offset_sigma <= self.p.offset_sigma)
+
+    def step(self, dt: float, est: VehicleEstimate, wheel_speed: Sequence[float]
+             ) -> VehicleEstimate:
         """The estimate with the accelerometer's speed where the wheels give none and the
-        forces' VALID withdrawn where they do not balance the car; itself without a reading."""
+        forces' VALID withdrawn where they do not balance the car; itself without a reading.
+        ``wheel_speed``: the latest measured wheel speeds (rad/s, held between frames)."""
         p = self.p
         self.since += dt
         self.balanced = False
         if not self.fresh or dt <= 0.0:
             if not self.fresh:
                 self.learnt = self.integral = self.dead_reckoned = 0.0
-            self.v_prev, self.prev_valid = est.v, est.v_valid
+                self.s_rt = self.s_tt = self.s_rr = 0.0
+                self.n_learnt = 0
+                self.quiet_before = self.tracking = False
+            self.prev_valid = est.v_valid
             return est
         a = self.a
         self.a_lp += min(1.0, dt / p.steady_time) * (a - self.a_lp) if self.prev_valid else 0.0
@@ -137,51 +164,64 @@ class AccelerationAid:
             if self.disagree_for < p.retake_time and dr < p.dead_reckon_max:
                 self.v = max(self.v + dt * (a - self.offset), 0.0)
                 self.dead_reckoned += dt
-                self.v_prev, self.prev_valid = est.v, est.v_valid
-                return _withdraw(self._speed(est))
+                self.prev_valid = est.v_valid
+                return _withdraw(self._speed(est, wheel_speed))
         self.disagree_for = 0.0
         v_kernel = est.v
+        # the offset: first, over 2 s of steps where the speed is valid and the car
+        # accelerates little and steadily (a speed from the wheels, a filter's output, lags a
+        # change), the least-squares slope of r(t) = int (a dt - dv) = b t (the last speed
+        # alone carried its noise / t; no derivative taken); then the filter's
+        rw = [p.radius * w for w in wheel_speed]
+        quiet = (est.v_valid and max(rw) - min(rw) <= p.rolling_slip * max(v_kernel, p.low_speed)
+                 and abs(a - (self.offset if self.learnt >= p.learn_time else 0.0)) <= p.quiet_accel
+                 and abs(a - self.a_lp) <= p.steady)
+        dv = v_kernel - self.w_prev
+        if quiet and self.learnt < p.learn_window and self.quiet_before and \
+                abs(dv) <= 2.0 * p.quiet_accel * dt + p.jump:  # (a restarted speed)
+            self.integral += dt * a - dv
+            self.learnt += dt
+            self.s_rt += self.integral * self.learnt
+            self.s_tt += self.learnt * self.learnt
+            self.s_rr += self.integral * self.integral
+            self.n_learnt += 1
+            self.offset = min(max(self.s_rt / self.s_tt, -p.offset_max), p.offset_max)
+        self.quiet_before, self.w_prev = quiet, v_kernel
         if est.v_valid:
-            # quiet: a small acceleration that does not change (the wheels' speed, a filter's
-            # output, lags a change)
-            quiet = abs(a - self.offset) <= p.quiet_accel and abs(a - self.a_lp) <= p.steady
             # every wheel rolls: the wheels' speed is the car's (the filter follows it, its
             # offset the grade); one slips (an ABS stop): the filter's is (the wheels' only
             # slowly, the reading's quickly)
             rolling = all(abs(w.slip) <= p.rolling_slip for w in est.wheels)
-            if self.learnt < p.learn_time:
+            if not self.offset_known or not self.tracking:
                 self.v = v_kernel
             else:  # the complementary filter
                 e = v_kernel - self.v
                 self.v += dt * (a - self.offset + 2.0 * p.wn * e)
                 if rolling and self.learnt >= p.learn_window:
-                    self.offset -= dt * p.wn * p.wn * e
-            # the offset is learnt only where the car barely accelerates (the wheels' speed
-            # is right there): first the mean of a_m dt - dv over the quiet steps (no
-            # derivative taken), then the filter's
-            if quiet and self.learnt < p.learn_window and self.prev_valid:
-                self.integral += dt * a - (v_kernel - self.v_prev)
-                self.learnt += dt
-                self.offset = self.integral / self.learnt
-            self.offset = min(max(self.offset, -p.offset_max), p.offset_max)
+                    self.offset = min(max(self.offset - dt * p.wn * p.wn * e, -p.offset_max),
+                                      p.offset_max)
             self.dead_reckoned = 0.0
+            self.tracking = True  # v_a has followed a valid speed (one to dead-reckon from)
             if not rolling and self.learnt >= p.learn_window:  # (a short window's offset is
-                est = self._speed(est, dead_reckoned=False)   # too rough)
-        elif self.learnt >= p.learn_time:
+                est = self._speed(est, wheel_speed, False)  # too rough)
+        elif self.offset_known and self.tracking:
             self.v = max(self.v + dt * (a - self.offset), 0.0)
             self.dead_reckoned += dt
-            est = self._speed(est)
-        self.v_prev, self.prev_valid = v_kernel, est.v_valid
+            est = self._speed(est, wheel_speed)
+            if self.dead_reckoned >= p.dead_reckon_max:  # too long to trust the offset
+                self.tracking = False
+        self.prev_valid = est.v_valid
         est = self._balance(dt, a, est)
         return est
 
-    def _speed(self, est: VehicleEstimate, dead_reckoned: bool = True) -> VehicleEstimate:
+    def _speed(self, est: VehicleEstimate, wheel_speed: Sequence[float],
+               dead_reckoned: bool = True) -> VehicleEstimate:
         """The estimate with v_a and the slips it gives; dead-reckoned, never VALID."""
         v, p = self.v, self.p
         wheels = []
-        for e in est.wheels:
-            rw = p.radius * e.omega
-            slip = (rw - v) / max(v, rw, p.low_speed)
+        for e, w in zip(est.wheels, wheel_speed):
+            rw = p.radius * w
+            slip = (rw - v) / max(v, rw, p.low_speed) if math.isfinite(rw) else e.slip
             health = e.health
             if dead_reckoned:  # (a VALID taken away says why: not known to be right)
                 health = (health & ~Health.VALID) | Health.DEAD_RECKONED | (
@@ -240,17 +280,23 @@ def aid_columns(aid: AccelerationAid, t: np.ndarray, accel: np.ndarray, omega: n
                 res: dict[str, np.ndarray], t_prev: float | None = None) -> None:
     """:meth:`AccelerationAid.step` over a run's rows, in place: ``res`` as the estimators'
     ``run`` gives it with ``v_valid`` (``v_hat, v_valid, F_hat, v_wheel, slip_hat, health``),
-    ``accel`` one reading a row (NaN: none new), ``omega`` (4, rows)."""
+    ``accel`` one reading a row (NaN: none new), ``omega`` (4, rows) the measured wheel speeds
+    (NaN: none new; held, as the daemon holds its latest frame)."""
     v_hat, v_valid, health = res["v_hat"], res["v_valid"], res["health"]
     force, v_wheel, slip = res["F_hat"], res["v_wheel"], res["slip_hat"]
     prev = t_prev if t_prev is not None else (float(t[0]) if len(t) else 0.0)
+    latest = aid.latest_wheel_speed
     for k in range(len(t)):
-        wheels = tuple(WheelEstimate(float(omega[i, k]), float(v_wheel[i, k]),
-                                     float(force[i, k]), float(slip[i, k]), 0.0, 0.0,
-                                     Health(int(health[i, k]))) for i in range(4))
+        for i in range(4):
+            w = float(omega[i, k])
+            if math.isfinite(w):
+                latest[i] = w
+        wheels = tuple(WheelEstimate(latest[i], float(v_wheel[i, k]), float(force[i, k]),
+                                     float(slip[i, k]), 0.0, 0.0, Health(int(health[i, k])))
+                       for i in range(4))
         est = VehicleEstimate(float(v_hat[k]), bool(v_valid[k]), 4, wheels)
         aid.reading(float(accel[k]))
-        out = aid.step(float(t[k]) - prev, est)
+        out = aid.step(float(t[k]) - prev, est, latest)
         prev = float(t[k])
         if out is est:
             continue

@@ -201,9 +201,9 @@ class EstimatorService:
         if self.aid is not None:
             self.aid.reading(inp.fresh_acceleration(now))
             if self.ref_estimate is None or torque_ok:
-                est = self.estimate = self.aid.step(dt, est)
+                est = self.estimate = self.aid.step(dt, est, inp.wheel_speed)
             else:  # the speed is the reference's while the torque is unknown
-                self.ref_estimate = self.aid.step(dt, self.ref_estimate)
+                self.ref_estimate = self.aid.step(dt, self.ref_estimate, inp.wheel_speed)
         health = [self._health(int(e.health), i, torque_ok) for i, e in enumerate(est.wheels)]
         if inp.reverse:  # the car reverses: nothing here holds backwards (docs/vehicles.md)
             health = [(h & ~VALID) | STALE for h in health]
