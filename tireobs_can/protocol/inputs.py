@@ -257,11 +257,11 @@ class Inputs:
         """Another signal an input needs, from an accepted frame (NaN: not in this frame)."""
         dl = self.driveline
         for tap, x in zip(taps, values):
-            if not math.isfinite(x):
-                continue
             role = tap.role
-            if role == "acceleration":
+            if role == "acceleration":  # NaN too: a saturated reading is none
                 self.acceleration = x
+            elif not math.isfinite(x):
+                continue
             elif tap.flag:
                 if x and (self.pedal_counts or role != "brake_unknown:pedal"):
                     self.brake_unknown_until = t + self.unknown_hold

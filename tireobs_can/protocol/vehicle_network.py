@@ -76,6 +76,12 @@ class Tap:
         raw = self.field.get(little, big)
         if self.flag:
             return 1.0 if raw == self.value else 0.0
+        if self.role == "acceleration":  # at its field's end the signal (or sensor) saturates:
+            f = self.field               # not a reading (Honda's 9 bits end at 5.1 m/s^2)
+            lo = -f.sign_bit if f.sign_bit else 0
+            hi = f.sign_bit - 1 if f.sign_bit else f.mask
+            if raw in (lo, hi):
+                return math.nan
         return raw * self.scale + self.offset
 
     @classmethod
