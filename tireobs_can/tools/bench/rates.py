@@ -95,14 +95,13 @@ def at_ticks(cols: dict[str, np.ndarray], rows: np.ndarray) -> dict[str, np.ndar
     """The inputs as a loop ticking only on ``rows`` sees them: at each tick the latest frame
     received since the previous tick (NaN when none came), the truth at the tick itself."""
     out = {k: v[rows] for k, v in cols.items()}
-    for name in LSB:
-        for w in WHEELS:
-            key = f"{name}_{w}"
-            if key not in cols:
-                continue
-            col = cols[key]
-            idx = np.where(np.isfinite(col), np.arange(len(col)), -1)
-            last = np.maximum.accumulate(idx)[rows]  # the latest frame up to each tick
-            since = np.concatenate([[-1], rows[:-1]])
-            out[key] = np.where(last > since, col[np.maximum(last, 0)], np.nan)
+    keys = [f"{name}_{w}" for name in LSB for w in WHEELS] + ["accel"]
+    for key in keys:
+        if key not in cols:
+            continue
+        col = cols[key]
+        idx = np.where(np.isfinite(col), np.arange(len(col)), -1)
+        last = np.maximum.accumulate(idx)[rows]  # the latest frame up to each tick
+        since = np.concatenate([[-1], rows[:-1]])
+        out[key] = np.where(last > since, col[np.maximum(last, 0)], np.nan)
     return out
