@@ -257,7 +257,7 @@ def test_vcan_estimates_match_the_plant_and_no_frame_is_lost(nominal):
     assert acc.f_rmse < F_BOUND and acc.v_rmse < V_BOUND, acc
     assert valid > VALID_BOUND, valid
     report = json.loads(nominal.report.read_text())
-    for name in ("WheelSpeeds", "BrakePressures", "DriveTorque"):
+    for name in ("WheelSpeeds", "BrakePressures", "DriveTorque", "VehicleAccel"):
         on_bus = len(frames[name]["t_bus"])
         assert report["sent"][name] == on_bus == stats["accepted"][name], name
     assert stats["lost"] == 0 and sum(stats["rejected"].values()) == 0
@@ -320,10 +320,10 @@ def test_vcan_bench_live_run(vcan, tmp_path_factory):
         if kind != "project":
             continue
         assert r["kernel"].startswith("compiled"), r
-        if LOCKSTEP:  # 2 s of plant time: 2001 samples, DriveTorque every 10th
+        if LOCKSTEP:  # 2 s of plant time: 2001 samples, DriveTorque and VehicleAccel every 10th
             n = r["syncs"]
             assert n == r["ticks"] == 2001 and r["miss_pct"] == 0, r
-            assert r["inputs_accepted"] == 2 * n + (n + 9) // 10 and r["inputs_lost"] == 0, r
+            assert r["inputs_accepted"] == 2 * n + 2 * ((n + 9) // 10) and r["inputs_lost"] == 0, r
         else:
             covered = (r["seconds"] - r["grid_shift_s"]) / r["period_s"]
             assert abs(r["periods"] - covered) <= 1.0, r  # floor, and a float's rounding
