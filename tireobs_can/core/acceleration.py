@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -73,6 +74,11 @@ class AccelParams:
     balance_memory: float = 0.2  # s a failed balance is remembered while it cannot be checked
     min_speed: float = 2.0  # m/s: below, the drag and the standing wheels make no balance
 
+    def tire_force(self, a: Any, v: Any) -> Any:
+        """The four tires' force the car's motion needs, M a + Cx v^2 + F_roll (``a`` the
+        accelerometer's reading: the grade is in it); floats or arrays alike."""
+        return self.mass * a + self.drag * v * v + self.rolling
+
 
 def accel_params(params: ObserverParams, rolling: float = 0.0) -> AccelParams:
     """The car of the observers' parameters (four quarter cars)."""
@@ -94,23 +100,29 @@ class AccelerationAid:
         self.since = math.inf  # s since it arrived
         self.v = 0.0  # v_a
         self.offset = 0.0  # b
-        self.learnt = 0.0  # s of valid wheel speed followed
-        self.integral = 0.0  # the learning's sum of a_m dt - dv
-        self.s_rt = self.s_tt = self.s_rr = 0.0  # its least squares' sums
-        self.n_learnt = 0
-        self.tracking = False  # v_a has followed a valid speed
-        self.quiet_before = False  # the last step was one to learn from ...
-        self.w_prev = 0.0  # ... with this speed (m/s)
+        self._forget()
+        self.w_prev = 0.0  # the speed of the last step (m/s)
         self.prev_valid = False  # the estimate's speed was valid at the previous tick
         self.disagree_for = 0.0  # s the wheels' valid speed has disagreed with v_a
-        self.dead_reckoned = 0.0  # s v_a has been the speed; 0: the wheels give it
         self.lp_force = self.lp_ma = 0.0  # both sides of the balance, low-passed
         self.bad_for = self.good_for = 0.0
         self.since_bad = math.inf  # s since the balance last failed
         self.balance_ok = True
-        self.residual = 0.0  # N: sum F - (M a + Cx v^2 + F_roll), low-passed
-        self.balanced = False  # the balance was checked this tick
         self.primed = False  # the low-passes hold a value
+
+    def _forget(self) -> None:
+        """What was learnt of the offset, and the speed to dead-reckon from: gone (a reading
+        that went stale)."""
+        self.learnt = 0.0  # s of quiet valid speed learnt from
+        self.integral = 0.0  # the learning's sum of a_m dt - dv
+        self.s_rt = self.s_tt = self.s_rr = 0.0  # its least squares' sums
+        self.n_learnt = 0
+        self.dead_reckoned = 0.0  # s v_a has been the speed; 0: the wheels give it
+        self.tracking = False  # v_a has followed a valid speed
+        self.quiet_before = False  # the last step was one to learn from
+
+    def _clipped(self, b: float) -> float:
+        return min(max(b, -self.p.offset_max), self.p.offset_max)
 
     def reading(self, a: float) -> None:
         """A reading of the accelerometer, m/s^2 (forward positive); NaN: not available."""
@@ -120,6 +132,11 @@ class AccelerationAid:
     @property
     def fresh(self) -> bool:
         return self.since <= self.p.stale
+
+    @property
+    def residual(self) -> float:
+        """N: sum F - (M a + Cx v^2 + F_roll), both low-passed (the balance's last look)."""
+        return self.lp_force - self.lp_ma
 
     @property
     def offset_sigma(self) -> float:
@@ -142,18 +159,15 @@ class AccelerationAid:
         ``wheel_speed``: the latest measured wheel speeds (rad/s, held between frames)."""
         p = self.p
         self.since += dt
-        self.balanced = False
         if not self.fresh or dt <= 0.0:
             if not self.fresh:
-                self.learnt = self.integral = self.dead_reckoned = 0.0
-                self.s_rt = self.s_tt = self.s_rr = 0.0
-                self.n_learnt = 0
-                self.quiet_before = self.tracking = False
+                self._forget()
             self.prev_valid = est.v_valid
             return est
         a = self.a
-        self.a_lp += min(1.0, dt / p.steady_time) * (a - self.a_lp) if self.prev_valid else 0.0
-        if not self.prev_valid:
+        if self.prev_valid:
+            self.a_lp += min(1.0, dt / p.steady_time) * (a - self.a_lp)
+        else:
             self.a_lp = a
         dr = self.dead_reckoned
         if est.v_valid and dr > 0.0 and abs(est.v - self.v) > p.agree + p.agree_rate * dr:
@@ -172,8 +186,8 @@ class AccelerationAid:
         # accelerates little and steadily (a speed from the wheels, a filter's output, lags a
         # change), the least-squares slope of r(t) = int (a dt - dv) = b t (the last speed
         # alone carried its noise / t; no derivative taken); then the filter's
-        rw = [p.radius * w for w in wheel_speed]
-        quiet = (est.v_valid and max(rw) - min(rw) <= p.rolling_slip * max(v_kernel, p.low_speed)
+        spread = p.radius * (max(wheel_speed) - min(wheel_speed))  # (no list a tick)
+        quiet = (est.v_valid and spread <= p.rolling_slip * max(v_kernel, p.low_speed)
                  and abs(a - (self.offset if self.learnt >= p.learn_time else 0.0)) <= p.quiet_accel
                  and abs(a - self.a_lp) <= p.steady)
         dv = v_kernel - self.w_prev
@@ -185,7 +199,7 @@ class AccelerationAid:
             self.s_tt += self.learnt * self.learnt
             self.s_rr += self.integral * self.integral
             self.n_learnt += 1
-            self.offset = min(max(self.s_rt / self.s_tt, -p.offset_max), p.offset_max)
+            self.offset = self._clipped(self.s_rt / self.s_tt)
         self.quiet_before, self.w_prev = quiet, v_kernel
         if est.v_valid:
             # every wheel rolls: the wheels' speed is the car's (the filter follows it, its
@@ -198,8 +212,7 @@ class AccelerationAid:
                 e = v_kernel - self.v
                 self.v += dt * (a - self.offset + 2.0 * p.wn * e)
                 if rolling and self.learnt >= p.learn_window:
-                    self.offset = min(max(self.offset - dt * p.wn * p.wn * e, -p.offset_max),
-                                      p.offset_max)
+                    self.offset = self._clipped(self.offset - dt * p.wn * p.wn * e)
             self.dead_reckoned = 0.0
             self.tracking = True  # v_a has followed a valid speed (one to dead-reckon from)
             if not rolling and self.learnt >= p.learn_window:  # (a short window's offset is
@@ -251,9 +264,7 @@ class AccelerationAid:
         self.primed = True
         ma = p.mass * a
         self.lp_force += k * (force - self.lp_force)
-        self.lp_ma += k * (ma + p.drag * v * v + p.rolling - self.lp_ma)
-        self.residual = self.lp_force - self.lp_ma
-        self.balanced = True
+        self.lp_ma += k * (p.tire_force(a, v) - self.lp_ma)
         if abs(self.residual) > p.balance_abs + p.balance_rel * abs(ma):
             self.bad_for += dt
             self.good_for = 0.0

@@ -154,7 +154,7 @@ def replay_stream(path: str | Path, out: str | Path, opts: ReplayOptions, *,
     car = accel_params(params, rolling)
     rep = Replayed(torque=vehicle is None or vehicle.has_torque,
                    plot=Sampler() if sample else None,
-                   balance=ForceBalance(car.mass, car.drag, car.rolling))
+                   balance=ForceBalance(car))
     chunks, decoder = _input_chunks(path, opts, vehicle)
     stream = StreamEstimator(params, brake_gain, fixed=fixed, torque=rep.torque,
                              rolling=rolling)

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tireobs_can.core.acceleration import AccelParams
 from tireobs_can.core.types import Health
 from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.errors import LogError
@@ -172,9 +173,8 @@ class ForceBalance:
     (least squares through the origin's offset: y = slope x + c), and the share of those rows
     off by more than ``off`` N."""
 
-    def __init__(self, mass: float, drag: float, rolling: float = 0.0, off: float = 800.0,
-                 min_speed: float = 2.0) -> None:
-        self.mass, self.drag, self.rolling = mass, drag, rolling
+    def __init__(self, car: AccelParams, off: float = 800.0, min_speed: float = 2.0) -> None:
+        self.car = car
         self.off, self.min_speed = off, min_speed
         self.moving = 0  # rows with a reading, the car moving
         self.defined = 0  # ... and the wheel torque defined by the bus (no unseen braking)
@@ -195,7 +195,7 @@ class ForceBalance:
         self.moving += int(moving.sum())
         self.defined += int((moving & (defined == 1.0)).sum()) if defined is not None \
             else int(moving.sum())
-        x = self.mass * a[valid] + self.drag * v[valid] ** 2 + self.rolling
+        x = self.car.tire_force(a[valid], v[valid])
         y = np.sum([est[k][valid] for k in keys], axis=0)
         r = y - x
         self.n += int(valid.sum())
