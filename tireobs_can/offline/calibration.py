@@ -36,7 +36,7 @@ from tireobs_can.errors import UsageError
 from tireobs_can.offline.estimation import StreamEstimator, held
 from tireobs_can.offline.logs import log_chunks
 from tireobs_can.protocol.profile import VehicleProfile
-from tireobs_can.protocol.vehicle_network import bind_profile
+from tireobs_can.protocol.vehicle_network import Binding, bind_profile
 
 SMOOTH = 0.1  # s: every series averaged over this (the accelerometer's noise, the frames' skew)
 MIN_SPEED = 3.0  # m/s
@@ -72,25 +72,11 @@ def _smooth(x: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.convolve(np.pad(x, n // 2, mode="edge"), kernel, mode="valid")
 
 
-def _held(x: np.ndarray) -> np.ndarray:
-    """NaN replaced by the last reading before it (the first readings' by the first)."""
-    ok = np.isfinite(x)
-    if not ok.any():
-        return np.zeros_like(x)
-    idx = np.maximum.accumulate(np.where(ok, np.arange(len(x)), 0))
-    idx[: np.argmax(ok)] = np.argmax(ok)
-    return x[idx]
-
-
-def drive_rows(path: str | Path, profile: VehicleProfile, params: ObserverParams,
+def drive_rows(path: str | Path, binding: Binding, params: ObserverParams,
                brake_gain: float = DEFAULT_BRAKE_GAIN) -> dict[str, np.ndarray]:
     """One drive's samples for the fit, at its wheel-speed frames: ``t, v, a, w`` (the four
     wheel speeds' mean), ``wdot`` (their accelerations' sum), ``drive`` and ``brake`` (the
     wheel torques' sums, N m), ``ok`` (the sample may enter the fit)."""
-    binding = bind_profile(profile, params.radius, brake_gain)
-    if "acceleration" not in profile.inputs:
-        raise UsageError(f"{profile.name}: no acceleration in the profile: calibrate fits the "
-                         "wheel torques against the car's accelerometer")
     chunks, _ = log_chunks(path, binding)
     stream = StreamEstimator(params, brake_gain, torque=binding.has_torque)
     parts: list[dict[str, np.ndarray]] = []
@@ -120,7 +106,9 @@ def drive_rows(path: str | Path, profile: VehicleProfile, params: ObserverParams
     a = cols["accel"]
     ok = (np.isfinite(a) & (cols["torque_defined"] == 1.0) & (cols["v_valid"] == 1.0)
           & (cols["v"] >= MIN_SPEED) & np.all(np.isfinite(omega), axis=0))
-    a = _smooth(_held(a), t)
+    # NaN held by the reading before it (the first ones by the first reading)
+    first = a[np.argmax(np.isfinite(a))] if np.isfinite(a).any() else 0.0
+    a = _smooth(held(a, float(first)), t)
     ok &= np.abs(a) <= MAX_ACCEL
     return {"t": t, "v": cols["v"], "a": a, "w": _smooth(w, t), "wdot": wdot,
             "drive": _smooth(drive, t), "brake": _smooth(brake, t), "ok": ok}
@@ -134,12 +122,11 @@ def fit(drives: Sequence[dict[str, np.ndarray]], params: ObserverParams, rolling
     if n < MIN_ROWS:
         raise UsageError(f"{n} samples where the wheel torque is known and the car moves: "
                          f"at least {MIN_ROWS} are needed (a longer drive)")
-    car = accel_params(params, rolling)
     r, j = params.radius, params.inertia
-    r_fit = r
+    # M a + Cx v^2: what the car's motion needs of the tires, but the rolling resistance
+    motion = accel_params(params).tire_force(rows["a"], rows["v"])
     pull, drag = np.maximum(rows["drive"], 0.0), np.minimum(rows["drive"], 0.0)
-    y = (car.mass * rows["a"] + car.drag * rows["v"] ** 2 + j * rows["wdot"] / r_fit
-         - drag / r_fit)
+    y = motion + j * rows["wdot"] / r - drag / r
     # a torque too seldom there to fit: its samples are left out, not fitted with it fixed
     fit_drive = np.count_nonzero(pull > EXCITE_TORQUE) >= MIN_EXCITED
     fit_brake = np.count_nonzero(rows["brake"] > EXCITE_TORQUE) >= MIN_EXCITED
@@ -153,10 +140,10 @@ def fit(drives: Sequence[dict[str, np.ndarray]], params: ObserverParams, rolling
                          f"unfitted torque are left out: at least {MIN_ROWS} are needed")
     columns, names = [], []
     if fit_drive:
-        columns.append(pull / r_fit)
+        columns.append(pull / r)
         names.append("drive")
     if fit_brake:
-        columns.append(-rows["brake"] / r_fit)
+        columns.append(-rows["brake"] / r)
         names.append("brake")
     columns.append(-np.ones(n))
     names.append("rolling")
@@ -167,9 +154,9 @@ def fit(drives: Sequence[dict[str, np.ndarray]], params: ObserverParams, rolling
     kd, kb, f_roll = (float(np.clip(got[k], *BOUNDS[k])) if k in got else None
                       for k in ("drive", "brake", "rolling"))
     assert f_roll is not None
-    forces = (((kd or 1.0) * pull + drag - (kb or 1.0) * rows["brake"]) / r_fit
-              - j * rows["wdot"] / r_fit)[use]
-    rhs = (car.mass * rows["a"] + car.drag * rows["v"] ** 2)[use]
+    forces = (((kd or 1.0) * pull + drag - (kb or 1.0) * rows["brake"]) / r
+              - j * rows["wdot"] / r)[use]
+    rhs = motion[use]
     after = forces - (rhs + f_roll)
     nominal = ((rows["drive"] - rows["brake"] - j * rows["wdot"]) / r)[use] - (rhs + rolling)
     r2 = 1.0 - float(np.var(after)) / float(np.var(forces)) if np.var(forces) > 0 else math.nan
@@ -202,10 +189,8 @@ def overlay(base: str, profile: VehicleProfile, fitted: Fit) -> dict[str, Any]:
     return out
 
 
-def _through_zero(profile: VehicleProfile) -> bool:
+def _through_zero(binding: Binding) -> bool:
     """The brake signal's DBC conversion has no offset (zero pressure, zero value)."""
-    params = observer_params(ObserverParams(), profile)
-    binding = bind_profile(profile, params.radius, DEFAULT_BRAKE_GAIN)
     assert binding.vehicle is not None
     return all(offset == 0.0 for _, offset in binding.vehicle.inputs["brake_pressure"].conv)
 
@@ -216,17 +201,21 @@ def calibrate(logs: Sequence[str | Path], vehicle: str) -> tuple[Fit, dict[str, 
     if profile.own_network:
         raise UsageError("calibrate fits a car's profile (--vehicle NAME): the project's own "
                          "network has no drive to fit")
+    if "acceleration" not in profile.inputs:
+        raise UsageError(f"{profile.name}: no acceleration in the profile: calibrate fits the "
+                         "wheel torques against the car's accelerometer")
+    params = observer_params(ObserverParams(), profile)
+    binding = bind_profile(profile, params.radius, DEFAULT_BRAKE_GAIN)
     brake = profile.inputs.get("brake_pressure")
-    fitting = profile
     if brake is not None and brake.unit == "raw" and brake.raw_scale is None and \
-            _through_zero(profile):
+            _through_zero(binding):
         # an unscaled pressure: fitted in units of its signal (scale 1 while fitting); one
         # with an offset (Honda's) has no scale through zero to fit: it stays known only
         # while the pedal is up, and those samples alone are fitted on
         fitting = replace(profile, inputs={**profile.inputs,
                                            "brake_pressure": replace(brake, raw_scale=1.0)})
-    params = observer_params(ObserverParams(), fitting)
-    drives = [drive_rows(p, fitting, params) for p in logs]
+        binding = bind_profile(fitting, params.radius, DEFAULT_BRAKE_GAIN)
+    drives = [drive_rows(p, binding, params) for p in logs]
     fitted = fit(drives, params, profile.vehicle.rolling_resistance)
     base = vehicle if vehicle in shipped_profiles() else str(Path(vehicle).resolve())
     return fitted, overlay(base, profile, fitted)
