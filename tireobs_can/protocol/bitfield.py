@@ -37,6 +37,20 @@ class BitField:
         return cls(sig.name, sig.byte_order != "little_endian", shift, (1 << sig.length) - 1,
                    1 << (sig.length - 1) if sig.is_signed else 0)
 
+    @property
+    def lo(self) -> int:
+        """The smallest raw value the field holds."""
+        return -self.sign_bit
+
+    @property
+    def hi(self) -> int:
+        """The largest raw value the field holds."""
+        return self.sign_bit - 1 if self.sign_bit else self.mask
+
+    def clamped(self, raw: int) -> int:
+        """``raw`` within the field's range."""
+        return min(max(raw, self.lo), self.hi)
+
     def get(self, little: int, big: int) -> int:
         """The raw value from the frame read little-endian and big-endian."""
         raw = ((big if self.big else little) >> self.shift) & self.mask

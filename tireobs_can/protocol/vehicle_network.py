@@ -76,12 +76,10 @@ class Tap:
         raw = self.field.get(little, big)
         if self.flag:
             return 1.0 if raw == self.value else 0.0
-        if self.role == "acceleration":  # at its field's end the signal (or sensor) saturates:
-            f = self.field               # not a reading (Honda's 9 bits end at 5.1 m/s^2)
-            lo = -f.sign_bit if f.sign_bit else 0
-            hi = f.sign_bit - 1 if f.sign_bit else f.mask
-            if raw in (lo, hi):
-                return math.nan
+        # an acceleration at its field's end: the signal (or sensor) saturates, not a reading
+        # (Honda's 9 bits end at 5.1 m/s^2)
+        if self.role == "acceleration" and raw in (self.field.lo, self.field.hi):
+            return math.nan
         return raw * self.scale + self.offset
 
     @classmethod
@@ -240,9 +238,7 @@ class MappedInput:
                 raw = min(self.invalid_raw)
             else:
                 phys = x / self.tx_gain[i] if not shared else x
-                raw = round((phys - offset) / scale)
-                lo = -(f.sign_bit or 0)
-                raw = min(max(raw, lo), (f.mask >> 1) if f.sign_bit else f.mask)
+                raw = f.clamped(round((phys - offset) / scale))
             f.put(frame, raw)
         self.put_counter(frame, counter)
         self.protect(frame)
@@ -260,9 +256,7 @@ class MappedInput:
             if tap.flag:
                 raw = tap.value if x else (0 if tap.value else 1)
             else:
-                f = tap.field
-                raw = round((x - tap.offset) / tap.scale)
-                raw = min(max(raw, -(f.sign_bit or 0)), (f.mask >> 1) if f.sign_bit else f.mask)
+                raw = tap.field.clamped(round((x - tap.offset) / tap.scale))
             tap.field.put(frame, raw)
 
     def put_counter(self, frame: bytearray, value: int) -> None:
