@@ -90,8 +90,6 @@ class Plant:
         """
         p, st = self.p, self.state
         B, C, D, E = tire
-        mass = N_WHEELS * p.quarter_mass
-        drag = N_WHEELS * p.drag
         inv_sigma = 1.0 / p.relaxation_length
         batch = np.ndim(st.v) > 0  # one car (a float) or many (an array, one per car)
         v = np.asarray(st.v, dtype=float)
@@ -109,8 +107,7 @@ class Plant:
             st.angle = st.angle + 0.5 * h * (st.omega + omega_new)
             st.omega = omega_new
             # M v' = sum F - Cx v^2 - M g sin(grade); no reversing under braking      (eq. 2)
-            v = np.maximum(v + h * ((self.force.sum(axis=-1) - drag * v * np.abs(v)) / mass
-                                    - slope), 0.0)
+            v = np.maximum(v + h * (_specific_force(p, self.force, v) - slope), 0.0)
             # stopped, wheel and car: no motion, no slip, no force (the brake only holds)
             st.slip = np.where((v[..., None] == 0.0) & (st.omega == 0.0), 0.0, st.slip)
             st.v = v if batch else float(v)
@@ -121,9 +118,7 @@ class Plant:
 
     def specific_force(self) -> float | np.ndarray:
         """What an accelerometer on the body reads, v' + g sin(grade) = (sum F - Cx v^2) / M."""
-        p, v = self.p, np.asarray(self.state.v)
-        a = (self.force.sum(axis=-1) - N_WHEELS * p.drag * v * np.abs(v)) / (N_WHEELS
-                                                                         * p.quarter_mass)
+        a = _specific_force(self.p, self.force, np.asarray(self.state.v))
         return a if np.ndim(a) else float(a)
 
     def kinematic_slip(self) -> np.ndarray:
@@ -132,3 +127,9 @@ class Plant:
         v = np.asarray(self.state.v)[..., None]
         denom = np.maximum(np.maximum(np.abs(v), np.abs(rw)), self.p.low_speed)
         return (rw - v) / denom
+
+
+def _specific_force(p: VehicleParams, force: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(sum F - Cx v^2) / M: the car's acceleration but the grade's, what an accelerometer
+    reads (M = 4 m, Cx = 4 cx)."""
+    return (force.sum(axis=-1) - N_WHEELS * p.drag * v * np.abs(v)) / (N_WHEELS * p.quarter_mass)
