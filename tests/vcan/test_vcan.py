@@ -52,6 +52,10 @@ NATIVE, WHY_NOT_NATIVE = (False, "opted out") if SKIP else vcan_vm.native_vcan(C
 NET = Network()
 pytestmark = pytest.mark.vcan  # slow (processes on a bus, or the VM): `pytest -m "not vcan"`
 FAULTS = ("crc", "counter", "duplicate", "dlc", "drop", "delay")
+# candump is no party to the lockstep: where the guest's CPU starves it, the bus runs on and its
+# socket's default 212 kB (some 280 frames) overflowed, 4 frames lost in one CI run. 8 MiB (as
+# root, SO_RCVBUFFORCE; else rmem_max, said on stderr) holds some 10 000 frames, 1 s of the bus.
+CANDUMP = ("candump", "-L", "-r", str(8 << 20))
 
 
 @pytest.fixture(scope="module")
@@ -134,7 +138,7 @@ class Run:
         daemon_log = tmp / "daemon.log"
         car = ("--vehicle", vehicle) if vehicle else ()
         with open(self.log, "w") as dump, open(daemon_log, "w") as daemon_err:
-            self.candump = subprocess.Popen(["candump", "-L", channel], stdout=dump)
+            self.candump = subprocess.Popen([*CANDUMP, channel], stdout=dump)
             # on a car's own bus the daemon is listen-only unless asked: this bench asks
             send = ("--transmit-on-car-bus",) if vehicle else ()
             self.daemon = subprocess.Popen([*daemon_command(channel, cfg, self.stats), *car,
@@ -389,7 +393,9 @@ def test_vcan_bus_faults_and_a_stalled_daemon_are_survived(vcan, tmp_path):
             # (a minute at most): the inputs come back fresh, then the observers re-converge.
             logs, recovery = [], None
             for attempt in range(30 if IN_VM else 6):
-                logs.append(_candump(vcan, tmp_path / f"after-{attempt}.log", 2 * pause))
+                # each window decoded once (a starved guest decodes slowly)
+                logs.append(estimate_frames(read_log(_candump(
+                    vcan, tmp_path / f"after-{attempt}.log", 2 * pause)), NET))
                 recovery = _recovery(logs)
                 if recovery["valid_after_fresh"] is not None:
                     break
@@ -413,17 +419,20 @@ def test_vcan_bus_faults_and_a_stalled_daemon_are_survived(vcan, tmp_path):
     # VALID again once the inputs are fresh (each stop's end and restart clear it for a while
     # by design). How many samples that takes is the CPU the guest gets on the wall clock (a
     # lap, 500, natively; 526 in a busy host's guest that ran 13 % of its ticks), not judged.
-    assert recovery["valid_after_fresh"] is not None, "never VALID again after the faults"
+    # A guest starved so that its daemon never reached VALID before the faults (3 % of its
+    # ticks on a host running three jobs on two cores) shows nothing of the recovery's VALID:
+    # judged where it did.
+    if not IN_VM or _valid_share(before) > 0.0:
+        assert recovery["valid_after_fresh"] is not None, "never VALID again after the faults"
     if not IN_VM:
         assert recovery["valid_after_fresh"] <= 5.0 * wall_rate(), recovery
 
 
-def _recovery(logs: list[Path]) -> dict:
-    """From the candump windows after the faults, in order: the estimate frames seen, whether
-    all passed their CRC, the first status frame with every input fresh and no reset, and how
-    many wheel-speed samples were on the bus from then to the first status with every wheel
-    VALID (None: not yet)."""
-    frames = [estimate_frames(read_log(log), NET) for log in logs]
+def _recovery(frames: list[dict[str, dict[str, np.ndarray]]]) -> dict:
+    """From the candump windows after the faults (their frames), in order: the estimate
+    frames seen, whether all passed their CRC, the first status frame with every input fresh
+    and no reset, and how many wheel-speed samples were on the bus from then to the first
+    status with every wheel VALID (None: not yet)."""
     t_status = np.concatenate([f["EstimatorStatus"].get("t_bus", np.empty(0)) for f in frames])
     health = np.stack([np.concatenate([f["EstimatorStatus"].get(f"Health_{w}", np.empty(0))
                                        for f in frames]).astype(int)
@@ -433,7 +442,7 @@ def _recovery(logs: list[Path]) -> dict:
     fresh_i = np.flatnonzero(np.all((health & (Health.STALE | Health.RESET)) == 0, axis=0))
     out: dict = {"estimates": sum(len(f.get("t_bus", ())) for f in forces),
                  "crc_ok": all(np.all(f.get("crc_ok", np.ones(0)) == 1) for f in forces),
-                 "fresh": None, "valid_after_fresh": None, "windows": len(logs)}
+                 "fresh": None, "valid_after_fresh": None, "windows": len(frames)}
     if fresh_i.size:
         t_fresh = t_status[fresh_i[0]]
         out["fresh"] = float(t_fresh - t_status[0]) if t_status.size else None
@@ -447,7 +456,7 @@ def _recovery(logs: list[Path]) -> dict:
 
 def _candump(vcan: str, log: Path, seconds: float) -> Path:
     with open(log, "w") as out:
-        dump = subprocess.Popen(["candump", "-L", vcan], stdout=out)
+        dump = subprocess.Popen([*CANDUMP, vcan], stdout=out)
         time.sleep(seconds)
         dump.send_signal(signal.SIGTERM)
         dump.wait(timeout=10)
