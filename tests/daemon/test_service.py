@@ -65,13 +65,13 @@ def test_estimate_frames_track_the_plant(tmp):
     # One estimate frame a tick; every period of the run is a tick or a counted miss.
     assert s.sent["TireForces"] == s.sent["VehicleSpeedEst"] == s.ticks
     assert abs(s.ticks + s.missed - (s.elapsed - s.grid_shift) / 1e-3) <= 1  # exactly
-    # Cycle times on the bus (10 ms; four diag pages every 100 ms) hold in wall time: a late
+    # Cycle times on the bus (10 ms; five diag pages every 100 ms) hold in wall time: a late
     # tick sends what fell due meanwhile (once, when it is late by more than a cycle).
     t = res.frames["EstimatorStatus"]["t_bus"]
     assert np.median(np.diff(t)) == pytest.approx(10e-3, rel=0.3)
     assert len(t) == pytest.approx(s.elapsed / 10e-3, rel=0.05)
     diag = res.frames["EstimatorDiag"]
-    assert 4 * 20 <= len(diag["t_bus"]) <= 4 * 20 + 12  # 20 cycles, the final pages
+    assert 5 * 20 <= len(diag["t_bus"]) <= 5 * 20 + 15  # 20 cycles, the final pages
 
 
 def test_no_input_frame_is_lost_or_rejected_at_nominal_load(tmp):

@@ -245,7 +245,7 @@ def test_vcan_every_message_at_its_cycle_time_with_valid_e2e(nominal):
         assert np.all(f["crc_ok"] == 1), f"{name}: CRC"
         assert np.all(np.diff(f["counter"]) % 16 == 1), f"{name}: alive counter"
     diag = frames["EstimatorDiag"]
-    assert set(diag["DiagPage"].astype(int)) == {0, 1, 2, 3}
+    assert set(diag["DiagPage"].astype(int)) == {0, 1, 2, 3, 4}
 
 
 def test_vcan_estimates_match_the_plant_and_no_frame_is_lost(nominal):

@@ -27,6 +27,7 @@ import can
 
 from tireobs_can.config import Config, load_profile, observer_params
 from tireobs_can.core.acceleration import AccelerationAid, accel_params
+from tireobs_can.core.calibration import OnlineCalibration, calibration_params
 from tireobs_can.core.estimator import Estimator, make_estimator, observer_description
 from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
 from tireobs_can.core.types import Health, VehicleEstimate
@@ -110,6 +111,11 @@ class EstimatorService:
         self.aid = AccelerationAid(accel_params(
             params, self.binding.profile.vehicle.rolling_resistance)) \
             if self.inputs.has_acceleration else None
+        # ... and the profile's torque scales and rolling resistance learnt from that balance
+        # (core.calibration): reported on the diag page, never applied to the estimates
+        self.calibration = OnlineCalibration(calibration_params(
+            params, self.binding.profile.vehicle.rolling_resistance)) \
+            if self.aid is not None and self.has_torque else None
         self.torque_ok = False  # the last tick's: the wheel torque known
         self._speed_name = self.inputs.name_of["wheel_speed"]
         self._torque_was_defined = True  # a start waits for its first wheel speed anyway
@@ -199,11 +205,19 @@ class EstimatorService:
             self.ref_estimate = self.reference.step(dt, speeds if speeds is not None
                                                     else (None,) * 4)
         if self.aid is not None:
-            self.aid.reading(inp.fresh_acceleration(now))
+            accel = inp.fresh_acceleration(now)
+            self.aid.reading(accel)
             if self.ref_estimate is None or torque_ok:
                 est = self.estimate = self.aid.step(dt, est, inp.wheel_speed)
             else:  # the speed is the reference's while the torque is unknown
                 self.ref_estimate = self.aid.step(dt, self.ref_estimate, inp.wheel_speed)
+            if self.calibration is not None:
+                drive = brake = 0.0
+                for d, b in zip(inp.drive_torque, inp.brake_pressure):
+                    drive += d
+                    brake += b if b > 0.0 else 0.0
+                self.calibration.step(dt, accel, est, inp.wheel_speed, drive,
+                                      self.cfg.brake_gain * brake, torque_ok)
         health = [self._health(int(e.health), i, torque_ok) for i, e in enumerate(est.wheels)]
         if inp.reverse:  # the car reverses: nothing here holds backwards (docs/vehicles.md)
             health = [(h & ~VALID) | STALE for h in health]
@@ -319,6 +333,9 @@ class EstimatorService:
             self.cpu_load_window = 100.0 * (cpu - c0) / max(wall - w0, 1e-9)
             return payloads.diag_timing(late.percentile(99), late.max if late.count else None,
                                         self.cpu_load_window)
+        if page == 4:
+            return payloads.diag_calibration(
+                self.calibration.calibration if self.calibration is not None else None)
         return payloads.diag_rejections(page or 0, self.inputs.rejected, self.inputs.lost)
 
     def _send(self, name: str, msg: can.Message, now: float) -> None:
@@ -441,6 +458,7 @@ class EstimatorService:
             bus_errors=self.link.errors,
             reopens=self.link.reopens,
             cpu_load=100.0 * (time.process_time() - self._cpu0) / max(wall, 1e-9),
+            calibration=self.calibration.calibration if self.calibration is not None else None,
         )
 
     def status_line(self) -> str:

@@ -7,6 +7,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from tireobs_can.core.calibration import PARAMETERS, Calibration
 from tireobs_can.protocol.inputs import format_rejections
 from tireobs_can.runtime.timing import Histogram
 
@@ -31,6 +32,7 @@ class TickStats:
     cpu_load: float  # percent of one core over the whole run
     grid_shift: float = 0.0  # s the tick grid was moved (phase lock): periods = elapsed - it
     syncs: int | None = None  # lockstep (clock: bus): the plant's syncs answered
+    calibration: Calibration | None = None  # learnt online (a bus with an accelerometer)
 
     def summary(self) -> str:
         """The statistics line of the log."""
@@ -40,7 +42,7 @@ class TickStats:
                 f"rejected: {format_rejections(self.rejected)}, lost {self.lost}, "
                 f"sent {sum(self.sent.values())}, tx errors {self.tx_errors}, "
                 f"bus errors {self.bus_errors} (reopened {self.reopens}), "
-                f"CPU {self.cpu_load:.0f} %")
+                f"CPU {self.cpu_load:.0f} %" + _calibration_said(self.calibration))
 
     def as_json(self) -> dict[str, Any]:
         """What ``tireobs-can run --stats`` writes."""
@@ -52,7 +54,23 @@ class TickStats:
                 "grid_shift_s": self.grid_shift,
                 **({"syncs": self.syncs} if self.syncs is not None else {}),
                 "tick_lateness_us": self.lateness.figures_us(),
-                "latency_us": self.latency.figures_us()}
+                "latency_us": self.latency.figures_us(),
+                **({"calibration": _calibration_json(self.calibration)}
+                   if self.calibration is not None else {})}
+
+
+def _calibration_said(cal: Calibration | None) -> str:
+    if cal is None:
+        return ""
+    said = [f"{name} {'x ' if name != 'rolling' else ''}{x:.3g}{' N' if name == 'rolling' else ''}"
+            if ok else f"{name} not known" for name, x, ok in zip(PARAMETERS, cal.value, cal.known)]
+    return f", calibration over {cal.seconds:.0f} s: {', '.join(said)}"
+
+
+def _calibration_json(cal: Calibration) -> dict[str, Any]:
+    return {"seconds": cal.seconds, **{name: {"value": x, "sigma": s, "known": ok}
+                                       for name, x, s, ok in zip(PARAMETERS, cal.value,
+                                                                 cal.sigma, cal.known)}}
 
 
 def since(stamp: float | None, wall: float) -> float | None:

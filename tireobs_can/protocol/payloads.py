@@ -13,6 +13,7 @@ import math
 from collections.abc import Sequence
 from enum import IntEnum
 
+from tireobs_can.core.calibration import Calibration
 from tireobs_can.core.types import VehicleEstimate
 from tireobs_can.errors import Reject
 from tireobs_can.protocol.network import wheel_signals
@@ -82,3 +83,14 @@ def diag_rejections(page: int, rejected: Sequence[int], lost: int) -> Values:
     return {"DiagPage": 3.0, "RejectedRange": float(rejected[Reject.RANGE] % 65536),
             "RejectedOther": float(rejected[Reject.OTHER] % 65536),
             "InputFramesLost": float(lost % 65536)}
+
+
+def diag_calibration(cal: Calibration | None) -> Values:
+    """Page 4: the online calibration's values where known (None: not yet, or no
+    accelerometer), and the seconds of driving learnt from."""
+    if cal is None:
+        return {"DiagPage": 4.0, "DriveTorqueScale": None, "BrakeTorqueScale": None,
+                "RollingResistance": None, "CalibrationTime": 0.0}
+    return {"DiagPage": 4.0, "DriveTorqueScale": cal.get("drive"),
+            "BrakeTorqueScale": cal.get("brake"), "RollingResistance": cal.get("rolling"),
+            "CalibrationTime": min(float(round(cal.seconds)), 4095.0)}

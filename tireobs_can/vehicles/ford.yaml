@@ -9,7 +9,7 @@
 name: ford
 description: Ford / Lincoln base powertrain bus
 dbc: ford_lincoln_base_pt
-# on the car's 500 kbit/s bus: 4.4 % worst case (tireobs-can busload --vehicle ...)
+# on the car's 500 kbit/s bus: 4.5 % worst case (tireobs-can busload --vehicle ...)
 estimate_cycle_ms: {TireForces: 10, VehicleSpeedEst: 20, EstimatorStatus: 100,
                     EstimatorDiag: 1000}
 vehicle:

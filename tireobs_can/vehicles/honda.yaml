@@ -11,7 +11,7 @@
 name: honda
 description: Honda Civic 2016-18 (Nidec) bus
 dbc: honda_civic_touring_2016_can_generated
-# on the car's 500 kbit/s bus: 4.4 % worst case (tireobs-can busload --vehicle ...)
+# on the car's 500 kbit/s bus: 4.5 % worst case (tireobs-can busload --vehicle ...)
 estimate_cycle_ms: {TireForces: 10, VehicleSpeedEst: 20, EstimatorStatus: 100,
                     EstimatorDiag: 1000}
 vehicle:

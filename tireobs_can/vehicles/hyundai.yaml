@@ -10,7 +10,7 @@
 name: hyundai
 description: Hyundai / Kia CAN bus (hyundai_kia_generic)
 dbc: hyundai_kia_generic
-# on the car's 500 kbit/s bus: 4.4 % worst case (tireobs-can busload --vehicle ...)
+# on the car's 500 kbit/s bus: 4.5 % worst case (tireobs-can busload --vehicle ...)
 estimate_cycle_ms: {TireForces: 10, VehicleSpeedEst: 20, EstimatorStatus: 100,
                     EstimatorDiag: 1000}
 vehicle:

@@ -15,7 +15,7 @@
 name: toyota
 description: Toyota TNGA / new_mc powertrain bus (RAV4 2017-18 and relatives)
 dbc: toyota_new_mc_pt_generated
-# on the car's 500 kbit/s bus: 4.4 % worst case (tireobs-can busload --vehicle ...)
+# on the car's 500 kbit/s bus: 4.5 % worst case (tireobs-can busload --vehicle ...)
 estimate_cycle_ms: {TireForces: 10, VehicleSpeedEst: 20, EstimatorStatus: 100,
                     EstimatorDiag: 1000}
 vehicle:

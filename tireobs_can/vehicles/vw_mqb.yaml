@@ -13,7 +13,7 @@
 name: vw_mqb
 description: Volkswagen MQB powertrain bus (Golf 7 and relatives)
 dbc: vw_mqb
-# on the car's 500 kbit/s bus: 4.4 % worst case (tireobs-can busload --vehicle ...)
+# on the car's 500 kbit/s bus: 4.5 % worst case (tireobs-can busload --vehicle ...)
 estimate_cycle_ms: {TireForces: 10, VehicleSpeedEst: 20, EstimatorStatus: 100,
                     EstimatorDiag: 1000}
 vehicle:
