@@ -17,6 +17,7 @@ from collections.abc import Callable
 import can
 import numpy as np
 import pytest
+from capture_bus import CaptureBus
 from fixed_oracle import FixedPointObserver
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -34,20 +35,6 @@ from tireobs_can.runtime.timing import Histogram
 NET = Network()
 W = ("FL", "FR", "RL", "RR")
 WL = ("fl", "fr", "rl", "rr")
-
-
-class CaptureBus(can.BusABC):
-    """Keeps what the service sends; receives nothing (frames are handed to it directly)."""
-
-    def __init__(self) -> None:
-        super().__init__(channel="capture")
-        self.sent: list[tuple[int, bytes]] = []
-
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        self.sent.append((msg.arbitration_id, bytes(msg.data)))
-
-    def _recv_internal(self, timeout: float | None):
-        return None, False
 
 
 Drop = Callable[[str, float], bool]  # (message, t) -> leave this frame out

@@ -7,6 +7,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from capture_bus import CaptureBus
 
 from firmware_sim.bus_node import PlantNode
 from firmware_sim.scenario import WHEELS, Profile, load_scenario
@@ -102,3 +103,76 @@ def test_an_overlay_s_base_is_checked(tmp_path):
     p = load_profile(str(fine))
     assert p.vehicle.rolling_resistance == 210.0 and p.vehicle.wheel_inertia == 0.9
     assert p.inputs["acceleration"].signals == ("ESP_Laengsbeschl",)
+
+
+def test_the_replay_learns_a_mistuned_profile_online_and_says_so(drives, capsys):
+    """The daemon's online calibration, in the replay: the profile 17 % low on efficiency
+    asks for the drive torque x 0.9 / 0.75 = 1.2; the profile as the plant drives, for x 1."""
+    tmp, a, _, mistuned = drives
+    assert main(["replay", str(a), "--vehicle", str(mistuned), "-o", str(tmp / "m.csv")]) == 0
+    said = capsys.readouterr().out
+    assert "online calibration over" in said and "drive torque x 1.1" in said
+    for vehicle, k in ((str(mistuned), 0.9 / 0.75), ("toyota", 1.0)):
+        cal = replay_stream(a, tmp / "k.csv", ReplayOptions(vehicle=vehicle)).calibration
+        assert cal is not None and cal.seconds > 20.0
+        drive = cal.get("drive")
+        assert drive is not None and drive == pytest.approx(k, abs=0.03)
+        assert cal.get("brake") is None  # an unscaled brake: its torque is not known pressed
+
+
+def test_the_daemon_learns_what_the_replay_does_and_sends_it_on_its_diag_page(tmp_path):
+    """A VW whose profile says the brake 30 % strong and the driveline 13 % weak: the daemon,
+    ticked at 1 kHz over the drive's frames, learns the brake x 1/1.3 and the drive x
+    0.92/0.80, as the replay of the same frames does, and page 4 of EstimatorDiag says so."""
+    import types
+
+    from tireobs_can.config import Config, ServiceConfig, observer_params
+    from tireobs_can.core.params import ObserverParams
+    from tireobs_can.daemon.service import EstimatorService
+    from tireobs_can.runtime.timing import Histogram
+
+    pytest.importorskip("opendbc")
+    sc = replace(load_scenario("city_drive"), duration=12.0, seed=3)  # pull, coast, brake
+    node = PlantNode(None, sc,  # type: ignore[arg-type]
+                     vehicle=bind_profile(load_profile("vw_mqb"), sc.vehicle.radius,
+                                          sc.brake_gain))
+    log = node.record_log(tmp_path / "golf.log")
+    off = tmp_path / "off.yaml"
+    off.write_text("base: vw_mqb\ninputs:\n  brake_pressure: {brake_gain: [28.6, 13.0]}\n"
+                   "  drive_torque: {efficiency: 0.80}\n")
+    replayed = replay_stream(log, tmp_path / "r.csv", ReplayOptions(vehicle=str(off)))
+    profile = load_profile(str(off))
+    cfg = Config(service=ServiceConfig(interface="virtual", rt_priority=0, lock_memory=False,
+                                       transmit_on_car_bus=True))
+    binding = bind_profile(profile, observer_params(ObserverParams(), profile).radius,
+                           cfg.brake_gain)
+    bus = CaptureBus()
+    svc = EstimatorService(cfg, bus, binding)
+    svc.pacer = types.SimpleNamespace(ticks=0, missed=0, lateness=Histogram(),  # type: ignore
+                                      last_tick=0.0, shift=lambda dt: None)
+    frames = [m for m in node.record_offline(0.0)
+              if m.arbitration_id in binding.input_ids()]  # (the truth is no input)
+    tick, k, i = frames[0].timestamp, 0, 0
+    while i < len(frames):
+        while i < len(frames) and frames[i].timestamp <= tick:
+            svc.on_frame(frames[i], frames[i].timestamp)
+            i += 1
+        svc.pacer.ticks = k  # type: ignore[union-attr]
+        svc.tick(tick, 1e-3 if k else 0.0)
+        k, tick = k + 1, tick + 1e-3
+    assert svc.calibration is not None and replayed.calibration is not None
+    live, offline = svc.calibration.calibration, replayed.calibration
+    assert live.known[:2] == (True, True) and live.seconds > 8.0
+    for got, want in zip(live.value[:2], (0.92 / 0.80, 1.0 / 1.3)):
+        assert got == pytest.approx(want, abs=0.03)
+    for x, y in zip(live.value, offline.value):
+        assert x == pytest.approx(y, abs=0.01 * max(abs(y), 1.0))
+    diag = binding.network["EstimatorDiag"]
+    pages = [diag.decode(d) for fid, d in bus.sent if fid == diag.frame_id]
+    last = [p for p in pages if p["DiagPage"] == 4][-1]  # (a page a second on a car's bus)
+    assert last["DriveTorqueScale"] == pytest.approx(live.value[0], abs=0.01)
+    assert last["BrakeTorqueScale"] == pytest.approx(live.value[1], abs=0.01)
+    assert live.seconds - 1.5 <= last["CalibrationTime"] <= live.seconds + 0.5
+    said = svc.stats()  # and in the log line and the --stats file
+    assert f"brake x {live.value[1]:.3g}" in said.summary()
+    assert said.as_json()["calibration"]["drive"]["value"] == live.value[0]

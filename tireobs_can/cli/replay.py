@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from tireobs_can.errors import EXIT_INPUT, InterruptError, UsageError, writing
+from tireobs_can.offline.calibration import online_line
 from tireobs_can.offline.campaign import (
     discover,
     format_table,
@@ -130,6 +131,8 @@ def run(args: argparse.Namespace) -> int:
               "frames" + forces)
     if rep.balance is not None and rep.balance.moving and rep.torque:
         print(rep.balance.line())
+        if rep.calibration is not None:
+            print(online_line(rep.calibration))
     if args.plot is not None and rep.plot is not None:
         from tireobs_can.offline.plot import plot_run
 

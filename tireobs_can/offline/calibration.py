@@ -30,6 +30,7 @@ import numpy as np
 
 from tireobs_can.config import load_profile, observer_params, shipped_profiles
 from tireobs_can.core.acceleration import accel_params
+from tireobs_can.core.calibration import BOUNDS, MAX_ACCEL, MIN_SPEED, PARAMETERS, Calibration
 from tireobs_can.core.params import DEFAULT_BRAKE_GAIN, ObserverParams
 from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.errors import UsageError
@@ -39,13 +40,9 @@ from tireobs_can.protocol.profile import VehicleProfile
 from tireobs_can.protocol.vehicle_network import Binding, bind_profile
 
 SMOOTH = 0.1  # s: every series averaged over this (the accelerometer's noise, the frames' skew)
-MIN_SPEED = 3.0  # m/s
-MAX_ACCEL = 4.0  # m/s^2: harder is past the tires' linear range (slip, pitch)
 MIN_ROWS = 200  # samples to fit on
 MIN_EXCITED = 100  # samples that excite a parameter before it is fitted
 EXCITE_TORQUE = 100.0  # N m at the wheels: a sample that pulls or brakes at least this
-# what a drive may move: beyond, the drive or the profile is wrong in a way no scale fixes
-BOUNDS = {"drive": (0.5, 1.5), "brake": (0.2, 5.0), "rolling": (0.0, 1000.0)}
 
 
 @dataclass(frozen=True)
@@ -219,3 +216,21 @@ def calibrate(logs: Sequence[str | Path], vehicle: str) -> tuple[Fit, dict[str, 
     fitted = fit(drives, params, profile.vehicle.rolling_resistance)
     base = vehicle if vehicle in shipped_profiles() else str(Path(vehicle).resolve())
     return fitted, overlay(base, profile, fitted)
+
+
+def online_line(cal: Calibration) -> str:
+    """The replay's summary of what the daemon's online calibration learnt over the drive."""
+    if not cal.seconds:
+        return ("online calibration: nothing learnt (no sample with the torque known, the "
+                "speed valid and the car moving)")
+    said = []
+    for name, what, unit in (("drive", "drive torque x", ""), ("brake", "brake torque x", ""),
+                             ("rolling", "rolling resistance", " N")):
+        i = PARAMETERS.index(name)
+        x, s = cal.value[i], cal.sigma[i]
+        fmt = ".0f" if unit else ".3f"
+        state = "" if cal.known[i] else (" (at its bound, not known)" if cal.bounded[i]
+                                         else " (not known yet)")
+        said.append(f"{what} {x:{fmt}} +- {s:{fmt}}{unit}{state}")
+    return (f"online calibration over {cal.seconds:.0f} s of driving (balance rms "
+            f"{cal.rms:.0f} N): " + ", ".join(said))

@@ -14,6 +14,7 @@ import itertools
 import numpy as np
 
 from tireobs_can.core.acceleration import AccelerationAid, accel_params, aid_columns
+from tireobs_can.core.calibration import OnlineCalibration, calibration_columns, calibration_params
 from tireobs_can.core.estimator import Backend, Estimator, make_estimator
 from tireobs_can.core.params import DEFAULT_BRAKE_GAIN, ObserverParams
 from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
@@ -62,6 +63,12 @@ class StreamEstimator:
         # the accelerometer (an ``accel`` column, four wheels): the speed while every wheel
         # slips, the forces' balance (core.acceleration)
         self._aid = AccelerationAid(accel_params(params or ObserverParams(), rolling))
+        # ... and the online calibration from that balance (core.calibration), as the daemon's
+        self.calibration = OnlineCalibration(calibration_params(params or ObserverParams(),
+                                                                rolling))
+        self.calibrated = False  # the calibration has had rows to learn from
+        self._t_cal: float | None = None  # its last row's time
+        self._torques: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # drive, brake a wheel
 
     def _hold(self, cols: dict[str, np.ndarray], name: str) -> np.ndarray:
         out = held(cols[name], self._held.get(name, 0.0))
@@ -71,13 +78,17 @@ class StreamEstimator:
 
     def _wheel_torque(self, cols: dict[str, np.ndarray], suffix: str) -> np.ndarray:
         if f"torque{suffix}" in cols:
-            return self._hold(cols, f"torque{suffix}")
+            torque = self._hold(cols, f"torque{suffix}")
+            self._torques[suffix] = (np.maximum(torque, 0.0), np.maximum(-torque, 0.0))
+            return torque
         if f"brake_pressure{suffix}" in cols:
             drive = self._hold(cols, f"drive_torque{suffix}") \
                 if f"drive_torque{suffix}" in cols else np.zeros_like(cols["t"])
             p = self._hold(cols, f"brake_pressure{suffix}")
             # wheel_torque() on every row: max(p, 0.0) is 0.0 only where p < 0.0
-            return drive - self.brake_gain * np.where(p < 0.0, 0.0, p)
+            brake = self.brake_gain * np.where(p < 0.0, 0.0, p)
+            self._torques[suffix] = (drive, brake)
+            return drive - brake
         raise ColumnsError(f"missing column torque{suffix} (or brake_pressure{suffix})")
 
     def _run_restarting(self, cols: dict[str, np.ndarray], t: np.ndarray, omega: np.ndarray,
@@ -147,8 +158,21 @@ class StreamEstimator:
             res["health"] = np.where(unknown, (res["health"] & ~int(Health.VALID))
                                      | int(Health.STALE), res["health"])
         if "accel" in cols and len(suffixes) == 4:
-            aid_columns(self._aid, t, np.asarray(cols["accel"], dtype=np.float64), omega, res,
-                        t_prev)
+            accel = np.asarray(cols["accel"], dtype=np.float64)
+            aid_columns(self._aid, t, accel, omega, res, t_prev)
+            if self.torque:
+                drive = np.sum([self._torques[s][0] for s in suffixes], axis=0)
+                brake = np.sum([self._torques[s][1] for s in suffixes], axis=0)
+                known = cols.get("torque_known", np.ones(len(t)))
+                rows = cols["wheel_speed_row"] == 1.0 if "wheel_speed_row" in cols \
+                    else np.ones(len(t), dtype=bool)  # (a bus log's estimates' rows)
+                calibration_columns(self.calibration, t[rows], accel[rows],
+                                    {k: v[..., rows] for k, v in res.items()},
+                                    omega[:, rows], drive[rows], brake[rows], known[rows],
+                                    self._t_cal)
+                if rows.any():
+                    self._t_cal = float(t[rows][-1])
+                self.calibrated = True
         if len(t):
             self._t_prev = float(t[-1])
         if "reverse" in cols:  # backwards: nothing is VALID (the wheel speeds' magnitude was used)

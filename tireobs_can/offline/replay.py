@@ -24,6 +24,7 @@ import numpy as np
 
 from tireobs_can.config import load_config, load_profile, observer_params
 from tireobs_can.core.acceleration import accel_params
+from tireobs_can.core.calibration import Calibration
 from tireobs_can.core.params import ObserverParams
 from tireobs_can.core.types import Health
 from tireobs_can.errors import ColumnsError, Reject, UsageError, writing
@@ -75,6 +76,7 @@ class Replayed:
     observer: str = ""  # what estimated (the compiled kernel, or the float reference)
     accuracy: RunningScore = field(default_factory=RunningScore)
     balance: ForceBalance | None = None  # the forces against the accelerometer (no truth)
+    calibration: Calibration | None = None  # learnt online from that balance (the daemon's)
     plot: Sampler | None = None  # a thinned copy of the estimates and the truth, for figures
 
 
@@ -209,6 +211,8 @@ def replay_stream(path: str | Path, out: str | Path, opts: ReplayOptions, *,
         rep.frames = int(sum(inputs.accepted.values()) + sum(inputs.rejected) + inputs.other)
         rep.damage = decoder.damage
     rep.shift = shift
+    if stream.calibrated:
+        rep.calibration = stream.calibration.calibration
     return rep
 
 
