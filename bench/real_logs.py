@@ -14,7 +14,8 @@ VALID on >= 50 %, <= 1 % off by 800 N).
 Without logs: the plant's city_drive (two seeds) in each shipped car's frames, scored with the
 car's profile as shipped (its nominal efficiency, delay and brake scale are the plant's, but
 the plant has no rolling resistance: the profile's shows as the bias) and after calibrating
-on the other seed's drive.
+on the other seed's drive; then what the online calibration learnt over each drive (and over
+one with a VW profile made wrong on purpose).
 """
 
 from __future__ import annotations
@@ -47,10 +48,26 @@ def plant_drive(car: str, seed: int, folder: Path) -> Path:
     return node.record_log(folder / f"{car}-city_drive-{seed}.log")
 
 
-def balance(log: Path, vehicle: str, folder: Path) -> ForceBalance:
+ONLINE = ("| car | drive | profile | seconds learnt | drive torque x | brake torque x "
+          "| rolling resistance |\n|---|---|---|---|---|---|---|")
+# a profile wrong as profiles are: the brake's gains 30 % high, the driveline's efficiency 13 %
+# low (the online calibration must find x 1/1.3 = 0.769 and x 0.92/0.80 = 1.150)
+MISTUNED = {"base": "vw_mqb", "inputs": {"brake_pressure": {"brake_gain": [28.6, 13.0]},
+                                         "drive_torque": {"efficiency": 0.80}}}
+online_rows: list[str] = []
+
+
+def balance(log: Path, vehicle: str, folder: Path, profile: str = "") -> ForceBalance:
+    """The replay's balance; its online calibration kept for :data:`ONLINE`'s table."""
     rep = replay_stream(log, folder / f"{log.stem}.csv", ReplayOptions(vehicle=vehicle),
                         pipeline=False)
     assert rep.balance is not None
+    if profile and rep.calibration is not None:
+        c = rep.calibration
+        said = [f"{x:{fmt}} +- {sd:{fmt}}" if ok else "not known"
+                for x, sd, ok, fmt in zip(c.value, c.sigma, c.known, (".3f", ".3f", ".0f"))]
+        online_rows.append(f"| {Path(vehicle).stem} | {log.stem} | {profile} | "
+                           f"{c.seconds:.0f} s | " + " | ".join(said) + " |")
     return rep.balance
 
 
@@ -85,18 +102,31 @@ def main() -> int:
                 ap.error("--vehicle: the logs' car profile")
             for log in args.logs:
                 print(row(args.vehicle, log.name, "as shipped",
-                          balance(log, args.vehicle, folder)))
+                          balance(log, args.vehicle, folder, "as shipped")))
             if args.calibrate_on:
                 fitted = calibrated(args.calibrate_on, args.vehicle, folder, "fitted")
                 for log in args.logs:
                     print(row(args.vehicle, log.name, "calibrated", balance(log, fitted, folder)))
-            return 0
+            return online_table()
         for car in CARS:
             a, b = plant_drive(car, 1, folder), plant_drive(car, 2, folder)
-            print(row(car, "city_drive seed 2", "as shipped", balance(b, car, folder)))
+            print(row(car, "city_drive seed 2", "as shipped",
+                      balance(b, car, folder, "as shipped")))
             fitted = calibrated([a], car, folder, f"{car}-fitted")
             print(row(car, "city_drive seed 2", "calibrated on seed 1",
                       balance(b, fitted, folder)))
+            if car == MISTUNED["base"]:
+                mistuned = folder / "mistuned.yaml"
+                mistuned.write_text(yaml.safe_dump(MISTUNED))
+                balance(b, str(mistuned), folder, "brake gains x 1.3, efficiency 0.80")
+    return online_table()
+
+
+def online_table() -> int:
+    print("\nthe online calibration (the daemon's, in the replay) over each drive:")
+    print(ONLINE)
+    for line in online_rows:
+        print(line)
     return 0
 
 
