@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tireobs_can.core.acceleration import accel_params
 from tireobs_can.core.params import ObserverParams
 from tireobs_can.core.types import Health, VehicleEstimate
 
@@ -59,9 +60,10 @@ class CalibrationParams:
 
 
 def calibration_params(params: ObserverParams, rolling: float = 0.0) -> CalibrationParams:
-    """The car of the observers' parameters (four quarter cars), the profile's rolling."""
-    return CalibrationParams(mass=4.0 * params.mass, drag=4.0 * params.drag,
-                             radius=params.radius, inertia=params.inertia, rolling=rolling)
+    """The car the accelerometer's aid balances (:func:`accel_params`), the wheel's inertia."""
+    car = accel_params(params, rolling)
+    return CalibrationParams(mass=car.mass, drag=car.drag, radius=car.radius,
+                             inertia=params.inertia, rolling=car.rolling)
 
 
 @dataclass(frozen=True)
@@ -138,7 +140,7 @@ class OnlineCalibration:
             self.w0 = wheel_speed
             return
         self.t += dt  # (means over time: a log's rows come at its frames' times)
-        self.sy += dt * (p.mass * a + p.drag * v * v + min(drive, 0.0) * (-1.0 / p.radius))
+        self.sy += dt * (p.mass * a + p.drag * v * v - min(drive, 0.0) / p.radius)
         self.sd += dt * max(drive, 0.0)
         self.sb += dt * brake
         if self.t >= p.sample_time:
