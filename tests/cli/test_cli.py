@@ -175,8 +175,9 @@ def test_plant_cli_on_a_bus_reports_frames_and_faults(tmp_path):
     assert n + skipped == 501 and r["sent"]["WheelSpeeds"] == n
     # one DriveTorque per 10 ms, carried by the next sample sent when its own was skipped
     assert 51 - skipped // 10 <= r["sent"]["DriveTorque"] <= 51
-    dropped = r["faults"]["WheelSpeeds"]["drop"]
-    assert r["frames_on_bus"]["WheelSpeeds"] == n - dropped and dropped > 0
+    # a starved machine sends few samples: with n of them, none dropped has odds 0.8^n
+    dropped = r["faults"].get("WheelSpeeds", {}).get("drop", 0)
+    assert r["frames_on_bus"]["WheelSpeeds"] == n - dropped and (dropped > 0 or n < 40)
     cols = read_columns(truth)
     assert len(cols["t"]) == n and np.all(np.diff(cols["t_bus"]) > 0)
     assert plant_main(["--interface", "virtual", "--channel", "x", "--fault", "lava:1"]) == 3
