@@ -402,16 +402,18 @@ class FixedPointObserver(IntervalLearner):
                         sd2 + self.sd2, False)
 
     def _check_slew(self, interval: int) -> None:
-        """SlidingModeObserver._check_slew in Q4 force x steps (D19, D20)."""
+        """SlidingModeObserver._check_slew in Q4 force x steps (D19, D20, D28)."""
         g = self.g
         torque_moved = mul(abs(self.torque_in - self.t_sample), g.k_ir, 16) > g.f_slew
         half = 2 * interval >= g.window_steps
         eq = self.sq_sample - mul(self.dy_sample, g.k_jr, 28)
-        settled = half and self.eq_steps > 0 and (
-            abs(self.f * interval - eq)
-            + (abs(eq - ratio(self.eq_last, self.eq_steps, 0) * interval) >> 1)
-            + mul(abs(self.dy_sample), g.k_ju, 28) <= g.f_tol * interval)
-        self.moving = torque_moved or (abs(self.f - self.f_sample) > g.f_slew and not settled)
+        off = abs(self.f * interval - eq) + mul(abs(self.dy_sample), g.k_ju, 28)
+        informative = half and self.eq_steps > 0
+        settled = informative and (
+            off + (abs(eq - ratio(self.eq_last, self.eq_steps, 0) * interval) >> 1)
+            <= g.f_tol * interval)
+        self.moving = (torque_moved or (informative and off > g.f_tol * interval)
+                       or (abs(self.f - self.f_sample) > g.f_slew and not settled))
         if settled and not torque_moved and interval >= g.window_steps:
             self.failed = False
         self.eq_last = sat32(eq)

@@ -49,9 +49,11 @@ def test_run_bit_exact_against_the_oracle(scenario_run, name):
     # jittered stamps: steps that are not whole milliseconds, the time left over carried
     t = cols["t"] + np.random.default_rng(3).uniform(0, 4e-4, len(cols["t"]))
     t = np.maximum.accumulate(t)
-    for wheels in (4, 1):
-        ref = OracleVehicle().run(t, omega[:wheels], torque[:wheels])
-        out = kernel.CompiledVehicle().run(t, omega[:wheels], torque[:wheels])
+    # and the wheel speed every 20 ms: the intervals' own tests (D19, D20, D28) judge there
+    slow = np.where(np.arange(omega.shape[1]) % 20 == 0, omega, np.nan)
+    for wheels, w in ((4, omega), (1, omega), (4, slow)):
+        ref = OracleVehicle().run(t, w[:wheels], torque[:wheels])
+        out = kernel.CompiledVehicle().run(t, w[:wheels], torque[:wheels])
         for key in ref:
             assert np.array_equal(ref[key], out[key]), (wheels, key)
 

@@ -161,3 +161,33 @@ def test_a_locked_wheel_is_never_valid(fixed):
         after = cols["t"] > release
         assert np.any(h[after] & Health.UNCONVERGED)
         assert np.all(h[cols["t"] > release + 0.5] & Health.VALID)
+
+
+@pytest.mark.parametrize("backend", ["c", "python"])
+def test_a_brake_between_two_torque_frames_is_not_valid_and_wrong(backend):
+    """A car's brake torque in its own frames, every 20 ms, its wheel speed every 10 ms: a brake
+    that comes on between two torque frames reaches the wheel speed first, with the torque held
+    at the last frame's (D28). At every phase of the torque's frames, no sample is VALID with
+    the force off by 10 % of Fz; a gentle brake stays VALID on most samples."""
+    from firmware_sim.scenario import parse_scenario
+    from firmware_sim.simulate import run
+    from tireobs_can.core.params import DEFAULT_BRAKE_GAIN
+
+    p = ObserverParams()
+    for top, valid_at_least in ((30.0, 0.85), (60.0, 0.1)):
+        cols = run(parse_scenario({"duration": 0.8, "initial": {"speed": 25.0},
+                                   "brake_pressure": {"all": [[0.0, 0.0], [0.2, 0.0],
+                                                              [0.3, top]]}}))
+        t = cols["t"]
+        k = np.arange(len(t))
+        omega = np.where(k % 10 == 0, np.round(cols["omega_true_fl"] / 0.0625) * 0.0625, np.nan)
+        for phase in range(0, 20, 2):
+            torque = np.where(k % 20 == phase, -DEFAULT_BRAKE_GAIN * cols["brake_pressure_fl"],
+                              np.nan)
+            est = estimate_columns({"t": t, "omega": omega, "torque": torque}, p,
+                                   backend=backend)
+            ok = (est["health"].astype(np.int64) & Health.VALID) != 0
+            s = np.isfinite(omega) & (t > 0.1)
+            wrong = ok & s & (np.abs(est["F_hat"] - cols["F_true_fl"]) > 0.1 * p.normal_load)
+            assert not wrong.any(), (top, phase, t[wrong])
+            assert ok[s].mean() >= valid_at_least, (top, phase)

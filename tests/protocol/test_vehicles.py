@@ -112,9 +112,6 @@ OPEN = {
                           "(2.1 % before), but the front wheels' VALID samples are 96 N RMS off "
                           "(target 60): the lock's onset, 2 800 N m of brake per front wheel "
                           "(Ford's balance) at 10 ms wheel speeds",
-    ("ford", "abs_cycling"): "one sample (0.25 %) at the first brake ramp: the total brake "
-                             "torque comes every 20 ms, the wheel speed every 10 ms (issue 26's "
-                             "stale-pressure class)",
 }
 SCENARIOS = ("traction_dry", "paper_braking", "wet_lock", "abs_cycling", "drive_shifts",
              "cruise_brake", "city_drive")

@@ -233,11 +233,16 @@ INLINE static void check_slew(const fxp_gains *g, fxp_state *o, int64_t interval
     int half = 2 * interval >= g->window_steps;
     int64_t eq = o->sq_sample - mul(o->dy_sample, g->k_jr, 28); /* mean force x interval */
     /* (the last interval's mean force, eq_last over eq_steps, only where it is used) */
-    int settled = half && o->eq_steps
-        && abs64((int64_t)o->f * interval - eq)
-           + (abs64(eq - (int64_t)fxp_ratio(o->eq_last, o->eq_steps, 0) * interval) >> 1)
-           + mul((int32_t)abs64(o->dy_sample), g->k_ju, 28) <= g->f_tol * interval;
-    o->moving = torque_moved || (abs64((int64_t)o->f - o->f_sample) > g->f_slew && !settled);
+    int64_t off = abs64((int64_t)o->f * interval - eq)
+                  + mul((int32_t)abs64(o->dy_sample), g->k_ju, 28);
+    int informative = half && o->eq_steps;
+    int settled = informative
+        && off + (abs64(eq - (int64_t)fxp_ratio(o->eq_last, o->eq_steps, 0) * interval) >> 1)
+           <= g->f_tol * interval;
+    /* an informative interval must agree with the estimate, moved or not: a torque that moved
+     * unseen since its frame (D28) */
+    o->moving = torque_moved || (informative && off > g->f_tol * interval)
+                || (abs64((int64_t)o->f - o->f_sample) > g->f_slew && !settled);
     if (settled && !torque_moved && interval >= g->window_steps) o->failed = 0;
     o->eq_last = sat32(eq);
     o->eq_steps = (int32_t)interval;

@@ -283,18 +283,22 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         through it; J w'/r with the inertia's uncertainty, and half the change from the interval
         before, in the error): informative once the
         interval is half a consistency window (shorter, the wheel speed's resolution and noise
-        swamp the tolerance); a whole window's interval also clears a failed window."""
+        swamp the tolerance); a whole window's interval also clears a failed window. An
+        informative interval must agree with the estimate (without the half change) whether
+        it moved or not: a torque that moved unseen since its frame shows only there (D28)."""
         g = self.g
         torque_moved = abs(self.torque_in - self.t_sample) * g.inv_r > g.f_slew
         half = 2.0 * interval >= g.window
         eq = self.sq_sample - g.j_over_r * self.dy_sample  # the mean force, times interval
+        off = abs(self.f * interval - eq) + g.j_unc * abs(self.dy_sample)
+        informative = half and self.eq_known
         # the force at the interval's end may be off its mean by half the change between the
         # means (a force still moving after its torque has stopped: the tire's lag)
-        settled = half and self.eq_known and (
-            abs(self.f * interval - eq) + 0.5 * abs(eq - self.eq_last * interval)
-            + g.j_unc * abs(self.dy_sample) <= g.f_tol * interval)
+        settled = informative and (
+            off + 0.5 * abs(eq - self.eq_last * interval) <= g.f_tol * interval)
         self.eq_last, self.eq_known = eq / interval, True
-        self.moving = torque_moved or (abs(self.f - self.f_sample) > g.f_slew and not settled)
+        self.moving = (torque_moved or (informative and off > g.f_tol * interval)
+                       or (abs(self.f - self.f_sample) > g.f_slew and not settled))
         if settled and not torque_moved and interval >= g.window:
             self.failed = False  # (as informative as a window passed alone)
         self.f_sample, self.t_sample = self.f, self.torque_in
