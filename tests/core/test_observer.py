@@ -11,10 +11,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tireobs_can.core.observer import SlidingModeObserver
-from tireobs_can.core.params import ObserverParams
+from tireobs_can.core.params import DEFAULT_BRAKE_GAIN, ObserverParams
 from tireobs_can.core.types import Health
 from tireobs_can.offline.estimation import estimate_columns
 from tireobs_can.offline.scoring import score
+from tireobs_can.tools.bench.rates import LSB
 
 F_BOUND = ObserverParams().mu_max * ObserverParams().normal_load
 
@@ -171,7 +172,6 @@ def test_a_brake_between_two_torque_frames_is_not_valid_and_wrong(backend):
     the force off by 10 % of Fz; a gentle brake stays VALID on most samples."""
     from firmware_sim.scenario import parse_scenario
     from firmware_sim.simulate import run
-    from tireobs_can.core.params import DEFAULT_BRAKE_GAIN
 
     p = ObserverParams()
     for top, valid_at_least in ((30.0, 0.85), (60.0, 0.1)):
@@ -180,7 +180,8 @@ def test_a_brake_between_two_torque_frames_is_not_valid_and_wrong(backend):
                                                               [0.3, top]]}}))
         t = cols["t"]
         k = np.arange(len(t))
-        omega = np.where(k % 10 == 0, np.round(cols["omega_true_fl"] / 0.0625) * 0.0625, np.nan)
+        lsb = LSB["omega"]  # the bus's resolution, as tools.bench.rates quantises it
+        omega = np.where(k % 10 == 0, np.round(cols["omega_true_fl"] / lsb) * lsb, np.nan)
         for phase in range(0, 20, 2):
             torque = np.where(k % 20 == phase, -DEFAULT_BRAKE_GAIN * cols["brake_pressure_fl"],
                               np.nan)
