@@ -16,7 +16,9 @@ A brake is friction: it can stop the wheel but never turn it backwards (w >= 0).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -38,6 +40,18 @@ class VehicleParams:
     normal_load: float = 4000.0  # Fz per wheel, N
     relaxation_length: float = 0.09  # sigma, m
     low_speed: float = 0.5  # v_low, m/s: slip-denominator floor
+
+
+class AngleWatcher(Protocol):
+    """What sees the wheels turn between samples (the tone-wheel sensor): every step of a batch
+    of cars, or each wheel of one car that crossed a multiple of ``pitch`` (rad)."""
+
+    pitch: float
+
+    def on_substep(self, t0: float, angle0: np.ndarray, st: PlantState) -> None: ...
+
+    def crossed(self, wheel: int, t0: float, t1: float, angle0: float, angle1: float
+                ) -> None: ...
 
 
 @dataclass
@@ -78,20 +92,23 @@ class Plant:
         brake_torque: np.ndarray,
         drive_torque: np.ndarray,
         tire: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-        on_substep: object | None = None,
+        watcher: AngleWatcher | None = None,
         slope: float | np.ndarray = 0.0,
     ) -> None:
         """Integrate ``substeps`` steps of ``h`` seconds with the given per-wheel inputs.
 
         ``brake_torque`` is the brake's torque magnitude (>= 0), ``tire`` the per-wheel Magic
         Formula coefficient arrays, ``slope`` g sin(grade) in m/s^2 (uphill positive, one per
-        car). ``on_substep(t0, angle0, state)`` is called after each step (used by the
-        tone-wheel sensor to time tooth edges).
+        car). A ``watcher`` (the tone-wheel sensor, timing its tooth edges) sees every step.
         """
         p, st = self.p, self.state
         B, C, D, E = tire
         inv_sigma = 1.0 / p.relaxation_length
         batch = np.ndim(st.v) > 0  # one car (a float) or many (an array, one per car)
+        if not batch:
+            self._advance_car(h, substeps, brake_torque, drive_torque, tire, float(slope),
+                              watcher)
+            return
         v = np.asarray(st.v, dtype=float)
         for _ in range(substeps):
             rw = p.radius * st.omega
@@ -103,7 +120,7 @@ class Plant:
             # J w' = T_drive - T_brake - fw w - r F, the brake stops but never reverses the wheel
             net = drive_torque - brake_torque - p.viscous * st.omega - p.radius * self.force
             omega_new = np.maximum(st.omega + h * net / p.inertia, 0.0)
-            angle0 = st.angle.copy() if on_substep is not None else st.angle
+            angle0 = st.angle.copy() if watcher is not None else st.angle
             st.angle = st.angle + 0.5 * h * (st.omega + omega_new)
             st.omega = omega_new
             # M v' = sum F - Cx v^2 - M g sin(grade); no reversing under braking      (eq. 2)
@@ -113,8 +130,53 @@ class Plant:
             st.v = v if batch else float(v)
             t0 = st.t
             st.t = t0 + h
-            if on_substep is not None:
-                on_substep(t0, angle0, st)  # type: ignore[operator]
+            if watcher is not None:
+                watcher.on_substep(t0, angle0, st)
+
+    def _advance_car(self, h: float, substeps: int, brake_torque: np.ndarray,
+                     drive_torque: np.ndarray, tire: tuple[np.ndarray, ...], slope: float,
+                     watcher: AngleWatcher | None) -> None:
+        """:meth:`advance` for one car in Python floats: the same operations in the same order
+        (so the same numbers: the tests compare them), without numpy's cost per call on arrays
+        of four, which is most of a simulation's time."""
+        p, st = self.p, self.state
+        radius, low, fz, inertia, viscous = (p.radius, p.low_speed, p.normal_load, p.inertia,
+                                             p.viscous)
+        k_slip = h * (1.0 / p.relaxation_length)
+        half_h, drag4, mass4 = 0.5 * h, N_WHEELS * p.drag, N_WHEELS * p.quarter_mass
+        wheels = range(N_WHEELS)
+        B, C, D, E = (c.tolist() for c in tire)
+        net_torque = (np.asarray(drive_torque, float) - brake_torque).tolist()
+        omega, slip, angle = st.omega.tolist(), st.slip.tolist(), st.angle.tolist()
+        force = [0.0] * N_WHEELS
+        v, t = float(st.v), st.t
+        sin, atan, floor = math.sin, math.atan, math.floor
+        pitch = watcher.pitch if watcher is not None else math.inf
+        for _ in range(substeps):
+            av = abs(v)
+            for i in wheels:
+                w = omega[i]
+                rw = radius * w
+                denom = max(max(av, abs(rw)), low)
+                s = (slip[i] + k_slip * (rw - v)) / (1.0 + k_slip * denom)  # eq. 5, implicit
+                bs = B[i] * s
+                f = fz * (D[i] * sin(C[i] * atan(bs - E[i] * (bs - atan(bs)))))
+                w_new = max(w + h * (net_torque[i] - viscous * w - radius * f) / inertia, 0.0)
+                a0 = angle[i]
+                a1 = angle[i] = a0 + half_h * (w + w_new)
+                if floor(a1 / pitch) > floor(a0 / pitch):  # (never without a watcher: inf)
+                    watcher.crossed(i, t, t + h, a0, a1)  # type: ignore[union-attr]
+                omega[i], slip[i], force[i] = w_new, s, f
+            total = force[0] + force[1] + force[2] + force[3]
+            v = max(v + h * ((total - drag4 * v * av) / mass4 - slope), 0.0)
+            if v == 0.0:
+                for i in wheels:
+                    if omega[i] == 0.0:
+                        slip[i] = 0.0
+            t = t + h
+        st.omega, st.slip, st.angle = np.array(omega), np.array(slip), np.array(angle)
+        st.v, st.t = v, t
+        self.force = np.array(force)
 
     def specific_force(self) -> float | np.ndarray:
         """What an accelerometer on the body reads, v' + g sin(grade) = (sum F - Cx v^2) / M."""

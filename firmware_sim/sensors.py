@@ -53,6 +53,15 @@ class ToneWheel:
         self.last_edge = np.where(crossed, t_edge, self.last_edge)
         self.last_tooth = np.where(crossed, k1, self.last_tooth)
 
+    def crossed(self, wheel: int, t0: float, t1: float, angle0: float, angle1: float) -> None:
+        """:meth:`on_substep` of one wheel that crossed an edge, in floats (the same numbers)."""
+        k1 = float(math.floor(angle1 / self.pitch))
+        frac = min(max((k1 * self.pitch - angle0) / (angle1 - angle0), 0.0), 1.0)
+        t_edge = float(math.floor((t0 + frac * (t1 - t0)) / self.res)) * self.res
+        self.prev_edge[wheel], self.prev_tooth[wheel] = (self.last_edge[wheel],
+                                                          self.last_tooth[wheel])
+        self.last_edge[wheel], self.last_tooth[wheel] = t_edge, k1
+
     def read(self, t: float) -> np.ndarray:
         period = np.maximum(self.last_edge - self.prev_edge, self.res)
         speed = self.pitch * (self.last_tooth - self.prev_tooth) / period

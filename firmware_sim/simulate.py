@@ -160,9 +160,8 @@ class Simulation:
             accel=self.sensors.acceleration(plant.specific_force()),
             grade=self.grade[self.k],
         )
-        hook = self.sensors.tone.on_substep if self.sensors.tone is not None else None
         plant.advance(sc.sample_period / sc.substeps, sc.substeps, pressure * sc.brake_gain,
-                      drive, tire, hook, self.slope[self.k])
+                      drive, tire, self.sensors.tone, self.slope[self.k])
         self.k += 1
         return sample
 
