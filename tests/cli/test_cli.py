@@ -37,6 +37,14 @@ def test_single_wheel_replay_with_gaps(tmp_path, scenario_run):
     assert np.sqrt(np.mean((est["F_hat"] - one["F_true"])[after] ** 2)) < 15.0
 
 
+@pytest.fixture(scope="module")
+def paper_log(tmp_path_factory):
+    """The paper run as a log, simulated once for the tests that only need some log."""
+    log = tmp_path_factory.mktemp("paper") / "r.csv"
+    assert main(["simulate", "paper_braking", "-o", str(log)]) == 0
+    return log
+
+
 @pytest.mark.parametrize(("text", "key"), [
     ("lambda1: fast", "lambda1"),
     ("mass: -3", "mass"),
@@ -50,12 +58,11 @@ def test_single_wheel_replay_with_gaps(tmp_path, scenario_run):
     ("service: {chanel: vcan0}", "service.chanel"),
     ("service: 3", "service"),
 ])
-def test_bad_config_is_one_line_naming_the_key(tmp_path, capsys, text, key):
+def test_bad_config_is_one_line_naming_the_key(tmp_path, capsys, paper_log, text, key):
     cfg = tmp_path / "c.yaml"
     cfg.write_text(text)
-    main(["simulate", "paper_braking", "-o", str(tmp_path / "r.csv")])
-    rc = main(["replay", str(tmp_path / "r.csv"), "-o", str(tmp_path / "e.csv"),
-               "--config", str(cfg)])
+    capsys.readouterr()
+    rc = main(["replay", str(paper_log), "-o", str(tmp_path / "e.csv"), "--config", str(cfg)])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 3 and len(err) == 1 and key in err[0] and "Traceback" not in err[0]
 

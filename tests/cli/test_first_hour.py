@@ -180,21 +180,30 @@ def test_an_interrupted_demo_says_so_in_one_line_and_leaves_no_partial_log(sig, 
     assert "Traceback" not in r.stderr and not log.exists()
 
 
+@pytest.fixture(scope="module")
+def minute_log(tmp_path_factory) -> bytes:
+    """The paper run, a minute long (each log of a campaign takes a while), simulated once."""
+    tmp = tmp_path_factory.mktemp("minute")
+    long_run = tmp / "long.yaml"
+    long_run.write_text((REPO / "firmware_sim" / "scenarios" / "paper_braking.yaml").read_text()
+                        .replace("duration: 5", "duration: 60"))
+    r = _run("tireobs-can", "simulate", str(long_run), "-o", str(tmp / "a.csv"))
+    assert r.returncode == 0, r.stderr
+    return (tmp / "a.csv").read_bytes()
+
+
 @pytest.mark.parametrize("after", [0.2, 1.5])  # the cluster starting; running
-def test_an_interrupted_campaign_says_what_is_kept_and_a_rerun_finishes(after, tmp_path):
+def test_an_interrupted_campaign_says_what_is_kept_and_a_rerun_finishes(after, tmp_path,
+                                                                        minute_log):
     import signal
 
     import pyarrow.parquet as pq
 
     logs, out = tmp_path / "logs", tmp_path / "out"
     logs.mkdir()
-    long_run = tmp_path / "long.yaml"  # the paper run, a minute long: each log takes a while
-    long_run.write_text((REPO / "firmware_sim" / "scenarios" / "paper_braking.yaml").read_text()
-                        .replace("duration: 5", "duration: 60"))
-    r = _run("tireobs-can", "simulate", str(long_run), "-o", str(logs / "a.csv"))
-    assert r.returncode == 0, r.stderr
+    (logs / "a.csv").write_bytes(minute_log)
     for k in range(1, 12):
-        (logs / f"log{k:02d}.csv").write_bytes((logs / "a.csv").read_bytes())
+        (logs / f"log{k:02d}.csv").write_bytes(minute_log)
     argv = ["replay", str(logs), "-o", str(out), "--workers", "1", "--quiet"]
     r = _interrupted(argv, lambda: out.exists(), signal.SIGINT, tmp_path, after)
     assert r.returncode == 130, (r.returncode, r.stderr)
