@@ -9,8 +9,10 @@ import pytest
 
 from firmware_sim.family import member
 from firmware_sim.simulate import run
+from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.offline.estimation import estimate_columns
-from tireobs_can.tools.bench.families import score_member
+from tireobs_can.tools.bench.families import WRONG_CLASSES, score_member, wrong_by_class
+from tireobs_can.tools.bench.rates import as_on_the_bus
 from tireobs_can.tools.bench.square import sampled, score_square, square_run
 
 
@@ -65,3 +67,20 @@ def test_gentle_torque_on_every_wheel_on_ice_is_no_free_rolling_anchor(seed, ind
     softest road: the speed is disputed instead of VALID and wrong."""
     m = member(seed, index)
     assert score_member(m, run(m.scenario)).false_valid == 0.0
+
+
+def test_the_wrong_samples_are_sorted_once_each_by_where_they_fall():
+    """``--why``'s classes: every sample VALID and wrong in exactly one, so they add up to the
+    member's false-valid share; seed 1 member 224 (three wheels spinning on a dry road, the
+    fourth rolling free) is wrong in its speed, which the median of the four took from the
+    spinning ones (docs/accuracy.md#generated-families)."""
+    m = member(1, 224)
+    cols = run(m.scenario)
+    s = score_member(m, cols)
+    counts = wrong_by_class(m, cols)
+    assert set(counts) == set(WRONG_CLASSES)
+    scored = sum(int(np.sum((cols["t"] >= 0.5) & np.isfinite(
+        as_on_the_bus(cols, m.period, m.jitter, m.scenario.seed, m.together)[f"omega_{w}"])))
+        for w in WHEELS)
+    assert sum(counts.values()) == round(s.false_valid * scored) > 0
+    assert max(counts, key=lambda k: counts[k]) == "speed"

@@ -61,24 +61,37 @@ def observable(cols: dict[str, np.ndarray], w: str) -> np.ndarray:
             & (np.abs(cols[f"slip_true_{w}"]) <= peak))
 
 
+def _scored(m: Member, cols: dict[str, np.ndarray], backend: Backend
+            ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """The member on the bus and its estimates (``bus``, ``est``)."""
+    bus = as_on_the_bus(cols, m.period, m.jitter, m.scenario.seed, m.together)
+    return bus, estimate_columns(bus, observer_params(m), m.scenario.brake_gain,
+                                 backend=backend)
+
+
+def _wrong(m: Member, cols: dict[str, np.ndarray], bus: dict[str, np.ndarray],
+           est: dict[str, np.ndarray], w: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The wheel's scored samples, its VALID ones, and its wrong ones (masks)."""
+    after = (cols["t"] >= SETTLE) & np.isfinite(bus[f"omega_{w}"])
+    ok = (est[f"health_{w}"].astype(np.int64) & Health.VALID) != 0
+    f_err = np.abs(est[f"F_hat_{w}"] - cols[f"F_true_{w}"])
+    wrong = ((f_err > FORCE_BOUND * m.scenario.vehicle.normal_load)
+             | (np.abs(est["v_hat"] - cols["v_true"]) > SPEED_BOUND))
+    return after, ok, wrong
+
+
 def score_member(m: Member, cols: dict[str, np.ndarray], backend: Backend = "auto"
                  ) -> MemberScore:
     """The member's scores at the instants its wheel speeds arrive (what VALID claims: the
     estimate corrected with a sample; between two, it is a prediction with the held torque)."""
-    bus = as_on_the_bus(cols, m.period, m.jitter, m.scenario.seed, m.together)
-    est = estimate_columns(bus, observer_params(m), m.scenario.brake_gain, backend=backend)
-    after0 = cols["t"] >= SETTLE
-    v_err = np.abs(est["v_hat"] - cols["v_true"])
-    load = m.scenario.vehicle.normal_load
+    bus, est = _scored(m, cols, backend)
     false = valid_obs = obs = 0
     sq, sq_valid = [], []
     n = 0
     for w in WHEELS:
-        after = after0 & np.isfinite(bus[f"omega_{w}"])
+        after, ok, wrong = _wrong(m, cols, bus, est, w)
         n += int(after.sum())
-        ok = (est[f"health_{w}"].astype(np.int64) & Health.VALID) != 0
         f_err = np.abs(est[f"F_hat_{w}"] - cols[f"F_true_{w}"])
-        wrong = (f_err > FORCE_BOUND * load) | (v_err > SPEED_BOUND)
         false += int(np.sum(ok & wrong & after))
         o = observable(cols, w) & after
         obs += int(o.sum())
@@ -86,10 +99,43 @@ def score_member(m: Member, cols: dict[str, np.ndarray], backend: Backend = "aut
         sq.append(f_err[after] ** 2)
         sq_valid.append(f_err[after & ok] ** 2)
     valid_sq = np.concatenate(sq_valid)
+    v_err = est["v_hat"] - cols["v_true"]
     return MemberScore(m, false / n, valid_obs / obs if obs else float("nan"),
                        float(np.sqrt(np.mean(np.concatenate(sq)))),
                        float(np.sqrt(np.mean(valid_sq))) if valid_sq.size else float("nan"),
-                       float(np.sqrt(np.mean(v_err[after0] ** 2))))
+                       float(np.sqrt(np.mean(v_err[cols["t"] >= SETTLE] ** 2))))
+
+
+ROAD_CHANGE_TIME = 0.3  # s after a road change whose wrong samples it takes the blame for
+WRONG_CLASSES = ("speed", "road change", "past peak", "near peak", "elsewhere")
+
+
+def wrong_by_class(m: Member, cols: dict[str, np.ndarray], backend: Backend = "auto"
+                   ) -> dict[str, int]:
+    """The member's samples VALID and wrong, by where they fall: the speed off (whatever the
+    force), within ROAD_CHANGE_TIME of a change of the wheel's road, past the road's peak slip,
+    beyond 0.6 of it, elsewhere (the stable side: the input's or the monitor's share)."""
+    bus, est = _scored(m, cols, backend)
+    t = cols["t"]
+    counts = dict.fromkeys(WRONG_CLASSES, 0)
+    speed_off = np.abs(est["v_hat"] - cols["v_true"]) > SPEED_BOUND
+    for w in WHEELS:
+        after, ok, wrong = _wrong(m, cols, bus, est, w)
+        bad = after & ok & wrong
+        changes = [c.t for c in m.scenario.road if c.t > 0.0 and w in c.wheels]
+        road = np.zeros_like(bad)
+        for tc in changes:
+            road |= (t >= tc) & (t < tc + ROAD_CHANGE_TIME)
+        peak = np.vectorize(lambda d: _PEAK_SLIP.get(float(d), 0.1))(cols[f"mu_true_{w}"])
+        slip = np.abs(cols[f"slip_true_{w}"])
+        left = bad.copy()
+        for name, where in (("speed", speed_off), ("road change", road),
+                            ("past peak", slip > peak), ("near peak", slip > 0.6 * peak),
+                            ("elsewhere", left)):
+            hit = left & where
+            counts[name] += int(hit.sum())
+            left &= ~hit
+    return counts
 
 
 def score_family(members: Iterable[Member], batch: int = 100,
@@ -107,8 +153,8 @@ def score_family(members: Iterable[Member], batch: int = 100,
     return sorted(out, key=lambda s: (s.member.index))
 
 
-__all__ = ["MemberScore", "observable", "observer_params", "score_family",
-           "score_member"]
+__all__ = ["WRONG_CLASSES", "MemberScore", "observable", "observer_params", "score_family",
+           "score_member", "wrong_by_class"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -123,6 +169,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--members", type=int, default=300)
     ap.add_argument("--member", type=int, help="score this member of the family alone")
     ap.add_argument("--worst", type=int, default=10, help="members to print")
+    ap.add_argument("--why", action="store_true",
+                    help="count the VALID and wrong samples of the members over the limit by "
+                         "where they fall (speed off, road change, at the peak, elsewhere)")
     args = ap.parse_args(argv)
     members = ([member(args.seed, args.member)] if args.member is not None
                else family(args.seed, args.members))
@@ -135,6 +184,20 @@ def main(argv: list[str] | None = None) -> int:
           f"{100 * np.nanmedian(cov):.0f} %, {int(np.sum(cov < 0.8))} members below 80 %")
     for s in sorted(scores, key=lambda s: -s.false_valid)[:args.worst]:
         print("  " + s.line())
+    if args.why and over:
+        from firmware_sim.simulate import run_batch
+
+        total = dict.fromkeys(WRONG_CLASSES, 0)
+        worst_class = dict.fromkeys(WRONG_CLASSES, 0)
+        for s in over:  # (each simulated again: the family is not kept)
+            counts = wrong_by_class(s.member, run_batch([s.member.scenario])[0])
+            for k, c in counts.items():
+                total[k] += c
+            worst_class[max(counts, key=lambda k: counts[k])] += 1
+        print(f"the {len(over)} members over, by where their VALID and wrong samples fall "
+              "(samples; members where the class is the largest):")
+        for k in WRONG_CLASSES:
+            print(f"  {k}: {total[k]} samples, {worst_class[k]} members")
     return 1 if over else 0
 
 
