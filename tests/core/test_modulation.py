@@ -9,10 +9,8 @@ import pytest
 
 from firmware_sim.family import member
 from firmware_sim.simulate import run
-from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.offline.estimation import estimate_columns
 from tireobs_can.tools.bench.families import WRONG_CLASSES, score_member, wrong_by_class
-from tireobs_can.tools.bench.rates import as_on_the_bus
 from tireobs_can.tools.bench.square import sampled, score_square, square_run
 
 
@@ -79,8 +77,5 @@ def test_the_wrong_samples_are_sorted_once_each_by_where_they_fall():
     s = score_member(m, cols)
     counts = wrong_by_class(m, cols)
     assert set(counts) == set(WRONG_CLASSES)
-    scored = sum(int(np.sum((cols["t"] >= 0.5) & np.isfinite(
-        as_on_the_bus(cols, m.period, m.jitter, m.scenario.seed, m.together)[f"omega_{w}"])))
-        for w in WHEELS)
-    assert sum(counts.values()) == round(s.false_valid * scored) > 0
+    assert sum(counts.values()) == round(s.false_valid * s.samples) > 0
     assert max(counts, key=lambda k: counts[k]) == "speed"

@@ -39,6 +39,7 @@ class MemberScore:
     f_rmse: float  # N, every scored wheel sample
     f_rmse_valid: float  # N, the VALID ones (nan: none)
     v_rmse: float  # m/s
+    samples: int  # the scored wheel samples (the false-valid share's denominator)
 
     def line(self) -> str:
         m = self.member
@@ -55,55 +56,63 @@ def observer_params(m: Member) -> ObserverParams:
 
 def observable(cols: dict[str, np.ndarray], w: str) -> np.ndarray:
     """Where the wheel's force is observable: rolling, on the stable side of its road's peak."""
-    mu = cols[f"mu_true_{w}"]
-    peak = np.vectorize(lambda d: _PEAK_SLIP.get(float(d), 0.1))(mu)
     return ((cols["t"] >= SETTLE) & (cols["v_true"] >= OBSERVABLE_SPEED)
-            & (np.abs(cols[f"slip_true_{w}"]) <= peak))
+            & (np.abs(cols[f"slip_true_{w}"]) <= _peak(cols, w)))
+
+
+def _peak(cols: dict[str, np.ndarray], w: str) -> np.ndarray:
+    """The peak slip of the wheel's road at each sample."""
+    return np.vectorize(lambda d: _PEAK_SLIP.get(float(d), 0.1))(cols[f"mu_true_{w}"])
+
+
+@dataclass(frozen=True)
+class _Wheel:
+    """One wheel of a scored member: masks over the run's rows, and the force's error."""
+
+    after: np.ndarray  # scored: a wheel-speed sample after SETTLE
+    ok: np.ndarray  # VALID
+    wrong: np.ndarray  # the force off by FORCE_BOUND of the load, or the speed by SPEED_BOUND
+    f_err: np.ndarray  # N, |F^ - F|
 
 
 def _scored(m: Member, cols: dict[str, np.ndarray], backend: Backend
-            ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """The member on the bus and its estimates (``bus``, ``est``)."""
+            ) -> tuple[np.ndarray, dict[str, _Wheel]]:
+    """The member on the bus, estimated: the speed's error (m/s, signed) and each wheel's."""
     bus = as_on_the_bus(cols, m.period, m.jitter, m.scenario.seed, m.together)
-    return bus, estimate_columns(bus, observer_params(m), m.scenario.brake_gain,
-                                 backend=backend)
-
-
-def _wrong(m: Member, cols: dict[str, np.ndarray], bus: dict[str, np.ndarray],
-           est: dict[str, np.ndarray], w: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The wheel's scored samples, its VALID ones, and its wrong ones (masks)."""
-    after = (cols["t"] >= SETTLE) & np.isfinite(bus[f"omega_{w}"])
-    ok = (est[f"health_{w}"].astype(np.int64) & Health.VALID) != 0
-    f_err = np.abs(est[f"F_hat_{w}"] - cols[f"F_true_{w}"])
-    wrong = ((f_err > FORCE_BOUND * m.scenario.vehicle.normal_load)
-             | (np.abs(est["v_hat"] - cols["v_true"]) > SPEED_BOUND))
-    return after, ok, wrong
+    est = estimate_columns(bus, observer_params(m), m.scenario.brake_gain, backend=backend)
+    v_err = est["v_hat"] - cols["v_true"]
+    speed_off = np.abs(v_err) > SPEED_BOUND
+    bound = FORCE_BOUND * m.scenario.vehicle.normal_load
+    wheels = {}
+    for w in WHEELS:
+        f_err = np.abs(est[f"F_hat_{w}"] - cols[f"F_true_{w}"])
+        wheels[w] = _Wheel((cols["t"] >= SETTLE) & np.isfinite(bus[f"omega_{w}"]),
+                           (est[f"health_{w}"].astype(np.int64) & Health.VALID) != 0,
+                           (f_err > bound) | speed_off, f_err)
+    return v_err, wheels
 
 
 def score_member(m: Member, cols: dict[str, np.ndarray], backend: Backend = "auto"
                  ) -> MemberScore:
     """The member's scores at the instants its wheel speeds arrive (what VALID claims: the
     estimate corrected with a sample; between two, it is a prediction with the held torque)."""
-    bus, est = _scored(m, cols, backend)
+    v_err, wheels = _scored(m, cols, backend)
     false = valid_obs = obs = 0
     sq, sq_valid = [], []
     n = 0
-    for w in WHEELS:
-        after, ok, wrong = _wrong(m, cols, bus, est, w)
-        n += int(after.sum())
-        f_err = np.abs(est[f"F_hat_{w}"] - cols[f"F_true_{w}"])
-        false += int(np.sum(ok & wrong & after))
-        o = observable(cols, w) & after
+    for w, s in wheels.items():
+        n += int(s.after.sum())
+        false += int(np.sum(s.ok & s.wrong & s.after))
+        o = observable(cols, w) & s.after
         obs += int(o.sum())
-        valid_obs += int(np.sum(o & ok))
-        sq.append(f_err[after] ** 2)
-        sq_valid.append(f_err[after & ok] ** 2)
+        valid_obs += int(np.sum(o & s.ok))
+        sq.append(s.f_err[s.after] ** 2)
+        sq_valid.append(s.f_err[s.after & s.ok] ** 2)
     valid_sq = np.concatenate(sq_valid)
-    v_err = est["v_hat"] - cols["v_true"]
     return MemberScore(m, false / n, valid_obs / obs if obs else float("nan"),
                        float(np.sqrt(np.mean(np.concatenate(sq)))),
                        float(np.sqrt(np.mean(valid_sq))) if valid_sq.size else float("nan"),
-                       float(np.sqrt(np.mean(v_err[cols["t"] >= SETTLE] ** 2))))
+                       float(np.sqrt(np.mean(v_err[cols["t"] >= SETTLE] ** 2))), n)
 
 
 ROAD_CHANGE_TIME = 0.3  # s after a road change whose wrong samples it takes the blame for
@@ -115,18 +124,17 @@ def wrong_by_class(m: Member, cols: dict[str, np.ndarray], backend: Backend = "a
     """The member's samples VALID and wrong, by where they fall: the speed off (whatever the
     force), within ROAD_CHANGE_TIME of a change of the wheel's road, past the road's peak slip,
     beyond 0.6 of it, elsewhere (the stable side: the input's or the monitor's share)."""
-    bus, est = _scored(m, cols, backend)
+    v_err, wheels = _scored(m, cols, backend)
     t = cols["t"]
     counts = dict.fromkeys(WRONG_CLASSES, 0)
-    speed_off = np.abs(est["v_hat"] - cols["v_true"]) > SPEED_BOUND
-    for w in WHEELS:
-        after, ok, wrong = _wrong(m, cols, bus, est, w)
-        bad = after & ok & wrong
-        changes = [c.t for c in m.scenario.road if c.t > 0.0 and w in c.wheels]
+    speed_off = np.abs(v_err) > SPEED_BOUND
+    for w, s in wheels.items():
+        bad = s.after & s.ok & s.wrong
         road = np.zeros_like(bad)
-        for tc in changes:
-            road |= (t >= tc) & (t < tc + ROAD_CHANGE_TIME)
-        peak = np.vectorize(lambda d: _PEAK_SLIP.get(float(d), 0.1))(cols[f"mu_true_{w}"])
+        for c in m.scenario.road:
+            if c.t > 0.0 and w in c.wheels:
+                road |= (t >= c.t) & (t < c.t + ROAD_CHANGE_TIME)
+        peak = _peak(cols, w)
         slip = np.abs(cols[f"slip_true_{w}"])
         left = bad.copy()
         for name, where in (("speed", speed_off), ("road change", road),
