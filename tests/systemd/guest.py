@@ -97,6 +97,34 @@ def candump(seconds: float, name: str) -> int:
     return sum(1 for _ in path.open())
 
 
+# the estimator's frames the checks decode (tireobs.dbc: TireForces, VehicleSpeedEst,
+# EstimatorStatus), as candump -L prints their identifiers
+ESTIMATE_IDS = ("0C0", "0C1", "0C8")
+
+
+def candump_estimates(seconds: float, name: str, count: int = 5, longest: float = 60.0) -> int:
+    """Record the bus for ``seconds``, and on until each of the estimator's frames is in the
+    log ``count`` times (or ``longest`` s in all): a starved guest ticks a few times a second,
+    and the checks want a few of each whatever the rate; the number of frames."""
+    path = OUT / name
+    t0 = mono()
+    with path.open("w") as out:
+        dump = subprocess.Popen(["candump", "-L", "vcan0"], stdout=out)
+        try:
+            while mono() - t0 < longest:
+                time.sleep(0.5)
+                if mono() - t0 < seconds:
+                    continue
+                seen = [line.split()[2].split("#")[0] for line in path.open()
+                        if len(line.split()) > 2]
+                if all(seen.count(i) >= count for i in ESTIMATE_IDS):
+                    break
+        finally:
+            dump.terminate()
+            dump.wait(timeout=30)
+    return sum(1 for _ in path.open())
+
+
 def plant_sending(timeout: float = 180.0) -> float:
     """Seconds until the plant's first WheelSpeeds frame (0x0A0) is on vcan0: the emulated CPU
     takes a while to precompute its run, and the checks below need its frames."""
@@ -308,7 +336,7 @@ def stage_networkd() -> None:
     RESULTS["plant_first_frame"] = plant_sending()
     trace("the plant sends: candump")
     time.sleep(2.0)  # the observers converge on the first frames
-    RESULTS["frames"] = candump(8, "candump.log")
+    RESULTS["frames"] = candump_estimates(8, "candump.log")
     RESULTS["stop_rc"] = sh(f"systemctl stop {UNIT} tireobs-plant")[0]
 
 
