@@ -40,6 +40,13 @@ class MemberScore:
     f_rmse_valid: float  # N, the VALID ones (nan: none)
     v_rmse: float  # m/s
     samples: int  # the scored wheel samples (the false-valid share's denominator)
+    finite: bool  # every estimate of the run (speed, forces) a finite number
+
+    @property
+    def command(self) -> str:
+        """The one command that scores this member alone."""
+        return (f"python -m tireobs_can.tools.bench.families --seed {self.member.seed} "
+                f"--member {self.member.index}")
 
     def line(self) -> str:
         m = self.member
@@ -76,8 +83,9 @@ class _Wheel:
 
 
 def _scored(m: Member, cols: dict[str, np.ndarray], backend: Backend
-            ) -> tuple[np.ndarray, dict[str, _Wheel]]:
-    """The member on the bus, estimated: the speed's error (m/s, signed) and each wheel's."""
+            ) -> tuple[np.ndarray, dict[str, _Wheel], bool]:
+    """The member on the bus, estimated: the speed's error (m/s, signed), each wheel's, and
+    whether every estimate is finite."""
     bus = as_on_the_bus(cols, m.period, m.jitter, m.scenario.seed, m.together)
     est = estimate_columns(bus, observer_params(m), m.scenario.brake_gain, backend=backend)
     v_err = est["v_hat"] - cols["v_true"]
@@ -89,14 +97,16 @@ def _scored(m: Member, cols: dict[str, np.ndarray], backend: Backend
         wheels[w] = _Wheel((cols["t"] >= SETTLE) & np.isfinite(bus[f"omega_{w}"]),
                            (est[f"health_{w}"].astype(np.int64) & Health.VALID) != 0,
                            (f_err > bound) | speed_off, f_err)
-    return v_err, wheels
+    finite = all(bool(np.all(np.isfinite(est[k])))
+                 for k in ("v_hat", *(f"F_hat_{w}" for w in WHEELS)))
+    return v_err, wheels, finite
 
 
 def score_member(m: Member, cols: dict[str, np.ndarray], backend: Backend = "auto"
                  ) -> MemberScore:
     """The member's scores at the instants its wheel speeds arrive (what VALID claims: the
     estimate corrected with a sample; between two, it is a prediction with the held torque)."""
-    v_err, wheels = _scored(m, cols, backend)
+    v_err, wheels, finite = _scored(m, cols, backend)
     false = valid_obs = obs = 0
     sq, sq_valid = [], []
     n = 0
@@ -112,7 +122,7 @@ def score_member(m: Member, cols: dict[str, np.ndarray], backend: Backend = "aut
     return MemberScore(m, false / n, valid_obs / obs if obs else float("nan"),
                        float(np.sqrt(np.mean(np.concatenate(sq)))),
                        float(np.sqrt(np.mean(valid_sq))) if valid_sq.size else float("nan"),
-                       float(np.sqrt(np.mean(v_err[cols["t"] >= SETTLE] ** 2))), n)
+                       float(np.sqrt(np.mean(v_err[cols["t"] >= SETTLE] ** 2))), n, finite)
 
 
 ROAD_CHANGE_TIME = 0.3  # s after a road change whose wrong samples it takes the blame for
@@ -124,7 +134,7 @@ def wrong_by_class(m: Member, cols: dict[str, np.ndarray], backend: Backend = "a
     """The member's samples VALID and wrong, by where they fall: the speed off (whatever the
     force), within ROAD_CHANGE_TIME of a change of the wheel's road, past the road's peak slip,
     beyond 0.6 of it, elsewhere (the stable side: the input's or the monitor's share)."""
-    v_err, wheels = _scored(m, cols, backend)
+    v_err, wheels, _ = _scored(m, cols, backend)
     t = cols["t"]
     counts = dict.fromkeys(WRONG_CLASSES, 0)
     speed_off = np.abs(v_err) > SPEED_BOUND
@@ -161,8 +171,13 @@ def score_family(members: Iterable[Member], batch: int = 100,
     return sorted(out, key=lambda s: (s.member.index))
 
 
+def worst(scores: Iterable[MemberScore], n: int) -> list[MemberScore]:
+    """The ``n`` members with the largest share of samples VALID and wrong, worst first."""
+    return sorted(scores, key=lambda s: -s.false_valid)[:n]
+
+
 __all__ = ["WRONG_CLASSES", "MemberScore", "observable", "observer_params", "score_family",
-           "score_member", "wrong_by_class"]
+           "score_member", "worst", "wrong_by_class"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -190,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{100 * FALSE_VALID_LIMIT:.1f} % false VALID (worst "
           f"{100 * max(s.false_valid for s in scores):.2f} %); VALID of observable median "
           f"{100 * np.nanmedian(cov):.0f} %, {int(np.sum(cov < 0.8))} members below 80 %")
-    for s in sorted(scores, key=lambda s: -s.false_valid)[:args.worst]:
+    for s in worst(scores, args.worst):
         print("  " + s.line())
     if args.why and over:
         from firmware_sim.simulate import run_batch
