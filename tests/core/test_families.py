@@ -1,0 +1,63 @@
+"""A generated family of cases (firmware_sim.family: torque and pressure profiles, roads, wheels,
+sensors, input periods 1-50 ms with jitter, the observer's mass, inertia and radius off), each
+member on the bus at its own rate and scored against the plant's truth
+(tireobs_can.tools.bench.families; docs/accuracy.md#generated-families).
+
+The issue's property, that no member has more than 0.2 % of its samples VALID and wrong, does
+not hold yet: it is a strict xfail that prints the worst members, each with the one command
+that reproduces it. What holds is tested as measured, so a change that makes VALID less honest
+over the family fails here."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from firmware_sim.family import family
+from tireobs_can.tools.bench.families import (
+    FALSE_VALID_LIMIT,
+    MemberScore,
+    score_family,
+    worst,
+)
+
+SEED, MEMBERS = 1, 300
+# measured on this family (kernel; the float reference within a member): 38 members over the
+# limit, a mean share VALID and wrong of 0.32 %, VALID on a median 82 % of the observable
+# samples; the bounds leave a little room for a change that trades one member for another
+MEMBERS_OVER = 40
+MEAN_FALSE_VALID = 0.0035
+MEDIAN_COVERAGE = 0.80
+
+
+@pytest.fixture(scope="module")
+def scores() -> list[MemberScore]:
+    return score_family(family(SEED, MEMBERS))
+
+
+def _report(scores: list[MemberScore], n: int = 10) -> str:
+    return "\n".join(f"{s.line()}\n    {s.command}" for s in worst(scores, n))
+
+
+def test_every_member_scored_and_every_estimate_finite(scores):
+    assert [s.member.index for s in scores] == list(range(MEMBERS))
+    assert all(s.samples > 0 for s in scores)
+    bad = [s.command for s in scores if not s.finite]
+    assert not bad, f"estimates not finite: {bad}"
+
+
+def test_the_family_is_no_less_honest_than_measured(scores):
+    over = [s for s in scores if s.false_valid > FALSE_VALID_LIMIT]
+    mean = float(np.mean([s.false_valid for s in scores]))
+    coverage = float(np.nanmedian([s.coverage for s in scores]))
+    assert len(over) <= MEMBERS_OVER and mean <= MEAN_FALSE_VALID, \
+        f"{len(over)} members over, mean {100 * mean:.3f} %:\n{_report(scores)}"
+    assert coverage >= MEDIAN_COVERAGE
+
+
+@pytest.mark.xfail(strict=True, reason="38 members of 300 over 0.2 % VALID and wrong: the "
+                   "speed's fusion and offset, road changes, the peak, torque frames older "
+                   "than the sample (docs/accuracy.md#generated-families)")
+def test_no_member_is_valid_and_wrong_on_more_than_0_2_percent_of_its_samples(scores):
+    over = [s for s in scores if s.false_valid > FALSE_VALID_LIMIT]
+    assert not over, f"{len(over)} members over:\n{_report(scores)}"
