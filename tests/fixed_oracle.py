@@ -40,6 +40,11 @@ from tireobs_can.core.vehicle import WHEELS, not_valid, run_columns, wheel_torqu
 U32_MAX = 2**32 - 1
 
 
+
+def unseen_q4(unseen: float) -> int:
+    """wheel_step's unseen in Q4: not positive (or NaN) is none (D30)."""
+    return q(min(unseen, TORQUE_MAX), 4) if unseen > 0.0 else 0
+
 def mul(a: int, b: int, shift: int) -> int:
     """(a * b) >> shift with rounding, saturated to int32 (int64 product in C)."""
     return sat32((a * b + (1 << (shift - 1))) >> shift) if shift > 0 else sat32(a * b)
@@ -116,6 +121,7 @@ class FixedPointObserver(IntervalLearner):
         self.unconverged_for = 0
         self.anchored = True  # SlidingModeObserver.anchored
         self.torque_in = self.t_sample = 0
+        self.unseen = 0  # Q4: the sample's torque's possible move since its frames (D30)
         self.sq = self.sq_sample = 0  # saturated int32
         self.dy_sample = self.eq_last = self.eq_steps = 0
         self.moving = self.failed = False
@@ -192,16 +198,17 @@ class FixedPointObserver(IntervalLearner):
         self.y_win = y
         self.win_n = self.sf = self.sf2 = self.sd = self.sd2 = 0  # int64 in C
 
-    def step(self, dt: float, wheel_speed: float | None, torque: float) -> WheelEstimate:
+    def step(self, dt: float, wheel_speed: float | None, torque: float,
+             unseen: float = 0.0) -> WheelEstimate:
         """Boundary: floats in, integers through the kernel, floats out."""
         y = q(wheel_speed, 16) if wheel_speed is not None and math.isfinite(wheel_speed) else None
         n = steps_of(dt, self.p.max_step)
         t_q = q(max(min(torque, TORQUE_MAX), -TORQUE_MAX), 4) if math.isfinite(torque) \
             else self.torque
-        self.step_n(n, y, t_q)
+        self.step_n(n, y, t_q, unseen_q4(unseen))
         return self.estimate()
 
-    def step_n(self, n: int, y: int | None, torque_q4: int) -> None:
+    def step_n(self, n: int, y: int | None, torque_q4: int, unseen: int = 0) -> None:
         """One call in integers: ``n`` (0..STEP_CAP) nominal steps since the last call, the wheel
         speed (Q16) or None, the wheel torque (Q4). The first sample initialises the wheel."""
         if not self.initialised:
@@ -214,9 +221,9 @@ class FixedPointObserver(IntervalLearner):
             w = clip(y, 0, self.g.w_max)
             self._reset_q(w, q(v0, 16) if v0 is not None else mul(w, self.g.r_q16, 16), self.f)
             n = 0
-        self.step_q(n, y, torque_q4)
+        self.step_q(n, y, torque_q4, max(unseen, 0))
 
-    def step_q(self, n: int, y: int | None, torque_q4: int) -> None:
+    def step_q(self, n: int, y: int | None, torque_q4: int, unseen: int = 0) -> None:
         """Integer kernel: ``n`` nominal steps (prediction), the measurement at the last one."""
         g = self.g
         if y is not None:
@@ -230,7 +237,7 @@ class FixedPointObserver(IntervalLearner):
             self.anchored = integrated
             n = 0
         if n > 0:
-            self.torque_in = torque_q4
+            self.torque_in, self.unseen = torque_q4, unseen
         for _ in range(n - 1):
             self._substep(None)
         if n > 0:
@@ -404,7 +411,8 @@ class FixedPointObserver(IntervalLearner):
     def _check_slew(self, interval: int) -> None:
         """SlidingModeObserver._check_slew in Q4 force x steps (D19, D20, D28)."""
         g = self.g
-        torque_moved = mul(abs(self.torque_in - self.t_sample), g.k_ir, 16) > g.f_slew
+        torque_moved = mul(sat32(abs(self.torque_in - self.t_sample) + self.unseen), g.k_ir,
+                           16) > g.f_slew
         half = 2 * interval >= g.window_steps
         eq = self.sq_sample - mul(self.dy_sample, g.k_jr, 28)
         off = abs(self.f * interval - eq) + mul(abs(self.dy_sample), g.k_ju, 28)
@@ -570,16 +578,17 @@ class OracleVehicle:
         self.t_rem = t - n * h if n < STEP_CAP else 0.0
         return n
 
-    def _wheel(self, o: FixedPointObserver, n: int, wheel_speed: float, torque: float
-               ) -> WheelEstimate:
+    def _wheel(self, o: FixedPointObserver, n: int, wheel_speed: float, torque: float,
+               unseen: float = 0.0) -> WheelEstimate:
         y = q(wheel_speed, 16) if math.isfinite(wheel_speed) else None
         t_q = q(max(min(torque, TORQUE_MAX), -TORQUE_MAX), 4) if math.isfinite(torque) \
             else o.torque
-        o.step_n(n, y, t_q)
+        o.step_n(n, y, t_q, unseen_q4(unseen))
         return o.estimate()
 
     def step(self, dt: float, wheel_speed: Sequence[float | None],
-             brake_pressure: Sequence[float], drive_torque: Sequence[float]) -> VehicleEstimate:
+             brake_pressure: Sequence[float], drive_torque: Sequence[float],
+             unseen: Sequence[float] | None = None) -> VehicleEstimate:
         n = self.steps(dt)
         est, trusted = [], []
         for i, o in enumerate(self.observers):
@@ -587,7 +596,8 @@ class OracleVehicle:
             w = wheel_speed[i]
             e = self._wheel(o, n, math.nan if w is None else w,
                             wheel_torque(drive_torque[i], p if math.isfinite(p) else 0.0,
-                                         self.brake_gain))
+                                         self.brake_gain),
+                            unseen[i] if unseen is not None else 0.0)
             est.append(e)
             trusted.append(o.speed_trusted and bool(e.health & (Health.VALID
                                                                   | Health.STANDSTILL)))
@@ -596,10 +606,13 @@ class OracleVehicle:
             est = [not_valid(e, Health.DEAD_RECKONED) for e in est]
         return VehicleEstimate(v / 65536.0, valid, used, tuple(est))
 
-    def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray) -> dict[str, np.ndarray]:
+    def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray,
+            unseen: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """host_vehicle_run: (wheels, rows) inputs with 1 or 4 wheels; one wheel has no fusion
         partner, its own speed is the speed."""
         nw, n = omega.shape
+        if unseen is None:
+            unseen = np.zeros((nw, n))
         out = run_columns(nw, n)
         prev = t[0] if n else 0.0
         for k in range(n):
@@ -607,10 +620,12 @@ class OracleVehicle:
             prev = t[k]
             if nw == 1:
                 o = self.observers[0]
-                e = self._wheel(o, self.steps(dt), float(omega[0, k]), float(torque[0, k]))
+                e = self._wheel(o, self.steps(dt), float(omega[0, k]), float(torque[0, k]),
+                                float(unseen[0, k]))
                 wheels, v = (e if o.speed_trusted else not_valid(e),), e.v
             else:
-                ve = self.step(dt, omega[:, k].tolist(), [0.0] * 4, torque[:, k].tolist())
+                ve = self.step(dt, omega[:, k].tolist(), [0.0] * 4, torque[:, k].tolist(),
+                               unseen[:, k].tolist())
                 wheels, v = ve.wheels, ve.v
             out["v_hat"][k] = v
             for i, e in enumerate(wheels):

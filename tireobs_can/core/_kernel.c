@@ -52,12 +52,15 @@ static void wheel_estimate(const host_params *p, const fxp_state *o, host_wheel_
 }
 
 static int wheel_step(const host_params *p, fxp_state *o, int32_t n, double wheel_speed,
-                      double torque, host_wheel_out *e)
-{ /* one wheel: a lost sample is NaN, an unknown torque keeps the last; returns trusted */
+                      double torque, double unseen, host_wheel_out *e)
+{ /* one wheel: a lost sample is NaN, an unknown torque keeps the last; unseen (N m) the
+   * torque's possible move since its frames (D30), not positive or NaN: none; returns
+   * trusted */
     int has_y = isfinite(wheel_speed);
     int32_t t_q = isfinite(torque)
         ? qf(maxf(minf(torque, FXP_TORQUE_MAX), -FXP_TORQUE_MAX), 4) : o->torque;
-    fxp_step_n(&p->gains, o, n, has_y, has_y ? qf(wheel_speed, 16) : 0, t_q);
+    int32_t u_q = unseen > 0.0 ? qf(minf(unseen, FXP_TORQUE_MAX), 4) : 0;
+    fxp_step_n(&p->gains, o, n, has_y, has_y ? qf(wheel_speed, 16) : 0, t_q, u_q);
     wheel_estimate(p, o, e);
     return fxp_trusted(&p->gains, o);
 }
@@ -71,7 +74,8 @@ void host_init(const host_params *p, host_state *st)
 /* One tick of the car: T = drive torque - brake gain x pressure per wheel, then the fusion. */
 void host_vehicle_step(const host_params *p, host_state *st, double dt,
                        const double *wheel_speed, const double *brake_pressure,
-                       const double *drive_torque, host_vehicle_out *out)
+                       const double *drive_torque, const double *unseen,
+                       host_vehicle_out *out)
 {
     int trusted[FXP_WHEELS];
     int32_t n = host_steps(p, st, dt), v, used;
@@ -80,7 +84,8 @@ void host_vehicle_step(const host_params *p, host_state *st, double dt,
         double bp = isfinite(brake_pressure[i]) ? brake_pressure[i] : 0.0;
         host_wheel_out *e = &out->wheel[i];
         trusted[i] = wheel_step(p, &st->wheel[i], n, wheel_speed[i],
-                                drive_torque[i] - p->brake_gain * maxf(bp, 0.0), e)
+                                drive_torque[i] - p->brake_gain * maxf(bp, 0.0),
+                                unseen ? unseen[i] : 0.0, e)
                      && ((int)e->health & (FXP_VALID | FXP_STANDSTILL));
     }
     fxp_fuse(&p->fusion, st->wheel, trusted, n, &v, &used, &valid);
@@ -98,23 +103,27 @@ void host_vehicle_step(const host_params *p, host_state *st, double dt,
  * ``t_prev`` is the time of the row before the first (a run fed in chunks), NaN for none. */
 void host_vehicle_run(const host_params *p, host_state *st, int64_t nw, int64_t n,
                       double t_prev, const double *t, const double *omega,
-                      const double *torque, double *v_hat, double *f_hat, double *v_wheel,
-                      double *slip, int64_t *health)
-{
+                      const double *torque, const double *unseen, double *v_hat,
+                      double *f_hat, double *v_wheel, double *slip, int64_t *health)
+{ /* (unseen: as torque, or NULL for none) */
     static const double zero[FXP_WHEELS] = {0.0, 0.0, 0.0, 0.0};
-    double ws[FXP_WHEELS], tq[FXP_WHEELS], prev = isfinite(t_prev) ? t_prev : n > 0 ? t[0] : 0.0;
+    double ws[FXP_WHEELS], tq[FXP_WHEELS], un[FXP_WHEELS], prev = isfinite(t_prev) ? t_prev : n > 0 ? t[0] : 0.0;
     host_vehicle_out out;
     for (int64_t k = 0; k < n; k++) {
         double dt = t[k] - prev;
         prev = t[k];
         if (nw == 1) {
             host_wheel_out *e = &out.wheel[0];
-            if (!wheel_step(p, &st->wheel[0], host_steps(p, st, dt), omega[k], torque[k], e))
+            if (!wheel_step(p, &st->wheel[0], host_steps(p, st, dt), omega[k], torque[k],
+                            unseen ? unseen[k] : 0.0, e))
                 e->health = (double)((int)e->health & ~FXP_VALID); /* each reason has a bit */
             out.v = e->v;
         } else {
-            for (int i = 0; i < FXP_WHEELS; i++) { ws[i] = omega[i * n + k]; tq[i] = torque[i * n + k]; }
-            host_vehicle_step(p, st, dt, ws, zero, tq, &out);
+            for (int i = 0; i < FXP_WHEELS; i++) {
+                ws[i] = omega[i * n + k]; tq[i] = torque[i * n + k];
+                un[i] = unseen ? unseen[i * n + k] : 0.0;
+            }
+            host_vehicle_step(p, st, dt, ws, zero, tq, un, &out);
         }
         v_hat[k] = out.v;
         for (int64_t i = 0; i < nw; i++) {

@@ -41,23 +41,26 @@ class _Vehicle(Protocol):
     def reset(self) -> None: ...
 
     def step(self, dt: float, wheel_speed: Sequence[float | None],
-             brake_pressure: Sequence[float], drive_torque: Sequence[float]
-             ) -> VehicleEstimate: ...
+             brake_pressure: Sequence[float], drive_torque: Sequence[float],
+             unseen: Sequence[float] | None = None) -> VehicleEstimate: ...
 
     def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray,
-            t_prev: float | None = None) -> dict[str, np.ndarray]: ...
+            t_prev: float | None = None, unseen: np.ndarray | None = None
+            ) -> dict[str, np.ndarray]: ...
 
 
 class Estimator:
     """The car's four wheel observers and their fused speed.
 
     ``step`` is one tick: ``dt`` s since the previous one, the four wheel speeds (rad/s, None or
-    NaN for a lost sample), brake pressures (bar) and drive torques (N m), FL FR RL RR.
+    NaN for a lost sample), brake pressures (bar) and drive torques (N m), FL FR RL RR, and
+    optionally how far each wheel's torque may have moved since its frames (N m,
+    core/torque_frames.py: D30).
     ``run`` is a whole recorded run: ``t`` (rows), wheel speed and wheel torque (N m, braking
-    negative) as (wheels, rows) arrays with 1 or 4 wheels; it returns ``v_hat`` (rows) and
-    ``F_hat``, ``v_wheel``, ``slip_hat``, ``health`` (wheels, rows), and leaves the estimator
-    where the run ended: a run fed in chunks passes each chunk's ``t_prev``, the last time of
-    the one before, and gets the numbers of the whole run.
+    negative) as (wheels, rows) arrays with 1 or 4 wheels (``unseen`` likewise); it returns
+    ``v_hat`` (rows) and ``F_hat``, ``v_wheel``, ``slip_hat``, ``health`` (wheels, rows), and
+    leaves the estimator where the run ended: a run fed in chunks passes each chunk's
+    ``t_prev``, the last time of the one before, and gets the numbers of the whole run.
     """
 
     def __init__(self, impl: _Vehicle, params: ObserverParams, brake_gain: float,
@@ -69,17 +72,24 @@ class Estimator:
         self.fixed = backend == "c"  # the kernel's arithmetic is integer, the reference's float
 
     def step(self, dt: float, wheel_speed: Sequence[float | None],
-             brake_pressure: Sequence[float], drive_torque: Sequence[float]) -> VehicleEstimate:
-        return self._impl.step(dt, wheel_speed, brake_pressure, drive_torque)
+             brake_pressure: Sequence[float], drive_torque: Sequence[float],
+             unseen: Sequence[float] | None = None) -> VehicleEstimate:
+        return self._impl.step(dt, wheel_speed, brake_pressure, drive_torque, unseen)
 
     def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray,
-            t_prev: float | None = None) -> dict[str, np.ndarray]:
+            t_prev: float | None = None, unseen: np.ndarray | None = None
+            ) -> dict[str, np.ndarray]:
         omega, torque = np.atleast_2d(omega), np.atleast_2d(torque)
         if omega.shape[0] not in (1, 4) or omega.shape != torque.shape or \
                 omega.shape[1] != len(t):
             raise ValueError(f"run: omega {omega.shape} and torque {torque.shape} must be "
                              f"(1 or 4 wheels, {len(t)} rows)")
-        return self._impl.run(np.asarray(t, dtype=np.float64), omega, torque, t_prev)
+        if unseen is not None:
+            unseen = np.atleast_2d(np.asarray(unseen, dtype=np.float64))
+            if unseen.shape != torque.shape:
+                raise ValueError(f"run: unseen {unseen.shape} must be as torque "
+                                 f"{torque.shape}")
+        return self._impl.run(np.asarray(t, dtype=np.float64), omega, torque, t_prev, unseen)
 
     def reset(self) -> None:
         """Every wheel back to waiting for its first wheel speed."""

@@ -225,10 +225,10 @@ INLINE static int lock_or_standstill(const fxp_gains *g, fxp_state *o)
 }
 
 INLINE static void check_slew(const fxp_gains *g, fxp_state *o, int64_t interval,
-                              int32_t torque_in)
+                              int32_t torque_in, int32_t unseen)
 { /* _check_slew: the slew tests on the corrected estimate (D19, D20); torque_in, the
-   * sample's own torque */
-    int torque_moved = mul((int32_t)abs64((int64_t)torque_in - o->t_sample), g->k_ir, 16)
+   * sample's own torque, and unseen, how far it may have moved since its frames (D30) */
+    int torque_moved = mul(sat32(abs64((int64_t)torque_in - o->t_sample) + unseen), g->k_ir, 16)
                        > g->f_slew;
     int half = 2 * interval >= g->window_steps;
     int64_t eq = o->sq_sample - mul(o->dy_sample, g->k_jr, 28); /* mean force x interval */
@@ -426,7 +426,7 @@ INLINE static void carry_ramp(const fxp_gains *g, fxp_state *o, int has_y, int32
 }
 
 INLINE static int phases(const fxp_gains *g, fxp_state *o, int has_y, int32_t y, int32_t T,
-                         int32_t torque_in)
+                         int32_t torque_in, int32_t unseen)
 { /* _phases: 0 when the step ended early (a jump, a lock, standstill) */
     int32_t held, s, v, f;
     int64_t interval = advance(g, o, has_y, &held);
@@ -445,21 +445,22 @@ INLINE static int phases(const fxp_gains *g, fxp_state *o, int has_y, int32_t y,
     f = o->f;
     update(g, o, s, d, v);
     adapt(g, o, s, v, f);
-    if (has_y) check_slew(g, o, interval, torque_in);
+    if (has_y) check_slew(g, o, interval, torque_in, unseen);
     watch_divergence(g, o, s, has_y, y);
     return 1;
 }
 
-static void substep(const fxp_gains *g, fxp_state *o, int has_y, int32_t y, int32_t torque_in)
+static void substep(const fxp_gains *g, fxp_state *o, int has_y, int32_t y, int32_t torque_in,
+                    int32_t unseen)
 { /* _substep: one nominal step h, the measurement y (Q16) at its end, with its torque: the
    * interval's torque ramped at a sample, the phases, the ramp's response carried (D22) */
     int32_t T = o->torque, tau = o->since_meas;
     if (has_y && tau > 0) T = apply_ramp(g, o, (int64_t)tau + 1, torque_in, y); /* (0: none) */
-    carry_ramp(g, o, has_y, T, tau, torque_in, phases(g, o, has_y, y, T, torque_in));
+    carry_ramp(g, o, has_y, T, tau, torque_in, phases(g, o, has_y, y, T, torque_in, unseen));
 }
 
 static void step_q(const fxp_gains *g, fxp_state *o, int32_t n, int has_y, int32_t y,
-                   int32_t torque_q4)
+                   int32_t torque_q4, int32_t unseen_q4)
 { /* SlidingModeObserver.step */
     if (has_y) y = clip(y, 0, g->w_max);
     if (mul((int32_t)abs64((int64_t)torque_q4 - o->t_sample), g->k_ir, 16) > g->f_slew)
@@ -471,8 +472,8 @@ static void step_q(const fxp_gains *g, fxp_state *o, int32_t n, int has_y, int32
         o->anchored = integrated;
         n = 0;
     }
-    for (int32_t k = 1; k < n; k++) substep(g, o, 0, 0, torque_q4); /* n <= max_gap_steps */
-    if (n > 0) substep(g, o, has_y, y, torque_q4); /* (the sample's own torque: D20) */
+    for (int32_t k = 1; k < n; k++) substep(g, o, 0, 0, torque_q4, 0); /* n <= max_gap_steps */
+    if (n > 0) substep(g, o, has_y, y, torque_q4, unseen_q4); /* (the sample's own: D20, D30) */
     else if (has_y) {
         o->since_meas = 0;
         o->ramp_ok = 1; o->ramp_from = torque_q4;
@@ -481,9 +482,9 @@ static void step_q(const fxp_gains *g, fxp_state *o, int32_t n, int has_y, int32
 }
 
 void fxp_step_n(const fxp_gains *g, fxp_state *o, int32_t n, int has_y, int32_t y,
-                int32_t torque_q4)
+                int32_t torque_q4, int32_t unseen_q4)
 { /* SlidingModeObserver.step: n in 0..STEP_CAP steps since the last call; the first sample
-   * initialises the wheel */
+   * initialises the wheel; unseen_q4 >= 0, the torque's possible move since its frames */
     if (!o->initialised) {
         if (!has_y) {
             o->torque = torque_q4;
@@ -495,7 +496,7 @@ void fxp_step_n(const fxp_gains *g, fxp_state *o, int32_t n, int has_y, int32_t 
         reset_q(g, o, w, o->has_v_init ? o->v_init : mul(w, g->r_q16, 16), o->f);
         n = 0;
     }
-    step_q(g, o, n, has_y, y, torque_q4);
+    step_q(g, o, n, has_y, y, torque_q4, unseen_q4 > 0 ? unseen_q4 : 0);
 }
 
 int32_t fxp_health(const fxp_gains *g, const fxp_state *o)

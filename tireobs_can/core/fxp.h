@@ -19,7 +19,7 @@ void fxp_learn_interval(int64_t steps, int32_t *iv1, int32_t *iv2, int32_t *ema8
 
 void fxp_init(const fxp_gains *g, fxp_state *o);
 void fxp_step_n(const fxp_gains *g, fxp_state *o, int32_t n, int has_y, int32_t y,
-                int32_t torque_q4);
+                int32_t torque_q4, int32_t unseen_q4);
 int32_t fxp_health(const fxp_gains *g, const fxp_state *o);
 int fxp_trusted(const fxp_gains *g, const fxp_state *o);
 int32_t fxp_slip_q15(const fxp_gains *g, const fxp_state *o);

@@ -98,7 +98,8 @@ void fxp_ecu_step(const fxp_ecu_gains *c, fxp_state wheels[FXP_WHEELS], uint32_t
         int32_t torque = held ? o->torque
             : sat32((int64_t)mul(clip(dq, -c->dq_max, c->dq_max), c->k_dq, 8)
                     - mul(clip(bp, 0, c->bp_max), c->k_bp, 8));
-        fxp_step_n(g, o, n, has_y, has_y ? mul(ws, c->k_ws, 8) : 0, torque);
+        /* (no torque frames' ages here: the caller's values are the latest, D30's unseen 0) */
+        fxp_step_n(g, o, n, has_y, has_y ? mul(ws, c->k_ws, 8) : 0, torque, 0);
         int32_t h = fxp_health(g, o);
         if (fault & (FXP_FAULT_PRESSURE | FXP_FAULT_TORQUE)) h = (h & ~FXP_VALID) | FXP_STALE;
         trusted[i] = fxp_trusted(g, o) && (h & (FXP_VALID | FXP_STANDSTILL));

@@ -50,8 +50,8 @@ def _load() -> tuple[ctypes.CDLL | None, str]:
             return None, f"_kernel.c and core/abi.py disagree on {name}: rebuild"
     vp = ctypes.c_void_p
     lib.host_init.argtypes = [vp, vp]
-    lib.host_vehicle_step.argtypes = [vp, vp, D, vp, vp, vp, vp]
-    lib.host_vehicle_run.argtypes = [vp, vp, I64, I64, D, *[vp] * 8]
+    lib.host_vehicle_step.argtypes = [vp, vp, D, vp, vp, vp, vp, vp]
+    lib.host_vehicle_run.argtypes = [vp, vp, I64, I64, D, *[vp] * 9]
     lib.fxp_ecu_init.argtypes = [vp, vp]
     lib.fxp_ecu_step.argtypes = [vp, vp, ctypes.c_uint32, vp, vp, vp, vp]
     for fn in (lib.host_init, lib.host_vehicle_step, lib.host_vehicle_run, lib.fxp_ecu_init,
@@ -97,12 +97,13 @@ class CompiledVehicle:
         _fill(self.hp.gains, FixedGains.from_params(p))
         _fill(self.hp.fusion, FixedFusion.from_params(fusion or FusionParams(), p.max_step))
         self.state = HostState()
-        self._in = (D * (3 * WHEELS))()
+        self._in = (D * (4 * WHEELS))()
         self._out = VehicleOut()
         self._out_view = memoryview((D * OUT_LEN).from_buffer(self._out)).cast("B").cast("d")
         a = ctypes.addressof
         self._args = (a(self.hp), a(self.state))
-        self._io = (a(self._in), a(self._in) + 32, a(self._in) + 64, a(self._out))
+        self._io = (a(self._in), a(self._in) + 32, a(self._in) + 64, a(self._in) + 96,
+                    a(self._out))
         self.reset()
 
     def reset(self) -> None:
@@ -110,7 +111,8 @@ class CompiledVehicle:
         self.lib.host_init(*self._args)
 
     def step(self, dt: float, wheel_speed: Sequence[float | None],
-             brake_pressure: Sequence[float], drive_torque: Sequence[float]) -> VehicleEstimate:
+             brake_pressure: Sequence[float], drive_torque: Sequence[float],
+             unseen: Sequence[float] | None = None) -> VehicleEstimate:
         buf = self._in
         try:
             buf[0:4] = wheel_speed  # type: ignore[call-overload]  # NaN-free: straight in
@@ -118,8 +120,9 @@ class CompiledVehicle:
             buf[0:4] = [math.nan if w is None else w for w in wheel_speed]
         buf[4:8] = brake_pressure  # type: ignore[call-overload]  # ctypes takes any sequence
         buf[8:12] = drive_torque  # type: ignore[call-overload]
-        ws, bp, dtq, out = self._io
-        self.lib.host_vehicle_step(*self._args, dt, ws, bp, dtq, out)
+        buf[12:16] = unseen if unseen is not None else _NONE  # type: ignore[call-overload]
+        ws, bp, dtq, un, out = self._io
+        self.lib.host_vehicle_step(*self._args, dt, ws, bp, dtq, un, out)
         o = cast("list[float]", self._out_view.tolist())
         h = _HEALTH
         # omega, v, force, slip, theta1, theta2, health of each wheel (unrolled: the 1 kHz path)
@@ -130,19 +133,26 @@ class CompiledVehicle:
         return VehicleEstimate(o[0], o[1] != 0.0, int(o[2]), wheels)
 
     def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray,
-            t_prev: float | None = None) -> dict[str, np.ndarray]:
-        """:meth:`VehicleEstimator.run` in one C call: ``omega`` and ``torque`` are
-        (wheels, rows) with 1 or 4 wheels."""
+            t_prev: float | None = None, unseen: np.ndarray | None = None
+            ) -> dict[str, np.ndarray]:
+        """:meth:`VehicleEstimator.run` in one C call: ``omega``, ``torque`` and ``unseen``
+        (None: none) are (wheels, rows) with 1 or 4 wheels."""
         nw, n = omega.shape
         t = np.ascontiguousarray(t, dtype=np.float64)
         omega = np.ascontiguousarray(omega, dtype=np.float64)
         torque = np.ascontiguousarray(torque, dtype=np.float64)
+        un = None if unseen is None else np.ascontiguousarray(unseen, dtype=np.float64)
         out = run_columns(nw, n)
         self.lib.host_vehicle_run(*self._args, nw, n, math.nan if t_prev is None else t_prev,
-                                  *(a.ctypes.data for a in (t, omega, torque, out["v_hat"],
-                                                            out["F_hat"], out["v_wheel"],
-                                                            out["slip_hat"], out["health"])))
+                                  *(a.ctypes.data for a in (t, omega, torque)),
+                                  None if un is None else un.ctypes.data,
+                                  *(a.ctypes.data for a in (out["v_hat"], out["F_hat"],
+                                                            out["v_wheel"], out["slip_hat"],
+                                                            out["health"])))
         return out
+
+
+_NONE = (0.0,) * WHEELS  # no torque frames' ages given (D30)
 
 
 class CompiledEcu:

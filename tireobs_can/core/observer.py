@@ -87,6 +87,7 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         self.anchored = True
         self.f_sample = self.f  # the force estimate at the last sample
         self.torque_in = self.t_sample = 0.0  # the incoming torque; the last sample's (D20)
+        self.unseen = 0.0  # how far the incoming torque may have moved since its frames (D30)
         self.sq = 0.0  # int (T - fw w)/r dt since the last sample
         self.dy_sample = self.sq_sample = 0.0  # the last interval's y change and sq
         # the speed when it was last measured (free rolling), and since then what the model's
@@ -151,7 +152,11 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         self.sq += share * (self.ea + c * 0.5 * t0 * (t0 - h)) * g.inv_r
         return self.ramp_from + c * t0
 
-    def step(self, dt: float, wheel_speed: float | None, torque: float) -> WheelEstimate:
+    def step(self, dt: float, wheel_speed: float | None, torque: float,
+             unseen: float = 0.0) -> WheelEstimate:
+        """One tick ``dt`` s after the last: the wheel speed (None or NaN: no sample), the
+        torque (NaN: the last one held) and how far it may have moved since its frames (N m,
+        core/torque_frames.py: D30)."""
         p = self.p
         if not self.initialised:
             # The first valid wheel speed initialises the observer (free rolling unless a
@@ -192,6 +197,7 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         n = max(1, math.ceil(dt / p.max_step - STEP_SLACK))
         h = dt / n
         self.torque_in = torque  # (the sample's own torque: the input's slew test, D20)
+        self.unseen = unseen if unseen > 0.0 and math.isfinite(unseen) else 0.0  # (D30)
         for _ in range(n - 1):  # prediction through the gap, measurement only at its end
             self._substep(h, None)
         self._substep(h, y)
@@ -287,7 +293,8 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         informative interval must agree with the estimate (without the half change) whether
         it moved or not: a torque that moved unseen since its frame shows only there (D28)."""
         g = self.g
-        torque_moved = abs(self.torque_in - self.t_sample) * g.inv_r > g.f_slew
+        # (and, D30, as far as it may have moved unseen since its frames)
+        torque_moved = (abs(self.torque_in - self.t_sample) + self.unseen) * g.inv_r > g.f_slew
         half = 2.0 * interval >= g.window
         eq = self.sq_sample - g.j_over_r * self.dy_sample  # the mean force, times interval
         off = abs(self.f * interval - eq) + g.j_unc * abs(self.dy_sample)

@@ -80,9 +80,10 @@ class WheelSpeedReference:
         self._r = [0.0] * 4
 
     def step(self, dt: float, wheel_speed: Sequence[float | None],
-             brake_pressure: Sequence[float] = (), drive_torque: Sequence[float] = ()
-             ) -> VehicleEstimate:
-        """One tick: ``wheel_speed`` FL FR RL RR in rad/s (None/NaN: no new sample)."""
+             brake_pressure: Sequence[float] = (), drive_torque: Sequence[float] = (),
+             unseen: Sequence[float] | None = None) -> VehicleEstimate:
+        """One tick: ``wheel_speed`` FL FR RL RR in rad/s (None/NaN: no new sample); the
+        torque's inputs are the observers' signature only."""
         p = self.p
         dt = dt if dt > 0.0 and math.isfinite(dt) else 0.0
         self.since += dt

@@ -88,13 +88,14 @@ class VehicleEstimator:
         wheel_speed: Sequence[float | None],
         brake_pressure: Sequence[float],
         drive_torque: Sequence[float],
+        unseen: Sequence[float] | None = None,
     ) -> VehicleEstimate:
         est = []
         for i, obs in enumerate(self.observers):
             p = brake_pressure[i]
             torque = wheel_torque(drive_torque[i], p if math.isfinite(p) else 0.0,
                                   self.brake_gain)
-            e = obs.step(dt, wheel_speed[i], torque)
+            e = obs.step(dt, wheel_speed[i], torque, unseen[i] if unseen is not None else 0.0)
             est.append(e)
             self._speeds[i] = e.v
             # at standstill the force is unknown but the speed (zero) is not
@@ -132,13 +133,17 @@ class VehicleEstimator:
         return VehicleEstimate(v, v_valid, used, tuple(est))
 
     def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray,
-            t_prev: float | None = None) -> dict[str, np.ndarray]:
+            t_prev: float | None = None, unseen: np.ndarray | None = None
+            ) -> dict[str, np.ndarray]:
         """Every row of a run: ``omega`` and ``torque`` are (wheels, rows) with 1 or 4 wheels
-        (wheel torque in N m); one wheel has no fusion partner, its own speed is the speed.
+        (wheel torque in N m), ``unseen`` likewise (D30; None: zeros); one wheel has no fusion
+        partner, its own speed is the speed.
         Returns ``v_hat`` (rows) and ``F_hat, v_wheel, slip_hat, health`` (wheels, rows)."""
         nw, n = omega.shape
         out = run_columns(nw, n)
         zeros = [0.0] * nw
+        if unseen is None:
+            unseen = np.zeros((nw, n))
         prev = t_prev if t_prev is not None else t[0] if n else 0.0
         wheels: tuple[WheelEstimate, ...]
         for k in range(n):
@@ -146,12 +151,13 @@ class VehicleEstimator:
             prev = t[k]
             if nw == 1:
                 obs = self.observers[0]
-                e = obs.step(dt, float(omega[0, k]), float(torque[0, k]))
+                e = obs.step(dt, float(omega[0, k]), float(torque[0, k]), float(unseen[0, k]))
                 if not obs.speed_trusted:  # no partner to take the speed from: see step()
                     e = not_valid(e)
                 wheels, v = (e,), e.v
             else:
-                ve = self.step(dt, omega[:, k].tolist(), zeros, torque[:, k].tolist())
+                ve = self.step(dt, omega[:, k].tolist(), zeros, torque[:, k].tolist(),
+                               unseen[:, k].tolist())
                 wheels, v = ve.wheels, ve.v
             out["v_hat"][k] = v
             for i, e in enumerate(wheels):

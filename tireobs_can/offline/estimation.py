@@ -18,6 +18,7 @@ from tireobs_can.core.calibration import OnlineCalibration, calibration_columns,
 from tireobs_can.core.estimator import Backend, Estimator, make_estimator
 from tireobs_can.core.params import DEFAULT_BRAKE_GAIN, ObserverParams
 from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
+from tireobs_can.core.torque_frames import TorqueFrames
 from tireobs_can.core.types import Health
 from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.errors import ColumnsError
@@ -69,6 +70,10 @@ class StreamEstimator:
         self.calibrated = False  # the calibration has had rows to learn from
         self._t_cal: float | None = None  # its last row's time
         self._torques: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # drive, brake a wheel
+        # each wheel's torque sources as frames (N m, NaN: none in that row), brake and drive,
+        # and how far the torque may have moved since them (D30)
+        self._frames: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._torque_frames: TorqueFrames | None = None
 
     def _hold(self, cols: dict[str, np.ndarray], name: str) -> np.ndarray:
         out = held(cols[name], self._held.get(name, 0.0))
@@ -78,6 +83,8 @@ class StreamEstimator:
 
     def _wheel_torque(self, cols: dict[str, np.ndarray], suffix: str) -> np.ndarray:
         if f"torque{suffix}" in cols:
+            raw = np.asarray(cols[f"torque{suffix}"], dtype=np.float64)
+            self._frames[suffix] = (np.full(len(raw), np.nan), raw)
             torque = self._hold(cols, f"torque{suffix}")
             self._torques[suffix] = (np.maximum(torque, 0.0), np.maximum(-torque, 0.0))
             return torque
@@ -85,21 +92,41 @@ class StreamEstimator:
             drive = self._hold(cols, f"drive_torque{suffix}") \
                 if f"drive_torque{suffix}" in cols else np.zeros_like(cols["t"])
             p = self._hold(cols, f"brake_pressure{suffix}")
+            raw_p = np.asarray(cols[f"brake_pressure{suffix}"], dtype=np.float64)
+            self._frames[suffix] = (
+                self.brake_gain * np.where(raw_p < 0.0, 0.0, raw_p),
+                np.asarray(cols[f"drive_torque{suffix}"], dtype=np.float64)
+                if f"drive_torque{suffix}" in cols else np.full(len(raw_p), np.nan))
             # wheel_torque() on every row: max(p, 0.0) is 0.0 only where p < 0.0
             brake = self.brake_gain * np.where(p < 0.0, 0.0, p)
             self._torques[suffix] = (drive, brake)
             return drive - brake
         raise ColumnsError(f"missing column torque{suffix} (or brake_pressure{suffix})")
 
+    def _unseen(self, t: np.ndarray, suffixes: tuple[str, ...]) -> np.ndarray:
+        """How far each wheel's torque may have moved since its sources' frames, at every row
+        (D30): the TorqueFrames the daemon's tick steps, stepped row by row."""
+        if self._torque_frames is None:
+            self._torque_frames = TorqueFrames(2, len(suffixes))
+        step = self._torque_frames.step
+        brake = np.array([self._frames[s][0] for s in suffixes]).T.tolist()
+        drive = np.array([self._frames[s][1] for s in suffixes]).T.tolist()
+        out = np.zeros((len(t), len(suffixes)))
+        prev = self._t_prev if self._t_prev is not None else float(t[0]) if len(t) else 0.0
+        for k, tk in enumerate(t.tolist()):
+            out[k] = step(tk - prev, (brake[k], drive[k]))
+            prev = tk
+        return out.T
+
     def _run_restarting(self, cols: dict[str, np.ndarray], t: np.ndarray, omega: np.ndarray,
-                        torque: np.ndarray) -> dict[str, np.ndarray]:
+                        torque: np.ndarray, unseen: np.ndarray) -> dict[str, np.ndarray]:
         """The estimator's run, started over where a car's bus defines the wheel torque again
         after it did not (``torque_defined`` 0 -> 1, as the daemon does): what the observers
         made of a torque that was not the wheels' is not carried into the estimate."""
         assert self._est is not None
         known = cols.get("torque_defined")
         if known is None:
-            return self._est.run(t, omega, torque, self._t_prev)
+            return self._est.run(t, omega, torque, self._t_prev, unseen)
         was = np.concatenate([[self._known_last], known[:-1]]) if len(known) else known
         cuts = [0, *np.nonzero((known == 1.0) & (was == 0.0))[0].tolist(), len(t)]
         parts, t_prev = [], self._t_prev
@@ -107,7 +134,8 @@ class StreamEstimator:
             if a and a < b:
                 self._est.reset()
             if a < b:
-                parts.append(self._est.run(t[a:b], omega[:, a:b], torque[:, a:b], t_prev))
+                parts.append(self._est.run(t[a:b], omega[:, a:b], torque[:, a:b], t_prev,
+                                           unseen[:, a:b]))
                 t_prev = float(t[b - 1])
         if len(known):
             self._known_last = float(known[-1])
@@ -145,7 +173,7 @@ class StreamEstimator:
                                            brake_gain=self.brake_gain)
             wheel_torque = np.array([self._wheel_torque(cols, s) for s in suffixes],
                                     dtype=np.float64)
-            res = self._run_restarting(cols, t, omega, wheel_torque)
+            res = self._run_restarting(cols, t, omega, wheel_torque, self._unseen(t, suffixes))
             # the fused speed is trusted unless every wheel is dead-reckoned (vehicle.step)
             res["v_valid"] = ~np.all(res["health"] & int(Health.DEAD_RECKONED) != 0, axis=0)
         else:

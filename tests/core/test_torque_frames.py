@@ -1,0 +1,73 @@
+"""D30: how far a wheel's torque may have moved since its frames (core/torque_frames.py), and a
+sample whose torque frame is older than the sample (docs/observer.md, D30)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from firmware_sim.family import member
+from firmware_sim.simulate import run
+from tireobs_can.core.torque_frames import DECAY_TIME, TorqueFrames
+from tireobs_can.tools.bench.families import score_member
+
+NAN = math.nan
+
+
+def test_a_moving_torque_moves_on_unseen_a_plateau_does_not():
+    tf = TorqueFrames(2, 1)
+    tf.step(0.001, ([100.0], [NAN]))  # the first frame: nothing to move from
+    assert tf.unseen == [0.0]
+    for _ in range(9):
+        tf.step(0.001, ([NAN], [NAN]))
+    tf.step(0.001, ([200.0], [NAN]))  # 100 N m in 10 ms: 10 kN m/s, at its frame none unseen
+    assert tf.unseen == [0.0]
+    for k in range(1, 6):
+        tf.step(0.001, ([NAN], [NAN]))
+        assert tf.unseen[0] == pytest.approx(1e4 * math.exp(-k * 1e-3 / DECAY_TIME) * k * 1e-3)
+    tf.step(0.001, ([200.0], [NAN]))  # unchanged: the plateau is seen, the rate ends
+    tf.step(0.001, ([NAN], [NAN]))
+    assert tf.unseen == [0.0]
+
+
+def test_each_source_its_own_frames_and_the_wheels_apart():
+    """A drive frame of 0 N m between two pressure frames says nothing about the brake."""
+    tf = TorqueFrames(2, 2)
+    tf.step(0.0, ([0.0, 0.0], [0.0, 0.0]))
+    tf.step(0.010, ([-100.0, 0.0], [NAN, NAN]))  # wheel 0 brakes, 10 kN m/s
+    tf.step(0.005, ([NAN, NAN], [0.0, 0.0]))  # both drive torques come unchanged
+    assert tf.unseen[0] == pytest.approx(1e4 * math.exp(-0.005 / DECAY_TIME) * 0.005)
+    assert tf.unseen[1] == 0.0
+    tf.step(0.005, ([NAN, NAN], [50.0, NAN]))  # and wheel 0's drive moves too: they add
+    brake = 1e4 * math.exp(-0.010 / DECAY_TIME) * 0.010
+    assert tf.unseen[0] == pytest.approx(brake)  # (the drive frame's own age is 0)
+    tf.step(0.002, ([NAN, NAN], [NAN, NAN]))
+    drive = 50.0 / 0.005 * math.exp(-0.002 / DECAY_TIME) * 0.002  # (5 ms since its last)
+    assert tf.unseen[0] == pytest.approx(1e4 * math.exp(-0.012 / DECAY_TIME) * 0.012 + drive)
+
+
+def test_the_peak_rate_holds_through_a_chirps_turn():
+    """At a sine's turn two frames barely move: the rate held from the flank still counts."""
+    tf = TorqueFrames(1, 1)
+    for x in (0.0, 100.0, 150.0, 151.0):
+        tf.step(0.040, ([x],))
+    tf.step(0.039, ([NAN],))
+    assert tf.unseen[0] > 0.5 * 100.0 / 0.040 * 0.039
+
+
+@pytest.mark.parametrize(("seed", "index", "before"),
+                         [(1, 7, 0.79), (1, 61, 8.61), (1, 64, 1.08), (1, 146, 1.53)])
+@pytest.mark.parametrize("backend", ["c", "python"])
+def test_a_torque_frame_older_than_its_sample_is_not_valid_when_it_moves(seed, index, before,
+                                                                         backend):
+    """Generated members whose brake pressure or drive torque comes in frames of its own,
+    up to an interval before the wheel speed: a chirp's or a sine's torque moves 500-800 N
+    since its frame, the wheel equation agrees with the stale torque, and the estimate that
+    lags it was VALID (``before``, % of the samples, the kernel's before D30). Now none is."""
+    m = member(seed, index)
+    assert not m.together and m.period >= 0.015
+    s = score_member(m, run(m.scenario), backend)
+    assert s.false_valid == 0.0, before
+    assert np.isfinite(s.coverage) and s.coverage > 0.0
