@@ -30,6 +30,7 @@ from tireobs_can.core.acceleration import AccelerationAid, accel_params
 from tireobs_can.core.calibration import OnlineCalibration, calibration_params
 from tireobs_can.core.estimator import Estimator, make_estimator, observer_description
 from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
+from tireobs_can.core.torque_frames import TorqueFrames
 from tireobs_can.core.types import Health, VehicleEstimate
 from tireobs_can.daemon.bus import bind
 from tireobs_can.daemon.lockstep import BusClock
@@ -106,6 +107,10 @@ class EstimatorService:
         self.reference = WheelSpeedReference(ReferenceParams(radius=params.radius)) \
             if self.has_torque and self.binding.vehicle is not None else None
         self.ref_estimate: VehicleEstimate | None = None
+        # how far each wheel's torque may have moved since its frames (D30); the frames of a
+        # tick, N m (NaN: none this tick), made once
+        self.torque_frames = TorqueFrames(2, 4)
+        self._frames = ([math.nan] * 4, [math.nan] * 4)
         # the accelerometer, where the bus has one: the speed while every wheel slips, the
         # forces' balance with the car's acceleration (core.acceleration)
         self.aid = AccelerationAid(accel_params(
@@ -187,6 +192,18 @@ class EstimatorService:
 
     # -- tick ----------------------------------------------------------------------------------
 
+    def _unseen(self, dt: float) -> list[float]:
+        """The tick's torque frames (the brake as the torque it makes) into TorqueFrames."""
+        inp = self.inputs
+        brake_new, drive_new = inp.take_torque_frames()
+        brake, drive = self._frames
+        gain = self.cfg.brake_gain
+        for i in range(4):
+            p = inp.brake_pressure[i]
+            brake[i] = gain * (p if p > 0.0 else 0.0) if brake_new and p == p else math.nan
+            drive[i] = inp.drive_torque[i] if drive_new else math.nan
+        return self.torque_frames.step(dt, self._frames)
+
     def tick(self, now: float, dt: float) -> None:
         inp = self.inputs
         got_wheel_speed = inp.new_wheel_speed
@@ -198,8 +215,9 @@ class EstimatorService:
         if defined and not self._torque_was_defined and self.has_torque:
             self.vehicle.reset()  # what the observers made of a torque not the wheels': over
         self._torque_was_defined = defined
+        unseen = self._unseen(dt)
         est = self.vehicle.step(dt, speeds if speeds is not None else (None,) * 4,
-                                inp.brake_pressure, inp.drive_torque)
+                                inp.brake_pressure, inp.drive_torque, unseen)
         self.estimate = est
         if self.reference is not None:
             self.ref_estimate = self.reference.step(dt, speeds if speeds is not None

@@ -153,6 +153,8 @@ class Inputs:
         self.optional = {s.name for s in srcs if s.slot == ACCEL_SLOT or (
             s.slot == "aux" and all(tap.role == "acceleration" for tap in s.taps))}
         self.new_wheel_speed = False  # a WheelSpeeds frame arrived since take_wheel_speed()
+        # a brake and a drive torque frame (the values of the slot) since take_torque_frames()
+        self.new_brake = self.new_drive = False
         self.wheel_speed_time = -math.inf  # arrival of the freshest accepted WheelSpeeds
         self.wheel_speed_stamp: float | None = None  # and its driver timestamp (wall clock)
         self.received_at = {n: -math.inf for n in names}
@@ -234,6 +236,10 @@ class Inputs:
             self.acceleration = values[0]
         elif src.slot != "aux":
             self._targets[src.slot][:] = values
+            if src.slot == "brake_pressure":
+                self.new_brake = True
+            elif src.slot == "drive_torque":
+                self.new_drive = True
         if src.reverse or self._reversing:
             self._reversing[src.name] = src.reverse
             self.reverse = any(self._reversing.values())
@@ -286,6 +292,7 @@ class Inputs:
             split = self.split
             for i in range(4):
                 self.drive_torque[i] = total * split[i]
+            self.new_drive = True
         elif not math.isfinite(self.drive_torque[0]):
             self.drive_torque[:] = [0.0] * 4  # none known yet: the observers' own start
 
@@ -317,6 +324,13 @@ class Inputs:
             return None
         self.new_wheel_speed = False
         return self.wheel_speed
+
+    def take_torque_frames(self) -> tuple[bool, bool]:
+        """Whether brake pressures and drive torques came in a frame since the last call (the
+        torque's frames' ages, D30)."""
+        brake, drive = self.new_brake, self.new_drive
+        self.new_brake = self.new_drive = False
+        return brake, drive
 
     def fresh(self, name: str, t: float) -> bool:
         return t - self.received_at[name] <= self.budget[name]
