@@ -3,8 +3,9 @@
 Input columns: ``t`` (s) and, for one wheel, ``omega`` (rad/s) with ``torque`` (N m, braking
 negative) or ``brake_pressure`` (bar, with optional ``drive_torque``); for four wheels the same
 names with the suffixes ``_fl _fr _rl _rr``. A missing (NaN) wheel speed is a lost sample; a
-missing torque or pressure holds the last one (inputs at their own, slower rates); gaps in ``t``
-are integrated by the observer. Other columns are ignored.
+missing torque or pressure holds the last one (inputs at their own, slower rates), and a row
+with a value is that input's frame (how old a torque is at a sample: D30); gaps in ``t`` are
+integrated by the observer. Other columns are ignored.
 """
 
 from __future__ import annotations
