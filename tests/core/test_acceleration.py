@@ -88,14 +88,16 @@ def test_a_reading_that_stops_is_not_dead_reckoned_on(wet_lock):
 def test_a_brake_gain_30_percent_high_is_seen_in_the_balance(scenario):
     """The estimator's brake gain 30 % above the car's: every braked force too large by the
     same share. The forces' balance against the accelerometer takes most of those VALIDs
-    away (what remains are errors below its gate: the car's mass is known to 15 %)."""
+    away (what remains are errors below its gate: the car's mass is known to 15 %). Without
+    the balance 4.6-15 % of the samples are VALID and wrong (abs_cycling's 4.6 % since D31:
+    the ABS's ramps are no longer VALID while the estimate lags them)."""
     sc = load_scenario(scenario)
     cols = run(sc)
     without = estimate_columns({k: v for k, v in cols.items() if k != "accel"},
                                brake_gain=1.3 * sc.brake_gain)
     aided = estimate_columns(cols, brake_gain=1.3 * sc.brake_gain)
     before, after = _false_valid(cols, without), _false_valid(cols, aided)
-    assert before > 0.05
+    assert before > 0.04
     assert after <= 0.3 * before and after <= 0.025, (before, after)
     # and with the right gain it costs little VALID
     right = estimate_columns(cols)

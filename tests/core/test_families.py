@@ -22,11 +22,11 @@ from tireobs_can.tools.bench.families import (
 )
 
 SEED, MEMBERS = 1, 300
-# measured on this family (kernel; the float reference within a member): 34 members over the
-# limit, a mean share VALID and wrong of 0.22 %, VALID on a median 82 % of the observable
+# measured on this family (kernel; the float reference within a member): 26 members over the
+# limit, a mean share VALID and wrong of 0.19 %, VALID on a median 81 % of the observable
 # samples; the bounds leave a little room for a change that trades one member for another
-MEMBERS_OVER = 36
-MEAN_FALSE_VALID = 0.0025
+MEMBERS_OVER = 28
+MEAN_FALSE_VALID = 0.0022
 MEDIAN_COVERAGE = 0.80
 
 
@@ -55,7 +55,7 @@ def test_the_family_is_no_less_honest_than_measured(scores):
     assert coverage >= MEDIAN_COVERAGE
 
 
-@pytest.mark.xfail(strict=True, reason="34 members of 300 over 0.2 % VALID and wrong: the "
+@pytest.mark.xfail(strict=True, reason="26 members of 300 over 0.2 % VALID and wrong: the "
                    "speed's fusion and offset, road changes, the peak, a torque frame's "
                    "first flank unseen (docs/accuracy.md#generated-families)")
 def test_no_member_is_valid_and_wrong_on_more_than_0_2_percent_of_its_samples(scores):

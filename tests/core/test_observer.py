@@ -169,12 +169,13 @@ def test_a_brake_between_two_torque_frames_is_not_valid_and_wrong(backend):
     """A car's brake torque in its own frames, every 20 ms, its wheel speed every 10 ms: a brake
     that comes on between two torque frames reaches the wheel speed first, with the torque held
     at the last frame's (D28). At every phase of the torque's frames, no sample is VALID with
-    the force off by 10 % of Fz; a gentle brake stays VALID on most samples."""
+    the force off by 10 % of Fz; a gentle brake stays VALID on most samples (84 % at the worst
+    phase: D31 takes its ramp's samples while the estimate lags it; 87 % before)."""
     from firmware_sim.scenario import parse_scenario
     from firmware_sim.simulate import run
 
     p = ObserverParams()
-    for top, valid_at_least in ((30.0, 0.85), (60.0, 0.1)):
+    for top, valid_at_least in ((30.0, 0.8), (60.0, 0.1)):
         cols = run(parse_scenario({"duration": 0.8, "initial": {"speed": 25.0},
                                    "brake_pressure": {"all": [[0.0, 0.0], [0.2, 0.0],
                                                               [0.3, top]]}}))

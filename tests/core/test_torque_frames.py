@@ -1,5 +1,6 @@
-"""D30: how far a wheel's torque may have moved since its frames (core/torque_frames.py), and a
-sample whose torque frame is older than the sample (docs/observer.md, D30)."""
+"""D30: how far a wheel's torque may have moved since its frames (core/torque_frames.py), a
+sample whose torque frame is older than the sample; D31: the estimate's lag behind a torque
+still moving (docs/observer.md)."""
 
 from __future__ import annotations
 
@@ -10,14 +11,14 @@ import pytest
 
 from firmware_sim.family import member
 from firmware_sim.simulate import run
-from tireobs_can.core.torque_frames import DECAY_TIME, TorqueFrames
+from tireobs_can.core.torque_frames import DECAY_TIME, LAG_TIME, TorqueFrames
 from tireobs_can.tools.bench.families import score_member
 
 NAN = math.nan
 
 
 def test_a_moving_torque_moves_on_unseen_a_plateau_does_not():
-    tf = TorqueFrames(2, 1)
+    tf = TorqueFrames(2, 1, lag_time=0.0)
     tf.step(0.001, ([100.0], [NAN]))  # the first frame: nothing to move from
     assert tf.unseen == [0.0]
     for _ in range(9):
@@ -34,7 +35,7 @@ def test_a_moving_torque_moves_on_unseen_a_plateau_does_not():
 
 def test_each_source_its_own_frames_and_the_wheels_apart():
     """A drive frame of 0 N m between two pressure frames says nothing about the brake."""
-    tf = TorqueFrames(2, 2)
+    tf = TorqueFrames(2, 2, lag_time=0.0)
     tf.step(0.0, ([0.0, 0.0], [0.0, 0.0]))
     tf.step(0.010, ([-100.0, 0.0], [NAN, NAN]))  # wheel 0 brakes, 10 kN m/s
     tf.step(0.005, ([NAN, NAN], [0.0, 0.0]))  # both drive torques come unchanged
@@ -50,11 +51,34 @@ def test_each_source_its_own_frames_and_the_wheels_apart():
 
 def test_the_peak_rate_holds_through_a_chirps_turn():
     """At a sine's turn two frames barely move: the rate held from the flank still counts."""
-    tf = TorqueFrames(1, 1)
+    tf = TorqueFrames(1, 1, lag_time=0.0)
     for x in (0.0, 100.0, 150.0, 151.0):
         tf.step(0.040, ([x],))
     tf.step(0.039, ([NAN],))
     assert tf.unseen[0] > 0.5 * 100.0 / 0.040 * 0.039
+
+
+def test_a_ramp_every_tick_lags_a_noisy_plateau_does_not():
+    """D31: a brake ramp of 30 kN m/s in 1 ms frames moves 30 N m between two of them, far
+    under D20's test, but the estimate follows it LAG_TIME behind: 240 N m. A plateau whose
+    frames jump +-10 N m at random (a noisy pressure) has no slope."""
+    ramp, noisy = TorqueFrames(1, 1), TorqueFrames(1, 1)
+    rng = np.random.default_rng(1)
+    for k in range(50):
+        ramp.step(0.001, ([-30.0 * k],))
+        noisy.step(0.001, ([-500.0 + 10.0 * rng.choice([-1.0, 1.0])],))
+    assert ramp.unseen[0] == pytest.approx(3e4 * LAG_TIME, rel=1e-4)  # (low-passed)
+    assert noisy.unseen[0] < 0.1 * ramp.unseen[0]
+
+
+def test_a_steep_release_at_1_ms_is_not_valid_while_the_estimate_lags_it():
+    """D31: seed 2 member 152, a brake square on every wheel, dry, tone wheels at 1 ms: each
+    release drops the pressure 1.3 bar a millisecond, 107 N a sample, and the estimate ran
+    450-620 N behind the force, VALID (5.40 % of the samples before D31). Now none is, and
+    the VALID samples are within 60 N RMS (173 N before)."""
+    m = member(2, 152)
+    s = score_member(m, run(m.scenario))
+    assert s.false_valid == 0.0 and s.f_rmse_valid <= 60.0
 
 
 @pytest.mark.parametrize(("seed", "index", "before"),
