@@ -106,13 +106,6 @@ def test_plant_frames_pass_opendbc_checks_and_decode_to_what_was_sent(car: str) 
                                 abs=abs(ws.conv[0][0]) + 1e-9)
 
 
-# Measured and not yet held (docs/vehicles.md#what-the-plant-shows), (car, scenario): why.
-OPEN = {
-    ("ford", "wet_lock"): "no VALID force off by 10 % of Fz since the accelerometer's balance "
-                          "(2.1 % before), but the front wheels' VALID samples are 96 N RMS off "
-                          "(target 60): the lock's onset, 2 800 N m of brake per front wheel "
-                          "(Ford's balance) at 10 ms wheel speeds",
-}
 SCENARIOS = ("traction_dry", "paper_braking", "wet_lock", "abs_cycling", "drive_shifts",
              "cruise_brake", "city_drive")
 
@@ -124,8 +117,6 @@ def test_replay_in_a_cars_format_valid_is_right_and_only_where_the_torque_is_kno
     """On the plant's car in each shipped profile's format: VALID speed and forces within the
     promise (1 m/s, 10 % of the wheel load) on all but 0.2 % of the samples, the forces VALID
     only where the bus makes the wheel torque known, and accurate there (60 N RMSE)."""
-    if (car, scenario) in OPEN:
-        pytest.xfail(OPEN[car, scenario])
     frames, truth, binding, params = _sides(car, scenario)
     est, cols, inputs = _replay(frames, binding, params)
     assert sum(inputs.rejected) == 0
