@@ -40,12 +40,15 @@ class TorqueFrames:
         self.rate = [[0.0] * wheels for _ in range(sources)]  # N m/s, the decaying peak
         self.slope = [[0.0] * wheels for _ in range(sources)]  # N m/s, signed, low-passed
         self.unseen = [0.0] * wheels
+        self._dt, self._decay = 0.0, 1.0  # the last tick's decay (the ticks are mostly alike)
 
     def step(self, dt: float, frames: Sequence[Sequence[float]]) -> list[float]:
         """One tick ``dt`` s after the last: each source's frames (N m, NaN: none); returns
         (and keeps in ``unseen``) each wheel's torque's possible move since its frames."""
         dt = dt if dt > 0.0 and math.isfinite(dt) else 0.0
-        decay = math.exp(-dt / self.decay_time)
+        if dt != self._dt:
+            self._dt, self._decay = dt, math.exp(-dt / self.decay_time)
+        decay = self._decay
         lag = self.lag_time
         unseen = self.unseen
         for i in range(len(unseen)):
