@@ -40,10 +40,10 @@ from tireobs_can.core.vehicle import WHEELS, not_valid, run_columns, wheel_torqu
 U32_MAX = 2**32 - 1
 
 
-
 def unseen_q4(unseen: float) -> int:
     """wheel_step's unseen in Q4: not positive (or NaN) is none (D30)."""
     return q(min(unseen, TORQUE_MAX), 4) if unseen > 0.0 else 0
+
 
 def mul(a: int, b: int, shift: int) -> int:
     """(a * b) >> shift with rounding, saturated to int32 (int64 product in C)."""

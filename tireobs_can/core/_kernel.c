@@ -107,7 +107,8 @@ void host_vehicle_run(const host_params *p, host_state *st, int64_t nw, int64_t 
                       double *f_hat, double *v_wheel, double *slip, int64_t *health)
 { /* (unseen: as torque, or NULL for none) */
     static const double zero[FXP_WHEELS] = {0.0, 0.0, 0.0, 0.0};
-    double ws[FXP_WHEELS], tq[FXP_WHEELS], un[FXP_WHEELS], prev = isfinite(t_prev) ? t_prev : n > 0 ? t[0] : 0.0;
+    double ws[FXP_WHEELS], tq[FXP_WHEELS], un[FXP_WHEELS];
+    double prev = isfinite(t_prev) ? t_prev : n > 0 ? t[0] : 0.0;
     host_vehicle_out out;
     for (int64_t k = 0; k < n; k++) {
         double dt = t[k] - prev;

@@ -82,6 +82,9 @@ def _require() -> ctypes.CDLL:
     return _LIB
 
 
+_NONE = (0.0,) * WHEELS  # no torque frames' ages given (D30)
+
+
 class CompiledVehicle:
     """The car's four wheels and their fused speed in the kernel's integers, floats at the
     boundary (the interface of :class:`~tireobs_can.core.vehicle.VehicleEstimator`). One
@@ -150,9 +153,6 @@ class CompiledVehicle:
                                                             out["v_wheel"], out["slip_hat"],
                                                             out["health"])))
         return out
-
-
-_NONE = (0.0,) * WHEELS  # no torque frames' ages given (D30)
 
 
 class CompiledEcu:

@@ -197,7 +197,7 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         n = max(1, math.ceil(dt / p.max_step - STEP_SLACK))
         h = dt / n
         self.torque_in = torque  # (the sample's own torque: the input's slew test, D20)
-        self.unseen = unseen if unseen > 0.0 and math.isfinite(unseen) else 0.0  # (D30)
+        self.unseen = min(unseen, 1e5) if unseen > 0.0 else 0.0  # (D30; NaN: none, as torque)
         for _ in range(n - 1):  # prediction through the gap, measurement only at its end
             self._substep(h, None)
         self._substep(h, y)

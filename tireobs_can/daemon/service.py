@@ -215,7 +215,7 @@ class EstimatorService:
         if defined and not self._torque_was_defined and self.has_torque:
             self.vehicle.reset()  # what the observers made of a torque not the wheels': over
         self._torque_was_defined = defined
-        unseen = self._unseen(dt)
+        unseen = self._unseen(dt) if self.has_torque else None  # (the reference takes none)
         est = self.vehicle.step(dt, speeds if speeds is not None else (None,) * 4,
                                 inp.brake_pressure, inp.drive_torque, unseen)
         self.estimate = est

@@ -208,8 +208,6 @@ def main(argv: list[str] | None = None) -> int:
     for s in worst(scores, args.worst):
         print("  " + s.line())
     if args.why and over:
-        from firmware_sim.simulate import run_batch
-
         total = dict.fromkeys(WRONG_CLASSES, 0)
         worst_class = dict.fromkeys(WRONG_CLASSES, 0)
         for s in over:  # (each simulated again: the family is not kept)
