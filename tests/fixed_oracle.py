@@ -103,6 +103,7 @@ class FixedPointObserver(IntervalLearner):
         self.since_meas = 0
         if not self.initialised:  # the bus's rate outlives a divergence reset, not this one
             self._forget_interval()
+            self.t_free = 0
 
     def _reset_q(self, w: int, v: int, f: int) -> None:
         g = self.g
@@ -268,6 +269,7 @@ class FixedPointObserver(IntervalLearner):
             self.sf2 += self.f * self.f
             self.sd += tr
             self.sd2 += tr * tr
+        self.t_free = sat32(self.t_free + mul(T - self.t_free, g.k_free, 16))  # (D32)
         if y is not None:
             if self.y_last is not None:
                 if self._jumped(y, T, interval):
@@ -329,8 +331,8 @@ class FixedPointObserver(IntervalLearner):
         rw = mul(g.r_q16, self.w, 16)
         vs = rw - v
         self.deep = abs(vs) > mul(g.deep_q16, max(v, rw, g.low_v), 16)
-        free = (abs(self.f) < g.free_f and abs(T) < g.free_t
-                and (abs(T) * v >> 4) < g.free_tv)
+        t = max(abs(T), abs(self.t_free))
+        free = abs(self.f) < g.free_f and t < g.free_t and (t * v >> 4) < g.free_tv
         if (self.deep or not self.anchored) and free and self.converged:
             self.v = v = rw  # free rolling: re-anchor the speed on the wheel
             vs = 0

@@ -162,9 +162,9 @@ def test_cost_within_targets(elf, scenario_run):
     mcu = fw.run_on_mcu(elf, records)
     assert 39.0 < mcu.instructions_per_tick < 41.0  # 25 MHz SysTick, one instruction a ns
     # per wheel step, at the 1 ms task's dt: 2 000 was the target; the monitor of D20 and D21
-    # the ramp of D22 and the anchor of D24 (docs/observer.md) cost some 400 more, 2 180 at
-    # most, 2 260 where a sample was lost (docs/firmware.md)
-    assert mcu.instructions.max() / 4 <= 2200
+    # the ramp of D22 and the anchor of D24 (docs/observer.md) cost some 400 more, D32's mean
+    # torque 20: 2 220 at most, more where a sample was lost (docs/firmware.md)
+    assert mcu.instructions.max() / 4 <= 2240
     size = fw.sizes(elf)
     # 8 KB was the target; D20 and D21 made it 9.4 KB, D22 and D24 10.8 KB (docs/firmware.md)
     assert sum(size[o]["text"] + size[o]["data"] for o in fw.STEP_OBJECTS) <= 11 * 1024

@@ -113,6 +113,7 @@ void fxp_init(const fxp_gains *g, fxp_state *o)
     reset_q(g, o, 0, 0, 0);
     o->torque = o->since_meas = 0;
     o->iv1 = o->iv2 = o->ema8 = o->design = o->too_slow = 0;
+    o->t_free = 0;
 }
 
 static int unconverged(const fxp_state *o)
@@ -293,9 +294,10 @@ INLINE static int32_t deep_slip(const fxp_gains *g, fxp_state *o, int32_t T, int
     int32_t rw = mul(g->r_q16, o->w, 16);
     o->deep = abs64((int64_t)rw - v) > mul(g->deep_q16, (int32_t)max64(max64(v, rw), g->low_v),
                                            16);
-    int free = abs64(o->f) < g->free_f && abs64(T) < g->free_t
-        /* (a torque so small that the softest road's slip costs at most anchor_error: D24) */
-        && (abs64(T) * v >> 4) < g->free_tv;
+    /* (a torque so small that the softest road's slip costs at most anchor_error: D24), now
+     * and in the mean (D32) */
+    int64_t t = max64(abs64(T), abs64(o->t_free));
+    int free = abs64(o->f) < g->free_f && t < g->free_t && (t * v >> 4) < g->free_tv;
     if ((o->deep || !o->anchored) && free && o->converged) { /* (a force checked) */
         o->v = v = rw;
         o->deep = 0;
@@ -431,6 +433,7 @@ INLINE static int phases(const fxp_gains *g, fxp_state *o, int has_y, int32_t y,
     int32_t held, s, v, f;
     int64_t interval = advance(g, o, has_y, &held);
     window_sums(g, o, T);
+    o->t_free = sat32(o->t_free + (int64_t)mul(T - o->t_free, g->k_free, 16)); /* (D32) */
     if (has_y && !take_sample(g, o, y, T, interval)) return 0;
     int32_t d = o->design;
     v = o->v;

@@ -54,6 +54,7 @@ typedef struct {
     int32_t k_q1;
     int32_t k_q2;
     int32_t k_hold;
+    int32_t k_free;
     int32_t a_max;
     int32_t f_max;
     int32_t th1_lim;
@@ -158,6 +159,7 @@ typedef struct {
     int32_t cw;
     int32_t cf;
     int32_t ea;
+    int32_t t_free;
 } fxp_state;
 
 typedef struct {

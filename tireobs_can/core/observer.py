@@ -36,6 +36,7 @@ from tireobs_can.core.params import (
     STEP_SLACK,
     Gains,
     ObserverParams,
+    rolls_free,
 )
 from tireobs_can.core.types import NOT_VALID, Health, WheelEstimate
 
@@ -101,6 +102,7 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         self._open_window(None)
         if not self.initialised:  # the bus's rate outlives a divergence reset, not this one
             self._forget_interval()
+            self.t_free = 0.0  # the torque's mean (D32): the input's, no reset's
 
     def _forget_ramp(self) -> None:
         """No sample to ramp the torque from (D22): the interval is predicted as held."""
@@ -217,6 +219,7 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         a lock, standstill)."""
         held, interval = self._advance(h, y)
         self._window_sums(h, T)
+        self.t_free += h * self.g.inv_free * (T - self.t_free)  # (D32)
         if y is not None and not self._take_sample(y, T, interval):
             return False  # a jump: started over from the sample
         d = self.design  # the sample's own interval counts at once
@@ -356,9 +359,10 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         rw = g.r * self.w
         self.deep = abs(rw - v) > p.deep_slip * max(v, rw, p.low_speed)
         # (and a torque so small that on the softest road its slip costs at most anchor_error:
-        # D24; the force estimate's own, a car's drag on a lone wheel, is no slip)
-        free = (abs(self.f) < p.free_roll_force and abs(T) < g.free_t
-                and abs(T) * v < g.free_tv)
+        # D24; the force estimate's own, a car's drag on a lone wheel, is no slip), now and
+        # in the mean (D32: a noisy pressure dips a driven wheel's torque to nothing)
+        free = abs(self.f) < p.free_roll_force and rolls_free(
+            max(abs(T), abs(self.t_free)), v, g.free_t, g.free_tv)
         if (self.deep or not self.anchored) and free and self.converged:  # (a force checked)
             self.v = v = rw
             self.deep = False

@@ -18,6 +18,13 @@ NON_NEGATIVE = frozenset({"viscous", "q1", "q2", "inertia_uncertainty",
                           "mass_uncertainty"})
 SIGNED = frozenset({"theta1_init"})
 
+def rolls_free(torque: float, v: float, free_t: float, free_tv: float) -> bool:
+    """Whether a wheel with a torque of magnitude ``torque`` (N m) at ``v`` (m/s) rolls free on
+    any road: no drive (below ``free_t``) and a slip on the softest road worth at most
+    anchor_error (``torque v`` below ``free_tv``: D24). Gains.free_t and .free_tv."""
+    return torque < free_t and torque * v < free_tv
+
+
 @dataclass(frozen=True)
 class ObserverParams:
     """Model parameters and gains; the defaults are the paper's (Table I and Section V)."""
@@ -50,6 +57,9 @@ class ObserverParams:
     # slip, v F / C of speed (D24)
     anchor_error: float = 0.2  # m/s
     softest_slip_stiffness: float = 0.8  # per unit slip, of Fz
+    # ... the torque's mean over this as small as the torque: a noisy pressure's dip under a
+    # driven wheel is no free rolling (D32)
+    free_time: float = 0.02  # s
     lock_hold_time: float = 0.1  # s: low-pass time constant of the force held at lock
     deep_slip: float = 0.25  # |slip| beyond which the speed is dead-reckoned (past the peak)
     lock_speed: float = 0.3  # m/s: r*y below this while the car moves is a locked wheel
@@ -121,6 +131,7 @@ class Gains:
     f_max: float
     a_max: float  # mu_max Fz / m: bound on |v'|
     inv_hold: float  # 1 / lock_hold_time: low-pass of the force held at lock
+    inv_free: float  # 1 / free_time: low-pass of the torque for free rolling (D32)
     inv_r: float
     j_over_r: float
     f_tol: float  # consistency_force * Fz: allowed error of a window's mean force, N
@@ -174,6 +185,7 @@ class Gains:
             f_max=p.mu_max * p.normal_load,
             a_max=p.mu_max * p.normal_load / p.mass,
             inv_hold=1.0 / p.lock_hold_time,
+            inv_free=1.0 / p.free_time,
             inv_r=1.0 / p.radius,
             j_over_r=p.inertia / p.radius,
             f_tol=p.consistency_force * p.normal_load,
