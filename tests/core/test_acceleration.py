@@ -156,3 +156,63 @@ def test_a_car_profile_reads_its_accelerometer_with_its_sign():
         inputs.receive(src.frame_id, frame, 1.0)
         assert inputs.fresh_acceleration(1.0) == pytest.approx(-4.2, abs=0.04), name
         assert math.isnan(inputs.fresh_acceleration(5.0))  # stale
+
+
+def test_wheels_that_slip_more_than_the_reading_says_lose_valid():
+    """D33: every wheel driven (120 N m, none rolls free) from 20 m/s; the reading says the
+    car holds its speed, the wheels' valid speed climbs 1 m/s a second (they spin up on a
+    road softer than the observers' tire model). Within the gate (0.5 m/s, then 0.45 m/s
+    per s since a wheel last rolled free, the offset not learnt) VALID holds; past it, not."""
+    aid = AccelerationAid(AccelParams(drag=0.0))
+    free, driven = [0.0] * 4, [120.0] * 4
+    for _ in range(40):  # rolling free: the anchor (too short to learn the offset on)
+        aid.reading(0.0)
+        aid.step(0.001, _estimate(20.0, (0.0,) * 4), [20.0 / 0.3] * 4, free)
+    assert aid.since_free == 0.0 and aid.v_free == pytest.approx(20.0)
+    lost = None
+    for k in range(1, 3001):
+        v = 20.0 + 1e-3 * k
+        aid.reading(0.0)
+        out = aid.step(0.001, _estimate(v, (100.0,) * 4), [v / 0.3] * 4, driven)  # (D26)
+        if not any(e.health & Health.VALID for e in out.wheels):
+            lost = 1e-3 * k
+            break
+    assert lost is not None and lost == pytest.approx(0.5 / (1.0 - 0.45), abs=0.01)
+    assert all(e.health & Health.UNCONVERGED for e in out.wheels)
+
+
+def test_a_free_wheel_is_the_speed_the_reading_is_checked_from():
+    """D33: the rear wheels roll free (no torque) while the front ones drive: the check starts
+    over at every step from the free wheels' speed, and a speed that moves with them is VALID
+    however far it goes; a torque's mean over free_time counts too (D32)."""
+    aid = AccelerationAid(AccelParams(drag=0.0))
+    for k in range(2000):
+        v = 20.0 + 2e-3 * k  # 2 m/s^2 the reading does not see (a grade it has not learnt)
+        aid.reading(0.0)
+        out = aid.step(0.001, _estimate(v, (100.0, 100.0, 0.0, 0.0)), [v / 0.3] * 4,
+                       [240.0, 240.0, 0.0, 0.0])
+        assert all(e.health & Health.VALID for e in out.wheels)
+    assert aid.since_free == 0.0 and aid.v_free == pytest.approx(v)
+    aid.reading(0.0)  # one sample of no torque after a driven one is not rolling free
+    aid.step(0.001, _estimate(v, (100.0,) * 4), [v / 0.3] * 4, [240.0] * 4)
+    aid.reading(0.0)
+    aid.step(0.001, _estimate(v, (0.0,) * 4), [v / 0.3] * 4, [0.0] * 4)
+    assert aid.since_free > 0.0
+
+
+@pytest.mark.parametrize(("seed", "index", "before", "bound"),
+                         [(3, 59, 20.45, 0.07), (1, 238, 12.08, 0.0)])
+def test_members_whose_every_wheel_slips_with_the_mass_or_the_road_off(seed, index, before,
+                                                                       bound):
+    """Generated members that brake or drive every wheel on snow or ice (3/59: the mass 19 %
+    low too): the observers' speed moved with their tire model and their mass, 1.1-1.6 m/s
+    from the car's, and was VALID on ``before`` % of the samples. The free-rolling test on
+    the torque's mean (D32) and the reading's check (D33) bring it to ``bound`` (a share)."""
+    from firmware_sim.family import member
+    from firmware_sim.simulate import run_batch
+    from tireobs_can.tools.bench.families import score_member
+
+    m = member(seed, index)
+    assert "flfrrlrr" in m.label  # (every wheel)
+    s = score_member(m, run_batch([m.scenario])[0])
+    assert s.false_valid <= bound, before

@@ -22,11 +22,11 @@ from tireobs_can.tools.bench.families import (
 )
 
 SEED, MEMBERS = 1, 300
-# measured on this family (kernel; the float reference within a member): 26 members over the
-# limit, a mean share VALID and wrong of 0.19 %, VALID on a median 81 % of the observable
+# measured on this family (kernel; the float reference within a member): 21 members over the
+# limit, a mean share VALID and wrong of 0.13 %, VALID on a median 81 % of the observable
 # samples; the bounds leave a little room for a change that trades one member for another
-MEMBERS_OVER = 28
-MEAN_FALSE_VALID = 0.0022
+MEMBERS_OVER = 23
+MEAN_FALSE_VALID = 0.0016
 MEDIAN_COVERAGE = 0.80
 
 

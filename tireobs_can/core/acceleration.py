@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from tireobs_can.core.params import ObserverParams
+from tireobs_can.core.params import Gains, ObserverParams, rolls_free
 from tireobs_can.core.types import Health, VehicleEstimate, WheelEstimate
 
 G = 9.81
@@ -73,6 +73,12 @@ class AccelParams:
     balance_clear: float = 0.1  # s it must hold again before they may be VALID
     balance_memory: float = 0.2  # s a failed balance is remembered while it cannot be checked
     min_speed: float = 2.0  # m/s: below, the drag and the standing wheels make no balance
+    # the wheels' speed against the reading since every wheel last rolled free (D33): the
+    # observers' free-rolling test (D24, D32), and the offset's error where none is learnt
+    free_t: float = 36.0  # N m (Gains.free_t)
+    free_tv: float = 192.0  # N m m/s (Gains.free_tv)
+    free_time: float = 0.02  # s
+    offset_prior: float = 0.3  # m/s^2: a 3 % grade
 
     def tire_force(self, a: Any, v: Any) -> Any:
         """The four tires' force the car's motion needs, M a + Cx v^2 + F_roll (``a`` the
@@ -82,8 +88,10 @@ class AccelParams:
 
 def accel_params(params: ObserverParams, rolling: float = 0.0) -> AccelParams:
     """The car of the observers' parameters (four quarter cars)."""
+    g = Gains.from_params(params)
     return AccelParams(mass=4.0 * params.mass, drag=4.0 * params.drag, rolling=rolling,
-                       radius=params.radius, low_speed=params.low_speed)
+                       radius=params.radius, low_speed=params.low_speed, free_t=g.free_t,
+                       free_tv=g.free_tv, free_time=params.free_time)
 
 
 class AccelerationAid:
@@ -109,6 +117,9 @@ class AccelerationAid:
         self.since_bad = math.inf  # s since the balance last failed
         self.balance_ok = True
         self.primed = False  # the low-passes hold a value
+        self.torque_lp = [0.0] * 4  # N m, each wheel's torque over free_time (D33)
+        self.v_free = 0.0  # v_a run on the reading alone since every wheel last rolled free
+        self.since_free = math.inf  # s since (inf: not known)
 
     def _forget(self) -> None:
         """What was learnt of the offset, and the speed to dead-reckon from: gone (a reading
@@ -152,19 +163,24 @@ class AccelerationAid:
         return self.learnt >= self.p.learn_window or (
             self.learnt >= self.p.learn_time and self.offset_sigma <= self.p.offset_sigma)
 
-    def step(self, dt: float, est: VehicleEstimate, wheel_speed: Sequence[float]
-             ) -> VehicleEstimate:
+    def step(self, dt: float, est: VehicleEstimate, wheel_speed: Sequence[float],
+             torque: Sequence[float] | None = None) -> VehicleEstimate:
         """The estimate with the accelerometer's speed where the wheels give none and the
-        forces' VALID withdrawn where they do not balance the car; itself without a reading.
-        ``wheel_speed``: the latest measured wheel speeds (rad/s, held between frames)."""
+        forces' VALID withdrawn where they do not balance the car, or where their speed
+        moved other than the reading since they last rolled free; itself without a reading.
+        ``wheel_speed``: the latest measured wheel speeds (rad/s, held between frames);
+        ``torque``: the wheels' torques (N m; None: not known, no D33)."""
         p = self.p
         self.since += dt
+        v_free = self._rolling_free(dt, est, wheel_speed, torque)
         if not self.fresh or dt <= 0.0:
             if not self.fresh:
                 self._forget()
+                self.since_free = math.inf
             self.prev_valid = est.v_valid
             return est
         a = self.a
+        slipped = self._slipped(dt, a, est, v_free)
         if self.prev_valid:
             self.a_lp += min(1.0, dt / p.steady_time) * (a - self.a_lp)
         else:
@@ -188,6 +204,8 @@ class AccelerationAid:
         # alone carried its noise / t; no derivative taken); then the filter's
         spread = p.radius * (max(wheel_speed) - min(wheel_speed))  # (no list a tick)
         quiet = (est.v_valid and spread <= p.rolling_slip * max(v_kernel, p.low_speed)
+                 # (D33: a wheel rolls free, and the wheels' speed is its)
+                 and (torque is None or abs(v_kernel - v_free) <= p.rolling_slip * v_kernel)
                  and abs(a - (self.offset if self.learnt >= p.learn_time else 0.0)) <= p.quiet_accel
                  and abs(a - self.a_lp) <= p.steady)
         dv = v_kernel - self.w_prev
@@ -225,7 +243,51 @@ class AccelerationAid:
                 self.tracking = False
         self.prev_valid = est.v_valid
         est = self._balance(dt, a, est)
-        return est
+        return _withdraw(est) if slipped else est
+
+    def _rolling_free(self, dt: float, est: VehicleEstimate, wheel_speed: Sequence[float],
+                      torque: Sequence[float] | None) -> float:
+        """The car's speed from the wheels that roll free (D24, D32: a torque and a mean torque
+        small enough on the softest road), their mean r w, where they agree within
+        rolling_slip; NaN where none does (or no torque is known)."""
+        if torque is None or len(torque) != len(self.torque_lp):
+            return math.nan
+        p = self.p
+        k = min(1.0, dt / p.free_time) if dt > 0.0 else 0.0
+        total, n, lo, hi = 0.0, 0, math.inf, -math.inf
+        for i, T in enumerate(torque):
+            T = T if math.isfinite(T) else self.torque_lp[i]
+            self.torque_lp[i] += k * (T - self.torque_lp[i])
+            w = wheel_speed[i]
+            if math.isfinite(w) and rolls_free(max(abs(T), abs(self.torque_lp[i])), est.v,
+                                               p.free_t, p.free_tv):
+                total += w
+                n += 1
+                lo, hi = min(lo, w), max(hi, w)
+        if n == 0 or hi - lo > p.rolling_slip * max(hi, p.low_speed / p.radius):
+            return math.nan
+        return p.radius * total / n
+
+    def _slipped(self, dt: float, a: float, est: VehicleEstimate, v_free: float) -> bool:
+        """D33: the wheels' valid speed moved other than the reading says since a wheel last
+        rolled free (``v_free``, NaN: none does now), by more than agree, agree_rate and the
+        offset's error (the learnt one's standard error, else offset_prior) allow for the time
+        since: the wheels slip more than the observers' tire model lets them (a soft road,
+        the mass off), and no force is VALID. The reading only withdraws here; it never makes
+        a speed valid. A free wheel's r w is the car's speed, whatever the observers
+        (converging still, dead-reckoned) make of it."""
+        p = self.p
+        if math.isfinite(v_free):
+            self.v_free, self.since_free = v_free, 0.0
+            return False
+        if not math.isfinite(self.since_free):
+            return False
+        sigma = self.offset_sigma if self.offset_known else math.inf
+        b = self.offset if self.offset_known else 0.0
+        self.v_free = max(self.v_free + dt * (a - b), 0.0)
+        self.since_free += dt
+        gate = p.agree + (p.agree_rate + min(sigma, p.offset_prior)) * self.since_free
+        return est.v_valid and abs(est.v - self.v_free) > gate
 
     def _speed(self, est: VehicleEstimate, wheel_speed: Sequence[float],
                dead_reckoned: bool = True) -> VehicleEstimate:
@@ -288,11 +350,13 @@ def _withdraw(est: VehicleEstimate) -> VehicleEstimate:
 
 
 def aid_columns(aid: AccelerationAid, t: np.ndarray, accel: np.ndarray, omega: np.ndarray,
-                res: dict[str, np.ndarray], t_prev: float | None = None) -> None:
+                res: dict[str, np.ndarray], t_prev: float | None = None,
+                torque: np.ndarray | None = None) -> None:
     """:meth:`AccelerationAid.step` over a run's rows, in place: ``res`` as the estimators'
     ``run`` gives it with ``v_valid`` (``v_hat, v_valid, F_hat, v_wheel, slip_hat, health``),
     ``accel`` one reading a row (NaN: none new), ``omega`` (4, rows) the measured wheel speeds
-    (NaN: none new; held, as the daemon holds its latest frame)."""
+    (NaN: none new; held, as the daemon holds its latest frame), ``torque`` (4, rows) the
+    wheels' torques (N m; None: not known)."""
     v_hat, v_valid, health = res["v_hat"], res["v_valid"], res["health"]
     force, v_wheel, slip = res["F_hat"], res["v_wheel"], res["slip_hat"]
     prev = t_prev if t_prev is not None else (float(t[0]) if len(t) else 0.0)
@@ -307,7 +371,8 @@ def aid_columns(aid: AccelerationAid, t: np.ndarray, accel: np.ndarray, omega: n
                        for i in range(4))
         est = VehicleEstimate(float(v_hat[k]), bool(v_valid[k]), 4, wheels)
         aid.reading(float(accel[k]))
-        out = aid.step(float(t[k]) - prev, est, latest)
+        out = aid.step(float(t[k]) - prev, est, latest,
+                       None if torque is None else torque[:, k].tolist())
         prev = float(t[k])
         if out is est:
             continue

@@ -111,6 +111,7 @@ class EstimatorService:
         # tick, N m (NaN: none this tick), made once
         self.torque_frames = TorqueFrames(2, 4)
         self._frames = ([math.nan] * 4, [math.nan] * 4)
+        self._wheel_torque = [0.0] * 4  # N m, the aid's (D33)
         # the accelerometer, where the bus has one: the speed while every wheel slips, the
         # forces' balance with the car's acceleration (core.acceleration)
         self.aid = AccelerationAid(accel_params(
@@ -226,7 +227,12 @@ class EstimatorService:
             accel = inp.fresh_acceleration(now)
             self.aid.reading(accel)
             if self.ref_estimate is None or torque_ok:
-                est = self.estimate = self.aid.step(dt, est, inp.wheel_speed)
+                torques = None
+                if self.has_torque:  # (the wheels' torques: D33)
+                    torques, gain = self._wheel_torque, self.cfg.brake_gain
+                    for i, (d, b) in enumerate(zip(inp.drive_torque, inp.brake_pressure)):
+                        torques[i] = d - gain * (b if b > 0.0 else 0.0)
+                est = self.estimate = self.aid.step(dt, est, inp.wheel_speed, torques)
             else:  # the speed is the reference's while the torque is unknown
                 self.ref_estimate = self.aid.step(dt, self.ref_estimate, inp.wheel_speed)
             if self.calibration is not None:

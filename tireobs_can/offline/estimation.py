@@ -168,6 +168,7 @@ class StreamEstimator:
             raise ColumnsError("column t must be finite and non-decreasing")
         omega = np.array([cols[f"omega{s}"] for s in suffixes], dtype=np.float64)
         t_prev = self._t_prev
+        wheel_torque: np.ndarray | None = None  # (4, rows), N m, held
         if self.torque:
             if self._est is None:
                 self._est = make_estimator(self.params, fixed=self.fixed, backend=self.backend,
@@ -188,7 +189,7 @@ class StreamEstimator:
                                      | int(Health.STALE), res["health"])
         if "accel" in cols and len(suffixes) == 4:
             accel = np.asarray(cols["accel"], dtype=np.float64)
-            aid_columns(self._aid, t, accel, omega, res, t_prev)
+            aid_columns(self._aid, t, accel, omega, res, t_prev, wheel_torque)
             if self.torque:
                 drive = np.sum([self._torques[s][0] for s in suffixes], axis=0)
                 brake = np.sum([self._torques[s][1] for s in suffixes], axis=0)
