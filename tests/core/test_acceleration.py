@@ -216,3 +216,23 @@ def test_members_whose_every_wheel_slips_with_the_mass_or_the_road_off(seed, ind
     assert "flfrrlrr" in m.label  # (every wheel)
     s = score_member(m, run_batch([m.scenario])[0])
     assert s.false_valid <= bound, before
+
+
+def test_with_a_learnt_offset_the_reading_s_speed_is_sent():
+    """D33 with the offset learnt where the wheels rolled free: past the gate the speed sent
+    is the reading's (dead-reckoned, not valid), not the wheels' that ran away."""
+    aid = AccelerationAid(AccelParams(drag=0.0))
+    for _ in range(200):  # 0.2 s rolling free on a level road: the offset is learnt, 0
+        aid.reading(0.0)
+        aid.step(0.001, _estimate(20.0, (0.0,) * 4), [20.0 / 0.3] * 4, [0.0] * 4)
+    assert aid.offset_known and aid.offset == pytest.approx(0.0, abs=1e-9)
+    for k in range(1, 2001):
+        v = 20.0 + 1e-3 * k
+        aid.reading(0.0)
+        out = aid.step(0.001, _estimate(v, (100.0,) * 4), [v / 0.3] * 4, [120.0] * 4)
+        if not out.v_valid:
+            break
+    assert not out.v_valid and out.v == pytest.approx(20.0, abs=1e-6)
+    assert all(e.health & Health.DEAD_RECKONED and not e.health & Health.VALID
+               for e in out.wheels)
+    assert 1e-3 * k == pytest.approx(0.5 / (1.0 - 0.15), abs=0.01)  # (sigma 0: the gate's rate)

@@ -243,7 +243,10 @@ class AccelerationAid:
                 self.tracking = False
         self.prev_valid = est.v_valid
         est = self._balance(dt, a, est)
-        return _withdraw(est) if slipped else est
+        if slipped:  # (D33: with a learnt offset the reading's speed is the better one)
+            est = self._speed(est, wheel_speed, v=self.v_free) if self.offset_known \
+                else _withdraw(est)
+        return est
 
     def _rolling_free(self, dt: float, est: VehicleEstimate, wheel_speed: Sequence[float],
                       torque: Sequence[float] | None) -> float:
@@ -290,9 +293,11 @@ class AccelerationAid:
         return est.v_valid and abs(est.v - self.v_free) > gate
 
     def _speed(self, est: VehicleEstimate, wheel_speed: Sequence[float],
-               dead_reckoned: bool = True) -> VehicleEstimate:
-        """The estimate with v_a and the slips it gives; dead-reckoned, never VALID."""
-        v, p = self.v, self.p
+               dead_reckoned: bool = True, v: float | None = None) -> VehicleEstimate:
+        """The estimate with v_a (or ``v``) and the slips it gives; dead-reckoned, never
+        VALID."""
+        p = self.p
+        v = self.v if v is None else v
         wheels = []
         for e, w in zip(est.wheels, wheel_speed):
             rw = p.radius * w
