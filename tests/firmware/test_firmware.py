@@ -57,9 +57,10 @@ def test_bit_exact_on_every_scenario(elf, scenario_run, name):
     mcu = fw.run_on_mcu(elf, records)
     _same(mcu, records)
     # and the raw boundary loses nothing: its VALID speed is as good as the daemon's fixed path
+    # on the same inputs (the MCU reads no accelerometer: the host's aid, D25-D33, is left out)
     valid = mcu.outputs[:, COL["speed_valid"]] == 1
     err = mcu.outputs[valid, COL["speed"]] * EcuScaling().speed.factor - cols["v_true"][valid]
-    host = estimate_columns(cols, fixed=True)
+    host = estimate_columns({k: v for k, v in cols.items() if k != "accel"}, fixed=True)
     host_valid = host["v_valid"].astype(bool)
     host_err = host["v_hat"][host_valid] - cols["v_true"][host_valid]
     assert abs(valid.mean() - host_valid.mean()) < 0.01
