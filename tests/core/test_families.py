@@ -61,3 +61,19 @@ def test_the_family_is_no_less_honest_than_measured(scores):
 def test_no_member_is_valid_and_wrong_on_more_than_0_2_percent_of_its_samples(scores):
     over = [s for s in scores if s.false_valid > FALSE_VALID_LIMIT]
     assert not over, f"{len(over)} members over:\n{_report(scores)}"
+
+
+def test_one_member_is_scored_and_plotted_by_its_command(tmp_path, capsys):
+    """The command a failure prints scores that member alone, and ``--plot`` draws it as
+    scored (a member's plot is how one checks that it does what its label says)."""
+    pytest.importorskip("matplotlib")
+    from tireobs_can.tools.bench.families import main
+
+    png = tmp_path / "member.png"
+    code = main(["--seed", "3", "--member", "29", "--plot", str(png)])
+    out = capsys.readouterr().out
+    assert "seed 3 member 29: false VALID" in out and f"wrote {png}" in out
+    assert code == 1  # (over the limit: 1.1 m/s off after 2 s, docs/observer.md D33)
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(SystemExit):
+        main(["--seed", "3", "--plot", str(png)])  # (a family is not one plot)

@@ -171,13 +171,24 @@ def score_family(members: Iterable[Member], batch: int = 100,
     return sorted(out, key=lambda s: (s.member.index))
 
 
+def plot_member(m: Member, path: str) -> None:
+    """The member as scored (on the bus at its rate, its model errors), against the truth:
+    what its label says it does, and where VALID is (offline.plot.plot_run)."""
+    from tireobs_can.offline.plot import plot_run
+
+    cols = run_batch([m.scenario])[0]
+    bus = as_on_the_bus(cols, m.period, m.jitter, m.scenario.seed, m.together)
+    est = estimate_columns(bus, observer_params(m), m.scenario.brake_gain)
+    plot_run(est, cols, path, f"seed {m.seed} member {m.index}: {m.label}")
+
+
 def worst(scores: Iterable[MemberScore], n: int) -> list[MemberScore]:
     """The ``n`` members with the largest share of samples VALID and wrong, worst first."""
     return sorted(scores, key=lambda s: -s.false_valid)[:n]
 
 
-__all__ = ["WRONG_CLASSES", "MemberScore", "observable", "observer_params", "score_family",
-           "score_member", "worst", "wrong_by_class"]
+__all__ = ["WRONG_CLASSES", "MemberScore", "observable", "observer_params", "plot_member",
+           "score_family", "score_member", "worst", "wrong_by_class"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -195,7 +206,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--why", action="store_true",
                     help="count the VALID and wrong samples of the members over the limit by "
                          "where they fall (speed off, road change, at the peak, elsewhere)")
+    ap.add_argument("--plot", metavar="PNG",
+                    help="with --member: its wheel speeds, speed and forces, as estimated on "
+                         "the bus against the plant's truth, shaded where not VALID (needs "
+                         "matplotlib)")
     args = ap.parse_args(argv)
+    if args.plot and args.member is None:
+        ap.error("--plot needs --member")
     members = ([member(args.seed, args.member)] if args.member is not None
                else family(args.seed, args.members))
     scores = score_family(members)
@@ -207,6 +224,9 @@ def main(argv: list[str] | None = None) -> int:
           f"{100 * np.nanmedian(cov):.0f} %, {int(np.sum(cov < 0.8))} members below 80 %")
     for s in worst(scores, args.worst):
         print("  " + s.line())
+    if args.plot:
+        plot_member(members[0], args.plot)
+        print(f"wrote {args.plot}")
     if args.why and over:
         total = dict.fromkeys(WRONG_CLASSES, 0)
         worst_class = dict.fromkeys(WRONG_CLASSES, 0)
