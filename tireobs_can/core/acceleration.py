@@ -42,6 +42,8 @@ from tireobs_can.core.params import Gains, ObserverParams, rolls_free
 from tireobs_can.core.types import Health, VehicleEstimate, WheelEstimate
 
 G = 9.81
+_OBSERVER = ObserverParams()  # the defaults' free-rolling test (D24, D32), for D33's
+_GAINS = Gains.from_params(_OBSERVER)
 
 
 @dataclass(frozen=True)
@@ -73,11 +75,11 @@ class AccelParams:
     balance_clear: float = 0.1  # s it must hold again before they may be VALID
     balance_memory: float = 0.2  # s a failed balance is remembered while it cannot be checked
     min_speed: float = 2.0  # m/s: below, the drag and the standing wheels make no balance
-    # the wheels' speed against the reading since every wheel last rolled free (D33): the
+    # the wheels' speed against the reading since a wheel last rolled free (D33): the
     # observers' free-rolling test (D24, D32), and the offset's error where none is learnt
-    free_t: float = 36.0  # N m (Gains.free_t)
-    free_tv: float = 192.0  # N m m/s (Gains.free_tv)
-    free_time: float = 0.02  # s
+    free_t: float = _GAINS.free_t  # N m
+    free_tv: float = _GAINS.free_tv  # N m m/s
+    free_time: float = _OBSERVER.free_time  # s
     offset_prior: float = 0.3  # m/s^2: a 3 % grade
 
     def tire_force(self, a: Any, v: Any) -> Any:
@@ -118,7 +120,7 @@ class AccelerationAid:
         self.balance_ok = True
         self.primed = False  # the low-passes hold a value
         self.torque_lp = [0.0] * 4  # N m, each wheel's torque over free_time (D33)
-        self.v_free = 0.0  # v_a run on the reading alone since every wheel last rolled free
+        self.v_free = 0.0  # the reading's speed, run on it alone since a wheel last rolled free
         self.since_free = math.inf  # s since (inf: not known)
 
     def _forget(self) -> None:
@@ -172,7 +174,7 @@ class AccelerationAid:
         ``torque``: the wheels' torques (N m; None: not known, no D33)."""
         p = self.p
         self.since += dt
-        v_free = self._rolling_free(dt, est, wheel_speed, torque)
+        free_speed = self._rolling_free(dt, est, wheel_speed, torque)
         if not self.fresh or dt <= 0.0:
             if not self.fresh:
                 self._forget()
@@ -180,7 +182,7 @@ class AccelerationAid:
             self.prev_valid = est.v_valid
             return est
         a = self.a
-        slipped = self._slipped(dt, a, est, v_free)
+        slipped = self._slipped(dt, a, est, free_speed)
         if self.prev_valid:
             self.a_lp += min(1.0, dt / p.steady_time) * (a - self.a_lp)
         else:
@@ -205,7 +207,8 @@ class AccelerationAid:
         spread = p.radius * (max(wheel_speed) - min(wheel_speed))  # (no list a tick)
         quiet = (est.v_valid and spread <= p.rolling_slip * max(v_kernel, p.low_speed)
                  # (D33: a wheel rolls free, and the wheels' speed is its)
-                 and (torque is None or abs(v_kernel - v_free) <= p.rolling_slip * v_kernel)
+                 and (torque is None
+                      or abs(v_kernel - free_speed) <= p.rolling_slip * v_kernel)
                  and abs(a - (self.offset if self.learnt >= p.learn_time else 0.0)) <= p.quiet_accel
                  and abs(a - self.a_lp) <= p.steady)
         dv = v_kernel - self.w_prev
@@ -271,17 +274,17 @@ class AccelerationAid:
             return math.nan
         return p.radius * total / n
 
-    def _slipped(self, dt: float, a: float, est: VehicleEstimate, v_free: float) -> bool:
+    def _slipped(self, dt: float, a: float, est: VehicleEstimate, free_speed: float) -> bool:
         """D33: the wheels' valid speed moved other than the reading says since a wheel last
-        rolled free (``v_free``, NaN: none does now), by more than agree, agree_rate and the
+        rolled free (``free_speed``, NaN: none does now), by more than agree, agree_rate and the
         offset's error (the learnt one's standard error, else offset_prior) allow for the time
         since: the wheels slip more than the observers' tire model lets them (a soft road,
         the mass off), and no force is VALID. The reading only withdraws here; it never makes
         a speed valid. A free wheel's r w is the car's speed, whatever the observers
         (converging still, dead-reckoned) make of it."""
         p = self.p
-        if math.isfinite(v_free):
-            self.v_free, self.since_free = v_free, 0.0
+        if math.isfinite(free_speed):
+            self.v_free, self.since_free = free_speed, 0.0
             return False
         if not math.isfinite(self.since_free):
             return False

@@ -32,6 +32,7 @@ from tireobs_can.core.estimator import Estimator, make_estimator, observer_descr
 from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
 from tireobs_can.core.torque_frames import TorqueFrames
 from tireobs_can.core.types import Health, VehicleEstimate
+from tireobs_can.core.vehicle import wheel_torque
 from tireobs_can.daemon.bus import bind
 from tireobs_can.daemon.lockstep import BusClock
 from tireobs_can.daemon.phase import PhaseLock
@@ -231,7 +232,7 @@ class EstimatorService:
                 if self.has_torque:  # (the wheels' torques: D33)
                     torques, gain = self._wheel_torque, self.cfg.brake_gain
                     for i, (d, b) in enumerate(zip(inp.drive_torque, inp.brake_pressure)):
-                        torques[i] = d - gain * (b if b > 0.0 else 0.0)
+                        torques[i] = wheel_torque(d, b if b == b else 0.0, gain)  # (NaN: none)
                 est = self.estimate = self.aid.step(dt, est, inp.wheel_speed, torques)
             else:  # the speed is the reference's while the torque is unknown
                 self.ref_estimate = self.aid.step(dt, self.ref_estimate, inp.wheel_speed)

@@ -82,12 +82,20 @@ class _Wheel:
     f_err: np.ndarray  # N, |F^ - F|
 
 
+def _estimated(m: Member, cols: dict[str, np.ndarray], backend: Backend = "auto"
+               ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """The member's plant run on the bus at its rate and jitter, and its estimates with the
+    member's model errors: (bus columns, estimate columns)."""
+    bus = as_on_the_bus(cols, m.period, m.jitter, m.scenario.seed, m.together)
+    return bus, estimate_columns(bus, observer_params(m), m.scenario.brake_gain,
+                                 backend=backend)
+
+
 def _scored(m: Member, cols: dict[str, np.ndarray], backend: Backend
             ) -> tuple[np.ndarray, dict[str, _Wheel], bool]:
     """The member on the bus, estimated: the speed's error (m/s, signed), each wheel's, and
     whether every estimate is finite."""
-    bus = as_on_the_bus(cols, m.period, m.jitter, m.scenario.seed, m.together)
-    est = estimate_columns(bus, observer_params(m), m.scenario.brake_gain, backend=backend)
+    bus, est = _estimated(m, cols, backend)
     v_err = est["v_hat"] - cols["v_true"]
     speed_off = np.abs(v_err) > SPEED_BOUND
     bound = FORCE_BOUND * m.scenario.vehicle.normal_load
@@ -177,9 +185,7 @@ def plot_member(m: Member, path: str) -> None:
     from tireobs_can.offline.plot import plot_run
 
     cols = run_batch([m.scenario])[0]
-    bus = as_on_the_bus(cols, m.period, m.jitter, m.scenario.seed, m.together)
-    est = estimate_columns(bus, observer_params(m), m.scenario.brake_gain)
-    plot_run(est, cols, path, f"seed {m.seed} member {m.index}: {m.label}")
+    plot_run(_estimated(m, cols)[1], cols, path, f"seed {m.seed} member {m.index}: {m.label}")
 
 
 def worst(scores: Iterable[MemberScore], n: int) -> list[MemberScore]:
