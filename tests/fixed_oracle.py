@@ -117,6 +117,7 @@ class FixedPointObserver(IntervalLearner):
         self.reset_for = 0
         self.locked = False
         self.deep = False
+        self.free = False
         self.y_last: int | None = None
         self.converged = False
         self.unconverged_for = 0
@@ -256,6 +257,7 @@ class FixedPointObserver(IntervalLearner):
 
     def _phases(self, y: int | None, T: int) -> bool:
         g = self.g
+        self.free = False
         d = self.design
         held = y is None and self.since_meas < g.hold_steps[d]  # s held between samples (D12)
         interval = self.since_meas + 1
@@ -340,8 +342,12 @@ class FixedPointObserver(IntervalLearner):
             self.anchored = True
         if self.deep and self.unconverged:
             self.anchored = False
-        if free and not self.deep:
-            self._measured_speed()
+        self.free = free and not self.deep
+        if self.free:  # the speed measured, r w, and pulled toward it (D34)
+            if self.converged:
+                self.v = v = clip(v + mul(rw - v, g.k_free_v, 16), 0, I32_MAX)
+                vs = rw - v
+            self.v_anchor, self.v_dyn, self.v_abs = rw, 0, 0
         if not self.converged:
             self._measured_speed()
         if self.deep:
@@ -350,8 +356,9 @@ class FixedPointObserver(IntervalLearner):
             lam2 = sat32(g.l2[3 * d] + mul(v, g.l2[3 * d + 1], 24)
                          + mul(mul(v, v, 16), g.l2[3 * d + 2], 40))
         lam3 = g.l3[2 * d] + mul(v, g.l3[2 * d + 1], 32)
-        # x2^' = -cx/m x2^^2 + x3^/m + lambda2 s, |x2^'| <= a_max
-        acc = mul(self.f, g.k_fm, 16) - mul(mul(v, v, 16), g.k_cx, 24) + mul(lam2, s, 15)
+        # x2^' = -cx/m x2^^2 + F_car/m + lambda2 s, |x2^'| <= a_max (D34)
+        fcm = mul(self.f_car if self.car else self.f, g.k_fm, 16)
+        acc = fcm - mul(mul(v, v, 16), g.k_cx, 24) + mul(lam2, s, 15)
         v_new = clip(v + mul(clip(acc, -g.a_max, g.a_max), g.h_q24, 24), 0, I32_MAX)
         # x3^ update; lambda3 s h in Q4 = lam3 * s * h >> (15 + 24 - 4)
         inj = mul(lam3 * s, g.h_q24, 35)
@@ -368,7 +375,6 @@ class FixedPointObserver(IntervalLearner):
         th1 = self.th1 + mul(mul(v, e3, 16), g.k_q1, 24)
         th2 = self.th2 - mul(mul(mul(v, self.f, 16), e3, 8), g.k_q2, 24)
         self.th2 = th2 = clip(th2, g.th2_min, g.th2_max)
-        fcm = mul(self.f_car if self.car else self.f, g.k_fm, 16)
         acc0 = fcm - mul(mul(v, v, 16), g.k_cx, 24)
         self._dynamics(clip(acc0, -g.a_max, g.a_max), abs(fcm))
         self.v = v_new
@@ -533,7 +539,8 @@ def fuse_fixed(observers: Sequence[FixedPointObserver], trusted: Sequence[bool],
                n: int) -> tuple[int, int, bool]:
     """fxp_fuse: the fused speed (Q16), the wheels used, whether any wheel is trusted; the
     speed handed back, the pull over ``n`` nominal steps."""
-    v, used = fuse_speed_q([o.v for o in observers], trusted, f)
+    free = [ok and o.free for o, ok in zip(observers, trusted)]  # (D34)
+    v, used = fuse_speed_q([o.v for o in observers], free if any(free) else trusted, f)
     f_car = sat32((sum(o.f for o in observers) * INV_Q30[4] + (1 << 29)) >> 30)
     for o in observers:
         o.car, o.f_car = True, f_car

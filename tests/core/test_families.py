@@ -22,11 +22,11 @@ from tireobs_can.tools.bench.families import (
 )
 
 SEED, MEMBERS = 1, 300
-# measured on this family (kernel; the float reference within a member): 21 members over the
-# limit, a mean share VALID and wrong of 0.13 %, VALID on a median 81 % of the observable
+# measured on this family (kernel; the float reference within a member): 17 members over the
+# limit, a mean share VALID and wrong of 0.058 %, VALID on a median 81 % of the observable
 # samples; the bounds leave a little room for a change that trades one member for another
-MEMBERS_OVER = 23
-MEAN_FALSE_VALID = 0.0016
+MEMBERS_OVER = 19
+MEAN_FALSE_VALID = 0.0008
 MEDIAN_COVERAGE = 0.80
 
 
@@ -55,9 +55,9 @@ def test_the_family_is_no_less_honest_than_measured(scores):
     assert coverage >= MEDIAN_COVERAGE
 
 
-@pytest.mark.xfail(strict=True, reason="26 members of 300 over 0.2 % VALID and wrong: the "
-                   "speed's fusion and offset, road changes, the peak, a torque frame's "
-                   "first flank unseen (docs/accuracy.md#generated-families)")
+@pytest.mark.xfail(strict=True, reason="17 members of 300 over 0.2 % VALID and wrong: the "
+                   "speed with no free wheel (a mass or radius off), road changes, the peak, "
+                   "a torque frame's first flank unseen (docs/accuracy.md#generated-families)")
 def test_no_member_is_valid_and_wrong_on_more_than_0_2_percent_of_its_samples(scores):
     over = [s for s in scores if s.false_valid > FALSE_VALID_LIMIT]
     assert not over, f"{len(over)} members over:\n{_report(scores)}"

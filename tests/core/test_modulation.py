@@ -67,12 +67,24 @@ def test_gentle_torque_on_every_wheel_on_ice_is_no_free_rolling_anchor(seed, ind
     assert score_member(m, run(m.scenario)).false_valid == 0.0
 
 
+def test_a_free_wheel_measures_the_car_speed():
+    """D34: seed 1 member 224 drives three wheels up a ramp to 1.2 kN m on a dry road, the
+    observer's mass 18 % low; the fourth wheel rolls free. Each wheel's speed moved with its
+    own force over a quarter of the mass, and the driven three, trusted, carried the car's
+    speed 1.3 m/s over the truth within 2 s while the free wheel measured it: 16.5 % of the
+    samples VALID and wrong, the speed 0.71 m/s RMS off. The speed now moves with the car's
+    force, and the free wheel's r w is the car's speed."""
+    m = member(1, 224)
+    s = score_member(m, run(m.scenario))
+    assert s.false_valid == 0.0 and s.v_rmse < 0.1
+
+
 def test_the_wrong_samples_are_sorted_once_each_by_where_they_fall():
     """``--why``'s classes: every sample VALID and wrong in exactly one, so they add up to the
-    member's false-valid share; seed 1 member 224 (three wheels spinning on a dry road, the
-    fourth rolling free) is wrong in its speed, which the median of the four took from the
-    spinning ones (docs/accuracy.md#generated-families)."""
-    m = member(1, 224)
+    member's false-valid share; seed 1 member 121 (every wheel braking gently, dry then ice,
+    the radius 3 % short at 26 m/s) is wrong in its speed (docs/accuracy.md#generated-families).
+    """
+    m = member(1, 121)
     cols = run(m.scenario)
     s = score_member(m, cols)
     counts = wrong_by_class(m, cols)

@@ -66,8 +66,8 @@ STRUCTS: dict[str, list[Field]] = {
               # wheel speed's and force's response to the known difference (ew, ef) and to a
               # ramp of 1 N m a step (cw, cf), and the known difference summed (Q4 x steps)
               "ramp_ok", "ramp_from", "ew", "ef", "cw", "cf", "ea",
-              # the torque's mean for the free-rolling test (D32)
-              "t_free")],
+              # the torque's mean for the free-rolling test (D32); rolling free this step (D34)
+              "t_free", "free")],
     "fxp_fusion": [(f.name, "i32", 0) for f in fields(FixedFusion)],
     "fxp_ecu_gains": [("obs", "fxp_gains", 0), ("fusion", "fxp_fusion", 0),
                       *_i32(*IO_FIELDS)],

@@ -68,6 +68,7 @@ class FixedGains:
     k_q2: int  # q2 h, Q0 (v F e3) -> Q16 theta2, shift 24
     k_hold: int  # h / lock_hold_time, Q16
     k_free: int  # h / free_time, Q16 (D32)
+    k_free_v: int  # h / free_speed_time, Q16 (D34)
     a_max: int  # Q16
     f_max: int  # Q4
     th1_lim: int
@@ -132,6 +133,7 @@ class FixedGains:
             k_q2=q(p.q2 * h * 2**16, 24),
             k_hold=q(h / p.lock_hold_time, 16),
             k_free=q(h / p.free_time, 16),
+            k_free_v=q(h / p.free_speed_time, 16),
             a_max=q(fg.a_max, 16),
             f_max=q(fg.f_max, 4),
             th1_lim=q(p.theta1_limit, 4),

@@ -76,7 +76,7 @@ RARE static void reset_q(const fxp_gains *g, fxp_state *o, int32_t w, int32_t v,
     o->th1 = g->th1_init;
     o->th2 = g->th2_init;
     o->s = o->saturated_for = o->reset_for = 0;
-    o->locked = o->deep = 0;
+    o->locked = o->deep = o->free = 0;
     o->y_last = o->has_last = o->converged = o->unconverged_for = 0;
     o->anchored = 1;
     o->t_sample = 0;
@@ -304,7 +304,11 @@ INLINE static int32_t deep_slip(const fxp_gains *g, fxp_state *o, int32_t T, int
         o->anchored = 1;
     }
     if (o->deep && unconverged(o)) o->anchored = 0;
-    if (free && !o->deep) measured_speed(o); /* rolling free: the speed measured (D21) */
+    o->free = free && !o->deep;
+    if (o->free) { /* rolling free: the speed measured, r w (D21, D34) */
+        if (o->converged) o->v = v = clip(v + (int64_t)mul(rw - v, g->k_free_v, 16), 0, I32_MAX);
+        o->v_anchor = rw; o->v_dyn = o->v_abs = 0;
+    }
     return v;
 }
 
@@ -322,8 +326,10 @@ INLINE static void update(const fxp_gains *g, fxp_state *o, int32_t s, int32_t d
         : sat32((int64_t)g->l2[3 * d] + mul(v, g->l2[3 * d + 1], 24)
                 + mul(vv, g->l2[3 * d + 2], 40));
     int32_t lam3 = sat32((int64_t)g->l3[2 * d] + mul(v, g->l3[2 * d + 1], 32));
-    /* (accel(): x3^/m - cx/m x2^^2 + lambda2 s within +-a_max, its terms shared below) */
-    int32_t acc = clip(fm - drag + mul(lam2, s, 15), -g->a_max, g->a_max);
+    /* the car's force, from the fusion (D34, D21; a lone wheel's own) */
+    int32_t fcm = o->car ? mul(o->f_car, g->k_fm, 16) : fm;
+    /* (accel(): F_car/m - cx/m x2^^2 + lambda2 s within +-a_max, its terms shared below) */
+    int32_t acc = clip(fcm - drag + mul(lam2, s, 15), -g->a_max, g->a_max);
     int32_t v_new = clip(v + (int64_t)mul(acc, g->h_q24, 24), 0, I32_MAX);
     int32_t inj = mul64((int64_t)lam3 * s, g->h_q24, 35); /* lambda3 s h in Q4 */
     if (o->deep) {
@@ -334,8 +340,6 @@ INLINE static void update(const fxp_gains *g, fxp_state *o, int32_t s, int32_t d
         int32_t den = sat32(min64((1LL << 16) + mul(mul(o->th2, v, 20), g->h_q24, 20), I32_MAX));
         f_new = fxp_ratio(num, den, 16);
     }
-    /* the car's force, from the fusion (D21) */
-    int32_t fcm = o->car ? mul(o->f_car, g->k_fm, 16) : fm;
     dynamics(o, clip(fcm - drag, -g->a_max, g->a_max), (int32_t)abs64(fcm), g->h_q24, g->v_cap);
     o->v = v_new;
     o->f = clip(f_new, -g->f_max, g->f_max);
@@ -431,6 +435,7 @@ INLINE static int phases(const fxp_gains *g, fxp_state *o, int has_y, int32_t y,
                          int32_t torque_in, int32_t unseen)
 { /* _phases: 0 when the step ended early (a jump, a lock, standstill) */
     int32_t held, s, v, f;
+    o->free = 0; /* (until deep_slip finds it rolling free) */
     int64_t interval = advance(g, o, has_y, &held);
     window_sums(g, o, T);
     o->t_free = sat32(o->t_free + (int64_t)mul(T - o->t_free, g->k_free, 16)); /* (D32) */

@@ -55,6 +55,7 @@ typedef struct {
     int32_t k_q2;
     int32_t k_hold;
     int32_t k_free;
+    int32_t k_free_v;
     int32_t a_max;
     int32_t f_max;
     int32_t th1_lim;
@@ -160,6 +161,7 @@ typedef struct {
     int32_t cf;
     int32_t ea;
     int32_t t_free;
+    int32_t free;
 } fxp_state;
 
 typedef struct {

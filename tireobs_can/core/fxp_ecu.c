@@ -13,7 +13,9 @@ void fxp_fuse(const fxp_fusion *fu, fxp_state *wheels, const int trusted[FXP_WHE
 {
     int32_t pool[FXP_WHEELS];
     int np = 0, kept = 0;
-    for (int i = 0; i < FXP_WHEELS; i++) if (trusted[i]) pool[np++] = wheels[i].v;
+    /* a trusted wheel that rolls free measures the car's speed: those are the speed (D34) */
+    for (int i = 0; i < FXP_WHEELS; i++) if (trusted[i] && wheels[i].free) pool[np++] = wheels[i].v;
+    if (np == 0) for (int i = 0; i < FXP_WHEELS; i++) if (trusted[i]) pool[np++] = wheels[i].v;
     if (np == 0) for (int i = 0; i < FXP_WHEELS; i++) pool[np++] = wheels[i].v;
     for (int i = 1; i < np; i++) { /* insertion sort in place: integer sums need no order */
         int32_t x = pool[i];

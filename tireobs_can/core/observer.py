@@ -80,6 +80,7 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         self.reset_for = 0.0
         self.locked = False
         self.deep = False
+        self.free = False  # rolling free in this step: it measures the car's speed (D34)
         self.y_last: float | None = None  # last sample since the reset (lock, standstill)
         self.converged = False  # a consistency window has passed since the reset
         # the speed is supported by the measurements (D18): free rolling at the start, at
@@ -217,6 +218,7 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
     def _phases(self, h: float, y: float | None, T: float) -> bool:
         """The observer's phases, each one's equation above it; False: ended early (a jump,
         a lock, standstill)."""
+        self.free = False  # (until _deep_slip finds it rolling free)
         held, interval = self._advance(h, y)
         self._window_sums(h, T)
         self.t_free += h * self.g.inv_free * (T - self.t_free)  # (D32)
@@ -232,7 +234,7 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         if self.locked:
             self._hold_locked(h, v)
             return False
-        v = self._deep_slip(T, v)
+        v = self._deep_slip(h, T, v)
         f = self.f
         self._update(h, s, d, v)
         self._adapt(h, s, v, f)
@@ -349,12 +351,13 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         self.v = _clip(v + h * dv, 0.0, MAX_SPEED)
         self._dynamics(h, dv, abs(dv))
 
-    def _deep_slip(self, T: float, v: float) -> float:
+    def _deep_slip(self, h: float, T: float, v: float) -> float:
         """Deep slip |r w - v| > deep_slip max(v, r w, low_speed), past the friction peak: the
         tire curve is flat, so slip carries no speed information; v^ is dead-reckoned and the
         tire parameters are not adapted until the wheel is back in the linear range. A wheel
         with almost no torque and force rolls freely (no slip): v^ = r w re-anchors the speed
-        (after a lock or a jump). Returns v^ for the update."""
+        (after a lock or a jump), and otherwise the speed is pulled toward r w, which it
+        measures (D34). Returns v^ for the update."""
         p, g = self.p, self.g
         rw = g.r * self.w
         self.deep = abs(rw - v) > p.deep_slip * max(v, rw, p.low_speed)
@@ -369,16 +372,21 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
             self.anchored = True
         if self.deep and self.unconverged:
             self.anchored = False  # dead-reckoned with a force not known to be right
-        if free and not self.deep:
-            self._measured_speed()  # rolling free: the speed is r w, measured (D21)
+        self.free = free and not self.deep
+        if self.free:  # rolling free: the speed is r w, measured (D21, D34)
+            if self.converged:
+                self.v = v = v + min(1.0, h * g.inv_free_speed) * (rw - v)
+            self.v_anchor, self.v_dyn, self.v_abs = rw, 0.0, 0.0
         return v
 
     def _update(self, h: float, s: float, d: int, v: float) -> None:
-        """x2^' = -cx/m x2^^2 + x3^/m + lambda2(x2^) s                     (eq. 19, row 2)
+        """x2^' = -cx/m x2^^2 + F_car/m + lambda2(x2^) s                   (eq. 19, row 2)
         x3^' = kappa (r w - x2^) + th1 x2^ - th2 x2^ x3^ + lambda3(x2^) s  (eq. 19, row 3)
 
-        |x2^'| is bounded by the largest acceleration the road can give (a wheel running away
-        past the peak cannot drag the speed with it); the stiff -th2 x2^ x3^ term is implicit.
+        F_car is the car's force per wheel, the mean of its four (D34; a lone wheel's, x3^,
+        as in the paper). |x2^'| is bounded by the largest acceleration the road can give (a
+        wheel running away past the peak cannot drag the speed with it); the stiff
+        -th2 x2^ x3^ term is implicit.
         Past the peak the relaxation model's slip drive is wrong: x3^' = lambda3 s alone."""
         g = self.g
         if not self.converged:
@@ -386,9 +394,10 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         lam2 = 0.0 if self.deep else g.l2[3 * d] + v * (g.l2[3 * d + 1] + v * g.l2[3 * d + 2])
         lam3 = g.l3[2 * d] + v * g.l3[2 * d + 1]
         drag = g.cx_over_m * v * v
-        dv = _clip(self.f * g.inv_m - drag + lam2 * s, -g.a_max, g.a_max)
+        # one car, one speed: it moves with the car's force, not the wheel's own (D34, D21)
+        fc = (self.f_car if self.car else self.f) * g.inv_m
+        dv = _clip(fc - drag + lam2 * s, -g.a_max, g.a_max)
         v_new = v + h * dv
-        fc = (self.f_car if self.car else self.f) * g.inv_m  # the car's force (D21)
         self._dynamics(h, _clip(fc - drag, -g.a_max, g.a_max), abs(fc))
         if self.deep:
             f_new = self.f + h * lam3 * s

@@ -60,6 +60,9 @@ class ObserverParams:
     # ... the torque's mean over this as small as the torque: a noisy pressure's dip under a
     # driven wheel is no free rolling (D32)
     free_time: float = 0.02  # s
+    # ... and there its speed is pulled toward r w with this time constant: a free wheel
+    # measures the car's speed (D34)
+    free_speed_time: float = 0.02  # s
     lock_hold_time: float = 0.1  # s: low-pass time constant of the force held at lock
     deep_slip: float = 0.25  # |slip| beyond which the speed is dead-reckoned (past the peak)
     lock_speed: float = 0.3  # m/s: r*y below this while the car moves is a locked wheel
@@ -132,6 +135,7 @@ class Gains:
     a_max: float  # mu_max Fz / m: bound on |v'|
     inv_hold: float  # 1 / lock_hold_time: low-pass of the force held at lock
     inv_free: float  # 1 / free_time: low-pass of the torque for free rolling (D32)
+    inv_free_speed: float  # 1 / free_speed_time: a free wheel's speed toward r w (D34)
     inv_r: float
     j_over_r: float
     f_tol: float  # consistency_force * Fz: allowed error of a window's mean force, N
@@ -186,6 +190,7 @@ class Gains:
             a_max=p.mu_max * p.normal_load / p.mass,
             inv_hold=1.0 / p.lock_hold_time,
             inv_free=1.0 / p.free_time,
+            inv_free_speed=1.0 / p.free_speed_time,
             inv_r=1.0 / p.radius,
             j_over_r=p.inertia / p.radius,
             f_tol=p.consistency_force * p.normal_load,

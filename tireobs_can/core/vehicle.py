@@ -3,7 +3,8 @@
 Data path of one tick:
 
     wheel speeds, brake pressures, drive torques -> wheel torque -> 4 x observer.step
-        -> fused vehicle speed (outlier rejection) -> speed handed back to wheels that lost it
+        -> fused vehicle speed (the free-rolling wheels', else the trusted wheels'; outlier
+           rejection) -> speed handed back to wheels that lost it
 
 Torque sign convention: drive torque positive, brake torque negative; the brake's torque is
 ``brake_gain * pressure`` opposing the (forward) wheel rotation, so the wheel torque is
@@ -106,7 +107,9 @@ class VehicleEstimator:
             f_car += e.force
         for obs in self.observers:
             obs.car, obs.f_car = True, 0.25 * f_car
-        v, used = fuse_speed(self._speeds, self._trusted, self.fusion)
+        # a trusted wheel that rolls free measures the car's speed: those are the speed (D34)
+        free = [ok and obs.free for ok, obs in zip(self._trusted, self.observers)]
+        v, used = fuse_speed(self._speeds, free if any(free) else self._trusted, self.fusion)
         v_valid = any(self._trusted)
         if v_valid:
             # One car, one speed: a trusted wheel's own estimate is pulled toward the fused one
