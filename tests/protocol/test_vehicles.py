@@ -106,8 +106,10 @@ def test_plant_frames_pass_opendbc_checks_and_decode_to_what_was_sent(car: str) 
                                 abs=abs(ws.conv[0][0]) + 1e-9)
 
 
+# traction_low_speed: front drive on snow from 1 m/s, the rear wheels free (60-96 N RMS over
+# VALID before D34, docs/observer.md: their speed lagged the car's)
 SCENARIOS = ("traction_dry", "paper_braking", "wet_lock", "abs_cycling", "drive_shifts",
-             "cruise_brake", "city_drive")
+             "cruise_brake", "city_drive", "traction_low_speed")
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
