@@ -180,8 +180,8 @@ class FixedPointObserver(IntervalLearner):
                           16)
         self.ea = sat32(self.ea + known)
 
-    def _measured_speed(self) -> None:
-        self.v_anchor, self.v_dyn, self.v_abs = self.v, 0, 0
+    def _measured_speed(self, v: int | None = None) -> None:
+        self.v_anchor, self.v_dyn, self.v_abs = self.v if v is None else v, 0, 0
 
     def _dynamics(self, dv: int, size: int) -> None:
         g = self.g
@@ -347,7 +347,7 @@ class FixedPointObserver(IntervalLearner):
             if self.converged:
                 self.v = v = clip(v + mul(rw - v, g.k_free_v, 16), 0, I32_MAX)
                 vs = rw - v
-            self.v_anchor, self.v_dyn, self.v_abs = rw, 0, 0
+            self._measured_speed(rw)
         if not self.converged:
             self._measured_speed()
         if self.deep:

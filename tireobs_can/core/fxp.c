@@ -87,9 +87,9 @@ RARE static void reset_q(const fxp_gains *g, fxp_state *o, int32_t w, int32_t v,
     forget_ramp(o);
 }
 
-RARE static void measured_speed(fxp_state *o)
+RARE static void measured_speed(fxp_state *o, int32_t v)
 { /* SlidingModeObserver._measured_speed (D21) */
-    o->v_anchor = o->v; o->v_dyn = o->v_abs = 0;
+    o->v_anchor = v; o->v_dyn = o->v_abs = 0;
 }
 
 OUTLINE static void dynamics(fxp_state *o, int32_t dv, int32_t size, int32_t h_q24, int32_t cap)
@@ -219,7 +219,7 @@ INLINE static int lock_or_standstill(const fxp_gains *g, fxp_state *o)
     if (!slow || o->locked) return 0;
     o->anchored = 1;
     o->w = yl; o->v = mul(yl, g->r_q16, 16); o->f = 0; o->s = 0;
-    measured_speed(o);
+    measured_speed(o, o->v);
     o->converged = 0;
     open_window(o, 0, 0, 0);
     return 1;
@@ -307,7 +307,7 @@ INLINE static int32_t deep_slip(const fxp_gains *g, fxp_state *o, int32_t T, int
     o->free = free && !o->deep;
     if (o->free) { /* rolling free: the speed measured, r w (D21, D34) */
         if (o->converged) o->v = v = clip(v + (int64_t)mul(rw - v, g->k_free_v, 16), 0, I32_MAX);
-        o->v_anchor = rw; o->v_dyn = o->v_abs = 0;
+        measured_speed(o, rw);
     }
     return v;
 }
@@ -319,7 +319,7 @@ INLINE static void update(const fxp_gains *g, fxp_state *o, int32_t s, int32_t d
    * lambda2(v) = l2[0] + l2[1] v + l2[2] v^2, lambda3(v) = l3[0] + l3[1] v */
     int32_t rw = mul(g->r_q16, o->w, 16), f_new;
     int64_t vs = (int64_t)rw - v; /* slip velocity r x1^ - x2^ */
-    if (!o->converged) measured_speed(o); /* converging: a first guess corrected (D21) */
+    if (!o->converged) measured_speed(o, o->v); /* converging: a first guess corrected (D21) */
     int32_t vv = mul(v, v, 16), fm = mul(o->f, g->k_fm, 16);
     int64_t drag = mul(vv, g->k_cx, 24);
     int32_t lam2 = o->deep ? 0

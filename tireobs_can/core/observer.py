@@ -376,7 +376,7 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         if self.free:  # rolling free: the speed is r w, measured (D21, D34)
             if self.converged:
                 self.v = v = v + min(1.0, h * g.inv_free_speed) * (rw - v)
-            self.v_anchor, self.v_dyn, self.v_abs = rw, 0.0, 0.0
+            self._measured_speed(rw)
         return v
 
     def _update(self, h: float, s: float, d: int, v: float) -> None:
@@ -503,8 +503,9 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         allowed = min(g.v_dispute + g.m_unc * self.v_abs, g.v_dispute_max)
         return abs(self.v - self.v_anchor - self.v_dyn) > allowed
 
-    def _measured_speed(self) -> None:
-        self.v_anchor, self.v_dyn, self.v_abs = self.v, 0.0, 0.0
+    def _measured_speed(self, v: float | None = None) -> None:
+        """The speed measured (``v``; None: the estimate's own): D21's anchor."""
+        self.v_anchor, self.v_dyn, self.v_abs = self.v if v is None else v, 0.0, 0.0
 
     def _dynamics(self, h: float, dv: float, size: float) -> None:
         """What the model's dynamics moved the speed by (bounded: a run never anchored)"""
