@@ -236,3 +236,18 @@ def test_with_a_learnt_offset_the_reading_s_speed_is_sent():
     assert all(e.health & Health.DEAD_RECKONED and not e.health & Health.VALID
                for e in out.wheels)
     assert 1e-3 * k == pytest.approx(0.5 / (1.0 - 0.15), abs=0.01)  # (sigma 0: the gate's rate)
+
+
+@pytest.mark.parametrize("first", [0.0, 0.02, -0.05])
+def test_the_offset_is_a_slope_not_the_first_speed_s_error(first):
+    """D25: the offset is the slope of r(t) = int (a dt - dv) with an intercept: a first
+    speed ``first`` m/s off (a tooth's step, an observer still settling) moves r once, which
+    through the origin read as a slope of about 1.5 first / T (0.15 m/s^2 for 2 cm over
+    0.2 s); with the intercept it is none, and its standard error says what it is worth."""
+    aid = AccelerationAid(AccelParams(drag=0.0))
+    for k in range(200):  # a level road, 20 m/s
+        v = 20.0 + (first if k == 0 else 0.0)
+        aid.reading(0.0)
+        aid.step(0.001, _estimate(v, (0.0,) * 4), [v / 0.3] * 4, [0.0] * 4)
+    assert aid.offset_known
+    assert abs(aid.offset) <= 1e-3 + aid.offset_sigma

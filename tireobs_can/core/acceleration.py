@@ -128,7 +128,7 @@ class AccelerationAid:
         that went stale)."""
         self.learnt = 0.0  # s of quiet valid speed learnt from
         self.integral = 0.0  # the learning's sum of a_m dt - dv
-        self.s_rt = self.s_tt = self.s_rr = 0.0  # its least squares' sums
+        self.s_t = self.s_r = self.s_rt = self.s_tt = self.s_rr = 0.0  # its least squares' sums
         self.n_learnt = 0
         self.dead_reckoned = 0.0  # s v_a has been the speed; 0: the wheels give it
         self.tracking = False  # v_a has followed a valid speed
@@ -154,10 +154,19 @@ class AccelerationAid:
     @property
     def offset_sigma(self) -> float:
         """The learnt offset's standard error (m/s^2), from the fit's residuals; inf unknown."""
-        if self.n_learnt < 3 or self.s_tt <= 0.0:
+        n = self.n_learnt
+        sxx = self.s_tt - self.s_t * self.s_t / n if n else 0.0
+        if n < 4 or sxx <= 0.0:
             return math.inf
-        sse = max(self.s_rr - self.s_rt * self.s_rt / self.s_tt, 0.0)
-        return math.sqrt(sse / (self.n_learnt - 1) / self.s_tt)
+        sxy = self.s_rt - self.s_t * self.s_r / n
+        sse = max(self.s_rr - self.s_r * self.s_r / n - sxy * sxy / sxx, 0.0)
+        return math.sqrt(sse / (n - 2) / sxx)
+
+    def _slope(self) -> float:
+        """The least-squares slope of r(t) = c + b t: b."""
+        n = self.n_learnt
+        sxx = self.s_tt - self.s_t * self.s_t / n
+        return (self.s_rt - self.s_t * self.s_r / n) / sxx if sxx > 0.0 else 0.0
 
     @property
     def offset_known(self) -> bool:
@@ -216,11 +225,13 @@ class AccelerationAid:
                 abs(dv) <= 2.0 * p.quiet_accel * dt + p.jump:  # (a restarted speed)
             self.integral += dt * a - dv
             self.learnt += dt
+            self.s_t += self.learnt
+            self.s_r += self.integral
             self.s_rt += self.integral * self.learnt
             self.s_tt += self.learnt * self.learnt
             self.s_rr += self.integral * self.integral
             self.n_learnt += 1
-            self.offset = self._clipped(self.s_rt / self.s_tt)
+            self.offset = self._clipped(self._slope())
         self.quiet_before, self.w_prev = quiet, v_kernel
         if est.v_valid:
             # every wheel rolls: the wheels' speed is the car's (the filter follows it, its
