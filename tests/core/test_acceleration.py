@@ -99,12 +99,16 @@ def test_a_brake_gain_30_percent_high_is_seen_in_the_balance(scenario):
     before, after = _false_valid(cols, without), _false_valid(cols, aided)
     assert before > 0.04
     assert after <= 0.3 * before and after <= 0.025, (before, after)
-    # and with the right gain it costs little VALID
+    # and with the right gain it costs little VALID but where the observers' speed is off
+    # (abs_cycling, wet_abs: D33 sees it 0.3-0.8 m/s from the reading's, 22 / 4 % of the
+    # samples; docs/observer.md)
     right = estimate_columns(cols)
     plain = estimate_columns({k: v for k, v in cols.items() if k != "accel"})
-    share = [np.mean([(r[f"health_{w}"].astype(int) & 1) != 0 for w in WHEELS])
-             for r in (right, plain)]
-    assert share[0] >= share[1] - 0.08, share
+    ok_right, ok_plain = ([(r[f"health_{w}"].astype(int) & 1) != 0 for w in WHEELS]
+                          for r in (right, plain))
+    speed_right = np.abs(plain["v_hat"] - cols["v_true"]) <= 0.2
+    lost = np.mean([p & ~r & speed_right for p, r in zip(ok_plain, ok_right, strict=True)])
+    assert lost <= 0.05, lost
 
 
 def _estimate(v: float, forces: tuple[float, ...], valid: bool = True) -> VehicleEstimate:
@@ -161,9 +165,10 @@ def test_a_car_profile_reads_its_accelerometer_with_its_sign():
 def test_wheels_that_slip_more_than_the_reading_says_lose_valid():
     """D33: every wheel driven (120 N m, none rolls free) from 20 m/s; the reading says the
     car holds its speed, the wheels' valid speed climbs 1 m/s a second (they spin up on a
-    road softer than the observers' tire model). Within the gate (0.5 m/s, then 0.45 m/s
+    road softer than the observers' tire model). Within the gate (free_agree, then 0.45 m/s
     per s since a wheel last rolled free, the offset not learnt) VALID holds; past it, not."""
     aid = AccelerationAid(AccelParams(drag=0.0))
+    gate = aid.p.free_agree
     free, driven = [0.0] * 4, [120.0] * 4
     for _ in range(40):  # rolling free: the anchor (too short to learn the offset on)
         aid.reading(0.0)
@@ -177,7 +182,7 @@ def test_wheels_that_slip_more_than_the_reading_says_lose_valid():
         if not any(e.health & Health.VALID for e in out.wheels):
             lost = 1e-3 * k
             break
-    assert lost is not None and lost == pytest.approx(0.5 / (1.0 - 0.45), abs=0.01)
+    assert lost is not None and lost == pytest.approx(gate / (1.0 - 0.45), abs=0.01)
     assert all(e.health & Health.UNCONVERGED for e in out.wheels)
 
 
@@ -235,7 +240,8 @@ def test_with_a_learnt_offset_the_reading_s_speed_is_sent():
     assert not out.v_valid and out.v == pytest.approx(20.0, abs=1e-6)
     assert all(e.health & Health.DEAD_RECKONED and not e.health & Health.VALID
                for e in out.wheels)
-    assert 1e-3 * k == pytest.approx(0.5 / (1.0 - 0.15), abs=0.01)  # (sigma 0: the gate's rate)
+    # (sigma 0: the gate's rate)
+    assert 1e-3 * k == pytest.approx(aid.p.free_agree / (1.0 - 0.15), abs=0.01)
 
 
 @pytest.mark.parametrize("first", [0.0, 0.02, -0.05])
@@ -251,3 +257,34 @@ def test_the_offset_is_a_slope_not_the_first_speed_s_error(first):
         aid.step(0.001, _estimate(v, (0.0,) * 4), [v / 0.3] * 4, [0.0] * 4)
     assert aid.offset_known
     assert abs(aid.offset) <= 1e-3 + aid.offset_sigma
+
+
+@pytest.mark.parametrize("learnt", [False, True])
+@pytest.mark.parametrize("drift", [0.0, 0.1])
+def test_a_speed_the_reading_cannot_vouch_for_is_not_valid(learnt, drift):
+    """D33: every wheel driven from 20 m/s, the wheels' speed moving ``drift`` m/s^2 from the
+    reading's, slower than v_f's doubt grows (0.15 m/s^2 and the offset's error a second), so
+    the gap never passes the gate. Once the gap is past free_agree (0.2 m/s) and the gap and
+    the doubt add up to more than speed_bound (1 m/s), the reading cannot vouch for the
+    speed, and no force is VALID: at 2 s where no offset was learnt (the prior's 0.3 m/s^2),
+    4 s where one was. A speed that does not drift the reading neither confirms nor denies:
+    VALID holds, as it would without a reading."""
+    aid = AccelerationAid(AccelParams(drag=0.0))
+    for _ in range(200 if learnt else 40):  # rolling free; long enough to learn, or not
+        aid.reading(0.0)
+        aid.step(0.001, _estimate(20.0, (0.0,) * 4), [20.0 / 0.3] * 4, [0.0] * 4)
+    assert aid.offset_known == learnt
+    lost = None
+    for k in range(1, 8001):
+        v = 20.0 + drift * 1e-3 * k
+        aid.reading(0.0)
+        out = aid.step(0.001, _estimate(v, (100.0,) * 4), [v / 0.3] * 4, [120.0] * 4)
+        if not any(e.health & Health.VALID for e in out.wheels):
+            lost = 1e-3 * k
+            break
+    if drift == 0.0:
+        assert lost is None
+        return
+    rate = 0.15 + (aid.offset_sigma if learnt else 0.3)
+    expected = max(aid.p.free_agree / drift, aid.p.speed_bound / (rate + drift))
+    assert lost is not None and lost == pytest.approx(expected, abs=0.01)

@@ -22,11 +22,11 @@ from tireobs_can.tools.bench.families import (
 )
 
 SEED, MEMBERS = 1, 300
-# measured on this family (kernel; the float reference within a member): 17 members over the
-# limit, a mean share VALID and wrong of 0.058 %, VALID on a median 81 % of the observable
+# measured on this family (kernel; the float reference within a member): 16 members over the
+# limit, a mean share VALID and wrong of 0.035 %, VALID on a median 80.3 % of the observable
 # samples; the bounds leave a little room for a change that trades one member for another
-MEMBERS_OVER = 19
-MEAN_FALSE_VALID = 0.0008
+MEMBERS_OVER = 18
+MEAN_FALSE_VALID = 0.0005
 MEDIAN_COVERAGE = 0.80
 
 
@@ -55,7 +55,7 @@ def test_the_family_is_no_less_honest_than_measured(scores):
     assert coverage >= MEDIAN_COVERAGE
 
 
-@pytest.mark.xfail(strict=True, reason="17 members of 300 over 0.2 % VALID and wrong: the "
+@pytest.mark.xfail(strict=True, reason="16 members of 300 over 0.2 % VALID and wrong: the "
                    "speed with no free wheel (a mass or radius off), road changes, the peak, "
                    "a torque frame's first flank unseen (docs/accuracy.md#generated-families)")
 def test_no_member_is_valid_and_wrong_on_more_than_0_2_percent_of_its_samples(scores):
@@ -70,10 +70,10 @@ def test_one_member_is_scored_and_plotted_by_its_command(tmp_path, capsys):
     from tireobs_can.tools.bench.families import main
 
     png = tmp_path / "member.png"
-    code = main(["--seed", "3", "--member", "29", "--plot", str(png)])
+    code = main(["--seed", "1", "--member", "175", "--plot", str(png)])
     out = capsys.readouterr().out
-    assert "seed 3 member 29: false VALID" in out and f"wrote {png}" in out
-    assert code == 1  # (over the limit: 1.1 m/s off after 2 s, docs/observer.md D33)
+    assert "seed 1 member 175: false VALID" in out and f"wrote {png}" in out
+    assert code == 1  # (over the limit: an ABS stop onto ice, the jump's first samples)
     assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(SystemExit):
         main(["--seed", "3", "--plot", str(png)])  # (a family is not one plot)

@@ -102,9 +102,10 @@ def test_kernel_tracks_the_float_reference(scenario_run, name):
         assert np.max(np.abs(a[f"F_hat_{w}"] - b[f"F_hat_{w}"])) < 5.0  # N
     # a wheel's mode may switch a sample apart (a threshold a rounding crosses: mu_jump's
     # right wheels past their peak at 3.855 s, abs_cycling's speed re-anchored at 2.208 s by
-    # 0.6 m/s): the fused speed differs for that sample, never by the false-VALID bound
+    # 0.6 m/s, and its six switches between the wheels' speed and the reading's, D33): the
+    # fused speed differs for that sample, never by the false-VALID bound
     dv = np.abs(a["v_hat"] - b["v_hat"])
-    assert np.mean(dv < 0.01) > 0.999 and dv.max() < 1.0  # m/s
+    assert np.mean(dv < 0.01) > 0.998 and dv.max() < 1.0  # m/s
     h = b["health_fl"]  # a run the observer tracks, or flags for a reason that clears VALID
     assert np.mean(h & (Health.VALID | NOT_VALID) != 0) == 1.0
 

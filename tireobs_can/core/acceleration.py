@@ -81,6 +81,8 @@ class AccelParams:
     free_tv: float = _GAINS.free_tv  # N m m/s
     free_time: float = _OBSERVER.free_time  # s
     offset_prior: float = 0.3  # m/s^2: a 3 % grade
+    free_agree: float = 0.2  # m/s: D33: v_f and the wheels' speed apart at a free wheel (noise)
+    speed_bound: float = 1.0  # m/s: VALID's speed; v_f's doubt past it vouches for none
 
     def tire_force(self, a: Any, v: Any) -> Any:
         """The four tires' force the car's motion needs, M a + Cx v^2 + F_roll (``a`` the
@@ -292,7 +294,9 @@ class AccelerationAid:
         since: the wheels slip more than the observers' tire model lets them (a soft road,
         the mass off), and no force is VALID. The reading only withdraws here; it never makes
         a speed valid. A free wheel's r w is the car's speed, whatever the observers
-        (converging still, dead-reckoned) make of it."""
+        (converging still, dead-reckoned) make of it. Nor is a speed VALID that v_f sees a gap
+        to (beyond free_agree) and can no longer vouch for within speed_bound: the gap plus
+        v_f's own doubt beyond it. (No gap: the reading neither confirms nor denies.)"""
         p = self.p
         if math.isfinite(free_speed):
             self.v_free, self.since_free = free_speed, 0.0
@@ -303,8 +307,10 @@ class AccelerationAid:
         b = self.offset if self.offset_known else 0.0
         self.v_free = max(self.v_free + dt * (a - b), 0.0)
         self.since_free += dt
-        gate = p.agree + (p.agree_rate + min(sigma, p.offset_prior)) * self.since_free
-        return est.v_valid and abs(est.v - self.v_free) > gate
+        doubt = (p.agree_rate + min(sigma, p.offset_prior)) * self.since_free
+        d = abs(est.v - self.v_free)
+        return est.v_valid and d > p.free_agree and (
+            d > p.free_agree + doubt or d + doubt > p.speed_bound)
 
     def _speed(self, est: VehicleEstimate, wheel_speed: Sequence[float],
                dead_reckoned: bool = True, v: float | None = None) -> VehicleEstimate:
