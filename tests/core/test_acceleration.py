@@ -240,8 +240,9 @@ def test_with_a_learnt_offset_the_reading_s_speed_is_sent():
     assert not out.v_valid and out.v == pytest.approx(20.0, abs=1e-6)
     assert all(e.health & Health.DEAD_RECKONED and not e.health & Health.VALID
                for e in out.wheels)
-    # (sigma 0: the gate's rate)
-    assert 1e-3 * k == pytest.approx(aid.p.free_agree / (1.0 - 0.15), abs=0.01)
+    # (the fit's sigma 0, the doubt's floor 2 x 1 cm/s over the 0.2 s learnt: the gate's rate)
+    floor = 2.0 * aid.p.learn_speed_error / aid.learnt
+    assert 1e-3 * k == pytest.approx(aid.p.free_agree / (1.0 - 0.15 - floor), abs=0.01)
 
 
 @pytest.mark.parametrize("first", [0.0, 0.02, -0.05])
@@ -267,8 +268,8 @@ def test_a_speed_the_reading_cannot_vouch_for_is_not_valid(learnt, drift):
     the gap never passes the gate. Once the gap is past free_agree (0.2 m/s) and the gap and
     the doubt add up to more than speed_bound (1 m/s), the reading cannot vouch for the
     speed, and no force is VALID: at 2 s where no offset was learnt (the prior's 0.3 m/s^2),
-    4 s where one was. A speed that does not drift the reading neither confirms nor denies:
-    VALID holds, as it would without a reading."""
+    2.9 s where one was over 0.2 s (4 s without the doubt's floor). A speed that does not
+    drift the reading neither confirms nor denies: VALID holds, as without a reading."""
     aid = AccelerationAid(AccelParams(drag=0.0))
     for _ in range(200 if learnt else 40):  # rolling free; long enough to learn, or not
         aid.reading(0.0)
@@ -285,6 +286,9 @@ def test_a_speed_the_reading_cannot_vouch_for_is_not_valid(learnt, drift):
     if drift == 0.0:
         assert lost is None
         return
-    rate = 0.15 + (aid.offset_sigma if learnt else 0.3)
+    # (a learnt offset's doubt: its fit's standard error, and at least 2 x learn_speed_error
+    # over the time learnt, here 0.1 m/s^2: the observers' speed settles slower than its noise)
+    rate = 0.15 + (max(aid.offset_sigma, 2.0 * aid.p.learn_speed_error / aid.learnt)
+                   if learnt else 0.3)
     expected = max(aid.p.free_agree / drift, aid.p.speed_bound / (rate + drift))
     assert lost is not None and lost == pytest.approx(expected, abs=0.01)

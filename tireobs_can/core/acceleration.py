@@ -81,6 +81,9 @@ class AccelParams:
     free_tv: float = _GAINS.free_tv  # N m m/s
     free_time: float = _OBSERVER.free_time  # s
     offset_prior: float = 0.3  # m/s^2: a 3 % grade
+    # m/s: the learnt speed's error, slow (an observer settling), so not in the residuals: the
+    # offset is doubted at least 2 x this over the time learnt (D33)
+    learn_speed_error: float = 0.01
     free_agree: float = 0.2  # m/s: D33: v_f and the wheels' speed apart at a free wheel (noise)
     speed_bound: float = 1.0  # m/s: VALID's speed; v_f's doubt past it vouches for none
 
@@ -303,7 +306,8 @@ class AccelerationAid:
             return False
         if not math.isfinite(self.since_free):
             return False
-        sigma = self.offset_sigma if self.offset_known else math.inf
+        sigma = max(self.offset_sigma, 2.0 * p.learn_speed_error / self.learnt) \
+            if self.offset_known else math.inf
         b = self.offset if self.offset_known else 0.0
         self.v_free = max(self.v_free + dt * (a - b), 0.0)
         self.since_free += dt
