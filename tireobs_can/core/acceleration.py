@@ -135,6 +135,7 @@ class AccelerationAid:
         self.integral = 0.0  # the learning's sum of a_m dt - dv
         self.s_t = self.s_r = self.s_rt = self.s_tt = self.s_rr = 0.0  # its least squares' sums
         self.n_learnt = 0
+        self.offset_sigma = math.inf  # m/s^2: the fit's standard error (inf: unknown)
         self.dead_reckoned = 0.0  # s v_a has been the speed; 0: the wheels give it
         self.tracking = False  # v_a has followed a valid speed
         self.quiet_before = False  # the last step was one to learn from
@@ -156,22 +157,25 @@ class AccelerationAid:
         """N: sum F - (M a + Cx v^2 + F_roll), both low-passed (the balance's last look)."""
         return self.lp_force - self.lp_ma
 
-    @property
-    def offset_sigma(self) -> float:
-        """The learnt offset's standard error (m/s^2), from the fit's residuals; inf unknown."""
-        n = self.n_learnt
-        sxx = self.s_tt - self.s_t * self.s_t / n if n else 0.0
-        if n < 4 or sxx <= 0.0:
-            return math.inf
-        sxy = self.s_rt - self.s_t * self.s_r / n
-        sse = max(self.s_rr - self.s_r * self.s_r / n - sxy * sxy / sxx, 0.0)
-        return math.sqrt(sse / (n - 2) / sxx)
-
-    def _slope(self) -> float:
-        """The least-squares slope of r(t) = c + b t: b."""
-        n = self.n_learnt
+    def _learn(self, dt: float, a: float, dv: float) -> None:
+        """One step of r(t) = int (a dt - dv) into the least-squares fit r = c + b t: the
+        offset b and its standard error, from the fit's residuals (once a step, here)."""
+        self.integral += dt * a - dv
+        self.learnt += dt
+        self.s_t += self.learnt
+        self.s_r += self.integral
+        self.s_rt += self.integral * self.learnt
+        self.s_tt += self.learnt * self.learnt
+        self.s_rr += self.integral * self.integral
+        self.n_learnt = n = self.n_learnt + 1
         sxx = self.s_tt - self.s_t * self.s_t / n
-        return (self.s_rt - self.s_t * self.s_r / n) / sxx if sxx > 0.0 else 0.0
+        sxy = self.s_rt - self.s_t * self.s_r / n
+        self.offset = self._clipped(sxy / sxx if sxx > 0.0 else 0.0)
+        if n < 4 or sxx <= 0.0:
+            self.offset_sigma = math.inf
+        else:
+            sse = max(self.s_rr - self.s_r * self.s_r / n - sxy * sxy / sxx, 0.0)
+            self.offset_sigma = math.sqrt(sse / (n - 2) / sxx)
 
     @property
     def offset_known(self) -> bool:
@@ -228,15 +232,7 @@ class AccelerationAid:
         dv = v_kernel - self.w_prev
         if quiet and self.learnt < p.learn_window and self.quiet_before and \
                 abs(dv) <= 2.0 * p.quiet_accel * dt + p.jump:  # (a restarted speed)
-            self.integral += dt * a - dv
-            self.learnt += dt
-            self.s_t += self.learnt
-            self.s_r += self.integral
-            self.s_rt += self.integral * self.learnt
-            self.s_tt += self.learnt * self.learnt
-            self.s_rr += self.integral * self.integral
-            self.n_learnt += 1
-            self.offset = self._clipped(self._slope())
+            self._learn(dt, a, dv)
         self.quiet_before, self.w_prev = quiet, v_kernel
         if est.v_valid:
             # every wheel rolls: the wheels' speed is the car's (the filter follows it, its
