@@ -17,7 +17,7 @@ PACKAGE = Path(__file__).parent
 # each library's sources, relative to the package directory
 SOURCES = {
     "core/_kernel": ("core/_kernel.c", "core/fxp.c", "core/fxp_ecu.c", "core/fxp.h",
-                     "core/fxp_ops.h", "core/fxp_abi.h", "core/host_abi.h"),
+                     "core/fxp_ops.h", "core/fxp_abi.h", "core/host_abi.h", "core/aid.c"),
     "offline/_csvfmt": ("offline/_csvfmt.c",),
 }
 

@@ -12,7 +12,8 @@ a scalar. The gains' fields are :class:`~tireobs_can.core.fixed.FixedGains`' own
     fxp_fusion    the fused speed's integers (FixedFusion)
     fxp_ecu_gains the ECU's step: the observer, the fusion and the DBC's raw encodings
     fxp_ecu_out   one ECU call's raw output signals
-    host_*        the float boundary of the host kernel (``_kernel.c``: daemon and replay)
+    host_*        the float boundary of the host kernel (``_kernel.c``: daemon and replay),
+                  and the accelerometer aid's parameters and state (``aid.c``)
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from dataclasses import fields
 from functools import cache
 from typing import Any
 
+from tireobs_can.core.acceleration import AccelParams
 from tireobs_can.core.ecu import IO_FIELDS, Fault
 from tireobs_can.core.fixed import (
     ONE_S,
@@ -84,6 +86,16 @@ STRUCTS: dict[str, list[Field]] = {
                                                 "theta2", "health")],
     "host_vehicle_out": [*((n, "f64", 0) for n in ("v", "v_valid", "wheels_used")),
                          ("wheel", "host_wheel_out", WHEELS)],
+    # the accelerometer aid (aid.c): AccelParams' fields, in order, and AccelerationAid's state
+    "host_aid_params": [(f.name, "f64", 0) for f in fields(AccelParams)],
+    "host_aid_state": [
+        *((n, "f64", 0) for n in (
+            "a", "a_lp", "since", "v", "offset", "learnt", "integral", "s_t", "s_r", "s_rt",
+            "s_tt", "s_rr", "offset_sigma", "dead_reckoned", "w_prev", "disagree_for",
+            "lp_force", "lp_ma", "bad_for", "good_for", "since_bad", "v_free", "since_free")),
+        ("latest_wheel_speed", "f64", WHEELS), ("torque_lp", "f64", WHEELS),
+        ("n_learnt", "i64", 0),
+        *_i32("tracking", "quiet_before", "prev_valid", "balance_ok", "primed")],
 }
 
 CONSTANTS: dict[str, int | float] = {

@@ -263,6 +263,12 @@ class AccelerationAid:
                 else _withdraw(est)
         return est
 
+    def run_columns(self, t: np.ndarray, accel: np.ndarray, omega: np.ndarray,
+                    res: dict[str, np.ndarray], t_prev: float | None = None,
+                    torque: np.ndarray | None = None) -> None:
+        """:func:`aid_columns` on this aid (the interface of kernel.CompiledAid)."""
+        aid_columns(self, t, accel, omega, res, t_prev, torque)
+
     def _rolling_free(self, dt: float, est: VehicleEstimate, wheel_speed: Sequence[float],
                       torque: Sequence[float] | None) -> float:
         """The car's speed from the wheels that roll free (D24, D32: a torque and a mean torque

@@ -20,6 +20,7 @@ from typing import Literal, Protocol
 import numpy as np
 
 from tireobs_can.core import kernel
+from tireobs_can.core.acceleration import AccelerationAid, AccelParams
 from tireobs_can.core.params import DEFAULT_BRAKE_GAIN, FusionParams, ObserverParams
 from tireobs_can.core.types import VehicleEstimate
 from tireobs_can.core.vehicle import VehicleEstimator
@@ -47,6 +48,29 @@ class _Vehicle(Protocol):
     def run(self, t: np.ndarray, omega: np.ndarray, torque: np.ndarray,
             t_prev: float | None = None, unseen: np.ndarray | None = None
             ) -> dict[str, np.ndarray]: ...
+
+
+class Aid(Protocol):
+    """The accelerometer aid, either backend (acceleration.AccelerationAid, kernel.CompiledAid)."""
+
+    def reset(self) -> None: ...
+
+    def reading(self, a: float) -> None: ...
+
+    def step(self, dt: float, est: VehicleEstimate, wheel_speed: Sequence[float],
+             torque: Sequence[float] | None = None) -> VehicleEstimate: ...
+
+    def run_columns(self, t: np.ndarray, accel: np.ndarray, omega: np.ndarray,
+                    res: dict[str, np.ndarray], t_prev: float | None = None,
+                    torque: np.ndarray | None = None) -> None: ...
+
+
+def make_aid(params: AccelParams, backend: Backend = "auto") -> Aid:
+    """The accelerometer aid: compiled (aid.c) where the kernel is, else its reference (the
+    same numbers bit for bit, tests/core/test_aid_kernel.py)."""
+    if backend != "python" and kernel.available():
+        return kernel.CompiledAid(params)
+    return AccelerationAid(params)
 
 
 class Estimator:

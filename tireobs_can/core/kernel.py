@@ -10,6 +10,7 @@ struct sizes disagree with the table. Without it the float reference runs instea
     vehicle = CompiledVehicle(params, brake_gain)                  # if available()
     estimate = vehicle.step(dt, wheel_speeds, brake_pressures, drive_torques)
     ecu = CompiledEcu(EcuGains.from_params(params))                # the firmware's raw step
+    aid = CompiledAid(accel_params(params))        # the accelerometer aid (aid.c), same bits
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import numpy as np
 
 from tireobs_can import build_id
 from tireobs_can.core.abi import STRUCTS, WHEELS, ctypes_struct
+from tireobs_can.core.acceleration import AccelParams
 from tireobs_can.core.ecu import EcuGains, EcuOutput
 from tireobs_can.core.fixed import FixedFusion, FixedGains
 from tireobs_can.core.params import DEFAULT_BRAKE_GAIN, FusionParams, ObserverParams
@@ -34,6 +36,7 @@ D, I64 = ctypes.c_double, ctypes.c_int64
 HostParams, HostState = ctypes_struct("host_params"), ctypes_struct("host_state")
 VehicleOut, EcuGainsC = ctypes_struct("host_vehicle_out"), ctypes_struct("fxp_ecu_gains")
 FxpState, EcuOut = ctypes_struct("fxp_state"), ctypes_struct("fxp_ecu_out")
+AidParams, AidState = ctypes_struct("host_aid_params"), ctypes_struct("host_aid_state")
 OUT_LEN = ctypes.sizeof(VehicleOut) // 8  # v, v_valid, wheels_used, 7 values a wheel
 _HEALTH = tuple(Health(i) for i in range(256))  # every combination of the bits, made once
 
@@ -54,8 +57,11 @@ def _load() -> tuple[ctypes.CDLL | None, str]:
     lib.host_vehicle_run.argtypes = [vp, vp, I64, I64, D, *[vp] * 9]
     lib.fxp_ecu_init.argtypes = [vp, vp]
     lib.fxp_ecu_step.argtypes = [vp, vp, ctypes.c_uint32, vp, vp, vp, vp]
+    lib.host_aid_init.argtypes = [vp, vp]
+    lib.host_aid_step.argtypes = [vp, vp, D, D, vp, vp, vp]
+    lib.host_aid_run.argtypes = [vp, vp, I64, D, *[vp] * 10]
     for fn in (lib.host_init, lib.host_vehicle_step, lib.host_vehicle_run, lib.fxp_ecu_init,
-               lib.fxp_ecu_step):
+               lib.fxp_ecu_step, lib.host_aid_init, lib.host_aid_step, lib.host_aid_run):
         fn.restype = None
     return lib, ""
 
@@ -184,3 +190,83 @@ class CompiledEcu:
         o = self._out
         return EcuOutput(tuple(o.force), tuple(o.slip), tuple(o.health), tuple(o.faults),
                          o.speed, bool(o.speed_valid), o.wheels_used)
+
+
+class CompiledAid:
+    """:class:`~tireobs_can.core.acceleration.AccelerationAid` in ``aid.c``, the same numbers
+    bit for bit: ``reading``, ``step`` (one tick, the estimate copied in and out) and
+    ``run_columns`` (a whole run in one call, :func:`~tireobs_can.core.acceleration.aid_columns`'
+    twin)."""
+
+    def __init__(self, params: AccelParams | None = None) -> None:
+        self.lib = _require()
+        self.p = params or AccelParams()
+        self.cp = AidParams()
+        _fill(self.cp, self.p)
+        self.state = AidState()
+        self._a = math.nan  # the reading to take at the next step
+        self._est = VehicleOut()
+        self._arr = (D * OUT_LEN).from_buffer(self._est)
+        self._view = memoryview(self._arr).cast("B").cast("d")
+        self._ws = (D * WHEELS)()
+        self._tq = (D * WHEELS)()
+        a = ctypes.addressof
+        self._args = (a(self.cp), a(self.state))
+        self._ptrs = (a(self._est), a(self._ws), a(self._tq))
+        self.reset()
+
+    def reset(self) -> None:
+        self.lib.host_aid_init(*self._args)
+        self._a = math.nan
+
+    def reading(self, a: float) -> None:
+        """A reading of the accelerometer, m/s^2 (forward positive); NaN: not available."""
+        if math.isfinite(a):
+            self._a = a
+
+    def step(self, dt: float, est: VehicleEstimate, wheel_speed: Sequence[float],
+             torque: Sequence[float] | None = None) -> VehicleEstimate:
+        """AccelerationAid.step."""
+        o = self._arr
+        o[0], o[1], o[2] = est.v, 1.0 if est.v_valid else 0.0, float(est.wheels_used)
+        for i, e in enumerate(est.wheels):
+            j = 3 + 7 * i
+            o[j:j + 7] = [e.omega, e.v, e.force, e.slip, e.theta1, e.theta2, float(e.health)]
+        self._ws[:] = wheel_speed  # type: ignore[call-overload]
+        if torque is not None:
+            self._tq[:] = torque  # type: ignore[call-overload]
+        out, ws, tq = self._ptrs
+        self.lib.host_aid_step(*self._args, dt, self._a, out, ws,
+                               None if torque is None else tq)
+        self._a = math.nan
+        r = cast("list[float]", self._view.tolist())
+        h = _HEALTH
+        wheels = tuple(WheelEstimate(r[j], r[j + 1], r[j + 2], r[j + 3], r[j + 4], r[j + 5],
+                                     h[int(r[j + 6])]) for j in (3, 10, 17, 24))
+        return VehicleEstimate(r[0], r[1] != 0.0, est.wheels_used, wheels)
+
+    def run_columns(self, t: np.ndarray, accel: np.ndarray, omega: np.ndarray,
+                    res: dict[str, np.ndarray], t_prev: float | None = None,
+                    torque: np.ndarray | None = None) -> None:
+        """aid_columns in one C call: ``res`` (``v_hat, v_valid, F_hat, v_wheel, slip_hat,
+        health``) changed in place."""
+        n = len(t)
+        args = [np.ascontiguousarray(x, dtype=np.float64) for x in (t, accel, omega)]
+        tq = None if torque is None else np.ascontiguousarray(torque, dtype=np.float64)
+        out: dict[str, type[np.generic]] = {
+            "v_hat": np.float64, "v_valid": np.bool_, "F_hat": np.float64,
+            "v_wheel": np.float64, "slip_hat": np.float64, "health": np.int64}
+        cols: dict[str, np.ndarray] = {k: np.ascontiguousarray(res[k], dtype=kind)
+                                       for k, kind in out.items()}
+        rows, wheels = (n,), (WHEELS, n)  # t accel omega, v_hat v_valid, then per wheel
+        want = [rows, rows, wheels, rows, rows, wheels, wheels, wheels, wheels]
+        shapes = [a.shape for a in (*args, *cols.values())]
+        if shapes != want or (tq is not None and tq.shape != wheels):
+            raise ValueError(f"run_columns: {shapes}: rows of {n}, (4, {n}) per wheel")
+        self.lib.host_aid_run(*self._args, n, math.nan if t_prev is None else t_prev,
+                              *(a.ctypes.data for a in args),
+                              None if tq is None else tq.ctypes.data,
+                              *(cols[k].ctypes.data for k in out))
+        for k in ("v_hat", "v_valid", "v_wheel", "slip_hat", "health"):
+            if cols[k] is not res[k]:
+                res[k][...] = cols[k]

@@ -26,9 +26,9 @@ from dataclasses import replace
 import can
 
 from tireobs_can.config import Config, load_profile, observer_params
-from tireobs_can.core.acceleration import AccelerationAid, accel_params
+from tireobs_can.core.acceleration import accel_params
 from tireobs_can.core.calibration import OnlineCalibration, calibration_params
-from tireobs_can.core.estimator import Estimator, make_estimator, observer_description
+from tireobs_can.core.estimator import Estimator, make_aid, make_estimator, observer_description
 from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
 from tireobs_can.core.torque_frames import TorqueFrames
 from tireobs_can.core.types import Health, VehicleEstimate
@@ -115,8 +115,9 @@ class EstimatorService:
         self._wheel_torque = [0.0] * 4  # N m, the aid's (D33)
         # the accelerometer, where the bus has one: the speed while every wheel slips, the
         # forces' balance with the car's acceleration (core.acceleration)
-        self.aid = AccelerationAid(accel_params(
-            params, self.binding.profile.vehicle.rolling_resistance)) \
+        self.aid = make_aid(accel_params(
+            params, self.binding.profile.vehicle.rolling_resistance),
+            "auto" if cfg.service.compiled_kernel else "python") \
             if self.inputs.has_acceleration else None
         # ... and the profile's torque scales and rolling resistance learnt from that balance
         # (core.calibration): reported on the diag page, never applied to the estimates

@@ -14,9 +14,9 @@ import itertools
 
 import numpy as np
 
-from tireobs_can.core.acceleration import AccelerationAid, accel_params, aid_columns
+from tireobs_can.core.acceleration import accel_params
 from tireobs_can.core.calibration import OnlineCalibration, calibration_columns, calibration_params
-from tireobs_can.core.estimator import Backend, Estimator, make_estimator
+from tireobs_can.core.estimator import Backend, Estimator, make_aid, make_estimator
 from tireobs_can.core.params import DEFAULT_BRAKE_GAIN, ObserverParams
 from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
 from tireobs_can.core.torque_frames import TorqueFrames
@@ -64,7 +64,7 @@ class StreamEstimator:
         self._known_last = 1.0  # the last chunk's torque_defined
         # the accelerometer (an ``accel`` column, four wheels): the speed while every wheel
         # slips, the forces' balance (core.acceleration)
-        self._aid = AccelerationAid(accel_params(params or ObserverParams(), rolling))
+        self._aid = make_aid(accel_params(params or ObserverParams(), rolling), backend)
         # ... and the online calibration from that balance (core.calibration), as the daemon's
         self.calibration = OnlineCalibration(calibration_params(params or ObserverParams(),
                                                                 rolling))
@@ -189,7 +189,7 @@ class StreamEstimator:
                                      | int(Health.STALE), res["health"])
         if "accel" in cols and len(suffixes) == 4:
             accel = np.asarray(cols["accel"], dtype=np.float64)
-            aid_columns(self._aid, t, accel, omega, res, t_prev, wheel_torque)
+            self._aid.run_columns(t, accel, omega, res, t_prev, wheel_torque)
             if self.torque:
                 drive = np.sum([self._torques[s][0] for s in suffixes], axis=0)
                 brake = np.sum([self._torques[s][1] for s in suffixes], axis=0)

@@ -82,10 +82,12 @@ def codec_costs(net: Network, repeat: int) -> dict[str, Any]:
 
 def tick_costs(net: Network, repeat: int) -> dict[str, float]:
     """One whole tick, us, in a tight loop (warm caches: a lower bound of the live cost): one
-    WheelSpeeds frame received and checked, four wheels, both 1 ms estimate frames encoded."""
-    ws, out = net["WheelSpeeds"], {}
+    WheelSpeeds frame received and checked, four wheels, the accelerometer's aid (its frame
+    every 10 ticks, as the plant sends it), both 1 ms estimate frames encoded."""
+    ws, acc, out = net["WheelSpeeds"], net["VehicleAccel"], {}
     frames = [ws.encode(dict.fromkeys(wheel_signals("WheelSpeeds"), 88.8), counter=c)
               for c in range(16)]
+    readings = [acc.encode({"LongAccel": -0.5}, counter=c) for c in range(16)]
     for compiled in (False, True):
         if compiled and not kernel.available():
             continue
@@ -100,9 +102,11 @@ def tick_costs(net: Network, repeat: int) -> dict[str, float]:
 
         def tick(svc: EstimatorService = svc, inp: Inputs = inp,
                  state: dict[str, Any] = state) -> None:
-            state["k"] += 1
+            k = state["k"] = state["k"] + 1
             state["t"] += 1e-3
-            inp.receive(ws.frame_id, frames[state["k"] & 15], state["t"])
+            inp.receive(ws.frame_id, frames[k & 15], state["t"])
+            if k % 10 == 0:
+                inp.receive(acc.frame_id, readings[(k // 10) & 15], state["t"])
             svc.tick(state["t"], 1e-3)
         out["compiled kernel" if compiled else "python float reference"] = (
             per_call(tick, 3000, repeat) * 1e6)
