@@ -43,6 +43,9 @@ class ServiceConfig:
     log_interval: float = 10.0  # s between statistics lines in the log
     bus_give_up: float = 60.0  # s without a usable bus before the daemon exits (code 5)
     compiled_kernel: bool = True  # observers in C when built (same numbers); false: Python
+    # the whole tick in C where it can run (our network on a socket: daemon/ctick.py; the same
+    # frames); false: the Python tick
+    c_tick: bool = True
     receive_at_tick: bool = True  # read the socket at each tick (else also while waiting)
     phase_lock: bool = True  # move the tick grid to just after the WheelSpeeds arrivals
     phase_margin: float = 0.0001  # s, least time from a WheelSpeeds arrival to its tick

@@ -13,14 +13,15 @@ from tireobs_can.protocol.network import Network
 from tireobs_can.tools import bench as benchmark
 
 
-@pytest.mark.parametrize("kind", ["project", "naive"])
+@pytest.mark.parametrize("kind", ["project C tick", "project", "naive"])
 def test_live_run_across_processes_receives_and_ticks(kind):
     r = benchmark.live_run(kind, False, 2.0, "processes")
     _ticks_account_for_the_run(r, 2.0)
     for key in ("jitter_p99_us", "latency_p50_us", "latency_p99_us", "cpu_pct"):
         assert math.isfinite(r[key]) and r[key] >= 0, key
-    if kind == "project":  # WheelSpeeds and BrakePressures every ms, fewer if the plant lags
+    if kind != "naive":  # WheelSpeeds and BrakePressures every ms, fewer if the plant lags
         assert r["inputs_accepted"] > 100
+        assert r["tick"].startswith("C tick" if kind == "project C tick" else "Python tick")
 
 
 def _ticks_account_for_the_run(r: dict, duration: float) -> None:

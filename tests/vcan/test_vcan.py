@@ -317,13 +317,14 @@ def test_vcan_bench_live_run(vcan, tmp_path_factory):
     from tireobs_can.tools import bench as benchmark
 
     laps = (Path(LAPS) if LAPS else tmp_path_factory.getbasetemp() / "laps") if IN_VM else None
-    for kind in ("project",) if LOCKSTEP else ("project", "naive"):
+    for kind in ("project",) if LOCKSTEP else ("project C tick", "project", "naive"):
         r = benchmark.live_run(kind, False, 2.0 if LOCKSTEP else 4.0, "socketcan", vcan,
                                lap_cache=laps, lockstep=LOCKSTEP)
         assert r["ticks"] > 0 and 0.0 < r["latency_p50_us"] < 1e6, (kind, r)
-        if kind != "project":
+        if kind == "naive":
             continue
         assert r["kernel"].startswith("compiled"), r
+        assert r["tick"].startswith("C tick" if kind.endswith("C tick") else "Python tick"), r
         if LOCKSTEP:  # 2 s of plant time: 2001 samples, DriveTorque and VehicleAccel every 10th
             n = r["syncs"]
             assert n == r["ticks"] == 2001 and r["miss_pct"] == 0, r

@@ -84,10 +84,11 @@ def run(args: argparse.Namespace) -> int:
                            output_opener=open_output if second else None)
     try:
         rt = request_realtime(scfg.rt_priority, scfg.lock_memory)
-        log.info("estimating on %s %s at %g Hz%s (%s; vehicle %s; %s); %s%s", scfg.interface,
-                 scfg.channel, scfg.tick_rate,
+        log.info("estimating on %s %s at %g Hz%s (%s; %s; vehicle %s; %s); %s%s",
+                 scfg.interface, scfg.channel, scfg.tick_rate,
                  ", LOCKSTEP: ticks paced by the plant's sync frames (a test mode)"
-                 if lockstep else "", svc.kernel_name(), net.profile.name, svc.destination(),
+                 if lockstep else "", svc.tick_name(), svc.kernel_name(), net.profile.name,
+                 svc.destination(),
                  rt,
                  f"; systemd watchdog every {notifier.watchdog_interval:g} s"
                  if notifier.watchdog_interval else "")

@@ -36,8 +36,9 @@ from tireobs_can.core.fixed import (
 )
 from tireobs_can.core.params import DESIGNS, LEARN_CAP, MAX_SPEED, WINDOW_CAP
 from tireobs_can.core.types import NOT_VALID, Health
+from tireobs_can.errors import Reject
 
-Field = tuple[str, str, int]
+Field = tuple[str, str, int | str]  # count: a number, or a constant's name
 WHEELS = 4
 
 # the per-design tables of FixedGains (one entry per learned interval)
@@ -96,6 +97,58 @@ STRUCTS: dict[str, list[Field]] = {
         ("latest_wheel_speed", "f64", WHEELS), ("torque_lp", "f64", WHEELS),
         ("n_learnt", "i64", 0),
         *_i32("tracking", "quiet_before", "prev_valid", "balance_ok", "primed")],
+    # the C tick (daemon/_tick.c): a signal's bit field and DBC conversion, a message of them
+    "tick_signal": [*_i32("shift", "bits", "is_signed", "has_invalid"), ("invalid_raw", "i64", 0),
+                    *((n, "f64", 0) for n in ("scale", "offset", "lo", "hi", "tol"))],
+    "tick_message": [*_i32("frame_id", "length", "n_signals"), ("data_ids", "i32", 16),
+                     ("signal", "tick_signal", "TICK_SIGNALS"), ("cycle_time", "f64", 0)],
+    # a frame in memory (a test's, or the tick's own buffers): flags 1 remote, 2 error, 4 FD
+    "tick_frame": [("stamp", "f64", 0), *_i32("frame_id", "flags", "length"),
+                   ("data", "u8", 8)],
+    # one input message's receiver: its freshness budget, rate meter and counter monitor
+    "tick_input": [
+        *((n, "f64", 0) for n in ("received_at", "budget", "dbc_budget", "rate_last")),
+        ("rate_recent", "f64", 3),
+        *((n, "f64", 0) for n in ("rate_interval", "cm_last_time", "cm_interval", "cm_timeout")),
+        *((n, "i64", 0) for n in ("cm_lost", "accepted")),
+        *_i32("cm_last", "cm_candidate", "cm_candidate_run", "optional")],
+    # what calibration.OnlineCalibration.add takes, a tick (drained by Python)
+    "tick_calibration": [(n, "f64", 0) for n in ("dt", "a", "v", "usable", "wheel_speed",
+                                                 "drive", "brake", "torque_known")],
+    # the tick loop's deadline grid (runtime.timing.Pacer), its phase lock (daemon.phase), and
+    # what it measured since Python last read it (tick lateness, input-to-estimate latency)
+    "tick_clock": [
+        *((n, "f64", 0) for n in ("period", "spin", "deadline", "last_tick", "shifted",
+                                  "margin", "target", "jitter", "mean")),
+        *((n, "i64", 0) for n in ("ticks", "missed", "frames")),
+        ("lateness", "f64", "TICK_RING"), ("latency", "f64", "TICK_RING"),
+        *_i32("phase_lock", "n_lateness", "n_latency")],
+    "tick_params": [
+        ("kernel", "host_params", 0), ("aid", "host_aid_params", 0),
+        ("input", "tick_message", "TICK_INPUTS"), ("output", "tick_message", "TICK_OUTPUTS"),
+        ("every", "i32", "TICK_OUTPUTS"), ("phase", "i32", "TICK_OUTPUTS"),
+        *_i32("has_aid", "frame_format", "gaps_on_stamps", "transmit", "unusable"),
+        ("brake_gain", "f64", 0)],
+    "tick_state": [
+        ("kernel", "host_state", 0), ("aid", "host_aid_state", 0),
+        ("input", "tick_input", "TICK_INPUTS"),
+        ("wheel_speed", "f64", WHEELS), ("brake_pressure", "f64", WHEELS),
+        ("drive_torque", "f64", WHEELS),
+        # D30's TorqueFrames: two sources (brake, drive) a wheel
+        ("tf_last", "f64", 2 * WHEELS), ("tf_age", "f64", 2 * WHEELS),
+        ("tf_rate", "f64", 2 * WHEELS), ("tf_slope", "f64", 2 * WHEELS),
+        ("unseen", "f64", WHEELS),
+        *((n, "f64", 0) for n in ("tf_dt", "tf_decay", "acceleration", "wheel_speed_time",
+                                  "wheel_speed_stamp", "latency")),
+        ("est", "host_vehicle_out", 0),
+        ("rejected", "i64", "TICK_REJECTS"),
+        *((n, "i64", 0) for n in ("superseded", "tx_errors", "withheld", "last_slot",
+                                  "frames_read")),
+        ("sent", "i64", "TICK_OUTPUTS"), ("counter", "i32", "TICK_OUTPUTS"),
+        ("health", "i32", WHEELS),
+        *_i32("new_wheel_speed", "new_brake", "new_drive", "got_wheel_speed", "torque_ok",
+              "speed_valid", "mode", "diag_due", "n_calibration"),
+        ("calibration", "tick_calibration", "TICK_CALIBRATION")],
 }
 
 CONSTANTS: dict[str, int | float] = {
@@ -109,6 +162,13 @@ CONSTANTS: dict[str, int | float] = {
     "FXP_RECIP_C2": RECIP_C2,  # ... minus C2 d (Q29)
     "FXP_MAX_SPEED": MAX_SPEED,  # m/s: bound of every speed estimate
     "FXP_TORQUE_MAX": TORQUE_MAX,  # N m: the float boundary's torque bound
+    "TICK_SIGNALS": 8,  # signals of a message but its CRC and counter, at most
+    "TICK_INPUTS": 4,  # WheelSpeeds, BrakePressures, DriveTorque, VehicleAccel
+    "TICK_OUTPUTS": 4,  # TireForces, VehicleSpeedEst, EstimatorStatus, EstimatorDiag
+    "TICK_REJECTS": len(Reject),
+    "TICK_CALIBRATION": 256,  # ticks of calibration input between two drains
+    "TICK_BATCH": 64,  # frames read (and at most written) a tick
+    "TICK_RING": 64,  # ticks the C loop runs before Python reads what it measured, at most
 }
 
 # the health bits (types.Health, the DBC's WheelHealth value table) and the ECU's input faults
@@ -118,12 +178,19 @@ ENUMS: dict[str, dict[str, int]] = {
     "fault": {f"FXP_FAULT_{b.name}": b.value for b in Fault if b.name},
 }
 
-_C = {"i32": "int32_t", "i64": "int64_t", "f64": "double"}
-_CTYPES = {"i32": ctypes.c_int32, "i64": ctypes.c_int64, "f64": ctypes.c_double}
+_C = {"u8": "uint8_t", "i32": "int32_t", "i64": "int64_t", "f64": "double"}
+_CTYPES = {"u8": ctypes.c_uint8, "i32": ctypes.c_int32, "i64": ctypes.c_int64,
+           "f64": ctypes.c_double}
 
 
-def _dim(count: int) -> str:
+def _count(count: int | str) -> int:
+    return int(CONSTANTS[count]) if isinstance(count, str) else count
+
+
+def _dim(count: int | str) -> str:
     """An array's dimension in the header's own constants."""
+    if isinstance(count, str):
+        return f"[{count}]"
     if not count:
         return ""
     if count == WHEELS:
@@ -155,7 +222,8 @@ def _guard(name: str, what: str, body: list[str]) -> str:
 def header() -> str:
     """The text of ``fxp_abi.h``: integers only (the MCU's), what fxp.h's calls take."""
     body = ["#include <stdint.h>", ""]
-    body += [f"#define {k} {v}L" for k, v in CONSTANTS.items() if isinstance(v, int)]
+    body += [f"#define {k} {v}L" for k, v in CONSTANTS.items()
+             if isinstance(v, int) and not k.startswith("TICK_")]
     for bits in ENUMS.values():
         body += ["", "enum {", *(f"    {k} = {v}," for k, v in bits.items()), "};"]
     body += _structs([s for s in STRUCTS if s.startswith("fxp_")])
@@ -166,7 +234,8 @@ def host_header() -> str:
     """The text of ``host_abi.h``: the host's float boundary (_kernel.c) and every size."""
     body = ['#include "fxp_abi.h"', ""]
     body += [f"#define {k} {v!r}" for k, v in CONSTANTS.items() if isinstance(v, float)]
-    body += _structs([s for s in STRUCTS if s.startswith("host_")])
+    body += [f"#define {k} {v}L" for k, v in CONSTANTS.items() if k.startswith("TICK_")]
+    body += _structs([s for s in STRUCTS if s.startswith(("host_", "tick_"))])
     sizes = ", ".join(f"sizeof({s})" for s in STRUCTS)
     body += ["", "/* every struct's size, in the table's order: the bindings check their layout */",
              f"#define HOST_ABI_SIZES {{{sizes}}}"]
@@ -179,5 +248,6 @@ def ctypes_struct(name: str) -> type[ctypes.Structure]:
     members: list[tuple[str, Any]] = []
     for field, kind, count in STRUCTS[name]:
         base: Any = _CTYPES[kind] if kind in _CTYPES else ctypes_struct(kind)
-        members.append((field, base * count if count else base))
+        n = _count(count)
+        members.append((field, base * n if n else base))
     return type(name, (ctypes.Structure,), {"_fields_": members})

@@ -8,6 +8,13 @@
 
 #define FXP_MAX_SPEED 150.0
 #define FXP_TORQUE_MAX 100000.0
+#define TICK_SIGNALS 8L
+#define TICK_INPUTS 4L
+#define TICK_OUTPUTS 4L
+#define TICK_REJECTS 5L
+#define TICK_CALIBRATION 256L
+#define TICK_BATCH 64L
+#define TICK_RING 64L
 
 typedef struct {
     fxp_gains gains;
@@ -111,7 +118,141 @@ typedef struct {
     int32_t primed;
 } host_aid_state;
 
+typedef struct {
+    int32_t shift;
+    int32_t bits;
+    int32_t is_signed;
+    int32_t has_invalid;
+    int64_t invalid_raw;
+    double scale;
+    double offset;
+    double lo;
+    double hi;
+    double tol;
+} tick_signal;
+
+typedef struct {
+    int32_t frame_id;
+    int32_t length;
+    int32_t n_signals;
+    int32_t data_ids[16];
+    tick_signal signal[TICK_SIGNALS];
+    double cycle_time;
+} tick_message;
+
+typedef struct {
+    double stamp;
+    int32_t frame_id;
+    int32_t flags;
+    int32_t length;
+    uint8_t data[8];
+} tick_frame;
+
+typedef struct {
+    double received_at;
+    double budget;
+    double dbc_budget;
+    double rate_last;
+    double rate_recent[3];
+    double rate_interval;
+    double cm_last_time;
+    double cm_interval;
+    double cm_timeout;
+    int64_t cm_lost;
+    int64_t accepted;
+    int32_t cm_last;
+    int32_t cm_candidate;
+    int32_t cm_candidate_run;
+    int32_t optional;
+} tick_input;
+
+typedef struct {
+    double dt;
+    double a;
+    double v;
+    double usable;
+    double wheel_speed;
+    double drive;
+    double brake;
+    double torque_known;
+} tick_calibration;
+
+typedef struct {
+    double period;
+    double spin;
+    double deadline;
+    double last_tick;
+    double shifted;
+    double margin;
+    double target;
+    double jitter;
+    double mean;
+    int64_t ticks;
+    int64_t missed;
+    int64_t frames;
+    double lateness[TICK_RING];
+    double latency[TICK_RING];
+    int32_t phase_lock;
+    int32_t n_lateness;
+    int32_t n_latency;
+} tick_clock;
+
+typedef struct {
+    host_params kernel;
+    host_aid_params aid;
+    tick_message input[TICK_INPUTS];
+    tick_message output[TICK_OUTPUTS];
+    int32_t every[TICK_OUTPUTS];
+    int32_t phase[TICK_OUTPUTS];
+    int32_t has_aid;
+    int32_t frame_format;
+    int32_t gaps_on_stamps;
+    int32_t transmit;
+    int32_t unusable;
+    double brake_gain;
+} tick_params;
+
+typedef struct {
+    host_state kernel;
+    host_aid_state aid;
+    tick_input input[TICK_INPUTS];
+    double wheel_speed[FXP_WHEELS];
+    double brake_pressure[FXP_WHEELS];
+    double drive_torque[FXP_WHEELS];
+    double tf_last[8];
+    double tf_age[8];
+    double tf_rate[8];
+    double tf_slope[8];
+    double unseen[FXP_WHEELS];
+    double tf_dt;
+    double tf_decay;
+    double acceleration;
+    double wheel_speed_time;
+    double wheel_speed_stamp;
+    double latency;
+    host_vehicle_out est;
+    int64_t rejected[TICK_REJECTS];
+    int64_t superseded;
+    int64_t tx_errors;
+    int64_t withheld;
+    int64_t last_slot;
+    int64_t frames_read;
+    int64_t sent[TICK_OUTPUTS];
+    int32_t counter[TICK_OUTPUTS];
+    int32_t health[FXP_WHEELS];
+    int32_t new_wheel_speed;
+    int32_t new_brake;
+    int32_t new_drive;
+    int32_t got_wheel_speed;
+    int32_t torque_ok;
+    int32_t speed_valid;
+    int32_t mode;
+    int32_t diag_due;
+    int32_t n_calibration;
+    tick_calibration calibration[TICK_CALIBRATION];
+} tick_state;
+
 /* every struct's size, in the table's order: the bindings check their layout */
-#define HOST_ABI_SIZES {sizeof(fxp_gains), sizeof(fxp_state), sizeof(fxp_fusion), sizeof(fxp_ecu_gains), sizeof(fxp_ecu_out), sizeof(host_params), sizeof(host_state), sizeof(host_wheel_out), sizeof(host_vehicle_out), sizeof(host_aid_params), sizeof(host_aid_state)}
+#define HOST_ABI_SIZES {sizeof(fxp_gains), sizeof(fxp_state), sizeof(fxp_fusion), sizeof(fxp_ecu_gains), sizeof(fxp_ecu_out), sizeof(host_params), sizeof(host_state), sizeof(host_wheel_out), sizeof(host_vehicle_out), sizeof(host_aid_params), sizeof(host_aid_state), sizeof(tick_signal), sizeof(tick_message), sizeof(tick_frame), sizeof(tick_input), sizeof(tick_calibration), sizeof(tick_clock), sizeof(tick_params), sizeof(tick_state)}
 
 #endif

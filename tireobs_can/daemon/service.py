@@ -18,6 +18,7 @@ from __future__ import annotations
 import gc
 import logging
 import math
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -34,6 +35,7 @@ from tireobs_can.core.torque_frames import TorqueFrames
 from tireobs_can.core.types import Health, VehicleEstimate
 from tireobs_can.core.vehicle import wheel_torque
 from tireobs_can.daemon.bus import bind
+from tireobs_can.daemon.ctick import TX_FD, TX_NONE, CTick, bus_fds, why_not
 from tireobs_can.daemon.lockstep import BusClock
 from tireobs_can.daemon.phase import PhaseLock
 from tireobs_can.daemon.sdnotify import SystemdNotifier
@@ -55,6 +57,7 @@ log = logging.getLogger("tireobs_can.service")
 STATUS_INTERVAL = 2.0  # s between STATUS= updates to systemd
 REOPEN = (0.05, 2.0)  # s: first and longest wait between attempts to reopen the bus
 VALID, STALE = int(Health.VALID), int(Health.STALE)  # plain ints: IntFlag operators are slow
+C_TICKS = 10  # ticks the C loop runs between two looks of this one (stop, bus, systemd, logs)
 
 
 class EstimatorService:
@@ -163,6 +166,17 @@ class EstimatorService:
         self._diag_cpu = (self._cpu0, self._wall0)
         self.cpu_load_window = math.nan
         self._status_mark = (clock(), 0)  # (time, ticks) of the last status line
+        # the tick in C (daemon/ctick.py) where it can run, else this module's, and why
+        self.ctick: CTick | None = None
+        self.tick_why = why_not(self)
+        if not self.tick_why:
+            fds = bus_fds(self.link.bus)
+            out_fds = fds if self.out_link is self.link else bus_fds(self.out_link.bus)
+            if fds is None or out_fds is None or fds[2] != out_fds[2]:
+                self.tick_why = f"{type(self.link.bus).__name__} has no socket it reads"
+            else:
+                self.ctick = CTick(self, fds[2])
+        self._rejected_seen = 0  # the C tick's rejected frames already warned of
 
     # -- receive -------------------------------------------------------------------------------
 
@@ -274,6 +288,40 @@ class EstimatorService:
                 self._lock_phase(age)
             elif not self.cfg.service.receive_at_tick:  # no stamp: the socket read is close
                 self._lock_phase(now - arrival)
+
+    def _c_ticks(self, max_ticks: int) -> None:
+        """Up to ``max_ticks`` ticks in C (daemon/ctick.py: paced, read, stepped and sent
+        there), then what is not per tick: the bus's faults, warnings, the diag pages. The
+        service's counters and estimate are current after ``ctick.sync()``."""
+        ct, pacer, link, out = self.ctick, self.pacer, self.link, self.out_link
+        assert ct is not None and isinstance(pacer, Pacer)
+        fds = bus_fds(link.bus) if link.up else None
+        out_fds = fds if out is link else (bus_fds(out.bus) if out.up else None)
+        read = ct.s.frames_read
+        n = ct.loop(pacer, self.phase if self.cfg.service.phase_lock else None, max_ticks,
+                    fds[0] if fds else -1, TX_FD if out_fds and out_fds[1] >= 0 else TX_NONE,
+                    out_fds[1] if out_fds else -1, pacer.lateness, self.latency)
+        now = self.clock()
+        if n < 0:  # link down, interface gone, driver error
+            link.failed(OSError(-n, os.strerror(-n)), now)
+        elif ct.s.frames_read != read:
+            link.delivered()
+        if ct.closed:  # the sender went away (the bench's link): wait for the next one
+            link.bus.c_tick_closed()  # type: ignore[attr-defined]
+        s = ct.s
+        if ct.rejected_total != self._rejected_seen:
+            before = list(self.inputs.rejected)
+            ct.sync()
+            self._rejected_seen = ct.rejected_total
+            self.warn.warning("reject-c", "rejected input frame ("
+                              f"{ct.reason(before, self.inputs.rejected)})", now)
+        self.mode = Mode(s.mode)
+        if s.diag_due:  # the diag pages are this module's
+            ct.sync()
+            codec, msg, _every, _phase = self.schedule[3]
+            assert self.estimate is not None
+            self._emit(codec, msg, self.estimate, self.health,
+                       [h & VALID != 0 for h in self.health], now)
 
     def _add_latency(self, arrival: float, stamp: float | None) -> None:
         """From the frame's driver timestamp (its arrival at the interface; the sender's clock
@@ -398,29 +446,36 @@ class EstimatorService:
         pacer: Pacer | BusClock
         if self.lockstep is not None:
             pacer = BusClock(self.period, self.lockstep, self._recv, self.on_frame)
-        else:
-            pacer = Pacer(self.period, time.sleep if scfg.receive_at_tick else self.idle,
-                          scfg.spin, self.clock)
+        else:  # (the C tick reads the socket at the tick)
+            pacer = Pacer(self.period, time.sleep if scfg.receive_at_tick or self.ctick
+                          else self.idle, scfg.spin, self.clock)
         self.pacer = pacer
         self._loop = (pacer.start if isinstance(pacer, Pacer) else self.clock(), math.nan)
         next_log = self.clock() + scfg.log_interval
         next_status = 0.0
         while not stop.is_set():
-            got = pacer.wait()
-            self.link.try_reopen(self.clock())
-            if self.out_link is not self.link:
-                self.out_link.try_reopen(self.clock())
-            if got is None:  # lockstep: no sync yet, or one to answer again
+            if self.ctick is not None:  # ticks in C, paced there; the rest here between them
+                self._c_ticks(C_TICKS)
+                now = self.clock()
+                self.link.try_reopen(now)
+                if self.out_link is not self.link:
+                    self.out_link.try_reopen(now)
+            else:
+                got = pacer.wait()
+                self.link.try_reopen(self.clock())
+                if self.out_link is not self.link:
+                    self.out_link.try_reopen(self.clock())
+                if got is None:  # lockstep: no sync yet, or one to answer again
+                    if isinstance(pacer, BusClock) and pacer.answer is not None:
+                        self._answer(pacer.answer, self.clock())
+                    continue
+                now, dt = got
+                self.tick_wall = time.time()  # the tick's start on the frames' timestamp clock
+                if self.lockstep is None:
+                    self.idle(0.0)
+                self.tick(now, dt)
                 if isinstance(pacer, BusClock) and pacer.answer is not None:
-                    self._answer(pacer.answer, self.clock())
-                continue
-            now, dt = got
-            self.tick_wall = time.time()  # the tick's start on the frames' timestamp clock
-            if self.lockstep is None:
-                self.idle(0.0)
-            self.tick(now, dt)
-            if isinstance(pacer, BusClock) and pacer.answer is not None:
-                self._answer(pacer.answer, now)
+                    self._answer(pacer.answer, now)
             if on_tick is not None:
                 on_tick(self)
             if notifier is not None:
@@ -440,6 +495,10 @@ class EstimatorService:
         self._loop = (self._loop[0], end)
         if notifier is not None:
             notifier.stopping()
+        if self.ctick is not None:  # the last word's counters go on from the C tick's
+            self.ctick.sync()
+            for k, (codec, *_rest) in enumerate(self.schedule[:3]):
+                codec.counter = int(self.ctick.s.counter[k])
         self.mode = Mode.STOPPING
         if self.estimate is not None:  # last word: status Stopping and the final diag counts
             for codec, msg, _every, _phase in self.schedule:
@@ -465,6 +524,8 @@ class EstimatorService:
         return f"estimates on {self.cfg.service.channel}"
 
     def stats(self) -> TickStats:
+        if self.ctick is not None:
+            self.ctick.sync()
         pacer = self.pacer
         wall = self.clock() - self._wall0
         return TickStats(
@@ -489,6 +550,8 @@ class EstimatorService:
 
     def status_line(self) -> str:
         """One line for ``systemctl status``: rate, misses, rejections, latency."""
+        if self.ctick is not None:
+            self.ctick.sync()
         pacer = self.pacer
         ticks, now = (pacer.ticks if pacer else 0), self.clock()
         t0, n0 = self._status_mark
@@ -498,6 +561,11 @@ class EstimatorService:
                 f"{pacer.missed if pacer else 0} deadline misses, "
                 f"{self.inputs.rejected_total} frames rejected, {self.inputs.lost} lost, "
                 f"latency p99 {self.latency.percentile(99) * 1e6:.0f} us")
+
+    def tick_name(self) -> str:
+        """Which tick runs, for the start-up log line."""
+        return "C tick (daemon/_tick.c)" if self.ctick is not None else \
+            f"Python tick ({self.tick_why})"
 
     def kernel_name(self) -> str:
         """Which observers tick, for the start-up log line."""

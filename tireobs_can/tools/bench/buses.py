@@ -86,6 +86,30 @@ class UnixSocketBus(can.BusABC):
         return can.Message(timestamp=stamp, arbitration_id=can_id, is_extended_id=False,
                            dlc=dlc, data=data[:dlc], is_rx=True), False
 
+    def c_tick_fds(self) -> tuple[int, int, str]:
+        """The sockets the C tick reads and writes (daemon/ctick.py), connected as recv and
+        send connect them (-1: not yet), and their frames' format."""
+        if self.rx is None:
+            with contextlib.suppress(BlockingIOError):
+                self.rx = self.listener.accept()[0]
+                self.rx.setblocking(False)
+        if self.tx is None and self.peer is not None:
+            tx = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+            try:
+                tx.connect(self.peer)
+                tx.setblocking(False)
+                self.tx = tx
+            except OSError:  # no receiver yet
+                tx.close()
+        return (self.rx.fileno() if self.rx is not None else -1,
+                self.tx.fileno() if self.tx is not None else -1, "record")
+
+    def c_tick_closed(self) -> None:
+        """The C tick read the sender's end: wait for the next one."""
+        if self.rx is not None:
+            self.rx.close()
+            self.rx = None
+
     def shutdown(self) -> None:
         super().shutdown()
         for sock in (self.rx, self.tx, self.listener):

@@ -27,11 +27,16 @@ from tireobs_can.tools.bench.buses import UnixSocketBus
 from tireobs_can.tools.bench.measure import figures, rt_context, thread_cpu
 from tireobs_can.tools.bench.naive import NaiveEstimator
 
+# the service with its C tick ("project C tick", daemon/ctick.py), with its Python tick
+# ("project"), and the naive loop
 LIVE_RUNS = {  # transport: the runs, (kind, real-time)
-    "processes": (("project", True), ("project", False), ("naive", False)),
-    "in-process": (("project", False), ("naive", False)),
-    "socketcan": (("project", True), ("project", False), ("naive", False)),
+    "processes": (("project C tick", True), ("project C tick", False), ("project", True),
+                  ("project", False), ("naive", False)),
+    "in-process": (("project", False), ("naive", False)),  # (no socket: the Python tick)
+    "socketcan": (("project C tick", True), ("project C tick", False), ("project", True),
+                  ("project", False), ("naive", False)),
 }
+PROJECT = ("project", "project C tick")
 
 
 def _estimate_live(kind: str, realtime: bool, bus: can.BusABC, net: Network,
@@ -49,11 +54,14 @@ def _loopfigures(kind: str, bus: can.BusABC, net: Network, stop: Any,
                   cpu_clock: Callable[[], float], running: Any, clock: str = "monotonic"
                   ) -> dict[str, Any]:
     # real time: asked by rt_context
-    cfg = Config(service=ServiceConfig(log_interval=3600.0, clock=clock))
+    cfg = Config(service=ServiceConfig(log_interval=3600.0, clock=clock,
+                                       c_tick=kind == "project C tick"))
     result: dict[str, Any] = {}
     cpu0 = cpu_clock()
-    if kind == "project":
+    if kind in PROJECT:
         svc = EstimatorService(cfg, bus, net)
+        if kind == "project C tick" and svc.ctick is None:
+            raise RuntimeError(f"the C tick does not run here: {svc.tick_why}")
         loop_cpu: list[float] = []
 
         def first_tick(_svc: EstimatorService) -> None:  # the loop's own figures from here
@@ -75,6 +83,7 @@ def _loopfigures(kind: str, bus: can.BusABC, net: Network, stop: Any,
         if s.syncs is not None:
             result["syncs"] = s.syncs
         result["kernel"] = svc.kernel_name()
+        result["tick"] = svc.tick_name()
     else:
         naive = NaiveEstimator(bus, net)
         if running:
@@ -204,7 +213,7 @@ def _run_socketcan(kind: str, realtime: bool, duration: float, channel: str,
     (at ``sample_period_ms`` instead of 1 ms on a machine too slow for it; its lap kept in
     ``lap_cache`` for the next run). ``lockstep``: the plant paces the service's ticks
     (``duration`` s of plant time, every sample), the accounting of the path without timing."""
-    if lockstep and kind != "project":
+    if lockstep and kind not in PROJECT:
         raise ValueError("only the service has a lockstep mode (the naive loop sleeps)")
     net = Network()
     bus = open_estimator_bus("socketcan", channel, net, lockstep)
