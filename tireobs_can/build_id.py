@@ -17,11 +17,12 @@ PACKAGE = Path(__file__).parent
 # each library's sources, relative to the package directory
 SOURCES = {
     "core/_kernel": ("core/_kernel.c", "core/fxp.c", "core/fxp_ecu.c", "core/fxp.h",
-                     "core/fxp_ops.h", "core/fxp_abi.h", "core/host_abi.h", "core/aid.c"),
+                     "core/fxp_ops.h", "core/fxp_abi.h", "core/host_abi.h", "core/aid.c",
+                     "core/torque_frames.c"),
     # the daemon's tick in C: the kernel's sources in one translation unit with it
     "daemon/_tick": ("daemon/_tick.c", "core/_kernel.c", "core/fxp.c", "core/fxp_ecu.c",
                      "core/fxp.h", "core/fxp_ops.h", "core/fxp_abi.h", "core/host_abi.h",
-                     "core/aid.c"),
+                     "core/aid.c", "core/torque_frames.c"),
     "offline/_csvfmt": ("offline/_csvfmt.c",),
 }
 

@@ -11,6 +11,7 @@ import pytest
 
 from firmware_sim.family import member
 from firmware_sim.simulate import run
+from tireobs_can.core import kernel
 from tireobs_can.core.torque_frames import DECAY_TIME, LAG_TIME, TorqueFrames
 from tireobs_can.tools.bench.families import score_member
 
@@ -95,3 +96,27 @@ def test_a_torque_frame_older_than_its_sample_is_not_valid_when_it_moves(seed, i
     s = score_member(m, run(m.scenario), backend)
     assert s.false_valid == 0.0, before
     assert np.isfinite(s.coverage) and s.coverage > 0.0
+
+
+@pytest.mark.skipif(not kernel.available(), reason=kernel.WHY_NOT)
+@pytest.mark.parametrize("wheels", [1, 4])
+def test_the_compiled_torque_frames_are_the_reference_bit_for_bit(wheels):
+    """torque_frames.c against TorqueFrames on random frames (ramps, plateaus, steps, NaN
+    gaps) and random steps (zero, negative, NaN, long), chunk by chunk."""
+    rng = np.random.default_rng(wheels)
+    n = 6000
+    t = np.cumsum(rng.choice([1e-3, 1e-3, 1e-3, 0.0, 0.01, 0.3, -1e-3], n))
+    level = np.cumsum(rng.normal(0.0, 20.0, (2, wheels, n)), axis=-1)
+    level[..., rng.random(n) < 0.3] = np.round(level[..., rng.random(n) < 0.3].mean())
+    frames = np.where(rng.random((2, wheels, n)) < 0.4, level, np.nan)
+    py, c = TorqueFrames(2, wheels), kernel.CompiledTorqueFrames(wheels)
+    want = np.empty((wheels, n))
+    prev = float(t[0])
+    for k in range(n):
+        want[:, k] = py.step(t[k] - prev, (frames[0, :, k].tolist(), frames[1, :, k].tolist()))
+        prev = t[k]
+    got = np.concatenate([c.run(t[a:a + 1000], frames[0, :, a:a + 1000],
+                                frames[1, :, a:a + 1000], None if a == 0 else t[a - 1])
+                          for a in range(0, n, 1000)], axis=1)
+    assert np.count_nonzero(want) > n // 2
+    assert np.array_equal(got.view(np.int64), want.view(np.int64))

@@ -20,7 +20,7 @@ from firmware_sim.scenario import load_scenario
 from tireobs_can.config import Config, ServiceConfig
 from tireobs_can.daemon import ctick
 from tireobs_can.daemon.service import EstimatorService
-from tireobs_can.errors import Reject
+from tireobs_can.errors import FrameError, Reject
 from tireobs_can.protocol import e2e
 from tireobs_can.protocol.network import Network
 from tireobs_can.runtime.timing import Histogram, Pacer
@@ -142,6 +142,57 @@ def test_the_c_tick_sends_the_python_tick_s_frames(name, seed, periods):
     # the calibration, fed from the C tick's records, learnt what the Python tick's did
     assert c.calibration is not None and py.calibration is not None
     assert c.calibration.calibration == py.calibration.calibration
+
+
+@pytest.mark.parametrize("name", ["WheelSpeeds", "BrakePressures", "DriveTorque",
+                                  "VehicleAccel"])
+def test_the_c_codec_decodes_random_frames_as_the_python_codec(name):
+    """Random frames, half of them with a right CRC, some too short or long: the same reason
+    for each rejected one, the same values (bit for bit, NaN for NaN) for each taken one."""
+    py, c = NET[name], ctick.Codec(NET[name])
+    rng = np.random.default_rng(11)
+    taken = 0
+    for _ in range(5000):
+        frame = bytearray(rng.integers(0, 256, int(rng.choice([8, 8, 8, 7, 2])), dtype=np.uint8))
+        if rng.random() < 0.5 and len(frame) >= 2:
+            e2e.protect(frame, frame[1] & 0x0F, py.data_ids)
+        try:
+            want: dict[str, float] | Reject = py.decode(frame)
+        except FrameError as err:
+            want = err.reason
+        got = c.decode(bytes(frame))
+        if isinstance(want, Reject):
+            assert got == want, frame.hex()
+            continue
+        taken += 1
+        assert isinstance(got, dict) and set(got) == set(want)
+        for k, x in want.items():
+            assert np.float64(x).view(np.int64) == np.float64(got[k]).view(np.int64), k
+    assert taken > 100
+
+
+@pytest.mark.parametrize("name", ["TireForces", "VehicleSpeedEst", "EstimatorStatus"])
+def test_the_c_codec_encodes_random_values_as_the_python_codec(name):
+    """Random values inside, at and beyond each signal's range, NaN (the invalid value) where
+    the signal has one, halves of a step (the rounding): the same frames."""
+    py, c = Network()[name], ctick.Codec(NET[name])
+    rng = np.random.default_rng(12)
+    for k in range(5000):
+        values: dict[str, float | None] = {}
+        for sig in c.names:
+            spec = py.specs[sig]
+            span = spec.maximum - spec.minimum
+            x = float(rng.uniform(spec.minimum - 0.1 * span, spec.maximum + 0.1 * span))
+            u = rng.random()
+            if u < 0.2:  # a half step: round half to even, as Python's round
+                x = spec.offset + spec.scale * (np.floor((x - spec.offset) / spec.scale) + 0.5)
+            elif u < 0.3 and spec.invalid is not None:
+                x = math.nan
+            elif u < 0.35:
+                x = spec.maximum if rng.random() < 0.5 else spec.minimum
+            values[sig] = x
+        counter = k & 0x0F
+        assert c.encode(values, counter) == bytes(py.encode(values, counter=counter)), values
 
 
 def test_the_c_tick_reads_and_writes_a_socket(tmp_path):

@@ -407,6 +407,7 @@ def test_vcan_bus_faults_and_a_stalled_daemon_are_survived(vcan, tmp_path):
             rc = daemon.wait(timeout=60)
     text = (tmp_path / "daemon.log").read_text()
     assert rc == 0, text[-3000:]
+    assert "C tick (daemon/_tick.c)" in text  # (the wall-clock run on SocketCAN: recvmmsg)
     s = json.loads(stats.read_text())
     print(f"\nbus faults on {vcan}: bus errors {s['bus_errors']}, reopens {s['reopens']}, "
           f"tx errors {s['tx_errors']}, deadline misses {s['deadline_misses']} of {s['ticks']}; "

@@ -14,6 +14,7 @@
 #include "fxp.c" /* one translation unit: the compiler inlines across them */
 #include "fxp_ecu.c"
 #include "aid.c" /* the accelerometer aid (acceleration.py's twin) */
+#include "torque_frames.c" /* D30 (torque_frames.py's twin) */
 
 #ifndef TIREOBS_SOURCE_HASH
 #define TIREOBS_SOURCE_HASH "unknown"

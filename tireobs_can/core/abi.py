@@ -97,6 +97,11 @@ STRUCTS: dict[str, list[Field]] = {
         ("latest_wheel_speed", "f64", WHEELS), ("torque_lp", "f64", WHEELS),
         ("n_learnt", "i64", 0),
         *_i32("tracking", "quiet_before", "prev_valid", "balance_ok", "primed")],
+    # D30's torque frames (torque_frames.c, TorqueFrames' twin): two sources a wheel (brake,
+    # drive), source-major
+    "host_torque_frames": [
+        *((n, "f64", 2 * WHEELS) for n in ("last", "age", "rate", "slope")),
+        ("unseen", "f64", WHEELS), ("dt", "f64", 0), ("decay", "f64", 0)],
     # the C tick (daemon/_tick.c): a signal's bit field and DBC conversion, a message of them
     "tick_signal": [*_i32("shift", "bits", "is_signed", "has_invalid"), ("invalid_raw", "i64", 0),
                     *((n, "f64", 0) for n in ("scale", "offset", "lo", "hi", "tol"))],
@@ -134,12 +139,9 @@ STRUCTS: dict[str, list[Field]] = {
         ("input", "tick_input", "TICK_INPUTS"),
         ("wheel_speed", "f64", WHEELS), ("brake_pressure", "f64", WHEELS),
         ("drive_torque", "f64", WHEELS),
-        # D30's TorqueFrames: two sources (brake, drive) a wheel
-        ("tf_last", "f64", 2 * WHEELS), ("tf_age", "f64", 2 * WHEELS),
-        ("tf_rate", "f64", 2 * WHEELS), ("tf_slope", "f64", 2 * WHEELS),
-        ("unseen", "f64", WHEELS),
-        *((n, "f64", 0) for n in ("tf_dt", "tf_decay", "acceleration", "wheel_speed_time",
-                                  "wheel_speed_stamp", "latency")),
+        ("torque_frames", "host_torque_frames", 0),
+        *((n, "f64", 0) for n in ("acceleration", "wheel_speed_time", "wheel_speed_stamp",
+                                  "latency")),
         ("est", "host_vehicle_out", 0),
         ("rejected", "i64", "TICK_REJECTS"),
         *((n, "i64", 0) for n in ("superseded", "tx_errors", "withheld", "last_slot",

@@ -119,6 +119,16 @@ typedef struct {
 } host_aid_state;
 
 typedef struct {
+    double last[8];
+    double age[8];
+    double rate[8];
+    double slope[8];
+    double unseen[FXP_WHEELS];
+    double dt;
+    double decay;
+} host_torque_frames;
+
+typedef struct {
     int32_t shift;
     int32_t bits;
     int32_t is_signed;
@@ -219,13 +229,7 @@ typedef struct {
     double wheel_speed[FXP_WHEELS];
     double brake_pressure[FXP_WHEELS];
     double drive_torque[FXP_WHEELS];
-    double tf_last[8];
-    double tf_age[8];
-    double tf_rate[8];
-    double tf_slope[8];
-    double unseen[FXP_WHEELS];
-    double tf_dt;
-    double tf_decay;
+    host_torque_frames torque_frames;
     double acceleration;
     double wheel_speed_time;
     double wheel_speed_stamp;
@@ -253,6 +257,6 @@ typedef struct {
 } tick_state;
 
 /* every struct's size, in the table's order: the bindings check their layout */
-#define HOST_ABI_SIZES {sizeof(fxp_gains), sizeof(fxp_state), sizeof(fxp_fusion), sizeof(fxp_ecu_gains), sizeof(fxp_ecu_out), sizeof(host_params), sizeof(host_state), sizeof(host_wheel_out), sizeof(host_vehicle_out), sizeof(host_aid_params), sizeof(host_aid_state), sizeof(tick_signal), sizeof(tick_message), sizeof(tick_frame), sizeof(tick_input), sizeof(tick_calibration), sizeof(tick_clock), sizeof(tick_params), sizeof(tick_state)}
+#define HOST_ABI_SIZES {sizeof(fxp_gains), sizeof(fxp_state), sizeof(fxp_fusion), sizeof(fxp_ecu_gains), sizeof(fxp_ecu_out), sizeof(host_params), sizeof(host_state), sizeof(host_wheel_out), sizeof(host_vehicle_out), sizeof(host_aid_params), sizeof(host_aid_state), sizeof(host_torque_frames), sizeof(tick_signal), sizeof(tick_message), sizeof(tick_frame), sizeof(tick_input), sizeof(tick_calibration), sizeof(tick_clock), sizeof(tick_params), sizeof(tick_state)}
 
 #endif

@@ -37,6 +37,7 @@ HostParams, HostState = ctypes_struct("host_params"), ctypes_struct("host_state"
 VehicleOut, EcuGainsC = ctypes_struct("host_vehicle_out"), ctypes_struct("fxp_ecu_gains")
 FxpState, EcuOut = ctypes_struct("fxp_state"), ctypes_struct("fxp_ecu_out")
 AidParams, AidState = ctypes_struct("host_aid_params"), ctypes_struct("host_aid_state")
+TorqueFramesState = ctypes_struct("host_torque_frames")
 OUT_LEN = ctypes.sizeof(VehicleOut) // 8  # v, v_valid, wheels_used, 7 values a wheel
 _HEALTH = tuple(Health(i) for i in range(256))  # every combination of the bits, made once
 
@@ -60,8 +61,11 @@ def _load() -> tuple[ctypes.CDLL | None, str]:
     lib.host_aid_init.argtypes = [vp, vp]
     lib.host_aid_step.argtypes = [vp, vp, D, D, vp, vp, vp]
     lib.host_aid_run.argtypes = [vp, vp, I64, D, *[vp] * 10]
+    lib.host_torque_frames_init.argtypes = [vp]
+    lib.host_torque_frames_run.argtypes = [vp, I64, D, vp, vp, vp, vp]
     for fn in (lib.host_init, lib.host_vehicle_step, lib.host_vehicle_run, lib.fxp_ecu_init,
-               lib.fxp_ecu_step, lib.host_aid_init, lib.host_aid_step, lib.host_aid_run):
+               lib.fxp_ecu_step, lib.host_aid_init, lib.host_aid_step, lib.host_aid_run,
+               lib.host_torque_frames_init, lib.host_torque_frames_run):
         fn.restype = None
     return lib, ""
 
@@ -270,3 +274,35 @@ class CompiledAid:
         for k in ("v_hat", "v_valid", "v_wheel", "slip_hat", "health"):
             if cols[k] is not res[k]:
                 res[k][...] = cols[k]
+
+
+class CompiledTorqueFrames:
+    """:class:`~tireobs_can.core.torque_frames.TorqueFrames` (two sources: brake, drive) in
+    ``torque_frames.c``, the same numbers bit for bit, over a run's rows in one call."""
+
+    def __init__(self, wheels: int = WHEELS) -> None:
+        if not 1 <= wheels <= WHEELS:
+            raise ValueError(f"CompiledTorqueFrames: 1 to {WHEELS} wheels, not {wheels}")
+        self.lib = _require()
+        self.wheels = wheels
+        self.state = TorqueFramesState()
+        self.lib.host_torque_frames_init(ctypes.byref(self.state))
+
+    def run(self, t: np.ndarray, brake: np.ndarray, drive: np.ndarray,
+            t_prev: float | None = None) -> np.ndarray:
+        """Each wheel's unseen torque move (wheels, rows) from the brake's and the drive's
+        frames (wheels, rows; NaN: none in that row), TorqueFrames.step row by row."""
+        n = len(t)
+        pad = np.full((WHEELS - self.wheels, n), np.nan)  # (unused wheels: never a frame)
+        b = np.ascontiguousarray(np.vstack([brake, pad]), dtype=np.float64)
+        d = np.ascontiguousarray(np.vstack([drive, pad]), dtype=np.float64)
+        if b.shape != (WHEELS, n) or d.shape != (WHEELS, n):
+            raise ValueError(f"run: brake {brake.shape} and drive {drive.shape} must be "
+                             f"({self.wheels}, {n})")
+        tt = np.ascontiguousarray(t, dtype=np.float64)
+        out = np.empty((WHEELS, n))
+        self.lib.host_torque_frames_run(ctypes.byref(self.state), n,
+                                        math.nan if t_prev is None else t_prev,
+                                        tt.ctypes.data, b.ctypes.data, d.ctypes.data,
+                                        out.ctypes.data)
+        return out[:self.wheels]

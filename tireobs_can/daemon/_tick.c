@@ -33,10 +33,6 @@ enum { TX_NONE, TX_FD, TX_BUFFER }; /* the link is down (counted), a socket, a t
 #define MAX_INTERVAL 0.2 /* inputs.py */
 #define INTERVAL_GAIN 0.125
 #define STALE_INTERVALS 3.0
-#define DECAY_TIME 0.25 /* torque_frames.py */
-#define MIN_GAP 1e-3
-#define SLOPE_TIME 0.005
-#define LAG_TIME 0.008
 
 static uint8_t crc_table[256];
 
@@ -102,6 +98,19 @@ static void encode(const tick_message *m, const double *x, int counter, uint8_t 
     for (int k = 0; k < m->length; k++) out[k] = (uint8_t)(word >> (8 * k));
     out[1] = (uint8_t)((out[1] & 0xF0) | (counter & 0x0F));
     out[0] = crc8(out, m->length, m->data_ids);
+}
+
+/* the codec alone, for the tests' random frames and values (test_ctick.py) */
+int tick_decode(const tick_message *m, const uint8_t *data, int len, double *out)
+{
+    crc_init();
+    return decode(m, data, len, out);
+}
+
+void tick_encode(const tick_message *m, const double *x, int counter, uint8_t *out)
+{
+    crc_init();
+    encode(m, x, counter, out);
 }
 
 /* ---- the receiver (inputs.Inputs, e2e.CounterMonitor, inputs.RateMeter) -------------------- */
@@ -203,32 +212,6 @@ static void receive(const tick_params *p, tick_state *s, const tick_frame *f, do
 
 /* ---- the tick (EstimatorService.tick) ------------------------------------------------------- */
 
-static void torque_frames(tick_state *s, double dt, const double *frames)
-{ /* TorqueFrames.step with two sources (brake, drive), frames[source * 4 + wheel] */
-    dt = dt > 0.0 && isfinite(dt) ? dt : 0.0;
-    if (dt != s->tf_dt) {
-        s->tf_dt = dt;
-        s->tf_decay = exp(-dt / DECAY_TIME);
-    }
-    for (int w = 0; w < FXP_WHEELS; w++) s->unseen[w] = 0.0;
-    for (int k = 0; k < 2 * FXP_WHEELS; k++) {
-        int w = k % FXP_WHEELS;
-        double x = frames[k], a = s->tf_age[k] + dt, r = s->tf_rate[k] * s->tf_decay;
-        if (isfinite(x)) {
-            if (isfinite(s->tf_last[k])) {
-                double gap = py_max(a, MIN_GAP), moved = (x - s->tf_last[k]) / gap;
-                r = moved != 0.0 ? py_max(r, fabs(moved)) : 0.0;
-                s->tf_slope[k] += py_min(1.0, gap / SLOPE_TIME) * (moved - s->tf_slope[k]);
-            }
-            s->tf_last[k] = x;
-            a = 0.0;
-        }
-        s->tf_age[k] = a;
-        s->tf_rate[k] = r;
-        s->unseen[w] += r * a + fabs(s->tf_slope[k]) * LAG_TIME;
-    }
-}
-
 static int started(const tick_params *p, const tick_state *s)
 { /* Inputs.started */
     for (int i = 0; i < TICK_INPUTS; i++)
@@ -253,9 +236,9 @@ static void step(const tick_params *p, tick_state *s, double now, double dt)
         frames[FXP_WHEELS + w] = s->new_drive ? s->drive_torque[w] : NAN;
     }
     s->new_brake = s->new_drive = 0;
-    torque_frames(s, dt, frames);
+    host_torque_frames_step(&s->torque_frames, dt, frames);
     host_vehicle_step(&p->kernel, &s->kernel, dt, speeds, s->brake_pressure, s->drive_torque,
-                      s->unseen, &s->est);
+                      s->torque_frames.unseen, &s->est);
     host_vehicle_out *est = &s->est;
     if (p->has_aid) {
         double a = p->input[IN_ACCEL].length && fresh(s, IN_ACCEL, now) ? s->acceleration : NAN;
@@ -411,12 +394,7 @@ void tick_init(const tick_params *p, tick_state *s)
     }
     for (int w = 0; w < FXP_WHEELS; w++)
         s->wheel_speed[w] = s->brake_pressure[w] = s->drive_torque[w] = NAN;
-    for (int k = 0; k < 2 * FXP_WHEELS; k++) {
-        s->tf_last[k] = NAN;
-        s->tf_age[k] = s->tf_rate[k] = s->tf_slope[k] = 0.0;
-    }
-    s->tf_dt = 0.0;
-    s->tf_decay = 1.0;
+    host_torque_frames_init(&s->torque_frames);
     s->acceleration = NAN;
     s->wheel_speed_time = -INFINITY;
     s->wheel_speed_stamp = s->latency = NAN;
@@ -433,7 +411,7 @@ int64_t tick_run(const tick_params *p, tick_state *s, double now, double dt, int
                  int64_t misses, int rx_fd, const tick_frame *in, int64_t n_in, int tx,
                  int tx_fd, tick_frame *out, int64_t *n_out, int *closed)
 {
-    static uint8_t rx_buf[TICK_BATCH][80], rx_ctl[TICK_BATCH][64];
+    uint8_t rx_buf[TICK_BATCH][80], rx_ctl[TICK_BATCH][64]; /* (on the stack: reentrant) */
     struct mmsghdr msgs[TICK_BATCH];
     struct iovec iov[TICK_BATCH];
     int64_t got = 0, err = 0;
@@ -470,7 +448,7 @@ int64_t tick_run(const tick_params *p, tick_state *s, double now, double dt, int
     /* the due messages: a cycle's slot on the grid passed since the last tick */
     int64_t last = s->last_slot;
     s->last_slot = slot;
-    static uint8_t tx_buf[TICK_OUTPUTS][24];
+    uint8_t tx_buf[TICK_OUTPUTS][24];
     struct mmsghdr txm[TICK_OUTPUTS];
     struct iovec txv[TICK_OUTPUTS];
     int due[TICK_OUTPUTS], n_due = 0;

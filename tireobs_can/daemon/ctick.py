@@ -30,7 +30,7 @@ if TYPE_CHECKING:
     from tireobs_can.daemon.service import EstimatorService
     from tireobs_can.runtime.timing import Histogram, Pacer
 
-__all__ = ["TX_BUFFER", "TX_FD", "TX_NONE", "CTick", "bus_fds", "why_not"]
+__all__ = ["TX_BUFFER", "TX_FD", "TX_NONE", "CTick", "Codec", "bus_fds", "why_not"]
 
 TickParams, TickState = ctypes_struct("tick_params"), ctypes_struct("tick_state")
 TickFrame, TickMessage = ctypes_struct("tick_frame"), ctypes_struct("tick_message")
@@ -60,6 +60,10 @@ def _load() -> tuple[ctypes.CDLL | None, str]:
     lib.tick_run.restype = I64
     lib.tick_loop.argtypes = [VP, VP, VP, I64, ctypes.c_int, ctypes.c_int, ctypes.c_int, VP]
     lib.tick_loop.restype = I64
+    lib.tick_decode.argtypes = [VP, ctypes.c_char_p, ctypes.c_int, VP]
+    lib.tick_decode.restype = ctypes.c_int
+    lib.tick_encode.argtypes = [VP, VP, ctypes.c_int, VP]
+    lib.tick_encode.restype = None
     return lib, ""
 
 
@@ -101,6 +105,34 @@ def _message(codec: MessageCodec) -> Any:
         elif codec.name in OUTPUTS[:2]:  # an estimate not VALID must have a value to go out as
             raise ValueError(f"{codec.name}.{name}: no invalid value")
     return m
+
+
+class Codec:
+    """_tick.c's codec of one message (``decode``, ``encode``): the tests hold it against
+    :class:`~tireobs_can.protocol.network.MessageCodec`."""
+
+    def __init__(self, codec: MessageCodec) -> None:
+        assert _LIB is not None
+        self.lib, self.m = _LIB, _message(codec)
+        self.names = _signal_names(codec)
+        self._x = (D * len(self.names))()
+        self._frame = (ctypes.c_uint8 * 8)()
+
+    def decode(self, data: bytes) -> dict[str, float] | Reject:
+        """The signals' values (NaN: invalid), or why the frame is rejected."""
+        why = self.lib.tick_decode(ctypes.byref(self.m), bytes(data), len(data),
+                                   ctypes.byref(self._x))
+        return Reject(why) if why >= 0 else dict(zip(self.names, self._x))
+
+    def encode(self, values: dict[str, float | None], counter: int) -> bytes:
+        xs: list[Any] = []
+        for n in self.names:
+            x = values[n]
+            xs.append(math.nan if x is None else x)
+        self._x[:] = xs
+        self.lib.tick_encode(ctypes.byref(self.m), ctypes.byref(self._x), counter,
+                             ctypes.byref(self._frame))
+        return bytes(self._frame[:self.m.length])
 
 
 def why_not(svc: EstimatorService) -> str:

@@ -57,7 +57,7 @@ log = logging.getLogger("tireobs_can.service")
 STATUS_INTERVAL = 2.0  # s between STATUS= updates to systemd
 REOPEN = (0.05, 2.0)  # s: first and longest wait between attempts to reopen the bus
 VALID, STALE = int(Health.VALID), int(Health.STALE)  # plain ints: IntFlag operators are slow
-C_TICKS = 10  # ticks the C loop runs between two looks of this one (stop, bus, systemd, logs)
+C_TICKS = 50  # ticks the C loop runs at most between two looks of this one (stop, bus, logs)
 
 
 class EstimatorService:

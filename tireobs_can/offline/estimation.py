@@ -14,6 +14,7 @@ import itertools
 
 import numpy as np
 
+from tireobs_can.core import kernel
 from tireobs_can.core.acceleration import accel_params
 from tireobs_can.core.calibration import OnlineCalibration, calibration_columns, calibration_params
 from tireobs_can.core.estimator import Backend, Estimator, make_aid, make_estimator
@@ -74,7 +75,7 @@ class StreamEstimator:
         # each wheel's torque sources as frames (N m, NaN: none in that row), brake and drive,
         # and how far the torque may have moved since them (D30)
         self._frames: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        self._torque_frames: TorqueFrames | None = None
+        self._torque_frames: TorqueFrames | kernel.CompiledTorqueFrames | None = None
 
     def _hold(self, cols: dict[str, np.ndarray], name: str) -> np.ndarray:
         out = held(cols[name], self._held.get(name, 0.0))
@@ -107,13 +108,19 @@ class StreamEstimator:
     def _unseen(self, t: np.ndarray, suffixes: tuple[str, ...]) -> np.ndarray:
         """How far each wheel's torque may have moved since its sources' frames, at every row
         (D30): the TorqueFrames the daemon's tick steps, stepped row by row."""
+        prev = self._t_prev if self._t_prev is not None else float(t[0]) if len(t) else 0.0
         if self._torque_frames is None:
-            self._torque_frames = TorqueFrames(2, len(suffixes))
+            self._torque_frames = kernel.CompiledTorqueFrames(len(suffixes)) \
+                if self.backend != "python" and kernel.available() \
+                else TorqueFrames(2, len(suffixes))
+        if isinstance(self._torque_frames, kernel.CompiledTorqueFrames):  # (the same bits)
+            return self._torque_frames.run(
+                t, np.array([self._frames[s][0] for s in suffixes], dtype=np.float64),
+                np.array([self._frames[s][1] for s in suffixes], dtype=np.float64), prev)
         step = self._torque_frames.step
         brake = np.array([self._frames[s][0] for s in suffixes]).T.tolist()
         drive = np.array([self._frames[s][1] for s in suffixes]).T.tolist()
         out = np.zeros((len(t), len(suffixes)))
-        prev = self._t_prev if self._t_prev is not None else float(t[0]) if len(t) else 0.0
         for k, tk in enumerate(t.tolist()):
             out[k] = step(tk - prev, (brake[k], drive[k]))
             prev = tk
