@@ -298,6 +298,8 @@ class EstimatorService:
         fds = bus_fds(link.bus) if link.up else None
         out_fds = fds if out is link else (bus_fds(out.bus) if out.up else None)
         read = ct.s.frames_read
+        if not fds or fds[0] < 0:  # nothing to read yet (the bench's link: not connected)
+            max_ticks = 1
         n = ct.loop(pacer, self.phase if self.cfg.service.phase_lock else None, max_ticks,
                     fds[0] if fds else -1, TX_FD if out_fds and out_fds[1] >= 0 else TX_NONE,
                     out_fds[1] if out_fds else -1, pacer.lateness, self.latency)

@@ -25,10 +25,13 @@ from tireobs_can.tools.bench.live import LIVE_RUNS, live_run
 from tireobs_can.tools.bench.micro import codec_costs, observer_steps, tick_costs
 from tireobs_can.tools.bench.replay import replay_figures
 
-__all__ = ["TARGETS", "codec_costs", "live_run", "run_all", "table"]
+__all__ = ["C_TICK_TARGETS", "TARGETS", "codec_costs", "live_run", "run_all", "table"]
 
 TARGETS = {"step_us": 20.0, "cpu_pct": 25.0, "jitter_p99_us": 200.0, "miss_pct": 0.1,
            "latency_p99_us": 1000.0, "replay_wheel_steps_s": 1e6}
+# the C tick's (daemon/_tick.c), and its misses against cyclictest's in the same run
+C_TICK_TARGETS = {"cpu_pct": 5.0, "jitter_p99_us": 100.0, "miss_pct": 0.1,
+                  "latency_p99_us": 300.0, "miss_vs_cyclictest": 1.5}
 
 
 def run_all(duration: float = 60.0, replay_hours: float = 1.0, repeat: int = 5,
@@ -106,8 +109,13 @@ def table(res: dict[str, Any]) -> str:
                 ("latency_p99_us", "input-to-estimate latency p99 (us)", "latency_p99_us")):
             ours, naive = r[fig], naive_live[fig]
             ratio = f"{naive / ours:.1f}x" if ours > 0 else "-"
-            rows.append(f"| {label}, {key} | {ours:.2f} | {naive:.2f} | {ratio} | "
-                        f"<= {TARGETS[target]:g} |")
+            goal = f"<= {(C_TICK_TARGETS if 'C tick' in key else TARGETS)[target]:g}"
+            if fig == "miss_pct" and "C tick" in key:
+                cyc = res.get("baseline", {}).get(f"cyclictest (C), {key.split(', ')[-1]}")
+                if cyc is not None:  # (no more than 1.5 times the kernel's own in this run)
+                    goal += (f" and <= {C_TICK_TARGETS['miss_vs_cyclictest']:g} x "
+                             f"cyclictest's {cyc['miss_pct']:.2f}")
+            rows.append(f"| {label}, {key} | {ours:.2f} | {naive:.2f} | {ratio} | {goal} |")
         rows.append(f"| latency p50 / p99.9 / max (us), {key} | {r['latency_p50_us']:.0f} / "
                     f"{r['latency_p999_us']:.0f} / {r['latency_max_us']:.0f} | "
                     f"{naive_live['latency_p50_us']:.0f} / {naive_live['latency_p999_us']:.0f} "

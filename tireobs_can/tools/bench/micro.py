@@ -11,6 +11,7 @@ from cantools.autosar import compute_profile2_crc
 from tireobs_can.config import Config, ServiceConfig
 from tireobs_can.core import kernel
 from tireobs_can.core.estimator import make_estimator
+from tireobs_can.daemon import ctick
 from tireobs_can.daemon.service import EstimatorService
 from tireobs_can.protocol.inputs import Inputs
 from tireobs_can.protocol.network import Network, wheel_signals
@@ -111,4 +112,21 @@ def tick_costs(net: Network, repeat: int) -> dict[str, float]:
         out["compiled kernel" if compiled else "python float reference"] = (
             per_call(tick, 3000, repeat) * 1e6)
         svc.bus.shutdown()
+    if ctick.why_not(svc) == "":  # the C tick: one call, frames in and out through memory
+        host = EstimatorService(Config(), NullBus(), net)
+        c_tick = ctick.CTick(host, "record")
+        for name in ("BrakePressures", "DriveTorque"):
+            codec = net[name]
+            c_tick.run_frames(0.0, 1e-3, 0, 0, [(codec.frame_id, codec.encode(
+                dict.fromkeys(wheel_signals(name), 5.0)), None, 0)])
+        clock = {"k": 0}
+
+        def c_step(ct: ctick.CTick = c_tick, clock: dict[str, int] = clock) -> None:
+            k = clock["k"] = clock["k"] + 1
+            batch = [(ws.frame_id, frames[k & 15], None, 0)]
+            if k % 10 == 0:
+                batch.append((acc.frame_id, readings[(k // 10) & 15], None, 0))
+            ct.run_frames(1e-3 * k, 1e-3, k, 0, batch)
+        out["C tick (with its Python wrapper)"] = per_call(c_step, 3000, repeat) * 1e6
+        host.bus.shutdown()
     return out
