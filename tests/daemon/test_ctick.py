@@ -13,6 +13,7 @@ from types import SimpleNamespace
 import can
 import numpy as np
 import pytest
+from capture_bus import CaptureBus
 
 from firmware_sim.bus_node import PlantNode
 from firmware_sim.faults import FaultInjector, FaultKind, FaultSpec
@@ -31,20 +32,6 @@ NET = Network()
 INPUTS = ("WheelSpeeds", "BrakePressures", "DriveTorque", "VehicleAccel")
 
 
-class Capture(can.BusABC):
-    """A bus that keeps what is sent and receives nothing."""
-
-    def __init__(self) -> None:
-        super().__init__(channel="capture")
-        self.frames: list[tuple[int, bytes]] = []
-
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        self.frames.append((msg.arbitration_id, bytes(msg.data)))
-
-    def _recv_internal(self, timeout: float | None) -> tuple[None, bool]:
-        return None, False
-
-
 def _frames(name: str, seed: int, periods: dict[str, float] | None = None
             ) -> list[tuple[float, int, bytes, int]]:
     """A plant run's input frames with faults of every kind, and some the checks must
@@ -53,7 +40,7 @@ def _frames(name: str, seed: int, periods: dict[str, float] | None = None
     faults = FaultInjector([FaultSpec(k, 0.01, INPUTS) for k in FaultKind
                             if k is not FaultKind.OUTAGE]
                            + [FaultSpec(FaultKind.OUTAGE, 0.0005, ("WheelSpeeds",))], seed=seed)
-    node = PlantNode(Capture(), load_scenario(name), faults=faults, periods=periods)
+    node = PlantNode(CaptureBus(), load_scenario(name), faults=faults, periods=periods)
     rng = np.random.default_rng(seed)
     out = []
     for msg in node.record_offline():
@@ -92,7 +79,7 @@ def _ticks(frames: list[tuple[float, int, bytes, int]], seed: int):
 
 def _service() -> EstimatorService:
     """A service on a network of its own (a codec's transmit counter is the codec's)."""
-    return EstimatorService(Config(service=ServiceConfig(interface="virtual")), Capture(),
+    return EstimatorService(Config(service=ServiceConfig(interface="virtual")), CaptureBus(),
                             Network())
 
 
@@ -114,13 +101,13 @@ def _run_both(frames: list[tuple[float, int, bytes, int]], seed: int
             py.on_frame(can.Message(timestamp=stamp, arbitration_id=fid, data=data,
                                     is_remote_frame=bool(flags & ctick.FLAGS["remote"]),
                                     is_extended_id=False), now)
-        before = len(py.bus.frames)
+        before = len(py.bus.sent)
         py.tick(now, dt)
         sent_c += ct.run_frames(now, dt, slot, missed,
                                 [(fid, data, stamp, flags) for stamp, fid, data, flags in batch])
-        assert bool(ct.s.diag_due) == any(f[0] == diag for f in py.bus.frames[before:])
+        assert bool(ct.s.diag_due) == any(f[0] == diag for f in py.bus.sent[before:])
     ct.sync()
-    return [f for f in py.bus.frames if f[0] != diag], sent_c, py, c
+    return [f for f in py.bus.sent if f[0] != diag], sent_c, py, c
 
 
 @pytest.mark.parametrize(("name", "seed", "periods"), [

@@ -23,6 +23,7 @@ from dataclasses import fields
 from functools import cache
 from typing import Any
 
+from tireobs_can import build_id
 from tireobs_can.core.acceleration import AccelParams
 from tireobs_can.core.ecu import IO_FIELDS, Fault
 from tireobs_can.core.fixed import (
@@ -253,3 +254,19 @@ def ctypes_struct(name: str) -> type[ctypes.Structure]:
         n = _count(count)
         members.append((field, base * n if n else base))
     return type(name, (ctypes.Structure,), {"_fields_": members})
+
+
+
+def load(library: str) -> tuple[ctypes.CDLL | None, str]:
+    """A compiled library of these structs ("core/_kernel", "daemon/_tick"), or None and why
+    not: not built, built from other sources (build_id), or a layout that disagrees with
+    this table (never used)."""
+    lib, why = build_id.load(library)
+    if lib is None:
+        return None, why
+    lib.host_sizeof.restype = ctypes.c_int64
+    lib.host_sizeof.argtypes = [ctypes.c_int]
+    for which, name in enumerate(STRUCTS):
+        if lib.host_sizeof(which) != ctypes.sizeof(ctypes_struct(name)):
+            return None, f"{library}.c and core/abi.py disagree on {name}: rebuild"
+    return lib, ""

@@ -23,8 +23,8 @@ from typing import cast
 
 import numpy as np
 
-from tireobs_can import build_id
-from tireobs_can.core.abi import STRUCTS, WHEELS, ctypes_struct
+from tireobs_can.core.abi import WHEELS, ctypes_struct
+from tireobs_can.core.abi import load as abi_load
 from tireobs_can.core.acceleration import AccelParams
 from tireobs_can.core.ecu import EcuGains, EcuOutput
 from tireobs_can.core.fixed import FixedFusion, FixedGains
@@ -44,14 +44,9 @@ _HEALTH = tuple(Health(i) for i in range(256))  # every combination of the bits,
 
 def _load() -> tuple[ctypes.CDLL | None, str]:
     """The library, or None and why not (the float reference then runs)."""
-    lib, why = build_id.load("core/_kernel")
+    lib, why = abi_load("core/_kernel")
     if lib is None:
         return None, why
-    lib.host_sizeof.restype = I64
-    lib.host_sizeof.argtypes = [ctypes.c_int]
-    for which, name in enumerate(STRUCTS):  # a layout that disagrees is never used
-        if lib.host_sizeof(which) != ctypes.sizeof(ctypes_struct(name)):
-            return None, f"_kernel.c and core/abi.py disagree on {name}: rebuild"
     vp = ctypes.c_void_p
     lib.host_init.argtypes = [vp, vp]
     lib.host_vehicle_step.argtypes = [vp, vp, D, vp, vp, vp, vp, vp]

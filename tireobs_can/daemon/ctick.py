@@ -17,9 +17,9 @@ import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
-from tireobs_can import build_id
 from tireobs_can.core import kernel
-from tireobs_can.core.abi import STRUCTS, ctypes_struct
+from tireobs_can.core.abi import ctypes_struct
+from tireobs_can.core.abi import load as abi_load
 from tireobs_can.core.calibration import UNUSABLE, OnlineCalibration
 from tireobs_can.core.types import VehicleEstimate, WheelEstimate
 from tireobs_can.errors import Reject
@@ -45,14 +45,9 @@ DRAIN = 200  # ticks of calibration records before they are fed to it (the ring 
 
 
 def _load() -> tuple[ctypes.CDLL | None, str]:
-    lib, why = build_id.load("daemon/_tick")
+    lib, why = abi_load("daemon/_tick")
     if lib is None:
         return None, why
-    lib.host_sizeof.restype = I64
-    lib.host_sizeof.argtypes = [ctypes.c_int]
-    for which, name in enumerate(STRUCTS):
-        if lib.host_sizeof(which) != ctypes.sizeof(ctypes_struct(name)):
-            return None, f"_tick.c and core/abi.py disagree on {name}: rebuild"
     lib.tick_init.argtypes = [VP, VP]
     lib.tick_init.restype = None
     lib.tick_run.argtypes = [VP, VP, D, D, I64, I64, ctypes.c_int, VP, I64, ctypes.c_int,
