@@ -10,6 +10,7 @@
 #include <stdint.h>
 
 #include "host_abi.h"
+#include "host_ops.h"
 
 #include "fxp.c" /* one translation unit: the compiler inlines across them */
 #include "fxp_ecu.c"
@@ -20,8 +21,6 @@
 #define TIREOBS_SOURCE_HASH "unknown"
 #endif
 
-static double minf(double a, double b) { return b < a ? b : a; }
-static double maxf(double a, double b) { return b > a ? b : a; }
 
 static int32_t qf(double x, int frac)
 { /* fixed.q: float to saturated fixed point; rint is Python's round (ties to even) */
@@ -35,7 +34,7 @@ static int32_t qf(double x, int frac)
 static int32_t host_steps(const host_params *p, host_state *st, double dt)
 { /* whole nominal steps of dt and the time left over before it */
     if (!(dt > 0.0) || !isfinite(dt)) return 0;
-    double t = dt + st->t_rem, n = rint(minf(t / p->max_step, 1e15));
+    double t = dt + st->t_rem, n = rint(py_min(t / p->max_step, 1e15));
     if (n >= (double)FXP_STEP_CAP) { /* beyond any gap: the observers restart alike */
         st->t_rem = 0.0;
         return (int32_t)FXP_STEP_CAP;
@@ -46,9 +45,9 @@ static int32_t host_steps(const host_params *p, host_state *st, double dt)
 
 static void wheel_estimate(const host_params *p, const fxp_state *o, host_wheel_out *e)
 {
-    double w = o->w / 65536.0, v = minf(o->v / 65536.0, FXP_MAX_SPEED), rw = p->radius * w;
+    double w = o->w / 65536.0, v = py_min(o->v / 65536.0, FXP_MAX_SPEED), rw = p->radius * w;
     e->omega = w; e->v = v; e->force = o->f / 16.0;
-    e->slip = (rw - v) / maxf(maxf(v, rw), p->low_speed);
+    e->slip = (rw - v) / py_max(py_max(v, rw), p->low_speed);
     e->theta1 = o->th1 / 16.0; e->theta2 = o->th2 / 65536.0;
     e->health = fxp_health(&p->gains, o);
 }
@@ -60,8 +59,8 @@ static int wheel_step(const host_params *p, fxp_state *o, int32_t n, double whee
    * trusted */
     int has_y = isfinite(wheel_speed);
     int32_t t_q = isfinite(torque)
-        ? qf(maxf(minf(torque, FXP_TORQUE_MAX), -FXP_TORQUE_MAX), 4) : o->torque;
-    int32_t u_q = unseen > 0.0 ? qf(minf(unseen, FXP_TORQUE_MAX), 4) : 0;
+        ? qf(py_max(py_min(torque, FXP_TORQUE_MAX), -FXP_TORQUE_MAX), 4) : o->torque;
+    int32_t u_q = unseen > 0.0 ? qf(py_min(unseen, FXP_TORQUE_MAX), 4) : 0;
     fxp_step_n(&p->gains, o, n, has_y, has_y ? qf(wheel_speed, 16) : 0, t_q, u_q);
     wheel_estimate(p, o, e);
     return fxp_trusted(&p->gains, o);
@@ -86,7 +85,7 @@ void host_vehicle_step(const host_params *p, host_state *st, double dt,
         double bp = isfinite(brake_pressure[i]) ? brake_pressure[i] : 0.0;
         host_wheel_out *e = &out->wheel[i];
         trusted[i] = wheel_step(p, &st->wheel[i], n, wheel_speed[i],
-                                drive_torque[i] - p->brake_gain * maxf(bp, 0.0),
+                                drive_torque[i] - p->brake_gain * py_max(bp, 0.0),
                                 unseen ? unseen[i] : 0.0, e)
                      && ((int)e->health & (FXP_VALID | FXP_STANDSTILL));
     }

@@ -11,10 +11,7 @@
 #include <stdint.h>
 
 #include "host_abi.h"
-
-/* Python's min(a, b) and max(a, b): the first unless the second compares below (above) it */
-static double py_min(double a, double b) { return b < a ? b : a; }
-static double py_max(double a, double b) { return b > a ? b : a; }
+#include "host_ops.h"
 
 static int offset_known(const host_aid_params *p, const host_aid_state *s)
 {

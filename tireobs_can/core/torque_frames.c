@@ -5,14 +5,12 @@
 #include <stdint.h>
 
 #include "host_abi.h"
+#include "host_ops.h"
 
 #define TF_DECAY_TIME 0.25 /* torque_frames.py's DECAY_TIME, MIN_GAP, SLOPE_TIME, LAG_TIME */
 #define TF_MIN_GAP 1e-3
 #define TF_SLOPE_TIME 0.005
 #define TF_LAG_TIME 0.008
-
-static double tf_min(double a, double b) { return b < a ? b : a; } /* Python's min, max */
-static double tf_max(double a, double b) { return b > a ? b : a; }
 
 void host_torque_frames_init(host_torque_frames *tf)
 {
@@ -38,9 +36,9 @@ void host_torque_frames_step(host_torque_frames *tf, double dt, const double *fr
         double x = frames[k], a = tf->age[k] + dt, r = tf->rate[k] * tf->decay;
         if (isfinite(x)) {
             if (isfinite(tf->last[k])) {
-                double gap = tf_max(a, TF_MIN_GAP), moved = (x - tf->last[k]) / gap;
-                r = moved != 0.0 ? tf_max(r, fabs(moved)) : 0.0; /* (unchanged: a plateau) */
-                tf->slope[k] += tf_min(1.0, gap / TF_SLOPE_TIME) * (moved - tf->slope[k]);
+                double gap = py_max(a, TF_MIN_GAP), moved = (x - tf->last[k]) / gap;
+                r = moved != 0.0 ? py_max(r, fabs(moved)) : 0.0; /* (unchanged: a plateau) */
+                tf->slope[k] += py_min(1.0, gap / TF_SLOPE_TIME) * (moved - tf->slope[k]);
             }
             tf->last[k] = x;
             a = 0.0;

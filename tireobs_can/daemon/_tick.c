@@ -52,6 +52,8 @@ static uint8_t crc8(const uint8_t *d, int n, const int32_t *ids)
     return crc_table[v ^ (uint8_t)ids[d[1] & 0x0F]] ^ 0xFF;
 }
 
+static uint64_t field_mask(int bits) { return bits >= 64 ? ~0ULL : (1ULL << bits) - 1; }
+
 static int64_t floor_div(int64_t a, int64_t b)
 { /* Python's a // b (b > 0) */
     int64_t q = a / b;
@@ -68,8 +70,7 @@ static int decode(const tick_message *m, const uint8_t *d, int len, double *out)
     for (int k = len - 1; k >= 0; k--) word = (word << 8) | d[k];
     for (int i = 0; i < m->n_signals; i++) {
         const tick_signal *s = &m->signal[i];
-        uint64_t mask = s->bits >= 64 ? ~0ULL : (1ULL << s->bits) - 1;
-        int64_t raw = (int64_t)((word >> s->shift) & mask);
+        int64_t raw = (int64_t)((word >> s->shift) & field_mask(s->bits));
         if (s->is_signed && (raw >> (s->bits - 1)) & 1) raw -= (int64_t)1 << s->bits;
         double x = (double)raw * s->scale + s->offset;
         if (s->has_invalid && raw == s->invalid_raw) {
@@ -92,8 +93,7 @@ static void encode(const tick_message *m, const double *x, int counter, uint8_t 
         v = isfinite(v) ? py_min(py_max(v, s->lo), s->hi)
                         : (double)s->invalid_raw * s->scale + s->offset;
         int64_t raw = (int64_t)rint((v - s->offset) / s->scale);
-        uint64_t mask = s->bits >= 64 ? ~0ULL : (1ULL << s->bits) - 1;
-        word |= ((uint64_t)raw & mask) << s->shift;
+        word |= ((uint64_t)raw & field_mask(s->bits)) << s->shift;
     }
     for (int k = 0; k < m->length; k++) out[k] = (uint8_t)(word >> (8 * k));
     out[1] = (uint8_t)((out[1] & 0xF0) | (counter & 0x0F));
@@ -277,7 +277,7 @@ static void step(const tick_params *p, tick_state *s, double now, double dt)
     s->speed_valid = est->v_valid != 0.0 && fresh(s, IN_WHEEL_SPEED, now);
 }
 
-static void values(const tick_params *p, const tick_state *s, int k, int64_t misses, double *x)
+static void values(const tick_state *s, int k, int64_t misses, double *x)
 { /* payloads.tire_forces, vehicle_speed, status */
     const host_vehicle_out *e = &s->est;
     int64_t rejected = 0;
@@ -300,7 +300,6 @@ static void values(const tick_params *p, const tick_state *s, int k, int64_t mis
         x[7] = (double)(rejected % 256);
         break;
     }
-    (void)p;
 }
 
 /* ---- frames in and out ---------------------------------------------------------------------- */
@@ -451,7 +450,7 @@ int64_t tick_run(const tick_params *p, tick_state *s, double now, double dt, int
     uint8_t tx_buf[TICK_OUTPUTS][24];
     struct mmsghdr txm[TICK_OUTPUTS];
     struct iovec txv[TICK_OUTPUTS];
-    int due[TICK_OUTPUTS], n_due = 0;
+    int due[TICK_OUTPUTS], n_due = 0, forces_due = 0;
     s->diag_due = 0;
     for (int k = 0; k < TICK_OUTPUTS; k++) {
         int64_t every = p->every[k], phase = p->phase[k];
@@ -462,9 +461,10 @@ int64_t tick_run(const tick_params *p, tick_state *s, double now, double dt, int
             s->diag_due = 1;
             continue;
         }
+        forces_due |= k == OUT_FORCES;
         double x[TICK_SIGNALS];
         tick_frame f;
-        values(p, s, k, misses, x);
+        values(s, k, misses, x);
         memset(&f, 0, sizeof f);
         f.frame_id = p->output[k].frame_id;
         f.length = p->output[k].length;
@@ -499,9 +499,7 @@ int64_t tick_run(const tick_params *p, tick_state *s, double now, double dt, int
         s->tx_errors += n_due - sent;
     }
     s->latency = NAN; /* EstimatorService._add_latency: at the forces' send */
-    if (s->got_wheel_speed && p->output[OUT_FORCES].length
-        && floor_div(slot - p->phase[OUT_FORCES], p->every[OUT_FORCES])
-               != floor_div(last - p->phase[OUT_FORCES], p->every[OUT_FORCES])) {
+    if (s->got_wheel_speed && forces_due) {
         double age = wall_clock() - s->wheel_speed_stamp; /* telemetry.since */
         s->latency = isfinite(age) && 0.0 <= age && age < 1.0
             ? age : monotonic() - s->wheel_speed_time; /* (no stamp: from the socket read) */

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 from tireobs_can.core import kernel
-from tireobs_can.core.abi import ctypes_struct
+from tireobs_can.core.abi import CONSTANTS, ctypes_struct
 from tireobs_can.core.abi import load as abi_load
 from tireobs_can.core.calibration import UNUSABLE, OnlineCalibration
 from tireobs_can.core.types import VehicleEstimate, WheelEstimate
@@ -204,24 +204,14 @@ class CTick:
         p.unusable = int(UNUSABLE)
         p.brake_gain = svc.cfg.brake_gain
         self.lib.tick_init(ctypes.byref(p), ctypes.byref(s))
-        self._out = (TickFrame * 4)()
-        self._in = (TickFrame * 64)()
+        self._out = (TickFrame * int(CONSTANTS["TICK_OUTPUTS"]))()
+        self._in = (TickFrame * int(CONSTANTS["TICK_BATCH"]))()
         self._n_out, self._closed = I64(), ctypes.c_int()
         a = ctypes.addressof
         self._args = (a(p), a(s))
         self._tail = (a(self._out), a(self._n_out), a(self._closed))
         self.closed = False  # the last run's sender went away (a record socket's EOF)
         self.clock = TickClock()
-
-    def run(self, now: float, dt: float, slot: int, misses: int, rx_fd: int, tx: int,
-            tx_fd: int) -> int:
-        """One tick on the sockets: the frames read, or -errno of a failed read."""
-        n = self.lib.tick_run(*self._args, now, dt, slot, misses, rx_fd, None, 0, tx, tx_fd,
-                              *self._tail)
-        self.closed = bool(self._closed.value)
-        if self.s.n_calibration >= DRAIN:
-            self.drain_calibration(self.svc.calibration)
-        return int(n)
 
     def loop(self, pacer: Pacer, phase: PhaseLock | None, max_ticks: int, rx_fd: int, tx: int,
              tx_fd: int, lateness: Histogram, latency: Histogram) -> int:
@@ -250,8 +240,7 @@ class CTick:
             lateness.add(x)
         for x in c.latency[:c.n_latency]:
             latency.add(x)
-        if self.s.n_calibration >= DRAIN:
-            self.drain_calibration(self.svc.calibration)
+        self._drain_when_full()
         return int(n)
 
     def run_frames(self, now: float, dt: float, slot: int, misses: int,
@@ -267,12 +256,15 @@ class CTick:
             f.data[:f.length] = list(data[:8])
         self.lib.tick_run(*self._args, now, dt, slot, misses, -1, ctypes.addressof(buf),
                           len(frames), TX_BUFFER, -1, *self._tail)
-        if self.s.n_calibration >= DRAIN:
-            self.drain_calibration(self.svc.calibration)
+        self._drain_when_full()
         return [(self._out[j].frame_id, bytes(self._out[j].data[:self._out[j].length]))
                 for j in range(self._n_out.value)]
 
     # -- what the service reports ----------------------------------------------------------
+
+    def _drain_when_full(self) -> None:
+        if self.s.n_calibration >= DRAIN:
+            self.drain_calibration(self.svc.calibration)
 
     def drain_calibration(self, calibration: OnlineCalibration | None) -> None:
         """The ticks' calibration inputs since the last drain, into ``calibration``."""
