@@ -18,8 +18,8 @@ from firmware_sim.abs import AbsConfig
 from firmware_sim.plant import VehicleParams
 from firmware_sim.scenario import WHEELS, Profile, RoadChange, Scenario
 from firmware_sim.sensors import WheelSpeedSensorConfig
-from firmware_sim.tire import SURFACES
 from tireobs_can.core.params import DEFAULT_BRAKE_GAIN
+from tireobs_can.core.tire import SURFACES
 
 SHAPES = ("step", "ramp", "square", "sine", "chirp", "abs")
 SENSORS = {  # the shipped scenarios' wheel-speed sensor models

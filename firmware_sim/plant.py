@@ -22,7 +22,7 @@ from typing import Protocol
 
 import numpy as np
 
-from firmware_sim.tire import magic_formula
+from tireobs_can.core.tire import magic_formula
 
 N_WHEELS = 4
 G = 9.81  # m/s^2

@@ -18,9 +18,9 @@ import numpy as np
 from firmware_sim.abs import AbsConfig
 from firmware_sim.plant import VehicleParams
 from firmware_sim.sensors import AccelerometerConfig, WheelSpeedSensorConfig
-from firmware_sim.tire import SURFACES
 from tireobs_can import fields as checks
 from tireobs_can.config import read_yaml
+from tireobs_can.core.tire import SURFACES
 from tireobs_can.core.vehicle import DEFAULT_BRAKE_GAIN, WHEELS
 from tireobs_can.errors import ScenarioError
 

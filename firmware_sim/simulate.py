@@ -17,7 +17,7 @@ from firmware_sim.abs import AbsModulator
 from firmware_sim.plant import N_WHEELS, G, Plant, PlantState
 from firmware_sim.scenario import WHEELS, Scenario
 from firmware_sim.sensors import SensorSuite
-from firmware_sim.tire import SURFACES, MagicFormula, mu_arrays
+from tireobs_can.core.tire import SURFACES, MagicFormula, mu_arrays
 from tireobs_can.errors import ScenarioError
 
 

@@ -18,11 +18,11 @@ PACKAGE = Path(__file__).parent
 SOURCES = {
     "core/_kernel": ("core/_kernel.c", "core/fxp.c", "core/fxp_ecu.c", "core/fxp.h",
                      "core/fxp_ops.h", "core/fxp_abi.h", "core/host_abi.h", "core/aid.c",
-                     "core/torque_frames.c", "core/host_ops.h"),
+                     "core/torque_frames.c", "core/host_ops.h", "core/friction.c"),
     # the daemon's tick in C: the kernel's sources in one translation unit with it
     "daemon/_tick": ("daemon/_tick.c", "core/_kernel.c", "core/fxp.c", "core/fxp_ecu.c",
                      "core/fxp.h", "core/fxp_ops.h", "core/fxp_abi.h", "core/host_abi.h",
-                     "core/aid.c", "core/torque_frames.c", "core/host_ops.h"),
+                     "core/aid.c", "core/torque_frames.c", "core/host_ops.h", "core/friction.c"),
     "offline/_csvfmt": ("offline/_csvfmt.c",),
 }
 

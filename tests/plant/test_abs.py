@@ -8,7 +8,7 @@ import pytest
 from firmware_sim.abs import Phase
 from firmware_sim.scenario import load_scenario
 from firmware_sim.simulate import Simulation
-from firmware_sim.tire import SURFACES, peak_slip
+from tireobs_can.core.tire import SURFACES, peak_slip
 
 
 @pytest.mark.parametrize("name, surface", [("abs_cycling", "dry"), ("wet_abs", "wet")])

@@ -10,7 +10,7 @@ import pytest
 from firmware_sim.lap_cache import load_lap, precomputed_lap
 from firmware_sim.scenario import parse_scenario
 from firmware_sim.simulate import Simulation, run, run_batch
-from firmware_sim.tire import SURFACES, peak_slip
+from tireobs_can.core.tire import SURFACES, peak_slip
 from tireobs_can.errors import ScenarioError
 
 

@@ -16,6 +16,7 @@
 #include "fxp_ecu.c"
 #include "aid.c" /* the accelerometer aid (acceleration.py's twin) */
 #include "torque_frames.c" /* D30 (torque_frames.py's twin) */
+#include "friction.c" /* the road's grip (friction.py's twin) */
 
 #ifndef TIREOBS_SOURCE_HASH
 #define TIREOBS_SOURCE_HASH "unknown"

@@ -35,6 +35,7 @@ from tireobs_can.core.fixed import (
     FixedFusion,
     FixedGains,
 )
+from tireobs_can.core.friction import FrictionParams
 from tireobs_can.core.params import DESIGNS, LEARN_CAP, MAX_SPEED, WINDOW_CAP
 from tireobs_can.core.types import NOT_VALID, Health
 from tireobs_can.errors import Reject
@@ -98,6 +99,18 @@ STRUCTS: dict[str, list[Field]] = {
         ("latest_wheel_speed", "f64", WHEELS), ("torque_lp", "f64", WHEELS),
         ("n_learnt", "i64", 0),
         *_i32("tracking", "quiet_before", "prev_valid", "balance_ok", "primed")],
+    # the road's grip (friction.c, FrictionEstimator's twin): FrictionParams' fields, in order,
+    # the curve family's tables (curve-major), and the wheels' fit (wheel, sum, curve)
+    "host_friction_params": [
+        *((f.name, "f64", 0) for f in fields(FrictionParams)),
+        ("d", "f64", "FRICTION_CURVES"), ("mu", "f64", "FRICTION_TABLE"),
+        ("slope", "f64", "FRICTION_TABLE"), ("edges", "f64", 5),
+        *_i32("n_curves", "n_slips", "wheels")],
+    "host_friction_state": [
+        ("sums", "f64", "FRICTION_SUMS"),
+        *((n, "f64", WHEELS) for n in ("weight", "reached", "mu_used", "mu_max", "mu_lo",
+                                       "mu_hi")),
+        ("state", "i32", WHEELS), *((n, "f64", 0) for n in ("v_prev", "a_est"))],
     # D30's torque frames (torque_frames.c, TorqueFrames' twin): two sources a wheel (brake,
     # drive), source-major
     "host_torque_frames": [
@@ -165,6 +178,10 @@ CONSTANTS: dict[str, int | float] = {
     "FXP_RECIP_C2": RECIP_C2,  # ... minus C2 d (Q29)
     "FXP_MAX_SPEED": MAX_SPEED,  # m/s: bound of every speed estimate
     "FXP_TORQUE_MAX": TORQUE_MAX,  # N m: the float boundary's torque bound
+    "FRICTION_CURVES": 64,  # the grip's candidate curves, at most
+    "FRICTION_SLIPS": 128,  # points of each curve's slip grid, at most
+    "FRICTION_TABLE": 64 * 128,
+    "FRICTION_SUMS": WHEELS * 3 * 64,
     "TICK_SIGNALS": 8,  # signals of a message but its CRC and counter, at most
     "TICK_INPUTS": 4,  # WheelSpeeds, BrakePressures, DriveTorque, VehicleAccel
     "TICK_OUTPUTS": 4,  # TireForces, VehicleSpeedEst, EstimatorStatus, EstimatorDiag

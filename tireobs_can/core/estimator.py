@@ -13,6 +13,7 @@ with a warning that says why. ``fixed=True`` insists on the integer arithmetic: 
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Sequence
 from typing import Literal, Protocol
@@ -21,6 +22,7 @@ import numpy as np
 
 from tireobs_can.core import kernel
 from tireobs_can.core.acceleration import AccelerationAid, AccelParams
+from tireobs_can.core.friction import FrictionEstimator, FrictionParams, Grip
 from tireobs_can.core.params import DEFAULT_BRAKE_GAIN, FusionParams, ObserverParams
 from tireobs_can.core.types import VehicleEstimate
 from tireobs_can.core.vehicle import VehicleEstimator
@@ -71,6 +73,28 @@ def make_aid(params: AccelParams, backend: Backend = "auto") -> Aid:
     if backend != "python" and kernel.available():
         return kernel.CompiledAid(params)
     return AccelerationAid(params)
+
+
+class GripEstimator(Protocol):
+    """The road's grip, either backend (friction.FrictionEstimator, kernel.CompiledFriction)."""
+
+    def reset(self) -> None: ...
+
+    def step(self, dt: float, force: Sequence[float], slip: Sequence[float],
+             health: Sequence[int], v: float, accel: float = math.nan) -> Grip: ...
+
+    def run_columns(self, t: np.ndarray, force: np.ndarray, slip: np.ndarray,
+                    health: np.ndarray, v: np.ndarray, accel: np.ndarray | None = None,
+                    t_prev: float | None = None) -> dict[str, np.ndarray]: ...
+
+
+def make_grip(params: FrictionParams, wheels: int = 4, backend: Backend = "auto"
+              ) -> GripEstimator:
+    """The road's grip: compiled (friction.c) where the kernel is, else its reference (the
+    same numbers bit for bit, tests/core/test_friction.py)."""
+    if backend != "python" and kernel.available():
+        return kernel.CompiledFriction(params, wheels)
+    return FrictionEstimator(params, wheels)
 
 
 class Estimator:

@@ -119,6 +119,52 @@ typedef struct {
 } host_aid_state;
 
 typedef struct {
+    double normal_load;
+    double mass;
+    double cog_height;
+    double wheelbase;
+    double min_speed;
+    double d_min;
+    double d_max;
+    double d_step;
+    double slip_max;
+    double slip_step;
+    double min_mu;
+    double sigma_mu;
+    double sigma_v;
+    double fit_time;
+    double sample_time;
+    double slip_offset;
+    double chi2;
+    double misfit;
+    double min_weight;
+    double width_max;
+    double peak_tol;
+    double hold_decay;
+    double accel_time;
+    double d[FRICTION_CURVES];
+    double mu[FRICTION_TABLE];
+    double slope[FRICTION_TABLE];
+    double edges[5];
+    int32_t n_curves;
+    int32_t n_slips;
+    int32_t wheels;
+} host_friction_params;
+
+typedef struct {
+    double sums[FRICTION_SUMS];
+    double weight[FXP_WHEELS];
+    double reached[FXP_WHEELS];
+    double mu_used[FXP_WHEELS];
+    double mu_max[FXP_WHEELS];
+    double mu_lo[FXP_WHEELS];
+    double mu_hi[FXP_WHEELS];
+    int32_t state[FXP_WHEELS];
+    double v_prev;
+    double a_est;
+} host_friction_state;
+
+typedef struct {
     double last[8];
     double age[8];
     double rate[8];
@@ -257,6 +303,6 @@ typedef struct {
 } tick_state;
 
 /* every struct's size, in the table's order: the bindings check their layout */
-#define HOST_ABI_SIZES {sizeof(fxp_gains), sizeof(fxp_state), sizeof(fxp_fusion), sizeof(fxp_ecu_gains), sizeof(fxp_ecu_out), sizeof(host_params), sizeof(host_state), sizeof(host_wheel_out), sizeof(host_vehicle_out), sizeof(host_aid_params), sizeof(host_aid_state), sizeof(host_torque_frames), sizeof(tick_signal), sizeof(tick_message), sizeof(tick_frame), sizeof(tick_input), sizeof(tick_calibration), sizeof(tick_clock), sizeof(tick_params), sizeof(tick_state)}
+#define HOST_ABI_SIZES {sizeof(fxp_gains), sizeof(fxp_state), sizeof(fxp_fusion), sizeof(fxp_ecu_gains), sizeof(fxp_ecu_out), sizeof(host_params), sizeof(host_state), sizeof(host_wheel_out), sizeof(host_vehicle_out), sizeof(host_aid_params), sizeof(host_aid_state), sizeof(host_friction_params), sizeof(host_friction_state), sizeof(host_torque_frames), sizeof(tick_signal), sizeof(tick_message), sizeof(tick_frame), sizeof(tick_input), sizeof(tick_calibration), sizeof(tick_clock), sizeof(tick_params), sizeof(tick_state)}
 
 #endif

@@ -11,6 +11,7 @@ struct sizes disagree with the table. Without it the float reference runs instea
     estimate = vehicle.step(dt, wheel_speeds, brake_pressures, drive_torques)
     ecu = CompiledEcu(EcuGains.from_params(params))                # the firmware's raw step
     aid = CompiledAid(accel_params(params))        # the accelerometer aid (aid.c), same bits
+    grip = CompiledFriction(FrictionParams())      # the road's grip (friction.c), same bits
 """
 
 from __future__ import annotations
@@ -23,11 +24,20 @@ from typing import cast
 
 import numpy as np
 
+from tireobs_can.core import abi
 from tireobs_can.core.abi import WHEELS, ctypes_struct
 from tireobs_can.core.abi import load as abi_load
 from tireobs_can.core.acceleration import AccelParams
 from tireobs_can.core.ecu import EcuGains, EcuOutput
 from tireobs_can.core.fixed import FixedFusion, FixedGains
+from tireobs_can.core.friction import (
+    GRIP_COLUMNS,
+    SURFACE_EDGES,
+    FrictionParams,
+    Grip,
+    curve_family,
+    surface_of,
+)
 from tireobs_can.core.params import DEFAULT_BRAKE_GAIN, FusionParams, ObserverParams
 from tireobs_can.core.types import Health, VehicleEstimate, WheelEstimate
 from tireobs_can.core.vehicle import run_columns
@@ -38,6 +48,8 @@ VehicleOut, EcuGainsC = ctypes_struct("host_vehicle_out"), ctypes_struct("fxp_ec
 FxpState, EcuOut = ctypes_struct("fxp_state"), ctypes_struct("fxp_ecu_out")
 AidParams, AidState = ctypes_struct("host_aid_params"), ctypes_struct("host_aid_state")
 TorqueFramesState = ctypes_struct("host_torque_frames")
+FrictionParamsC = ctypes_struct("host_friction_params")
+FrictionStateC = ctypes_struct("host_friction_state")
 OUT_LEN = ctypes.sizeof(VehicleOut) // 8  # v, v_valid, wheels_used, 7 values a wheel
 _HEALTH = tuple(Health(i) for i in range(256))  # every combination of the bits, made once
 
@@ -58,7 +70,10 @@ def _load() -> tuple[ctypes.CDLL | None, str]:
     lib.host_aid_run.argtypes = [vp, vp, I64, D, *[vp] * 10]
     lib.host_torque_frames_init.argtypes = [vp]
     lib.host_torque_frames_run.argtypes = [vp, I64, D, vp, vp, vp, vp]
-    for fn in (lib.host_init, lib.host_vehicle_step, lib.host_vehicle_run, lib.fxp_ecu_init,
+    lib.host_friction_run.argtypes = [vp, vp, I64, D, *[vp] * 13]
+    lib.host_friction_step.argtypes = [vp, vp, D, vp, vp, vp, D, D]
+    for fn in (lib.host_friction_init, lib.host_friction_step, lib.host_friction_run,
+               lib.host_init, lib.host_vehicle_step, lib.host_vehicle_run, lib.fxp_ecu_init,
                lib.fxp_ecu_step, lib.host_aid_init, lib.host_aid_step, lib.host_aid_run,
                lib.host_torque_frames_init, lib.host_torque_frames_run):
         fn.restype = None
@@ -301,3 +316,69 @@ class CompiledTorqueFrames:
                                         tt.ctypes.data, b.ctypes.data, d.ctypes.data,
                                         out.ctypes.data)
         return out[:self.wheels]
+
+
+class CompiledFriction:
+    """:class:`~tireobs_can.core.friction.FrictionEstimator` in ``friction.c``, the same numbers
+    bit for bit: ``run_columns`` (a run's rows in one call) and ``step`` (one tick)."""
+
+    def __init__(self, params: FrictionParams | None = None, wheels: int = WHEELS) -> None:
+        self.lib = _require()
+        self.p = params or FrictionParams()
+        fam = curve_family(self.p)
+        k, n = fam.mu.shape
+        if k > abi.CONSTANTS["FRICTION_CURVES"] or k * n > abi.CONSTANTS["FRICTION_TABLE"] \
+                or not 1 <= wheels <= WHEELS:
+            raise ValueError(f"CompiledFriction: {k} curves of {n} slips, {wheels} wheels: at "
+                             f"most {abi.CONSTANTS['FRICTION_CURVES']} curves, "
+                             f"{abi.CONSTANTS['FRICTION_TABLE']} points, {WHEELS} wheels")
+        self.wheels = wheels
+        self.cp = FrictionParamsC(n_curves=k, n_slips=n, wheels=wheels)
+        for f in fields(self.p):
+            setattr(self.cp, f.name, getattr(self.p, f.name))
+        self.cp.d[:k] = fam.d.tolist()
+        self.cp.mu[:k * n] = fam.mu.ravel().tolist()
+        self.cp.slope[:k * n] = fam.slope.ravel().tolist()
+        self.cp.edges[:] = SURFACE_EDGES
+        self.state = FrictionStateC()
+        self._args = (ctypes.byref(self.cp), ctypes.byref(self.state))
+        self._in = [(D * WHEELS)() for _ in range(3)]
+        self.reset()
+
+    def reset(self) -> None:
+        self.lib.host_friction_init(*self._args)
+
+    def step(self, dt: float, force: Sequence[float], slip: Sequence[float],
+             health: Sequence[int], v: float, accel: float = math.nan) -> Grip:
+        """FrictionEstimator.step."""
+        f, sl, h = self._in
+        w = self.wheels
+        f[:w], sl[:w], h[:w] = force[:w], slip[:w], [float(x) for x in health[:w]]
+        self.lib.host_friction_step(*self._args, dt, f, sl, h, v, accel)
+        s = self.state
+        state = tuple(s.state[:w])
+        surface = tuple(int(surface_of(s.mu_lo[i], s.mu_hi[i])) if state[i] else 0
+                        for i in range(w))
+        known = [c for c in surface if c]
+        return Grip(tuple(s.mu_used[:w]), tuple(s.mu_max[:w]), tuple(s.mu_lo[:w]),
+                    tuple(s.mu_hi[:w]), state, surface, max(known) if known else 0)
+
+    def run_columns(self, t: np.ndarray, force: np.ndarray, slip: np.ndarray,
+                    health: np.ndarray, v: np.ndarray, accel: np.ndarray | None = None,
+                    t_prev: float | None = None) -> dict[str, np.ndarray]:
+        """FrictionEstimator.run_columns in one C call."""
+        n, w = len(t), self.wheels
+        ins = [np.ascontiguousarray(x, dtype=np.float64) for x in (force, slip, health)]
+        if any(x.shape != (w, n) for x in ins) or len(v) != n or \
+                (accel is not None and len(accel) != n):
+            raise ValueError(f"run_columns: per wheel ({w}, {n}), rows of {n}")
+        tt, vv = (np.ascontiguousarray(x, dtype=np.float64) for x in (t, v))
+        acc = None if accel is None else np.ascontiguousarray(accel, dtype=np.float64)
+        out = {k: np.empty((w, n)) for k in GRIP_COLUMNS}
+        out["car_surface"] = np.empty(n)
+        self.lib.host_friction_run(*self._args, n, math.nan if t_prev is None else t_prev,
+                                   tt.ctypes.data, *(x.ctypes.data for x in ins),
+                                   vv.ctypes.data, None if acc is None else acc.ctypes.data,
+                                   *(out[k].ctypes.data for k in (*GRIP_COLUMNS,
+                                                                  "car_surface")))
+        return out

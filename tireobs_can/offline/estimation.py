@@ -17,13 +17,25 @@ import numpy as np
 from tireobs_can.core import kernel
 from tireobs_can.core.acceleration import accel_params
 from tireobs_can.core.calibration import OnlineCalibration, calibration_columns, calibration_params
-from tireobs_can.core.estimator import Backend, Estimator, make_aid, make_estimator
+from tireobs_can.core.estimator import (
+    Backend,
+    Estimator,
+    GripEstimator,
+    make_aid,
+    make_estimator,
+    make_grip,
+)
+from tireobs_can.core.friction import GRIP_COLUMNS, friction_params
 from tireobs_can.core.params import DEFAULT_BRAKE_GAIN, ObserverParams
 from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
 from tireobs_can.core.torque_frames import TorqueFrames
 from tireobs_can.core.types import Health
 from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.errors import ColumnsError
+
+# the grip's columns in a replay's output (a wheel's suffixed, the car's ``surface``)
+GRIP_NAMES = {"mu_used": "mu_used", "mu_max": "mu_max", "mu_lo": "mu_max_lo",
+              "mu_hi": "mu_max_hi", "mu_state": "mu_state", "surface": "surface"}
 
 
 def held(col: np.ndarray, last: float = 0.0) -> np.ndarray:
@@ -76,6 +88,8 @@ class StreamEstimator:
         # and how far the torque may have moved since them (D30)
         self._frames: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self._torque_frames: TorqueFrames | kernel.CompiledTorqueFrames | None = None
+        self._grip: GripEstimator | None = None  # the road's grip (core.friction), made once
+        self._grip_params = friction_params(params or ObserverParams())
 
     def _hold(self, cols: dict[str, np.ndarray], name: str) -> np.ndarray:
         out = held(cols[name], self._held.get(name, 0.0))
@@ -217,6 +231,10 @@ class StreamEstimator:
             res["v_valid"] = res["v_valid"] & ~back
             res["health"] = np.where(back, (res["health"] & ~int(Health.VALID))
                                      | int(Health.STALE), res["health"])
+        if self._grip is None:
+            self._grip = make_grip(self._grip_params, len(suffixes), self.backend)
+        grip = self._grip.run_columns(t, res["F_hat"], res["slip_hat"], res["health"],
+                                      res["v_hat"], cols.get("accel"), t_prev)
         out = {"t": t, "v_hat": res["v_hat"], "v_valid": res["v_valid"].astype(np.float64)}
         for i, s in enumerate(suffixes):
             if s:
@@ -224,6 +242,9 @@ class StreamEstimator:
             out[f"F_hat{s}"] = res["F_hat"][i]
             out[f"slip_hat{s}"] = res["slip_hat"][i]
             out[f"health{s}"] = res["health"][i]
+            for name in GRIP_COLUMNS:
+                out[f"{GRIP_NAMES[name]}{s}"] = grip[name][i]
+        out["surface"] = grip["car_surface"]
         return out
 
 

@@ -16,9 +16,9 @@ import numpy as np
 
 from firmware_sim.family import Member, batches
 from firmware_sim.simulate import run_batch
-from firmware_sim.tire import SURFACES, peak_slip
 from tireobs_can.core.estimator import Backend
 from tireobs_can.core.params import ObserverParams
+from tireobs_can.core.tire import SURFACES, peak_slip
 from tireobs_can.core.types import Health
 from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.offline.estimation import estimate_columns

@@ -1,4 +1,5 @@
-"""Magic Formula longitudinal tire model (pure numpy, no I/O).
+"""Magic Formula longitudinal tire model (pure numpy, no I/O): the plant's tires, and the
+curve family the road's grip is read against (core.friction).
 
     F = Fz * D * sin(C * atan(B*s - E*(B*s - atan(B*s))))
 

@@ -1,0 +1,294 @@
+"""The road's grip under each wheel: the friction used, the friction potential with an interval
+and a state, and a surface class (pure, no I/O, no clock). docs/observer.md#the-roads-grip.
+
+    est = FrictionEstimator(FrictionParams())
+    grip = est.step(dt, force, slip, health, v, accel)   # one tick, the four wheels
+
+**Used**: mu_used = F / Fz, with Fz the static load plus the load transfer of the car's
+acceleration (the accelerometer's where there is one, else the fused speed's derivative).
+
+**Potential** mu_max, from a curve family: the Magic Formula shapes of the tabulated surfaces
+(core.tire: ice, snow, wet, dry), their B, C, E interpolated along the peak D between them, on a
+grid of peaks from ``d_min`` to ``d_max``. Every VALID sample (|slip|, |mu_used|) scores each
+candidate curve by its squared residual over the sample's variance,
+
+    r_k^2 = (|mu| - f_k(|s|))^2 / (sigma_mu^2 + (f_k'(|s|) sigma_s)^2),  sigma_s = sigma_v / v,
+
+summed with a forgetting time ``fit_time``, each tick weighted dt / ``sample_time`` (the
+estimate's errors are correlated over that long, so a tick is not an independent sample). The
+candidates within ``chi2`` of the best form the interval; the friction used since (a peak-hold
+that sinks at ``hold_decay``) less its noise bounds it from below, since a road gives at least
+what it gave. Where the interval is narrower than ``width_max`` over enough samples the state is
+ESTIMATED (mu_max the best candidate); where every curve that fits has its peak within
+``peak_tol`` of the friction reached, the peak has been seen (an ABS cycle, a spin): MEASURED.
+Otherwise UNKNOWN (no excitation, standstill, a stale or reset wheel, a lock without a peak
+seen): mu_max and its interval are NaN, never a guess. A fit no curve explains (a road change)
+is forgotten and starts over.
+
+**Class**: dry, wet, snow or ice where the whole interval lies in one class's band; the car's
+is the lowest of its wheels' (select-low, an ABS's convention).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from tireobs_can.core.params import ObserverParams
+from tireobs_can.core.tire import SURFACES
+from tireobs_can.core.types import Health
+
+
+class MuState(IntEnum):
+    UNKNOWN = 0  # not enough excitation, or the wheel's estimate cannot be used
+    ESTIMATED = 1  # from the curves that fit the slips and forces seen
+    MEASURED = 2  # the peak was reached: the friction seen is the road's, within peak_tol
+
+
+class Surface(IntEnum):
+    UNKNOWN = 0
+    DRY = 1
+    WET = 2
+    SNOW = 3
+    ICE = 4
+
+
+# the classes' bands of mu_max, [edge, next edge): ice, snow, wet, dry
+SURFACE_EDGES = (0.0, 0.2, 0.55, 0.9, math.inf)
+SURFACE_CLASSES = (Surface.ICE, Surface.SNOW, Surface.WET, Surface.DRY)
+
+GRIP_COLUMNS = ("mu_used", "mu_max", "mu_lo", "mu_hi", "mu_state", "surface")  # a wheel's
+_NO_USE = int(Health.STALE | Health.STANDSTILL | Health.RESET)  # nothing known of the road
+_NO_FIT = int(Health.LOCKED | Health.DEAD_RECKONED)  # no new samples; a measured peak holds
+
+
+@dataclass(frozen=True)
+class FrictionParams:
+    normal_load: float = 4000.0  # Fz per wheel at rest, N
+    mass: float = 1600.0  # the car's, kg (the load transfer)
+    cog_height: float = 0.0  # m; 0: no load transfer (our plant's loads are static)
+    wheelbase: float = 2.7  # m
+    min_speed: float = 3.0  # m/s: slower, no slip is informative
+    d_min: float = 0.05  # the candidates' peaks: d_min, d_min + d_step, ... <= d_max
+    d_max: float = 1.2
+    d_step: float = 0.025
+    slip_max: float = 0.4  # |slip| beyond is not fitted (the curves' table ends there)
+    slip_step: float = 0.005
+    min_mu: float = 0.02  # |mu_used| below carries nothing of the peak
+    sigma_mu: float = 0.03  # the force estimate's error, of Fz
+    sigma_v: float = 0.05  # the speed's error, m/s (the slip's error: sigma_v / v)
+    fit_time: float = 1.0  # s: the fit's forgetting
+    sample_time: float = 0.05  # s over which the estimate's errors are correlated
+    slip_offset: float = 0.01  # the slip's offset (the speed's error over the speed), its sigma
+    chi2: float = 4.0  # the interval: candidates within this of the best
+    misfit: float = 9.0  # mean r^2 of the best curve above: no curve explains it, start over
+    min_weight: float = 2.0  # samples (of sample_time) before a state other than UNKNOWN
+    width_max: float = 0.5  # an interval wider is UNKNOWN
+    peak_tol: float = 0.05  # MEASURED: every fitting curve's peak within this of the reached
+    hold_decay: float = 0.1  # /s: the friction reached sinks this fast as a lower bound
+    accel_time: float = 0.05  # s: low-pass of the speed's derivative (no accelerometer)
+
+
+def friction_params(params: ObserverParams) -> FrictionParams:
+    """The grip's parameters for the observers' car (four quarter cars)."""
+    return FrictionParams(normal_load=params.normal_load, mass=4.0 * params.mass)
+
+
+@dataclass(frozen=True)
+class CurveFamily:
+    """The candidates: peaks ``d`` (K,), and each curve's mu and slope on the slip grid (K, S)."""
+
+    d: np.ndarray
+    mu: np.ndarray
+    slope: np.ndarray  # of the segment from each grid point to the next (the last repeats)
+
+
+def _shape(d: float) -> tuple[float, float, float]:
+    """B, C, E along the peak D: the tabulated surfaces', linearly between them, the nearest's
+    beyond them."""
+    anchors = sorted(SURFACES.values(), key=lambda m: m.D)
+    if d <= anchors[0].D:
+        m = anchors[0]
+        return m.B, m.C, m.E
+    for lo, hi in itertools.pairwise(anchors):
+        if d <= hi.D:
+            u = (d - lo.D) / (hi.D - lo.D)
+            return (lo.B + u * (hi.B - lo.B), lo.C + u * (hi.C - lo.C), lo.E + u * (hi.E - lo.E))
+    m = anchors[-1]
+    return m.B, m.C, m.E
+
+
+def curve_family(p: FrictionParams) -> CurveFamily:
+    n = round((p.d_max - p.d_min) / p.d_step) + 1
+    d = p.d_min + p.d_step * np.arange(n)
+    s = p.slip_step * np.arange(round(p.slip_max / p.slip_step) + 1)
+    mu = np.empty((n, len(s)))
+    for k, dk in enumerate(d):
+        b, c, e = _shape(float(dk))
+        bs = b * s
+        mu[k] = dk * np.sin(c * np.arctan(bs - e * (bs - np.arctan(bs))))
+    slope = np.diff(mu, axis=1) / p.slip_step
+    return CurveFamily(d, mu, np.concatenate([slope, slope[:, -1:]], axis=1))
+
+
+def surface_of(lo: float, hi: float) -> Surface:
+    """The class whose band holds the whole interval, else UNKNOWN."""
+    for b, surface in enumerate(SURFACE_CLASSES):
+        if SURFACE_EDGES[b] <= lo and hi < SURFACE_EDGES[b + 1]:
+            return surface
+    return Surface.UNKNOWN
+
+
+@dataclass(frozen=True, slots=True)
+class Grip:
+    """The four wheels' grip after a tick (NaN where not known) and the car's surface."""
+
+    mu_used: tuple[float, ...]
+    mu_max: tuple[float, ...]
+    mu_lo: tuple[float, ...]
+    mu_hi: tuple[float, ...]
+    state: tuple[int, ...]
+    surface: tuple[int, ...]
+    car_surface: int
+
+
+class FrictionEstimator:
+    """Every wheel's grip, one tick at a time (``step``), from the estimator's output."""
+
+    def __init__(self, params: FrictionParams | None = None, wheels: int = 4) -> None:
+        self.p = params or FrictionParams()
+        self.family = curve_family(self.p)
+        self.wheels = wheels
+        self.reset()
+
+    def reset(self) -> None:
+        k = len(self.family.d)
+        # each candidate's sums of w r^2, w r g and w g^2 over the variance (the residual's
+        # fit with the slip's offset delta, linearised: r - g delta)
+        self.sums = np.zeros((self.wheels, 3, k))
+        self.weight = np.zeros(self.wheels)  # sum of w
+        self.reached = np.zeros(self.wheels)  # |mu_used| held, sinking at hold_decay
+        self.state = np.zeros(self.wheels, dtype=np.int64)
+        self.out = np.full((4, self.wheels), math.nan)  # mu_max, lo, hi, and mu_used
+        self.v_prev = math.nan
+        self.a_est = 0.0  # the speed's derivative, low-passed
+
+    def _accel(self, dt: float, v: float, accel: float) -> float:
+        if not math.isnan(self.v_prev) and dt > 0.0:
+            self.a_est += ((v - self.v_prev) / dt - self.a_est) * min(1.0, dt / self.p.accel_time)
+        self.v_prev = v
+        return accel if math.isfinite(accel) else self.a_est
+
+    def step(self, dt: float, force: Sequence[float], slip: Sequence[float],
+             health: Sequence[int], v: float, accel: float = math.nan) -> Grip:
+        p = self.p
+        a = self._accel(dt, v, accel)
+        # braking (a < 0) loads the front axle: dFz = -M a h / (2 L) a front wheel
+        transfer = -p.mass * a * p.cog_height / (2.0 * p.wheelbase)
+        decay = math.exp(-dt / p.fit_time)
+        w = dt / p.sample_time
+        sigma_s = p.sigma_v / max(v, p.min_speed)
+        for i in range(self.wheels):
+            fz = p.normal_load + (transfer if i < 2 or self.wheels == 1 else -transfer)
+            fz = max(fz, 0.1 * p.normal_load)
+            mu = force[i] / fz
+            self.out[3, i] = mu
+            h = int(health[i])
+            self.sums[i] *= decay
+            self.weight[i] *= decay
+            self.reached[i] = max(0.0, self.reached[i] - p.hold_decay * dt)
+            usable = not (h & _NO_USE) and v >= p.min_speed and math.isfinite(mu)
+            if usable and not (h & _NO_FIT) and h & int(Health.VALID):
+                self._sample(i, abs(mu), abs(slip[i]), mu * slip[i] > 0.0, w, sigma_s)
+            if not usable or (h & _NO_FIT and self.state[i] != MuState.MEASURED):
+                self._unknown(i)
+            elif not h & _NO_FIT:
+                self._judge(i)
+        return self._grip()
+
+    def _sample(self, i: int, m: float, s: float, same_sign: bool, w: float,
+                sigma_s: float) -> None:
+        p, fam = self.p, self.family
+        if m < p.min_mu or not same_sign or s >= p.slip_max:
+            return
+        x = s / p.slip_step
+        j = min(int(x), fam.mu.shape[1] - 2)
+        fr = x - j
+        f = fam.mu[:, j] + fr * (fam.mu[:, j + 1] - fam.mu[:, j])
+        g = fam.slope[:, j]
+        r = m - f
+        wv = w / (p.sigma_mu * p.sigma_mu + (g * sigma_s) * (g * sigma_s))
+        sums = self.sums[i]
+        sums[0] += wv * (r * r)
+        sums[1] += wv * (r * g)
+        sums[2] += wv * (g * g)
+        self.weight[i] += w
+        self.reached[i] = max(self.reached[i], m)
+
+    def _judge(self, i: int) -> None:
+        p, fam = self.p, self.family
+        sums = self.sums[i]
+        # each curve at its best offset, the offset's prior counted: min over delta of
+        # A - 2 B delta + (C + 1/sigma_d^2) delta^2
+        score = sums[0] - sums[1] * (sums[1] / (sums[2] + 1.0 / (p.slip_offset * p.slip_offset)))
+        best = int(np.argmin(score))
+        fits = np.nonzero(score <= score[best] + p.chi2)[0]
+        half = 0.5 * p.d_step
+        lo = max(float(fam.d[fits[0]]) - half, self.reached[i] - 2.0 * p.sigma_mu)
+        hi = float(fam.d[fits[-1]]) + half
+        if score[best] > p.misfit * self.weight[i] + p.chi2 or lo > hi:
+            self.sums[i] = 0.0  # no curve explains what was seen: the road changed
+            self.weight[i] = 0.0
+            self.reached[i] = 0.0
+            self._unknown(i)
+            return
+        if self.weight[i] < p.min_weight or hi - lo > p.width_max:
+            self._unknown(i)
+            return
+        d_best = min(max(float(fam.d[best]), lo), hi)
+        if hi - self.reached[i] <= p.peak_tol:
+            self.state[i] = MuState.MEASURED
+        else:
+            self.state[i] = MuState.ESTIMATED
+        self.out[0, i], self.out[1, i], self.out[2, i] = d_best, lo, hi
+
+    def _unknown(self, i: int) -> None:
+        self.state[i] = MuState.UNKNOWN
+        self.out[0:3, i] = math.nan
+
+    def run_columns(self, t: np.ndarray, force: np.ndarray, slip: np.ndarray,
+                    health: np.ndarray, v: np.ndarray, accel: np.ndarray | None = None,
+                    t_prev: float | None = None) -> dict[str, np.ndarray]:
+        """A run's rows (per wheel (wheels, rows)), ``step`` row by row, the accelerometer's
+        reading held from its last finite row: ``mu_used, mu_max, mu_lo, mu_hi, mu_state,
+        surface`` (wheels, rows) and ``car_surface`` (rows)."""
+        n = len(t)
+        out = {k: np.empty((self.wheels, n)) for k in GRIP_COLUMNS}
+        out["car_surface"] = np.empty(n)
+        held, prev = math.nan, t_prev
+        for k in range(n):
+            if accel is not None and math.isfinite(accel[k]):
+                held = float(accel[k])
+            tk = float(t[k])
+            g = self.step(0.0 if prev is None else tk - prev, force[:, k].tolist(),
+                          slip[:, k].tolist(), health[:, k].tolist(), float(v[k]), held)
+            prev = tk
+            for name, values in zip(GRIP_COLUMNS, (g.mu_used, g.mu_max, g.mu_lo, g.mu_hi,
+                                                   g.state, g.surface)):
+                out[name][:, k] = values
+            out["car_surface"][k] = g.car_surface
+        return out
+
+    def _grip(self) -> Grip:
+        surface = tuple(int(surface_of(self.out[1, i], self.out[2, i]))
+                        if self.state[i] != MuState.UNKNOWN else 0 for i in range(self.wheels))
+        known = [s for s in surface if s]
+        return Grip(tuple(self.out[3].tolist()), tuple(self.out[0].tolist()),
+                    tuple(self.out[1].tolist()), tuple(self.out[2].tolist()),
+                    tuple(int(s) for s in self.state), surface,
+                    max(known) if known else 0)  # (the classes count up as grip falls)
