@@ -33,6 +33,15 @@ static double *friction_sums(const host_friction_params *p, host_friction_state 
     return s->sums + (i * 3 + which) * FRICTION_CURVES;
 }
 
+static void friction_forget(const host_friction_params *p, host_friction_state *s, int i)
+{
+    for (int j = 0; j < 3; j++) {
+        double *sm = friction_sums(p, s, i, j);
+        for (int k = 0; k < p->n_curves; k++) sm[k] = 0.0;
+    }
+    s->weight[i] = 0.0;
+}
+
 static void friction_unknown(host_friction_state *s, int i)
 {
     s->state[i] = MU_UNKNOWN;
@@ -87,8 +96,7 @@ static void friction_judge(const host_friction_params *p, host_friction_state *s
     double lo = py_max(p->d[first] - half, s->reached[i] - 2.0 * p->sigma_mu);
     double hi = p->d[last] + half;
     if (score[best] > p->misfit * s->weight[i] + p->chi2 || lo > hi) {
-        for (int k = 0; k < p->n_curves; k++) a[k] = b[k] = c[k] = 0.0;
-        s->weight[i] = 0.0;
+        friction_forget(p, s, i);
         s->reached[i] = 0.0;
         friction_unknown(s, i);
         return;
@@ -128,15 +136,22 @@ void host_friction_step(const host_friction_params *p, host_friction_state *s, d
         double mu = force[i] / fz;
         s->mu_used[i] = mu;
         int h = (int)health[i];
-        double *sm = friction_sums(p, s, i, 0);
-        for (int k = 0; k < 3 * FRICTION_CURVES; k++) sm[k] *= decay;
-        s->weight[i] *= decay;
+        if (s->weight[i] > 0.0) {
+            for (int j = 0; j < 3; j++) {
+                double *sm = friction_sums(p, s, i, j);
+                for (int k = 0; k < p->n_curves; k++) sm[k] *= decay;
+            }
+            s->weight[i] *= decay;
+            if (s->weight[i] < p->forget_weight) friction_forget(p, s, i);
+        }
         s->reached[i] = py_max(0.0, s->reached[i] - p->hold_decay * dt);
         int usable = !(h & F_NO_USE) && v >= p->min_speed && isfinite(mu);
         if (usable && !(h & F_NO_FIT) && (h & FXP_VALID))
             friction_sample(p, s, i, fabs(mu), fabs(slip[i]), mu * slip[i] > 0.0, w, sigma_s);
         if (!usable || ((h & F_NO_FIT) && s->state[i] != MU_MEASURED))
             friction_unknown(s, i);
+        else if (!(h & F_NO_FIT) && s->weight[i] == 0.0)
+            friction_unknown(s, i); /* (nothing fitted: every curve fits) */
         else if (!(h & F_NO_FIT))
             friction_judge(p, s, i);
     }

@@ -87,6 +87,7 @@ class FrictionParams:
     slip_offset: float = 0.01  # the slip's offset (the speed's error over the speed), its sigma
     chi2: float = 4.0  # the interval: candidates within this of the best
     misfit: float = 9.0  # mean r^2 of the best curve above: no curve explains it, start over
+    forget_weight: float = 1e-9  # a fit whose weight sank below is forgotten (all zero)
     min_weight: float = 2.0  # samples (of sample_time) before a state other than UNKNOWN
     width_max: float = 0.5  # an interval wider is UNKNOWN
     peak_tol: float = 0.05  # MEASURED: every fitting curve's peak within this of the reached
@@ -199,14 +200,19 @@ class FrictionEstimator:
             mu = force[i] / fz
             self.out[3, i] = mu
             h = int(health[i])
-            self.sums[i] *= decay
-            self.weight[i] *= decay
+            if self.weight[i] > 0.0:
+                self.sums[i] *= decay
+                self.weight[i] *= decay
+                if self.weight[i] < p.forget_weight:
+                    self._forget(i)
             self.reached[i] = max(0.0, self.reached[i] - p.hold_decay * dt)
             usable = not (h & _NO_USE) and v >= p.min_speed and math.isfinite(mu)
             if usable and not (h & _NO_FIT) and h & int(Health.VALID):
                 self._sample(i, abs(mu), abs(slip[i]), mu * slip[i] > 0.0, w, sigma_s)
             if not usable or (h & _NO_FIT and self.state[i] != MuState.MEASURED):
                 self._unknown(i)
+            elif not h & _NO_FIT and self.weight[i] == 0.0:
+                self._unknown(i)  # (nothing fitted: every curve fits)
             elif not h & _NO_FIT:
                 self._judge(i)
         return self._grip()
@@ -242,8 +248,7 @@ class FrictionEstimator:
         lo = max(float(fam.d[fits[0]]) - half, self.reached[i] - 2.0 * p.sigma_mu)
         hi = float(fam.d[fits[-1]]) + half
         if score[best] > p.misfit * self.weight[i] + p.chi2 or lo > hi:
-            self.sums[i] = 0.0  # no curve explains what was seen: the road changed
-            self.weight[i] = 0.0
+            self._forget(i)  # no curve explains what was seen: the road changed
             self.reached[i] = 0.0
             self._unknown(i)
             return
@@ -257,6 +262,10 @@ class FrictionEstimator:
             self.state[i] = MuState.ESTIMATED
         self.out[0, i], self.out[1, i], self.out[2, i] = d_best, lo, hi
 
+    def _forget(self, i: int) -> None:
+        self.sums[i] = 0.0
+        self.weight[i] = 0.0
+
     def _unknown(self, i: int) -> None:
         self.state[i] = MuState.UNKNOWN
         self.out[0:3, i] = math.nan
@@ -268,7 +277,7 @@ class FrictionEstimator:
         reading held from its last finite row: ``mu_used, mu_max, mu_lo, mu_hi, mu_state,
         surface`` (wheels, rows) and ``car_surface`` (rows)."""
         n = len(t)
-        out = {k: np.empty((self.wheels, n)) for k in GRIP_COLUMNS}
+        out: dict[str, np.ndarray] = {k: np.empty((self.wheels, n)) for k in GRIP_COLUMNS}
         out["car_surface"] = np.empty(n)
         held, prev = math.nan, t_prev
         for k in range(n):

@@ -137,6 +137,7 @@ typedef struct {
     double slip_offset;
     double chi2;
     double misfit;
+    double forget_weight;
     double min_weight;
     double width_max;
     double peak_tol;

@@ -353,7 +353,8 @@ class CompiledFriction:
         """FrictionEstimator.step."""
         f, sl, h = self._in
         w = self.wheels
-        f[:w], sl[:w], h[:w] = force[:w], slip[:w], [float(x) for x in health[:w]]
+        f[:w], sl[:w] = list(force[:w]), list(slip[:w])
+        h[:w] = [float(x) for x in health[:w]]
         self.lib.host_friction_step(*self._args, dt, f, sl, h, v, accel)
         s = self.state
         state = tuple(s.state[:w])
@@ -374,7 +375,7 @@ class CompiledFriction:
             raise ValueError(f"run_columns: per wheel ({w}, {n}), rows of {n}")
         tt, vv = (np.ascontiguousarray(x, dtype=np.float64) for x in (t, v))
         acc = None if accel is None else np.ascontiguousarray(accel, dtype=np.float64)
-        out = {k: np.empty((w, n)) for k in GRIP_COLUMNS}
+        out: dict[str, np.ndarray] = {k: np.empty((w, n)) for k in GRIP_COLUMNS}
         out["car_surface"] = np.empty(n)
         self.lib.host_friction_run(*self._args, n, math.nan if t_prev is None else t_prev,
                                    tt.ctypes.data, *(x.ctypes.data for x in ins),

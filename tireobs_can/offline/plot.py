@@ -44,12 +44,15 @@ def _invalid(health: np.ndarray | None) -> np.ndarray | None:
 def plot_run(est: dict[str, np.ndarray], truth: dict[str, np.ndarray], path: str | Path,
              title: str = "") -> None:
     """Wheel speeds, the vehicle speed and every wheel's force, estimate against truth, each
-    panel shaded where its estimate is not VALID; ``title``: the run and the vehicle."""
+    panel shaded where its estimate is not VALID, and where the replay knows it the road's grip
+    (mu_max in its interval, the friction used, the road's peak); ``title``: the run and the
+    vehicle."""
     plt = _pyplot()
     suffixes = [f"_{w}" for w in WHEELS if f"F_hat_{w}" in est] or [""]
     t = est["t"]
     fig = plt.figure(figsize=(11, 11), layout="constrained")
-    grid = fig.add_gridspec(2 + math.ceil(len(suffixes) / 2), 2)
+    grip = any(np.isfinite(est.get(f"mu_max{s}", np.full(1, np.nan))).any() for s in suffixes)
+    grid = fig.add_gridspec(2 + math.ceil(len(suffixes) / 2) + grip, 2)
     ax_w, ax_v = fig.add_subplot(grid[0, :]), fig.add_subplot(grid[1, :])
     for s in suffixes:
         om = truth.get(f"omega_true{s}", truth.get(f"omega{s}"))
@@ -70,6 +73,18 @@ def plot_run(est: dict[str, np.ndarray], truth: dict[str, np.ndarray], path: str
             ax.text(0.5, 0.5, "no force estimated (no torque on this bus)", ha="center",
                     transform=ax.transAxes, color="0.4")
         ax.set_ylabel(f"force{s.replace('_', ' ')} (N)")
+        ax.set_xlabel("time (s)")
+        axes.append(ax)
+    if grip:  # each wheel's friction potential: the interval, the estimate, the road's peak
+        ax = fig.add_subplot(grid[-1, :], sharex=ax_v)
+        for k, s in enumerate(suffixes):
+            c = f"C{k}"
+            ax.fill_between(t, est[f"mu_max_lo{s}"], est[f"mu_max_hi{s}"], color=c, alpha=0.15,
+                            linewidth=0)
+            _line(ax, t, truth.get(f"mu_true{s}"), f"{c}-", f"peak{s.replace('_', ' ')}")
+            ax.plot(t, est[f"mu_max{s}"], color=c, linestyle="-.", linewidth=1.0)
+            ax.plot(t, np.abs(est[f"mu_used{s}"]), color=c, linestyle=":", linewidth=0.8)
+        ax.set_ylabel("mu: peak -, mu_max -., used :")
         ax.set_xlabel("time (s)")
         axes.append(ax)
     for ax in axes:

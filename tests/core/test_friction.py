@@ -1,0 +1,133 @@
+"""The road's grip (core/friction.py, its twin friction.c): the same bits, honest states, the
+plant's peak inside the interval."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from firmware_sim.scenario import load_scenario, shipped_scenarios
+from firmware_sim.simulate import run
+from tireobs_can.core import kernel
+from tireobs_can.core.friction import FrictionEstimator, FrictionParams, MuState, Surface
+from tireobs_can.core.types import Health
+from tireobs_can.core.vehicle import WHEELS
+from tireobs_can.offline.estimation import estimate_columns
+from tireobs_can.tools.bench.grip import grip_score
+from tireobs_can.tools.bench.rates import as_on_the_bus
+
+needs_kernel = pytest.mark.skipif(not kernel.available(), reason="compiled kernel not built")
+SCENARIOS = {p.stem: p for p in shipped_scenarios()}
+
+
+def _replay(name: str, period_ms: float) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    sc = load_scenario(SCENARIOS[name])
+    cols = run(sc)
+    return cols, estimate_columns(as_on_the_bus(cols, period_ms * 1e-3, 0.2), None,
+                                  sc.brake_gain)
+
+
+def _inputs(est: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
+    return (est["t"], *(np.array([est[f"{k}_{w}"] for w in WHEELS])
+                        for k in ("F_hat", "slip_hat", "health")), est["v_hat"])
+
+
+@needs_kernel
+@pytest.mark.parametrize("name", ["abs_cycling", "mu_jump", "wet_abs"])
+def test_the_compiled_grip_is_the_reference_on_the_scenarios(name: str) -> None:
+    cols, est = _replay(name, 10)
+    args = _inputs(est)
+    ref = FrictionEstimator().run_columns(*args, cols["accel"])
+    c = kernel.CompiledFriction().run_columns(*args, cols["accel"])
+    for k in ref:
+        assert np.array_equal(ref[k], c[k], equal_nan=True), k
+    assert np.any(ref["mu_state"] != MuState.UNKNOWN)  # (a run where the fit has worked)
+
+
+@needs_kernel
+@pytest.mark.parametrize("seed", range(4))
+def test_the_compiled_grip_steps_as_the_reference_on_random_ticks(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    wheels = 1 if seed == 3 else 4
+    p = FrictionParams(cog_height=0.5 if seed % 2 else 0.0)
+    ref, c = FrictionEstimator(p, wheels), kernel.CompiledFriction(p, wheels)
+    bits = [int(b) for b in Health]
+    slip, force = np.zeros(wheels), np.zeros(wheels)
+    for k in range(3000):
+        # slow sweeps along a dry-like curve with noise, the health mostly VALID
+        slip = np.clip(slip + rng.normal(0.0, 0.004, wheels), -0.3, 0.3)
+        force = 4000.0 * np.tanh(12.0 * slip) + rng.normal(0.0, 80.0, wheels)
+        health = [1 if rng.random() < 0.9 else int(rng.choice(bits)) for _ in range(wheels)]
+        if k % 500 == 7:
+            force[0] = math.nan
+        v = float(rng.uniform(-1.0, 30.0)) if k % 97 == 0 else 20.0
+        a = float(rng.normal(0.0, 3.0)) if k % 3 else math.nan
+        dt = float(rng.choice([0.001, 0.001, 0.0, 0.01]))
+        g1 = ref.step(dt, force.tolist(), slip.tolist(), health, v, a)
+        g2 = c.step(dt, force.tolist(), slip.tolist(), health, v, a)
+        for name in ("mu_used", "mu_max", "mu_lo", "mu_hi", "state"):
+            assert np.array_equal(np.array(getattr(g1, name)), np.array(getattr(g2, name)),
+                                  equal_nan=True), (k, name)
+        assert g1.surface == g2.surface and g1.car_surface == g2.car_surface
+
+
+def _ticks(n: int, force: float, slip: float, health: int, v: float = 20.0
+           ) -> FrictionEstimator:
+    est = FrictionEstimator(wheels=1)
+    for _ in range(n):
+        g = est.step(0.001, [force], [slip], [health], v)
+    assert g.state[0] == est.state[0]
+    return est
+
+
+def test_no_excitation_no_standstill_no_lock_is_ever_known() -> None:
+    # free rolling: every curve fits a zero force
+    assert _ticks(3000, 0.0, 0.0, int(Health.VALID)).state[0] == MuState.UNKNOWN
+    # a brake at 0.5 mu, then the wheel locks (no peak seen) or the car stops or goes stale
+    for health, v in ((Health.LOCKED, 20.0), (Health.STANDSTILL, 0.1), (Health.STALE, 20.0),
+                      (Health.VALID, 2.0)):
+        est = FrictionEstimator(wheels=1)
+        for k in range(2000):
+            s = -0.04 * min(1.0, k / 500)
+            f = 4000.0 * float(np.interp(-s, [0.0, 0.03, 0.04], [0.0, 0.514, 0.63]))
+            g = est.step(0.001, [-f], [s], [int(Health.VALID)], 20.0)
+        assert g.state[0] == MuState.ESTIMATED  # (known until then)
+        for _ in range(5):
+            g = est.step(0.001, [-2000.0], [-1.0], [int(health)], v)
+            assert g.state[0] == MuState.UNKNOWN and math.isnan(g.mu_max[0]), health
+
+
+@pytest.mark.parametrize(("name", "period"), [("abs_cycling", 1), ("abs_cycling", 20),
+                                              ("wet_abs", 10), ("mu_jump", 10),
+                                              ("paper_braking", 20), ("noisy_dropouts", 10)])
+def test_the_peak_is_inside_where_known_and_measured_through_an_abs(name: str,
+                                                                    period: int) -> None:
+    cols, est = _replay(name, period)
+    g = grip_score(est, cols, 4000.0)
+    assert g.unknown < 1.0  # something is known on every one of these
+    if not math.isnan(g.inside):
+        assert g.inside >= 0.95
+    if "abs" in name:  # an ABS takes the tire through its peak: measured, within 0.05
+        assert g.measured > 0.25 and g.measured_err <= 0.05
+        assert g.classified and g.misclassified <= 0.05
+    # the columns say the same: never known at standstill or with a stale wheel
+    for w in WHEELS:
+        h = est[f"health_{w}"].astype(int)
+        blind = (h & int(Health.STANDSTILL | Health.STALE | Health.RESET)) != 0
+        assert np.all(est[f"mu_state_{w}"][blind] == MuState.UNKNOWN)
+        known = est[f"mu_state_{w}"] != MuState.UNKNOWN
+        assert np.all(np.isfinite(est[f"mu_max_{w}"][known]))
+        assert np.all(est[f"mu_max_lo_{w}"][known] <= est[f"mu_max_{w}"][known])
+        assert np.all(est[f"mu_max_{w}"][known] <= est[f"mu_max_hi_{w}"][known])
+    assert set(np.unique(est["surface"])) <= {int(s) for s in Surface}
+
+
+def test_one_wheel_columns_are_unsuffixed() -> None:
+    t = np.arange(0.0, 1.0, 0.001)
+    cols = {"t": t, "omega": np.full(len(t), 60.0), "torque": np.zeros(len(t))}
+    out = estimate_columns(cols)
+    for name in ("mu_used", "mu_max", "mu_max_lo", "mu_max_hi", "mu_state", "surface"):
+        assert out[name].shape == t.shape, name
+    assert np.all(out["mu_state"] == MuState.UNKNOWN)  # free rolling: nothing known
