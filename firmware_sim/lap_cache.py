@@ -18,11 +18,14 @@ import numpy as np
 
 from firmware_sim.scenario import Scenario
 from firmware_sim.simulate import Sample, Simulation
+from tireobs_can.core import tire
 
 log = logging.getLogger("firmware_sim.laps")
 
 KEEP = 16  # laps kept in a directory, the most recently used
-_PHYSICS = ("scenario.py", "simulate.py", "plant.py", "tire.py", "sensors.py", "abs.py")
+_PHYSICS = (*(Path(__file__).parent / n for n in ("scenario.py", "simulate.py", "plant.py",
+                                                  "sensors.py", "abs.py")),
+            Path(tire.__file__))  # the tires are the core's table (core/tire.py)
 _WHEEL_FIELDS = ("wheel_speed", "brake_pressure", "drive_torque", "omega", "force", "slip", "mu",
                  "brake_demand")
 _FLAGS = ("abs_active", "esc_active")
@@ -33,8 +36,8 @@ _CAR = ("accel", "grade")  # one value per car
 def _physics_digest() -> bytes:
     """The plant's code and numpy's version (read once: a process does not change them)."""
     h = hashlib.sha256(np.__version__.encode())
-    for name in _PHYSICS:
-        h.update((Path(__file__).parent / name).read_bytes())
+    for path in _PHYSICS:
+        h.update(path.read_bytes())
     return h.digest()
 
 

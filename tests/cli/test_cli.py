@@ -32,7 +32,8 @@ def test_single_wheel_replay_with_gaps(tmp_path, scenario_run):
     write_columns(tmp_path / "one.csv", one)
     assert main(["replay", str(tmp_path / "one.csv"), "-o", str(tmp_path / "o.csv")]) == 0
     est = read_columns(tmp_path / "o.csv")
-    assert set(est) == {"t", "v_hat", "F_hat", "slip_hat", "health"}
+    assert set(est) == {"t", "v_hat", "F_hat", "slip_hat", "health", "mu_used", "mu_max",
+                        "mu_max_lo", "mu_max_hi", "mu_state", "surface"}
     after = est["t"] >= 0.5
     assert np.sqrt(np.mean((est["F_hat"] - one["F_true"])[after] ** 2)) < 15.0
 

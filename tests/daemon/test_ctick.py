@@ -126,6 +126,9 @@ def test_the_c_tick_sends_the_python_tick_s_frames(name, seed, periods):
     assert c.health == py.health
     assert {k: n for k, n in c.sent.items() if k != "EstimatorDiag"} == \
         {k: n for k, n in py.sent.items() if k != "EstimatorDiag"}
+    # the road's grip went out from both, known on some frames (friction.c in both ticks)
+    grip = [d for f, d in want if f == NET["GripFront"].frame_id]
+    assert grip and any(NET["GripFront"].decode(d)["MuState_FL"] > 0 for d in grip)
     # the calibration, fed from the C tick's records, learnt what the Python tick's did
     assert c.calibration is not None and py.calibration is not None
     assert c.calibration.calibration == py.calibration.calibration
@@ -158,7 +161,8 @@ def test_the_c_codec_decodes_random_frames_as_the_python_codec(name):
     assert taken > 100
 
 
-@pytest.mark.parametrize("name", ["TireForces", "VehicleSpeedEst", "EstimatorStatus"])
+@pytest.mark.parametrize("name", ["TireForces", "VehicleSpeedEst", "EstimatorStatus", "RoadGrip",
+                                  "GripFront", "GripRear"])
 def test_the_c_codec_encodes_random_values_as_the_python_codec(name):
     """Random values inside, at and beyond each signal's range, NaN (the invalid value) where
     the signal has one, halves of a step (the rounding): the same frames."""

@@ -282,3 +282,29 @@ def test_a_cars_bus_gets_estimates_only_when_asked(output, transmit, on_input, o
     assert (seen["input"] > 0, seen["second"] > 0) == (bool(on_input), bool(on_second)), seen
     assert (svc.withheld > 0) == (not on_input and not on_second)
     assert svc.destination().startswith("estimates not sent") == (not on_input and not on_second)
+
+
+def test_the_roads_grip_goes_out_measured_through_an_abs(tmp):
+    """abs_cycling on the bus: the grip frames decode, every 10 ms; a MEASURED mu_max is the
+    dry road's peak within 0.05; an UNKNOWN one goes out invalid; the class says dry."""
+    res, _ = _demo(tmp, scenario="abs_cycling", duration=2.5)
+    s = res.stats
+    for name in ("RoadGrip", "GripFront", "GripRear"):
+        f = res.frames[name]
+        assert np.all(f["crc_ok"] == 1) and _counters_continuous(f), name
+        assert len(f["t_bus"]) == s.sent[name] == pytest.approx(s.elapsed / 10e-3, rel=0.05)
+    measured = 0
+    for name, wheels in (("GripFront", ("FL", "FR")), ("GripRear", ("RL", "RR"))):
+        f = res.frames[name]
+        for w in wheels:
+            state, mu = f[f"MuState_{w}"], f[f"MuMax_{w}"]
+            known = state != 0
+            assert np.all(np.isnan(mu[~known])) and np.all(np.isfinite(mu[known])), w
+            assert np.all(f[f"MuMaxLo_{w}"][known] <= mu[known] + 1e-9)
+            assert np.all(mu[known] <= f[f"MuMaxHi_{w}"][known] + 1e-9)
+            m = state == 2
+            assert np.all(np.abs(mu[m] - 1.0) <= 0.05), w  # the plant's dry peak
+            measured += int(m.sum())
+    assert measured > 0.2 * 4 * len(res.frames["GripFront"]["t_bus"]) / 2
+    surface = res.frames["RoadGrip"]["Surface"]
+    assert np.any(surface == 1) and set(np.unique(surface)) <= {0, 1}  # dry, or not known

@@ -151,7 +151,9 @@ def test_bus_load_of_the_default_layout():
     rows = bus_load(load_database())
     at_1m = sum(r.load(1e6) for r in rows)
     assert at_1m < 0.70
-    assert at_1m == pytest.approx((4 * 135 / 1e-3 + 4 * 135 / 10e-3 + 5 * 135 / 0.1) / 1e6)
+    # 1 ms: the inputs and the estimates; 10 ms: VehicleAccel, DriveTorque, EstimatorStatus,
+    # VehicleSpeedRef and the three grip messages
+    assert at_1m == pytest.approx((4 * 135 / 1e-3 + 7 * 135 / 10e-3 + 5 * 135 / 0.1) / 1e6)
 
 
 @pytest.mark.skipif(shutil.which("cantools") is None, reason="cantools CLI not on PATH")

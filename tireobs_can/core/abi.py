@@ -144,13 +144,15 @@ STRUCTS: dict[str, list[Field]] = {
         *_i32("phase_lock", "n_lateness", "n_latency")],
     "tick_params": [
         ("kernel", "host_params", 0), ("aid", "host_aid_params", 0),
+        ("grip", "host_friction_params", 0),
         ("input", "tick_message", "TICK_INPUTS"), ("output", "tick_message", "TICK_OUTPUTS"),
         ("every", "i32", "TICK_OUTPUTS"), ("phase", "i32", "TICK_OUTPUTS"),
-        *_i32("has_aid", "frame_format", "gaps_on_stamps", "transmit", "unusable"),
+        *_i32("has_aid", "has_grip", "frame_format", "gaps_on_stamps", "transmit",
+              "unusable"),
         ("brake_gain", "f64", 0)],
     "tick_state": [
         ("kernel", "host_state", 0), ("aid", "host_aid_state", 0),
-        ("input", "tick_input", "TICK_INPUTS"),
+        ("grip", "host_friction_state", 0), ("input", "tick_input", "TICK_INPUTS"),
         ("wheel_speed", "f64", WHEELS), ("brake_pressure", "f64", WHEELS),
         ("drive_torque", "f64", WHEELS),
         ("torque_frames", "host_torque_frames", 0),
@@ -184,7 +186,8 @@ CONSTANTS: dict[str, int | float] = {
     "FRICTION_SUMS": WHEELS * 3 * 64,
     "TICK_SIGNALS": 8,  # signals of a message but its CRC and counter, at most
     "TICK_INPUTS": 4,  # WheelSpeeds, BrakePressures, DriveTorque, VehicleAccel
-    "TICK_OUTPUTS": 4,  # TireForces, VehicleSpeedEst, EstimatorStatus, EstimatorDiag
+    # TireForces, VehicleSpeedEst, EstimatorStatus, EstimatorDiag, RoadGrip, GripFront, GripRear
+    "TICK_OUTPUTS": 7,
     "TICK_REJECTS": len(Reject),
     "TICK_CALIBRATION": 256,  # ticks of calibration input between two drains
     "TICK_BATCH": 64,  # frames read (and at most written) a tick

@@ -10,7 +10,7 @@
 #define FXP_TORQUE_MAX 100000.0
 #define TICK_SIGNALS 8L
 #define TICK_INPUTS 4L
-#define TICK_OUTPUTS 4L
+#define TICK_OUTPUTS 7L
 #define TICK_REJECTS 5L
 #define TICK_CALIBRATION 256L
 #define TICK_BATCH 64L
@@ -257,11 +257,13 @@ typedef struct {
 typedef struct {
     host_params kernel;
     host_aid_params aid;
+    host_friction_params grip;
     tick_message input[TICK_INPUTS];
     tick_message output[TICK_OUTPUTS];
     int32_t every[TICK_OUTPUTS];
     int32_t phase[TICK_OUTPUTS];
     int32_t has_aid;
+    int32_t has_grip;
     int32_t frame_format;
     int32_t gaps_on_stamps;
     int32_t transmit;
@@ -272,6 +274,7 @@ typedef struct {
 typedef struct {
     host_state kernel;
     host_aid_state aid;
+    host_friction_state grip;
     tick_input input[TICK_INPUTS];
     double wheel_speed[FXP_WHEELS];
     double brake_pressure[FXP_WHEELS];

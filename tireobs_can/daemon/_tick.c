@@ -22,7 +22,7 @@
 #include "../core/_kernel.c" /* the kernel and the aid: one translation unit */
 
 enum { IN_WHEEL_SPEED, IN_BRAKE, IN_DRIVE, IN_ACCEL };
-enum { OUT_FORCES, OUT_SPEED, OUT_STATUS, OUT_DIAG };
+enum { OUT_FORCES, OUT_SPEED, OUT_STATUS, OUT_DIAG, OUT_GRIP, OUT_GRIP_FRONT, OUT_GRIP_REAR };
 enum { REJ_CRC, REJ_COUNTER, REJ_LENGTH, REJ_RANGE, REJ_OTHER };
 enum { MODE_STARTING, MODE_RUNNING, MODE_DEGRADED, MODE_STOPPING };
 enum { CM_INITIAL, CM_OK, CM_OK_SOME_LOST, CM_REPEATED, CM_WRONG_SEQUENCE };
@@ -270,6 +270,17 @@ static void step(const tick_params *p, tick_state *s, double now, double dt)
         s->health[w] = h;
         all_valid = all_valid && (h & FXP_VALID);
     }
+    if (p->has_grip) { /* the road's grip on what is sent (EstimatorService.tick) */
+        double a = p->has_aid && p->input[IN_ACCEL].length && fresh(s, IN_ACCEL, now)
+                   ? s->acceleration : NAN;
+        double force[FXP_WHEELS], slip[FXP_WHEELS], health[FXP_WHEELS];
+        for (int w = 0; w < FXP_WHEELS; w++) {
+            force[w] = est->wheel[w].force;
+            slip[w] = est->wheel[w].slip;
+            health[w] = (double)s->health[w];
+        }
+        host_friction_step(&p->grip, &s->grip, dt, force, slip, health, est->v, a);
+    }
     if (!started(p, s))
         s->mode = MODE_STARTING;
     else if (s->mode != MODE_STOPPING)
@@ -277,8 +288,8 @@ static void step(const tick_params *p, tick_state *s, double now, double dt)
     s->speed_valid = est->v_valid != 0.0 && fresh(s, IN_WHEEL_SPEED, now);
 }
 
-static void values(const tick_state *s, int k, int64_t misses, double *x)
-{ /* payloads.tire_forces, vehicle_speed, status */
+static void values(const tick_params *p, const tick_state *s, int k, int64_t misses, double *x)
+{ /* payloads.tire_forces, vehicle_speed, status, road_grip, grip_axle */
     const host_vehicle_out *e = &s->est;
     int64_t rejected = 0;
     switch (k) {
@@ -298,6 +309,26 @@ static void values(const tick_state *s, int k, int64_t misses, double *x)
         x[5] = s->mode;
         x[6] = (double)(misses % 256);
         x[7] = (double)(rejected % 256);
+        break;
+    case OUT_GRIP: /* payloads.road_grip */
+        for (int w = 0; w < FXP_WHEELS; w++)
+            x[w] = s->health[w] & FXP_VALID ? s->grip.mu_used[w] : NAN;
+        x[4] = 0.0;
+        for (int w = 0; w < FXP_WHEELS; w++) { /* friction.Grip.car_surface */
+            double c = s->grip.state[w] ? (double)friction_surface(&p->grip, s->grip.mu_lo[w],
+                                                                    s->grip.mu_hi[w]) : 0.0;
+            x[4] = c > x[4] ? c : x[4];
+        }
+        break;
+    case OUT_GRIP_FRONT: /* payloads.grip_axle */
+    case OUT_GRIP_REAR:
+        for (int j = 0; j < 2; j++) {
+            int w = (k == OUT_GRIP_FRONT ? 0 : 2) + j;
+            x[4 * j] = s->grip.mu_max[w];
+            x[4 * j + 1] = s->grip.mu_lo[w];
+            x[4 * j + 2] = s->grip.mu_hi[w];
+            x[4 * j + 3] = (double)s->grip.state[w];
+        }
         break;
     }
 }
@@ -380,6 +411,7 @@ void tick_init(const tick_params *p, tick_state *s)
     crc_init();
     host_init(&p->kernel, &s->kernel);
     host_aid_init(&p->aid, &s->aid);
+    host_friction_init(&p->grip, &s->grip);
     for (int i = 0; i < TICK_INPUTS; i++) {
         tick_input *in = &s->input[i];
         in->received_at = -INFINITY;
@@ -464,7 +496,7 @@ int64_t tick_run(const tick_params *p, tick_state *s, double now, double dt, int
         forces_due |= k == OUT_FORCES;
         double x[TICK_SIGNALS];
         tick_frame f;
-        values(s, k, misses, x);
+        values(p, s, k, misses, x);
         memset(&f, 0, sizeof f);
         f.frame_id = p->output[k].frame_id;
         f.length = p->output[k].length;

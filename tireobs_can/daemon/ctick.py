@@ -21,9 +21,16 @@ from tireobs_can.core import kernel
 from tireobs_can.core.abi import CONSTANTS, ctypes_struct
 from tireobs_can.core.abi import load as abi_load
 from tireobs_can.core.calibration import UNUSABLE, OnlineCalibration
+from tireobs_can.core.friction import Grip, surface_of
 from tireobs_can.core.types import VehicleEstimate, WheelEstimate
 from tireobs_can.errors import Reject
-from tireobs_can.protocol.network import MessageCodec, wheel_signals
+from tireobs_can.protocol.network import (
+    GRIP_MESSAGES,
+    OUTPUT_MESSAGES,
+    MessageCodec,
+    grip_signals,
+    wheel_signals,
+)
 
 if TYPE_CHECKING:
     from tireobs_can.daemon.phase import PhaseLock
@@ -38,7 +45,8 @@ TickClock = ctypes_struct("tick_clock")
 TX_NONE, TX_FD, TX_BUFFER = 0, 1, 2
 FORMATS = {"socketcan": 0, "record": 1}  # struct can_frame; the bench's AF_UNIX record
 SLOTS = ("wheel_speed", "brake_pressure", "drive_torque", "acceleration")  # _tick.c's IN_*
-OUTPUTS = ("TireForces", "VehicleSpeedEst", "EstimatorStatus", "EstimatorDiag")
+OUTPUTS = (*OUTPUT_MESSAGES, *GRIP_MESSAGES)  # _tick.c's OUT_*
+DIAG = OUTPUTS.index("EstimatorDiag")  # the diag pages are Python's
 FLAGS = {"remote": 1, "error": 2, "fd": 4}
 I64, D, VP = ctypes.c_int64, ctypes.c_double, ctypes.c_void_p
 DRAIN = 200  # ticks of calibration records before they are fed to it (the ring holds 256)
@@ -72,6 +80,8 @@ def _signal_names(codec: MessageCodec) -> tuple[str, ...]:
     if codec.name == "EstimatorStatus":
         return (*wheel_signals(codec.name), "SpeedValid", "Mode", "DeadlineMisses",
                 "RejectedFrames")
+    if codec.name in GRIP_MESSAGES:
+        return grip_signals(codec.name)
     return wheel_signals(codec.name)
 
 
@@ -97,7 +107,9 @@ def _message(codec: MessageCodec) -> Any:
         if spec.invalid is not None:
             s.has_invalid = 1
             s.invalid_raw = round((spec.invalid - spec.offset) / spec.scale)
-        elif codec.name in OUTPUTS[:2]:  # an estimate not VALID must have a value to go out as
+        elif codec.name in OUTPUTS[:2] or (codec.name in GRIP_MESSAGES and "State" not in name
+                                           and name != "Surface"):
+            # an estimate not VALID, a grip not known, must have a value to go out as
             raise ValueError(f"{codec.name}.{name}: no invalid value")
     return m
 
@@ -144,9 +156,12 @@ def why_not(svc: EstimatorService) -> str:
         return "the observers are the float reference"
     if svc.aid is not None and not isinstance(svc.aid, kernel.CompiledAid):
         return "the accelerometer aid is the Python reference"
+    if svc.grip is not None and not isinstance(svc.grip, kernel.CompiledFriction):
+        return "the road's grip is the Python reference"
     try:
-        for name in (*svc.inputs.name_of.values(), *OUTPUTS[:3]):
-            _message(svc.net[name])
+        for codec, *_rest in svc.schedule:
+            if codec.name != "EstimatorDiag":
+                _message(codec)
     except ValueError as err:
         return str(err)
     return ""
@@ -189,11 +204,15 @@ class CTick:
             s.input[i].optional = int(name in inputs.optional)
         for k, (codec, _msg, every, phase) in enumerate(svc.schedule):
             assert codec.name == OUTPUTS[k]
-            if k < 3:
+            if k != DIAG:
                 p.output[k] = _message(codec)
-            else:  # the diag pages: Python's (p.output[3] only says it is scheduled)
+            else:  # the diag pages: Python's (p.output[DIAG] only says it is scheduled)
                 p.output[k].frame_id, p.output[k].length = codec.frame_id, codec.length
             p.every[k], p.phase[k] = every, phase
+        if svc.grip is not None:
+            assert isinstance(svc.grip, kernel.CompiledFriction)
+            p.grip = svc.grip.cp
+            p.has_grip = 1
         if svc.aid is not None:
             assert isinstance(svc.aid, kernel.CompiledAid)
             p.aid = svc.aid.cp
@@ -283,6 +302,16 @@ class CTick:
                                      h[int(w.health)]) for w in e.wheel)
         return VehicleEstimate(e.v, e.v_valid != 0.0, int(e.wheels_used), wheels)
 
+    def grip(self) -> Grip:
+        """The last tick's road grip."""
+        g = self.s.grip
+        state = tuple(int(x) for x in g.state)
+        surface = tuple(int(surface_of(g.mu_lo[i], g.mu_hi[i])) if state[i] else 0
+                        for i in range(4))
+        known = [c for c in surface if c]
+        return Grip(tuple(g.mu_used), tuple(g.mu_max), tuple(g.mu_lo), tuple(g.mu_hi), state,
+                    surface, max(known) if known else 0)
+
     def sync(self) -> None:
         """The service's counters and mirrors from the C state (for its reports)."""
         svc, s, inp = self.svc, self.s, self.svc.inputs
@@ -300,13 +329,16 @@ class CTick:
         inp.wheel_speed[:] = list(s.wheel_speed)
         inp.brake_pressure[:] = list(s.brake_pressure)
         inp.drive_torque[:] = list(s.drive_torque)
-        for k, name in enumerate(OUTPUTS[:3]):
-            svc.sent[name] = int(s.sent[k])
+        for k, (codec, *_rest) in enumerate(svc.schedule):
+            if k != DIAG:
+                svc.sent[codec.name] = int(s.sent[k])
         svc.tx_errors = int(s.tx_errors)
         svc.withheld = int(s.withheld)
         svc.health = [int(h) for h in s.health]
         svc.torque_ok = bool(s.torque_ok)
         svc.estimate = self.estimate()
+        if svc.grip is not None:
+            svc.grip_estimate = self.grip()
         self.drain_calibration(svc.calibration)
 
     @property

@@ -29,7 +29,15 @@ import can
 from tireobs_can.config import Config, load_profile, observer_params
 from tireobs_can.core.acceleration import accel_params
 from tireobs_can.core.calibration import OnlineCalibration, calibration_params
-from tireobs_can.core.estimator import Estimator, make_aid, make_estimator, observer_description
+from tireobs_can.core.estimator import (
+    Estimator,
+    GripEstimator,
+    make_aid,
+    make_estimator,
+    make_grip,
+    observer_description,
+)
+from tireobs_can.core.friction import Grip, friction_params
 from tireobs_can.core.reference import ReferenceParams, WheelSpeedReference
 from tireobs_can.core.torque_frames import TorqueFrames
 from tireobs_can.core.types import Health, VehicleEstimate
@@ -43,8 +51,8 @@ from tireobs_can.daemon.telemetry import TickStats, elapsed, since
 from tireobs_can.protocol import payloads
 from tireobs_can.protocol.inputs import Inputs, Reject, own_sources
 from tireobs_can.protocol.lockstep import LockstepCodec
+from tireobs_can.protocol.network import GRIP_MESSAGES, OUTPUT_MESSAGES, MessageCodec, Network
 from tireobs_can.protocol.network import SYNC_ACK_MESSAGE as SYNC_ACK
-from tireobs_can.protocol.network import MessageCodec, Network
 from tireobs_can.protocol.payloads import Mode
 from tireobs_can.protocol.vehicle_network import Binding
 from tireobs_can.runtime.bus import BusLink, ReopenPolicy
@@ -122,6 +130,11 @@ class EstimatorService:
             params, self.binding.profile.vehicle.rolling_resistance),
             "auto" if cfg.service.compiled_kernel else "python") \
             if self.inputs.has_acceleration else None
+        # the road's grip (core.friction), where the DBC has its messages and the bus a torque
+        self.grip: GripEstimator | None = make_grip(
+            friction_params(params), 4, "auto" if cfg.service.compiled_kernel else "python") \
+            if self.has_torque and all(n in self.net.codecs for n in GRIP_MESSAGES) else None
+        self.grip_estimate: Grip | None = None
         # ... and the profile's torque scales and rolling resistance learnt from that balance
         # (core.calibration): reported on the diag page, never applied to the estimates
         self.calibration = OnlineCalibration(calibration_params(
@@ -139,8 +152,7 @@ class EstimatorService:
         # Transmit schedule: (codec, message object reused every send, period in ticks, phase)
         self.schedule: list[tuple[MessageCodec, can.Message, int, int]] = []
         cycles = dict(self.binding.profile.estimate_cycles)  # a car's bus: 10-20 ms
-        for i, name in enumerate(("TireForces", "VehicleSpeedEst", "EstimatorStatus",
-                                  "EstimatorDiag")):
+        for i, name in enumerate(OUTPUT_MESSAGES + (GRIP_MESSAGES if self.grip else ())):
             codec = self.net[name]
             cycle = cycles.get(name, codec.cycle_time)
             every = max(1, round(cycle / self.period)) if cycle else 1
@@ -263,6 +275,11 @@ class EstimatorService:
             health = [(h & ~VALID) | STALE for h in health]
         self.health = health  # as sent (the estimator's, with the inputs' verdict)
         valid = [h & VALID != 0 for h in health]
+        if self.grip is not None:  # on what is sent: no grip from a force not stood behind
+            accel = inp.fresh_acceleration(now) if self.aid is not None else math.nan
+            self.grip_estimate = self.grip.step(
+                dt, [e.force for e in est.wheels], [e.slip for e in est.wheels], health, est.v,
+                accel)
         if not inp.started():
             self.mode = Mode.STARTING
         elif self.mode != Mode.STOPPING:
@@ -377,6 +394,10 @@ class EstimatorService:
             return payloads.vehicle_speed(src, valid, speed_ok,
                                           None if src is est and self.has_torque
                                           else [speed_ok] * 4)
+        if name in GRIP_MESSAGES:
+            assert self.grip_estimate is not None
+            return payloads.road_grip(self.grip_estimate, valid) if name == "RoadGrip" \
+                else payloads.grip_axle(self.grip_estimate, name)
         if name == "EstimatorStatus":
             return payloads.status(health, self.speed_valid(est, now), self.mode,
                                    self.pacer.missed if self.pacer else 0,
@@ -499,8 +520,9 @@ class EstimatorService:
             notifier.stopping()
         if self.ctick is not None:  # the last word's counters go on from the C tick's
             self.ctick.sync()
-            for k, (codec, *_rest) in enumerate(self.schedule[:3]):
-                codec.counter = int(self.ctick.s.counter[k])
+            for k, (codec, *_rest) in enumerate(self.schedule):
+                if codec.name != "EstimatorDiag":  # (its pages are this module's)
+                    codec.counter = int(self.ctick.s.counter[k])
         self.mode = Mode.STOPPING
         if self.estimate is not None:  # last word: status Stopping and the final diag counts
             for codec, msg, _every, _phase in self.schedule:

@@ -13,7 +13,7 @@ from tireobs_can.errors import FrameError, LogError, Reject
 from tireobs_can.protocol.lockstep import WRAP_US, LockstepCodec
 from tireobs_can.protocol.network import (
     ACCEL_MESSAGE,
-    OUTPUT_MESSAGES,
+    OWN_MESSAGES,
     SYNC_ACK_MESSAGE,
     SYNC_MESSAGE,
     Network,
@@ -30,8 +30,7 @@ def estimate_frames(messages: Iterable[can.Message], network: Network | None = N
     (``BenchSync``, ``BenchSyncAck``) among the messages.
     """
     net = network or Network()
-    names = ("TireForces", "VehicleSpeedEst", "EstimatorStatus", "EstimatorDiag",
-             "VehicleSpeedRef", "WheelSpeeds", "BrakePressures", "DriveTorque",
+    names = (*OWN_MESSAGES, "VehicleSpeedRef", "WheelSpeeds", "BrakePressures", "DriveTorque",
              ACCEL_MESSAGE, SYNC_MESSAGE, SYNC_ACK_MESSAGE)
     ids = {net[n].frame_id: net[n] for n in names if n in net.codecs}
     rows: dict[str, list[dict[str, float]]] = {n: [] for n in names}
@@ -68,7 +67,7 @@ def lockstep_times(messages: list[can.Message], network: Network) -> list[float]
     """
     codec = LockstepCodec(network)
     sync_id, ack_id = codec.sync.frame_id, codec.ack.frame_id
-    own = {network[n].frame_id for n in OUTPUT_MESSAGES} | {ack_id}
+    own = {network[n].frame_id for n in OWN_MESSAGES if n in network.codecs} | {ack_id}
     out = [math.nan] * len(messages)
     waiting: dict[bool, list[int]] = {True: [], False: []}  # estimator's / others' frames
     last = {True: math.nan, False: math.nan}

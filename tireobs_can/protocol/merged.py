@@ -11,7 +11,7 @@ import copy
 
 from cantools.database.can import Database
 
-from tireobs_can.protocol.network import BENCH_MESSAGES, OUTPUT_MESSAGES, Network
+from tireobs_can.protocol.network import BENCH_MESSAGES, OWN_MESSAGES, Network
 
 
 def merged_database(vehicle: Database, network: Network) -> Database:
@@ -23,7 +23,7 @@ def merged_database(vehicle: Database, network: Network) -> Database:
     ours = network.db
     taken = {m.frame_id for m in out.messages}
     for m in ours.messages:
-        if (m.name in OUTPUT_MESSAGES or m.name in BENCH_MESSAGES) and m.frame_id not in taken:
+        if (m.name in OWN_MESSAGES or m.name in BENCH_MESSAGES) and m.frame_id not in taken:
             out.messages.append(copy.deepcopy(m))
     names = {n.name for n in out.nodes}
     out.nodes.extend(copy.deepcopy(n) for n in ours.nodes if n.name not in names)

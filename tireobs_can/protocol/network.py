@@ -35,6 +35,9 @@ INPUT_MESSAGES = ("WheelSpeeds", "BrakePressures", "DriveTorque")
 # An optional input: the body's longitudinal acceleration (one signal, not per wheel).
 ACCEL_MESSAGE, ACCEL_SIGNAL = "VehicleAccel", "LongAccel"
 OUTPUT_MESSAGES = ("TireForces", "VehicleSpeedEst", "EstimatorStatus", "EstimatorDiag")
+# The road's grip (docs/observer.md#the-roads-grip): sent where the DBC has these messages.
+GRIP_MESSAGES = ("RoadGrip", "GripFront", "GripRear")
+OWN_MESSAGES = (*OUTPUT_MESSAGES, *GRIP_MESSAGES)
 TRUTH_MESSAGE = "VehicleSpeedRef"
 # Test bench only, lockstep runs (docs/can.md#lockstep): the plant's "sample sent" and the
 # estimator's "ticked up to it"; never on a vehicle, never read by a daemon on the wall clock.
@@ -44,6 +47,14 @@ BENCH_MESSAGES = (TRUTH_MESSAGE, SYNC_MESSAGE, SYNC_ACK_MESSAGE)
 WHEEL_SIGNAL = {"WheelSpeeds": "WheelSpeed", "BrakePressures": "BrakePressure",
                 "DriveTorque": "DriveTorque", "TireForces": "TireForce",
                 "VehicleSpeedEst": "Slip", "EstimatorStatus": "Health"}
+
+
+def grip_signals(message: str) -> tuple[str, ...]:
+    """The grip messages' signals but the CRC and counter, in the order the payloads give."""
+    if message == "RoadGrip":
+        return (*(f"MuUsed_{w}" for w in WHEEL_SUFFIXES), "Surface")
+    pair = WHEEL_SUFFIXES[:2] if message == "GripFront" else WHEEL_SUFFIXES[2:]
+    return tuple(f"{s}_{w}" for w in pair for s in ("MuMax", "MuMaxLo", "MuMaxHi", "MuState"))
 
 
 @cache
@@ -200,7 +211,7 @@ def relocated(db: Database, base_id: int) -> Database:
     import copy
 
     out = copy.deepcopy(db)
-    own = [m for m in out.messages if m.name in OUTPUT_MESSAGES]
+    own = [m for m in out.messages if m.name in OWN_MESSAGES]
     shift = base_id - min(m.frame_id for m in own)
     for m in own:
         m.frame_id = m.frame_id + shift

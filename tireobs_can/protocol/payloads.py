@@ -14,9 +14,10 @@ from collections.abc import Sequence
 from enum import IntEnum
 
 from tireobs_can.core.calibration import Calibration
+from tireobs_can.core.friction import Grip
 from tireobs_can.core.types import VehicleEstimate
 from tireobs_can.errors import Reject
-from tireobs_can.protocol.network import wheel_signals
+from tireobs_can.protocol.network import grip_signals, wheel_signals
 
 Values = dict[str, float | None]
 US_MAX = 65534.0  # us: the largest valid value of the diag pages' 16-bit timing signals
@@ -54,6 +55,32 @@ def status(health: Sequence[int], speed_valid: bool, mode: Mode, deadline_misses
     out.update(SpeedValid=float(speed_valid), Mode=float(mode),
                DeadlineMisses=float(deadline_misses % 256),
                RejectedFrames=float(rejected_frames % 256))
+    return out
+
+
+def _known(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def road_grip(grip: Grip, valid: Sequence[bool]) -> Values:
+    """The friction used where the wheel's force is VALID, and the car's surface class."""
+    names = grip_signals("RoadGrip")
+    out: Values = {sig: (_known(u) if ok else None)
+                   for sig, u, ok in zip(names, grip.mu_used, valid)}
+    out[names[4]] = float(grip.car_surface)
+    return out
+
+
+def grip_axle(grip: Grip, message: str) -> Values:
+    """An axle's friction potential (GripFront: FL FR, GripRear: RL RR): mu_max, its interval
+    and its state; the values NaN (UNKNOWN) go out invalid."""
+    names, first = grip_signals(message), 0 if message == "GripFront" else 2
+    out: Values = {}
+    for j, w in enumerate((first, first + 1)):
+        mu, lo, hi, state = names[4 * j:4 * j + 4]
+        out[mu], out[lo], out[hi] = (_known(grip.mu_max[w]), _known(grip.mu_lo[w]),
+                                     _known(grip.mu_hi[w]))
+        out[state] = float(grip.state[w])
     return out
 
 

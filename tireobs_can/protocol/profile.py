@@ -397,7 +397,8 @@ def _input(kind: str, raw: Any, key: str) -> InputMap:
 
 _TOP_KEYS = {"name", "description", "dbc", "inputs", "vehicle", "estimates_base_id",
              "own_network", "estimate_cycle_ms"}
-ESTIMATES = ("TireForces", "VehicleSpeedEst", "EstimatorStatus", "EstimatorDiag")
+ESTIMATES = ("TireForces", "VehicleSpeedEst", "EstimatorStatus", "EstimatorDiag", "RoadGrip",
+             "GripFront", "GripRear")
 
 
 def parse_profile(raw: Any, source: str) -> VehicleProfile:

@@ -9,9 +9,9 @@
 name: ford
 description: Ford / Lincoln base powertrain bus
 dbc: ford_lincoln_base_pt
-# on the car's 500 kbit/s bus: 4.5 % worst case (tireobs-can busload --vehicle ...)
+# on the car's 500 kbit/s bus: 4.9 % worst case, the grip's 0.4 (tireobs-can busload --vehicle ...)
 estimate_cycle_ms: {TireForces: 10, VehicleSpeedEst: 20, EstimatorStatus: 100,
-                    EstimatorDiag: 1000}
+                    EstimatorDiag: 1000, RoadGrip: 200, GripFront: 200, GripRear: 200}
 vehicle:
   rolling_radius: 0.36
   wheel_load: [4800, 3800]

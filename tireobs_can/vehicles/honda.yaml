@@ -11,9 +11,9 @@
 name: honda
 description: Honda Civic 2016-18 (Nidec) bus
 dbc: honda_civic_touring_2016_can_generated
-# on the car's 500 kbit/s bus: 4.5 % worst case (tireobs-can busload --vehicle ...)
+# on the car's 500 kbit/s bus: 4.9 % worst case, the grip's 0.4 (tireobs-can busload --vehicle ...)
 estimate_cycle_ms: {TireForces: 10, VehicleSpeedEst: 20, EstimatorStatus: 100,
-                    EstimatorDiag: 1000}
+                    EstimatorDiag: 1000, RoadGrip: 200, GripFront: 200, GripRear: 200}
 vehicle:
   rolling_radius: 0.322   # m, 215/55 R16
   wheel_load: [4000, 2800]

@@ -10,9 +10,9 @@
 name: hyundai
 description: Hyundai / Kia CAN bus (hyundai_kia_generic)
 dbc: hyundai_kia_generic
-# on the car's 500 kbit/s bus: 4.5 % worst case (tireobs-can busload --vehicle ...)
+# on the car's 500 kbit/s bus: 4.9 % worst case, the grip's 0.4 (tireobs-can busload --vehicle ...)
 estimate_cycle_ms: {TireForces: 10, VehicleSpeedEst: 20, EstimatorStatus: 100,
-                    EstimatorDiag: 1000}
+                    EstimatorDiag: 1000, RoadGrip: 200, GripFront: 200, GripRear: 200}
 vehicle:
   rolling_radius: 0.33
   wheel_load: [4300, 3300]

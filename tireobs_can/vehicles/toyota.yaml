@@ -15,9 +15,9 @@
 name: toyota
 description: Toyota TNGA / new_mc powertrain bus (RAV4 2017-18 and relatives)
 dbc: toyota_new_mc_pt_generated
-# on the car's 500 kbit/s bus: 4.5 % worst case (tireobs-can busload --vehicle ...)
+# on the car's 500 kbit/s bus: 4.9 % worst case, the grip's 0.4 (tireobs-can busload --vehicle ...)
 estimate_cycle_ms: {TireForces: 10, VehicleSpeedEst: 20, EstimatorStatus: 100,
-                    EstimatorDiag: 1000}
+                    EstimatorDiag: 1000, RoadGrip: 200, GripFront: 200, GripRear: 200}
 vehicle:
   rolling_radius: 0.355   # m, 225/65 R17
   wheel_load: [4400, 3700]  # N per wheel, front and rear

@@ -13,9 +13,9 @@
 name: vw_mqb
 description: Volkswagen MQB powertrain bus (Golf 7 and relatives)
 dbc: vw_mqb
-# on the car's 500 kbit/s bus: 4.5 % worst case (tireobs-can busload --vehicle ...)
+# on the car's 500 kbit/s bus: 4.9 % worst case, the grip's 0.4 (tireobs-can busload --vehicle ...)
 estimate_cycle_ms: {TireForces: 10, VehicleSpeedEst: 20, EstimatorStatus: 100,
-                    EstimatorDiag: 1000}
+                    EstimatorDiag: 1000, RoadGrip: 200, GripFront: 200, GripRear: 200}
 vehicle:
   rolling_radius: 0.316   # m, 205/55 R16
   wheel_load: [4300, 3000]
