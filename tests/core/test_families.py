@@ -55,6 +55,23 @@ def test_the_family_is_no_less_honest_than_measured(scores):
     assert coverage >= MEDIAN_COVERAGE
 
 
+def test_the_roads_grip_over_the_family_holds_the_peak_where_it_says_it_knows(scores):
+    """The grip's promises pooled over the members (docs/accuracy.md#the-roads-grip): the
+    plant's peak inside the interval on >= 95 % of the ESTIMATED samples, a MEASURED mu_max
+    within 0.05 of it on all but a few road changes (measured 0.3 %), the surface class right
+    on >= 95 % of the classified samples (measured 100.0 %)."""
+    g = [sc.grip for sc in scores]
+    est = sum(x.estimated * x.samples for x in g)
+    inside = sum(x.inside * x.estimated * x.samples for x in g if x.estimated) / est
+    measured = sum(x.measured * x.samples for x in g)
+    classified = sum(x.classified for x in g)
+    wrong = sum(x.misclassified * x.classified for x in g if x.classified)
+    assert est > 0.05 * sum(x.samples for x in g) and measured > 0 and classified > 0
+    assert inside >= 0.95
+    assert sum(x.measured_wrong for x in g) <= 0.02 * measured
+    assert wrong <= 0.05 * classified
+
+
 @pytest.mark.xfail(strict=True, reason="16 members of 300 over 0.2 % VALID and wrong: the "
                    "speed with no free wheel (a mass or radius off), road changes, the peak, "
                    "a torque frame's first flank unseen (docs/accuracy.md#generated-families)")

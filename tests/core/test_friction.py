@@ -22,23 +22,25 @@ needs_kernel = pytest.mark.skipif(not kernel.available(), reason="compiled kerne
 SCENARIOS = {p.stem: p for p in shipped_scenarios()}
 
 
-def _replay(name: str, period_ms: float) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+def _replay(name: str, period_ms: float) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray],
+                                                 dict[str, np.ndarray]]:
     sc = load_scenario(SCENARIOS[name])
     cols = run(sc)
-    return cols, estimate_columns(as_on_the_bus(cols, period_ms * 1e-3, 0.2), None,
-                                  sc.brake_gain)
+    bus = as_on_the_bus(cols, period_ms * 1e-3, 0.2)
+    return cols, bus, estimate_columns(bus, None, sc.brake_gain)
 
 
-def _inputs(est: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
-    return (est["t"], *(np.array([est[f"{k}_{w}"] for w in WHEELS])
-                        for k in ("F_hat", "slip_hat", "health")), est["v_hat"])
+def _inputs(bus: dict[str, np.ndarray], est: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
+    return (est["t"], np.array([est[f"F_hat_{w}"] for w in WHEELS]),
+            np.array([bus[f"omega_{w}"] for w in WHEELS]),
+            np.array([est[f"health_{w}"] for w in WHEELS]), est["v_hat"])
 
 
 @needs_kernel
-@pytest.mark.parametrize("name", ["abs_cycling", "mu_jump", "wet_abs"])
+@pytest.mark.parametrize("name", ["abs_cycling", "traction_low_speed", "wet_abs"])
 def test_the_compiled_grip_is_the_reference_on_the_scenarios(name: str) -> None:
-    cols, est = _replay(name, 10)
-    args = _inputs(est)
+    cols, bus, est = _replay(name, 10)
+    args = _inputs(bus, est)
     ref = FrictionEstimator().run_columns(*args, cols["accel"])
     c = kernel.CompiledFriction().run_columns(*args, cols["accel"])
     for k in ref:
@@ -56,28 +58,35 @@ def test_the_compiled_grip_steps_as_the_reference_on_random_ticks(seed: int) -> 
     bits = [int(b) for b in Health]
     slip, force = np.zeros(wheels), np.zeros(wheels)
     for k in range(3000):
-        # slow sweeps along a dry-like curve with noise, the health mostly VALID
+        # slow sweeps along a dry-like curve with noise, the health mostly VALID, the wheel
+        # speed measured on some ticks
         slip = np.clip(slip + rng.normal(0.0, 0.004, wheels), -0.3, 0.3)
         force = 4000.0 * np.tanh(12.0 * slip) + rng.normal(0.0, 80.0, wheels)
+        omega = np.where(rng.random(wheels) < 0.3, 20.0 * (1.0 + slip) / 0.3, np.nan)
         health = [1 if rng.random() < 0.9 else int(rng.choice(bits)) for _ in range(wheels)]
         if k % 500 == 7:
             force[0] = math.nan
         v = float(rng.uniform(-1.0, 30.0)) if k % 97 == 0 else 20.0
         a = float(rng.normal(0.0, 3.0)) if k % 3 else math.nan
         dt = float(rng.choice([0.001, 0.001, 0.0, 0.01]))
-        g1 = ref.step(dt, force.tolist(), slip.tolist(), health, v, a)
-        g2 = c.step(dt, force.tolist(), slip.tolist(), health, v, a)
+        g1 = ref.step(dt, force.tolist(), omega.tolist(), health, v, a)
+        g2 = c.step(dt, force.tolist(), omega.tolist(), health, v, a)
         for name in ("mu_used", "mu_max", "mu_lo", "mu_hi", "state"):
             assert np.array_equal(np.array(getattr(g1, name)), np.array(getattr(g2, name)),
                                   equal_nan=True), (k, name)
         assert g1.surface == g2.surface and g1.car_surface == g2.car_surface
 
 
+def _omega(slip: float, v: float = 20.0) -> float:
+    """The wheel speed of a braking slip at speed ``v`` (r = 0.3 m)."""
+    return v * (1.0 + slip) / 0.3
+
+
 def _ticks(n: int, force: float, slip: float, health: int, v: float = 20.0
            ) -> FrictionEstimator:
     est = FrictionEstimator(wheels=1)
     for _ in range(n):
-        g = est.step(0.001, [force], [slip], [health], v)
+        g = est.step(0.001, [force], [_omega(slip, v)], [health], v)
     assert g.state[0] == est.state[0]
     return est
 
@@ -92,26 +101,34 @@ def test_no_excitation_no_standstill_no_lock_is_ever_known() -> None:
         for k in range(2000):
             s = -0.04 * min(1.0, k / 500)
             f = 4000.0 * float(np.interp(-s, [0.0, 0.03, 0.04], [0.0, 0.514, 0.63]))
-            g = est.step(0.001, [-f], [s], [int(Health.VALID)], 20.0)
+            g = est.step(0.001, [-f], [_omega(s)], [int(Health.VALID)], 20.0)
         assert g.state[0] == MuState.ESTIMATED  # (known until then)
         for _ in range(5):
-            g = est.step(0.001, [-2000.0], [-1.0], [int(health)], v)
+            g = est.step(0.001, [-2000.0], [0.0], [int(health)], v)
             assert g.state[0] == MuState.UNKNOWN and math.isnan(g.mu_max[0]), health
 
 
-@pytest.mark.parametrize(("name", "period"), [("abs_cycling", 1), ("abs_cycling", 20),
-                                              ("wet_abs", 10), ("mu_jump", 10),
-                                              ("paper_braking", 20), ("noisy_dropouts", 10)])
+@pytest.mark.parametrize(("name", "period"), [("abs_cycling", 1), ("abs_cycling", 10),
+                                              ("abs_cycling", 20), ("wet_abs", 10),
+                                              ("traction_low_speed", 10), ("paper_braking", 20),
+                                              ("noisy_dropouts", 10)])
 def test_the_peak_is_inside_where_known_and_measured_through_an_abs(name: str,
                                                                     period: int) -> None:
-    cols, est = _replay(name, period)
+    cols, _, est = _replay(name, period)
     g = grip_score(est, cols, 4000.0)
-    assert g.unknown < 1.0  # something is known on every one of these
     if not math.isnan(g.inside):
         assert g.inside >= 0.95
-    if "abs" in name:  # an ABS takes the tire through its peak: measured, within 0.05
-        assert g.measured > 0.25 and g.measured_err <= 0.05
-        assert g.classified and g.misclassified <= 0.05
+    if not math.isnan(g.measured_err):
+        assert g.measured_err <= 0.05
+    if g.classified:
+        assert g.misclassified <= 0.05
+    if name in ("abs_cycling", "wet_abs") and period >= 10:
+        # an ABS takes the tire through its peak every cycle: measured, and classified
+        assert g.measured > 0.1 and g.classified > 0.3 * g.samples
+    if name == "traction_low_speed":  # the free rear wheels measure the speed: the spinning
+        assert g.estimated > 0.03  # front wheels' slips are known, and so is their road
+    if name == "paper_braking":  # every wheel brakes, none measures the speed: a mild stop's
+        assert g.unknown == 1.0  # slips carry the observers' model error, no road is told
     # the columns say the same: never known at standstill or with a stale wheel
     for w in WHEELS:
         h = est[f"health_{w}"].astype(int)

@@ -103,14 +103,18 @@ STRUCTS: dict[str, list[Field]] = {
     # the curve family's tables (curve-major), and the wheels' fit (wheel, sum, curve)
     "host_friction_params": [
         *((f.name, "f64", 0) for f in fields(FrictionParams)),
-        ("d", "f64", "FRICTION_CURVES"), ("mu", "f64", "FRICTION_TABLE"),
+        ("d", "f64", "FRICTION_CURVES"), ("peak_slip", "f64", "FRICTION_CURVES"),
+        ("mu", "f64", "FRICTION_TABLE"),
         ("slope", "f64", "FRICTION_TABLE"), ("edges", "f64", 5),
         *_i32("n_curves", "n_slips", "wheels")],
     "host_friction_state": [
         ("sums", "f64", "FRICTION_SUMS"),
-        *((n, "f64", WHEELS) for n in ("weight", "reached", "mu_used", "mu_max", "mu_lo",
-                                       "mu_hi")),
-        ("state", "i32", WHEELS), *((n, "f64", 0) for n in ("v_prev", "a_est"))],
+        *((n, "f64", WHEELS) for n in (
+            "weight", "reached", "since", "reached_slip", "pending", "since_judged",
+            "since_fitted", "last_slip", "last_mu", "mu_used", "mu_max", "mu_lo", "mu_hi",
+            "recent_z", "recent_w")),
+        ("state", "i32", WHEELS), ("best", "i32", WHEELS),
+        *((n, "f64", 0) for n in ("v_prev", "a_est"))],
     # D30's torque frames (torque_frames.c, TorqueFrames' twin): two sources a wheel (brake,
     # drive), source-major
     "host_torque_frames": [
@@ -183,7 +187,7 @@ CONSTANTS: dict[str, int | float] = {
     "FRICTION_CURVES": 64,  # the grip's candidate curves, at most
     "FRICTION_SLIPS": 128,  # points of each curve's slip grid, at most
     "FRICTION_TABLE": 64 * 128,
-    "FRICTION_SUMS": WHEELS * 3 * 64,
+    "FRICTION_SUMS": WHEELS * 6 * 64,  # six sums a curve and wheel (friction.py)
     "TICK_SIGNALS": 8,  # signals of a message but its CRC and counter, at most
     "TICK_INPUTS": 4,  # WheelSpeeds, BrakePressures, DriveTorque, VehicleAccel
     # TireForces, VehicleSpeedEst, EstimatorStatus, EstimatorDiag, RoadGrip, GripFront, GripRear

@@ -80,10 +80,10 @@ class GripEstimator(Protocol):
 
     def reset(self) -> None: ...
 
-    def step(self, dt: float, force: Sequence[float], slip: Sequence[float],
+    def step(self, dt: float, force: Sequence[float], wheel_speed: Sequence[float],
              health: Sequence[int], v: float, accel: float = math.nan) -> Grip: ...
 
-    def run_columns(self, t: np.ndarray, force: np.ndarray, slip: np.ndarray,
+    def run_columns(self, t: np.ndarray, force: np.ndarray, wheel_speed: np.ndarray,
                     health: np.ndarray, v: np.ndarray, accel: np.ndarray | None = None,
                     t_prev: float | None = None) -> dict[str, np.ndarray]: ...
 

@@ -81,23 +81,41 @@ class FrictionParams:
     slip_step: float = 0.005
     min_mu: float = 0.02  # |mu_used| below carries nothing of the peak
     sigma_mu: float = 0.03  # the force estimate's error, of Fz
-    sigma_v: float = 0.05  # the speed's error, m/s (the slip's error: sigma_v / v)
+    sigma_v: float = 0.05  # the speed's and r w's random error, m/s (the slip's: / v)
+    # m/s: the speed's error where no wheel rolls free (every wheel's |mu| above free_mu):
+    # the observers' speed then comes from their model (D33), 0.1-0.7 m/s off in the families
+    sigma_v_unmeasured: float = 0.5
+    free_mu: float = 0.04
+    radius: float = 0.3  # m: the slip from the measured wheel speed, r w
+    low_speed: float = 0.5  # m/s: the slip's denominator floor (the observers')
     fit_time: float = 1.0  # s: the fit's forgetting
+    judge_every: float = 0.0075  # s: the interval is judged again at a sample this much later
+    # s: a sample closer than this to the last one taken is skipped: the errors are correlated
+    # over sample_time, so five 1 ms samples tell what one does, at a fifth of the work
+    take_every: float = 0.0045
+    stale_time: float = 0.2  # s without a fitted sample: what is known may be another road's
     sample_time: float = 0.05  # s over which the estimate's errors are correlated
     slip_offset: float = 0.01  # the slip's offset (the speed's error over the speed), its sigma
+    force_offset: float = 0.03  # the force's offset over a fit (of Fz: a bias), its sigma
     chi2: float = 4.0  # the interval: candidates within this of the best
     misfit: float = 9.0  # mean r^2 of the best curve above: no curve explains it, start over
+    # ... and the best curve's recent residuals (offsets' priors counted in their variance),
+    # their mean over recent_time above recent_misfit: the road changed under the wheel
+    recent_time: float = 0.1
+    recent_misfit: float = 4.0
     forget_weight: float = 1e-9  # a fit whose weight sank below is forgotten (all zero)
     min_weight: float = 2.0  # samples (of sample_time) before a state other than UNKNOWN
     width_max: float = 0.5  # an interval wider is UNKNOWN
     peak_tol: float = 0.05  # MEASURED: every fitting curve's peak within this of the reached
+    peak_fraction: float = 0.4  # ... reached at a slip of at least this of the best's peak's
     hold_decay: float = 0.1  # /s: the friction reached sinks this fast as a lower bound
     accel_time: float = 0.05  # s: low-pass of the speed's derivative (no accelerometer)
 
 
 def friction_params(params: ObserverParams) -> FrictionParams:
     """The grip's parameters for the observers' car (four quarter cars)."""
-    return FrictionParams(normal_load=params.normal_load, mass=4.0 * params.mass)
+    return FrictionParams(normal_load=params.normal_load, mass=4.0 * params.mass,
+                          radius=params.radius, low_speed=params.low_speed)
 
 
 @dataclass(frozen=True)
@@ -107,7 +125,7 @@ class CurveFamily:
     d: np.ndarray
     mu: np.ndarray
     slope: np.ndarray  # of the segment from each grid point to the next (the last repeats)
-
+    peak_slip: np.ndarray  # each curve's slip at its peak (K,), on the grid
 
 def _shape(d: float) -> tuple[float, float, float]:
     """B, C, E along the peak D: the tabulated surfaces', linearly between them, the nearest's
@@ -134,7 +152,8 @@ def curve_family(p: FrictionParams) -> CurveFamily:
         bs = b * s
         mu[k] = dk * np.sin(c * np.arctan(bs - e * (bs - np.arctan(bs))))
     slope = np.diff(mu, axis=1) / p.slip_step
-    return CurveFamily(d, mu, np.concatenate([slope, slope[:, -1:]], axis=1))
+    return CurveFamily(d, mu, np.concatenate([slope, slope[:, -1:]], axis=1),
+                       s[np.argmax(mu, axis=1)])
 
 
 def surface_of(lo: float, hi: float) -> Surface:
@@ -169,11 +188,20 @@ class FrictionEstimator:
 
     def reset(self) -> None:
         k = len(self.family.d)
-        # each candidate's sums of w r^2, w r g and w g^2 over the variance (the residual's
-        # fit with the slip's offset delta, linearised: r - g delta)
-        self.sums = np.zeros((self.wheels, 3, k))
+        # each candidate's sums over the samples, each weighed by w / var: of r^2, r g, r,
+        # g^2, g and 1 (the residual r's fit with the slip's offset and the force's, r -
+        # g delta - eps, linearised)
+        self.sums = np.zeros((self.wheels, 6, k))
         self.weight = np.zeros(self.wheels)  # sum of w
         self.reached = np.zeros(self.wheels)  # |mu_used| held, sinking at hold_decay
+        self.reached_slip = np.zeros(self.wheels)  # the |slip| it was reached at
+        self.since = np.zeros(self.wheels)  # s since each wheel's last speed sample
+        self.pending = np.zeros(self.wheels)  # s of forgetting not yet applied to the sums
+        self.since_judged = np.full(self.wheels, math.inf)  # s since the interval was judged
+        self.since_fitted = np.full(self.wheels, math.inf)  # s since a sample entered the fit
+        self.best = np.full(self.wheels, -1, dtype=np.int64)  # the last judgement's curve
+        self.recent = np.zeros((2, self.wheels))  # its recent z sum and weight
+        self.last = np.full((2, self.wheels), math.nan)  # |slip| and |mu| at that sample
         self.state = np.zeros(self.wheels, dtype=np.int64)
         self.out = np.full((4, self.wheels), math.nan)  # mu_max, lo, hi, and mu_used
         self.v_prev = math.nan
@@ -185,67 +213,113 @@ class FrictionEstimator:
         self.v_prev = v
         return accel if math.isfinite(accel) else self.a_est
 
-    def step(self, dt: float, force: Sequence[float], slip: Sequence[float],
+    def step(self, dt: float, force: Sequence[float], wheel_speed: Sequence[float],
              health: Sequence[int], v: float, accel: float = math.nan) -> Grip:
+        """One tick: the estimated forces (N), the wheel speeds measured at this tick (rad/s;
+        NaN: none came, the tick predicts), the health as sent, the car's speed (m/s) and the
+        accelerometer's reading (NaN: none). Only measured samples enter the fit, their slip
+        from the measured wheel speed and the car's speed."""
         p = self.p
         a = self._accel(dt, v, accel)
         # braking (a < 0) loads the front axle: dFz = -M a h / (2 L) a front wheel
         transfer = -p.mass * a * p.cog_height / (2.0 * p.wheelbase)
-        decay = math.exp(-dt / p.fit_time)
-        w = dt / p.sample_time
-        sigma_s = p.sigma_v / max(v, p.min_speed)
+        measured = self.wheels == 1
+        for i in range(self.wheels):  # a wheel rolling free measures the car's speed (D34)
+            f = abs(force[i]) / p.normal_load
+            measured = measured or (f < p.free_mu and not int(health[i]) & (_NO_USE | _NO_FIT))
+        sigma_s = (p.sigma_v if measured else p.sigma_v_unmeasured) / max(v, p.min_speed)
         for i in range(self.wheels):
             fz = p.normal_load + (transfer if i < 2 or self.wheels == 1 else -transfer)
             fz = max(fz, 0.1 * p.normal_load)
             mu = force[i] / fz
             self.out[3, i] = mu
             h = int(health[i])
-            if self.weight[i] > 0.0:
-                self.sums[i] *= decay
-                self.weight[i] *= decay
-                if self.weight[i] < p.forget_weight:
-                    self._forget(i)
+            # the sums forget exp(-t / fit_time) of their weight in t; applied when they are
+            # next used (a sample, a judgement), the per-tick work stays a few operations
+            self.pending[i] += dt
+            self.since_judged[i] += dt
+            self.since_fitted[i] += dt
             self.reached[i] = max(0.0, self.reached[i] - p.hold_decay * dt)
             usable = not (h & _NO_USE) and v >= p.min_speed and math.isfinite(mu)
-            if usable and not (h & _NO_FIT) and h & int(Health.VALID):
-                self._sample(i, abs(mu), abs(slip[i]), mu * slip[i] > 0.0, w, sigma_s)
-            if not usable or (h & _NO_FIT and self.state[i] != MuState.MEASURED):
+            self.since[i] += dt
+            rw = p.radius * wheel_speed[i]
+            sampled = math.isfinite(rw) and self.since[i] >= p.take_every
+            if sampled:  # a sample taken: it stands for the time since the last one
+                interval = self.since[i]
+                w = min(interval, p.sample_time) / p.sample_time
+                self.since[i] = 0.0
+                slip = (rw - v) / max(v, rw, p.low_speed)
+                if usable and not (h & _NO_FIT) and h & int(Health.VALID):
+                    self._sample(i, abs(mu), abs(slip), mu * slip > 0.0, w, interval, sigma_s)
+                self.last[0, i], self.last[1, i] = abs(slip), abs(mu)
+            if not usable or (h & _NO_FIT and self.state[i] != MuState.MEASURED) \
+                    or self.since_fitted[i] > p.stale_time:
                 self._unknown(i)
-            elif not h & _NO_FIT and self.weight[i] == 0.0:
-                self._unknown(i)  # (nothing fitted: every curve fits)
-            elif not h & _NO_FIT:
-                self._judge(i)
+            elif not h & _NO_FIT and sampled and self.since_judged[i] >= p.judge_every:
+                self.since_judged[i] = 0.0
+                self._age(i)
+                if self.weight[i] == 0.0:
+                    self._unknown(i)  # (nothing fitted: every curve fits)
+                else:
+                    self._judge(i)
         return self._grip()
 
-    def _sample(self, i: int, m: float, s: float, same_sign: bool, w: float,
+    def _sample(self, i: int, m: float, s: float, same_sign: bool, w: float, interval: float,
                 sigma_s: float) -> None:
         p, fam = self.p, self.family
         if m < p.min_mu or not same_sign or s >= p.slip_max:
             return
+        # what moved since the last sample is how far a lag (the tire's relaxation, the
+        # observer's) can have put the pair off the curve: counted in the variance
+        ds = abs(s - self.last[0, i]) if math.isfinite(self.last[0, i]) else 0.0
+        dm = abs(m - self.last[1, i]) if math.isfinite(self.last[1, i]) else 0.0
         x = s / p.slip_step
         j = min(int(x), fam.mu.shape[1] - 2)
         fr = x - j
         f = fam.mu[:, j] + fr * (fam.mu[:, j + 1] - fam.mu[:, j])
         g = fam.slope[:, j]
         r = m - f
-        wv = w / (p.sigma_mu * p.sigma_mu + (g * sigma_s) * (g * sigma_s))
+        ss = sigma_s * sigma_s + ds * ds
+        wv = w / (p.sigma_mu * p.sigma_mu + dm * dm + (g * g) * ss)
+        a = self._forgetting(i)
         sums = self.sums[i]
-        sums[0] += wv * (r * r)
-        sums[1] += wv * (r * g)
-        sums[2] += wv * (g * g)
+        sums[0] = sums[0] * a + wv * (r * r)
+        sums[1] = sums[1] * a + wv * (r * g)
+        sums[2] = sums[2] * a + wv * r
+        sums[3] = sums[3] * a + wv * (g * g)
+        sums[4] = sums[4] * a + wv * g
+        sums[5] = sums[5] * a + wv
         self.weight[i] += w
-        self.reached[i] = max(self.reached[i], m)
+        self.since_fitted[i] = 0.0
+        k = int(self.best[i])
+        if k >= 0:  # the last judgement's curve against this sample, offsets as variance
+            gk = float(g[k])
+            z = float(r[k]) * float(r[k]) / (p.sigma_mu * p.sigma_mu + dm * dm + (gk * gk) * ss
+                                             + p.force_offset * p.force_offset
+                                             + (gk * gk) * (p.slip_offset * p.slip_offset))
+            b = math.exp(-interval / p.recent_time)
+            self.recent[0, i] = self.recent[0, i] * b + w * z
+            self.recent[1, i] = self.recent[1, i] * b + w
+            if self.recent[1, i] >= 1.0 and self.recent[0, i] > p.recent_misfit * self.recent[1, i]:
+                self._forget(i)  # the road changed under the wheel: start over
+                self.reached[i] = 0.0
+        if m > self.reached[i]:
+            self.reached[i], self.reached_slip[i] = m, s
 
     def _judge(self, i: int) -> None:
         p, fam = self.p, self.family
-        sums = self.sums[i]
-        # each curve at its best offset, the offset's prior counted: min over delta of
-        # A - 2 B delta + (C + 1/sigma_d^2) delta^2
-        score = sums[0] - sums[1] * (sums[1] / (sums[2] + 1.0 / (p.slip_offset * p.slip_offset)))
+        rr, rg, r1, gg, g1, n1 = self.sums[i]
+        # each curve at its best offsets (delta, eps), their priors counted: the least squares
+        # of r - g delta - eps, S_rr - b' M^-1 b with M = [[gg + 1/sd^2, g], [g, n + 1/se^2]]
+        m00 = gg + 1.0 / (p.slip_offset * p.slip_offset)
+        m11 = n1 + 1.0 / (p.force_offset * p.force_offset)
+        det = m00 * m11 - g1 * g1
+        score = rr - (m11 * (rg * rg) - 2.0 * (g1 * (rg * r1)) + m00 * (r1 * r1)) / det
         best = int(np.argmin(score))
         fits = np.nonzero(score <= score[best] + p.chi2)[0]
         half = 0.5 * p.d_step
-        lo = max(float(fam.d[fits[0]]) - half, self.reached[i] - 2.0 * p.sigma_mu)
+        lo = max(float(fam.d[fits[0]]) - half,
+                 self.reached[i] - 2.0 * (p.sigma_mu + p.force_offset))
         hi = float(fam.d[fits[-1]]) + half
         if score[best] > p.misfit * self.weight[i] + p.chi2 or lo > hi:
             self._forget(i)  # no curve explains what was seen: the road changed
@@ -255,27 +329,50 @@ class FrictionEstimator:
         if self.weight[i] < p.min_weight or hi - lo > p.width_max:
             self._unknown(i)
             return
+        self.best[i] = best
         d_best = min(max(float(fam.d[best]), lo), hi)
-        if hi - self.reached[i] <= p.peak_tol:
+        if hi - self.reached[i] <= p.peak_tol and \
+                self.reached_slip[i] >= p.peak_fraction * float(fam.peak_slip[best]):
             self.state[i] = MuState.MEASURED
         else:
             self.state[i] = MuState.ESTIMATED
         self.out[0, i], self.out[1, i], self.out[2, i] = d_best, lo, hi
 
+    def _forgetting(self, i: int) -> float:
+        """The factor the sums forget by since they were last aged (the weight aged with it;
+        0 where the fit is forgotten altogether)."""
+        t, self.pending[i] = self.pending[i], 0.0
+        if self.weight[i] == 0.0:
+            return 0.0
+        a = math.exp(-t / self.p.fit_time)
+        self.weight[i] *= a
+        if self.weight[i] < self.p.forget_weight:
+            self.weight[i] = 0.0
+            return 0.0
+        return a
+
+    def _age(self, i: int) -> None:
+        a = self._forgetting(i)
+        if a != 1.0:
+            self.sums[i] *= a
+
     def _forget(self, i: int) -> None:
         self.sums[i] = 0.0
         self.weight[i] = 0.0
+        self.best[i] = -1
+        self.recent[:, i] = 0.0
 
     def _unknown(self, i: int) -> None:
         self.state[i] = MuState.UNKNOWN
         self.out[0:3, i] = math.nan
 
-    def run_columns(self, t: np.ndarray, force: np.ndarray, slip: np.ndarray,
+    def run_columns(self, t: np.ndarray, force: np.ndarray, wheel_speed: np.ndarray,
                     health: np.ndarray, v: np.ndarray, accel: np.ndarray | None = None,
                     t_prev: float | None = None) -> dict[str, np.ndarray]:
-        """A run's rows (per wheel (wheels, rows)), ``step`` row by row, the accelerometer's
-        reading held from its last finite row: ``mu_used, mu_max, mu_lo, mu_hi, mu_state,
-        surface`` (wheels, rows) and ``car_surface`` (rows)."""
+        """A run's rows (per wheel (wheels, rows); the wheel speed NaN between its samples),
+        ``step`` row by row, the accelerometer's reading held from its last finite row:
+        ``mu_used, mu_max, mu_lo, mu_hi, mu_state, surface`` (wheels, rows) and
+        ``car_surface`` (rows)."""
         n = len(t)
         out: dict[str, np.ndarray] = {k: np.empty((self.wheels, n)) for k in GRIP_COLUMNS}
         out["car_surface"] = np.empty(n)
@@ -285,7 +382,7 @@ class FrictionEstimator:
                 held = float(accel[k])
             tk = float(t[k])
             g = self.step(0.0 if prev is None else tk - prev, force[:, k].tolist(),
-                          slip[:, k].tolist(), health[:, k].tolist(), float(v[k]), held)
+                          wheel_speed[:, k].tolist(), health[:, k].tolist(), float(v[k]), held)
             prev = tk
             for name, values in zip(GRIP_COLUMNS, (g.mu_used, g.mu_max, g.mu_lo, g.mu_hi,
                                                    g.state, g.surface)):

@@ -337,6 +337,7 @@ class CompiledFriction:
         for f in fields(self.p):
             setattr(self.cp, f.name, getattr(self.p, f.name))
         self.cp.d[:k] = fam.d.tolist()
+        self.cp.peak_slip[:k] = fam.peak_slip.tolist()
         self.cp.mu[:k * n] = fam.mu.ravel().tolist()
         self.cp.slope[:k * n] = fam.slope.ravel().tolist()
         self.cp.edges[:] = SURFACE_EDGES
@@ -348,14 +349,14 @@ class CompiledFriction:
     def reset(self) -> None:
         self.lib.host_friction_init(*self._args)
 
-    def step(self, dt: float, force: Sequence[float], slip: Sequence[float],
+    def step(self, dt: float, force: Sequence[float], wheel_speed: Sequence[float],
              health: Sequence[int], v: float, accel: float = math.nan) -> Grip:
         """FrictionEstimator.step."""
-        f, sl, h = self._in
+        f, ws, h = self._in
         w = self.wheels
-        f[:w], sl[:w] = list(force[:w]), list(slip[:w])
+        f[:w], ws[:w] = list(force[:w]), list(wheel_speed[:w])
         h[:w] = [float(x) for x in health[:w]]
-        self.lib.host_friction_step(*self._args, dt, f, sl, h, v, accel)
+        self.lib.host_friction_step(*self._args, dt, f, ws, h, v, accel)
         s = self.state
         state = tuple(s.state[:w])
         surface = tuple(int(surface_of(s.mu_lo[i], s.mu_hi[i])) if state[i] else 0
@@ -364,12 +365,12 @@ class CompiledFriction:
         return Grip(tuple(s.mu_used[:w]), tuple(s.mu_max[:w]), tuple(s.mu_lo[:w]),
                     tuple(s.mu_hi[:w]), state, surface, max(known) if known else 0)
 
-    def run_columns(self, t: np.ndarray, force: np.ndarray, slip: np.ndarray,
+    def run_columns(self, t: np.ndarray, force: np.ndarray, wheel_speed: np.ndarray,
                     health: np.ndarray, v: np.ndarray, accel: np.ndarray | None = None,
                     t_prev: float | None = None) -> dict[str, np.ndarray]:
         """FrictionEstimator.run_columns in one C call."""
         n, w = len(t), self.wheels
-        ins = [np.ascontiguousarray(x, dtype=np.float64) for x in (force, slip, health)]
+        ins = [np.ascontiguousarray(x, dtype=np.float64) for x in (force, wheel_speed, health)]
         if any(x.shape != (w, n) for x in ins) or len(v) != n or \
                 (accel is not None and len(accel) != n):
             raise ValueError(f"run_columns: per wheel ({w}, {n}), rows of {n}")

@@ -273,13 +273,12 @@ static void step(const tick_params *p, tick_state *s, double now, double dt)
     if (p->has_grip) { /* the road's grip on what is sent (EstimatorService.tick) */
         double a = p->has_aid && p->input[IN_ACCEL].length && fresh(s, IN_ACCEL, now)
                    ? s->acceleration : NAN;
-        double force[FXP_WHEELS], slip[FXP_WHEELS], health[FXP_WHEELS];
+        double force[FXP_WHEELS], health[FXP_WHEELS];
         for (int w = 0; w < FXP_WHEELS; w++) {
             force[w] = est->wheel[w].force;
-            slip[w] = est->wheel[w].slip;
             health[w] = (double)s->health[w];
         }
-        host_friction_step(&p->grip, &s->grip, dt, force, slip, health, est->v, a);
+        host_friction_step(&p->grip, &s->grip, dt, force, speeds, health, est->v, a);
     }
     if (!started(p, s))
         s->mode = MODE_STARTING;

@@ -135,6 +135,7 @@ class EstimatorService:
             friction_params(params), 4, "auto" if cfg.service.compiled_kernel else "python") \
             if self.has_torque and all(n in self.net.codecs for n in GRIP_MESSAGES) else None
         self.grip_estimate: Grip | None = None
+        self._no_speeds = (math.nan,) * 4  # a tick without a wheel-speed frame
         # ... and the profile's torque scales and rolling resistance learnt from that balance
         # (core.calibration): reported on the diag page, never applied to the estimates
         self.calibration = OnlineCalibration(calibration_params(
@@ -278,8 +279,8 @@ class EstimatorService:
         if self.grip is not None:  # on what is sent: no grip from a force not stood behind
             accel = inp.fresh_acceleration(now) if self.aid is not None else math.nan
             self.grip_estimate = self.grip.step(
-                dt, [e.force for e in est.wheels], [e.slip for e in est.wheels], health, est.v,
-                accel)
+                dt, [e.force for e in est.wheels],
+                speeds if speeds is not None else self._no_speeds, health, est.v, accel)
         if not inp.started():
             self.mode = Mode.STARTING
         elif self.mode != Mode.STOPPING:

@@ -233,8 +233,8 @@ class StreamEstimator:
                                      | int(Health.STALE), res["health"])
         if self._grip is None:
             self._grip = make_grip(self._grip_params, len(suffixes), self.backend)
-        grip = self._grip.run_columns(t, res["F_hat"], res["slip_hat"], res["health"],
-                                      res["v_hat"], cols.get("accel"), t_prev)
+        grip = self._grip.run_columns(t, res["F_hat"], omega, res["health"], res["v_hat"],
+                                      cols.get("accel"), t_prev)
         out = {"t": t, "v_hat": res["v_hat"], "v_valid": res["v_valid"].astype(np.float64)}
         for i, s in enumerate(suffixes):
             if s:

@@ -9,6 +9,7 @@ observable that are VALID.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 
@@ -22,6 +23,7 @@ from tireobs_can.core.tire import SURFACES, peak_slip
 from tireobs_can.core.types import Health
 from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.offline.estimation import estimate_columns
+from tireobs_can.tools.bench.grip import GripScore, grip_score
 from tireobs_can.tools.bench.rates import FORCE_BOUND, SPEED_BOUND, as_on_the_bus
 
 SETTLE = 0.5  # s: samples before are not scored
@@ -41,6 +43,7 @@ class MemberScore:
     v_rmse: float  # m/s
     samples: int  # the scored wheel samples (the false-valid share's denominator)
     finite: bool  # every estimate of the run (speed, forces) a finite number
+    grip: GripScore  # the road's grip against the plant's peak (tools/bench/grip.py)
 
     @property
     def command(self) -> str:
@@ -92,9 +95,9 @@ def _estimated(m: Member, cols: dict[str, np.ndarray], backend: Backend = "auto"
 
 
 def _scored(m: Member, cols: dict[str, np.ndarray], backend: Backend
-            ) -> tuple[np.ndarray, dict[str, _Wheel], bool]:
-    """The member on the bus, estimated: the speed's error (m/s, signed), each wheel's, and
-    whether every estimate is finite."""
+            ) -> tuple[np.ndarray, dict[str, _Wheel], bool, GripScore]:
+    """The member on the bus, estimated: the speed's error (m/s, signed), each wheel's,
+    whether every estimate is finite, and the grip's score."""
     bus, est = _estimated(m, cols, backend)
     v_err = est["v_hat"] - cols["v_true"]
     speed_off = np.abs(v_err) > SPEED_BOUND
@@ -107,14 +110,14 @@ def _scored(m: Member, cols: dict[str, np.ndarray], backend: Backend
                            (f_err > bound) | speed_off, f_err)
     finite = all(bool(np.all(np.isfinite(est[k])))
                  for k in ("v_hat", *(f"F_hat_{w}" for w in WHEELS)))
-    return v_err, wheels, finite
+    return v_err, wheels, finite, grip_score(est, cols, m.scenario.vehicle.normal_load, SETTLE)
 
 
 def score_member(m: Member, cols: dict[str, np.ndarray], backend: Backend = "auto"
                  ) -> MemberScore:
     """The member's scores at the instants its wheel speeds arrive (what VALID claims: the
     estimate corrected with a sample; between two, it is a prediction with the held torque)."""
-    v_err, wheels, finite = _scored(m, cols, backend)
+    v_err, wheels, finite, grip = _scored(m, cols, backend)
     false = valid_obs = obs = 0
     sq, sq_valid = [], []
     n = 0
@@ -130,7 +133,8 @@ def score_member(m: Member, cols: dict[str, np.ndarray], backend: Backend = "aut
     return MemberScore(m, false / n, valid_obs / obs if obs else float("nan"),
                        float(np.sqrt(np.mean(np.concatenate(sq)))),
                        float(np.sqrt(np.mean(valid_sq))) if valid_sq.size else float("nan"),
-                       float(np.sqrt(np.mean(v_err[cols["t"] >= SETTLE] ** 2))), n, finite)
+                       float(np.sqrt(np.mean(v_err[cols["t"] >= SETTLE] ** 2))), n, finite,
+                       grip)
 
 
 ROAD_CHANGE_TIME = 0.3  # s after a road change whose wrong samples it takes the blame for
@@ -142,7 +146,7 @@ def wrong_by_class(m: Member, cols: dict[str, np.ndarray], backend: Backend = "a
     """The member's samples VALID and wrong, by where they fall: the speed off (whatever the
     force), within ROAD_CHANGE_TIME of a change of the wheel's road, past the road's peak slip,
     beyond 0.6 of it, elsewhere (the stable side: the input's or the monitor's share)."""
-    v_err, wheels, _ = _scored(m, cols, backend)
+    v_err, wheels, _, _ = _scored(m, cols, backend)
     t = cols["t"]
     counts = dict.fromkeys(WRONG_CLASSES, 0)
     speed_off = np.abs(v_err) > SPEED_BOUND
@@ -188,6 +192,28 @@ def plot_member(m: Member, path: str) -> None:
     plot_run(_estimated(m, cols)[1], cols, path, f"seed {m.seed} member {m.index}: {m.label}")
 
 
+def grip_line(scores: list[MemberScore]) -> str:
+    """The family's grip, pooled over its members' wheel samples."""
+    g = [s.grip for s in scores]
+    n = sum(x.samples for x in g)
+    est = sum(x.estimated * x.samples for x in g)
+    inside = sum(x.inside * x.estimated * x.samples for x in g if x.estimated) / est \
+        if est else math.nan
+    errs = [x.measured_err for x in g if x.measured]
+    measured = sum(x.measured * x.samples for x in g)
+    wrong_m = sum(x.measured_wrong for x in g)
+    classified = sum(x.classified for x in g)
+    wrong = sum(x.misclassified * x.classified for x in g if x.classified)
+    low = [s for s in scores if s.grip.estimated and s.grip.inside < 0.95]
+    return (f"grip: known on {100 * sum((1 - x.unknown) * x.samples for x in g) / n:.0f} % of "
+            f"the wheel samples (MEASURED {100 * sum(x.measured * x.samples for x in g) / n:.1f}"
+            f" %); ESTIMATED holds the peak on {100 * inside:.1f} % ({len(low)} members below "
+            f"95 %); MEASURED error at most {max(errs) if errs else math.nan:.3f}, above 0.05 on "
+            f"{100 * wrong_m / measured if measured else math.nan:.1f} % of them; class wrong "
+            f"on {100 * wrong / classified if classified else math.nan:.1f} % of "
+            f"{classified} classified samples")
+
+
 def worst(scores: Iterable[MemberScore], n: int) -> list[MemberScore]:
     """The ``n`` members with the largest share of samples VALID and wrong, worst first."""
     return sorted(scores, key=lambda s: -s.false_valid)[:n]
@@ -230,6 +256,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{100 * np.nanmedian(cov):.0f} %, {int(np.sum(cov < 0.8))} members below 80 %")
     for s in worst(scores, args.worst):
         print("  " + s.line())
+    print(grip_line(scores))
     if args.plot:
         plot_member(members[0], args.plot)
         print(f"wrote {args.plot}")

@@ -19,6 +19,7 @@ from tireobs_can.core.vehicle import WHEELS
 
 EXCITED = 0.05  # |F| of Fz: a braking or traction sample
 NARROW = 0.3  # an interval this wide or less is narrow
+MEASURED_TOL = 0.05  # the target of a MEASURED mu_max
 
 
 @dataclass(frozen=True)
@@ -28,6 +29,7 @@ class GripScore:
     estimated: float
     measured: float
     measured_err: float  # max |mu_max - peak| where MEASURED (NaN: none)
+    measured_wrong: int  # MEASURED samples off by more than MEASURED_TOL
     inside: float  # of the ESTIMATED samples, the truth within [lo, hi] (NaN: none)
     narrow: float  # of the excited samples, known with an interval <= NARROW
     classified: int  # samples with a surface class
@@ -80,6 +82,7 @@ def grip_score(est: dict[str, np.ndarray], truth: dict[str, np.ndarray], normal_
         estimated=float(np.mean(states == MuState.ESTIMATED)),
         measured=float(np.mean(states == MuState.MEASURED)),
         measured_err=float(errs.max()) if errs.size else math.nan,
+        measured_wrong=int(np.sum(errs > MEASURED_TOL)),
         inside=float(np.mean(ins)) if ins.size else math.nan,
         narrow=float(np.mean(np.concatenate(narrow))) if np.concatenate(excited).any()
         else math.nan,
