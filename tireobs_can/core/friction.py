@@ -2,28 +2,33 @@
 and a state, and a surface class (pure, no I/O, no clock). docs/observer.md#the-roads-grip.
 
     est = FrictionEstimator(FrictionParams())
-    grip = est.step(dt, force, slip, health, v, accel)   # one tick, the four wheels
+    grip = est.step(dt, force, wheel_speed, health, v, accel)   # one tick, the four wheels
 
 **Used**: mu_used = F / Fz, with Fz the static load plus the load transfer of the car's
 acceleration (the accelerometer's where there is one, else the fused speed's derivative).
 
 **Potential** mu_max, from a curve family: the Magic Formula shapes of the tabulated surfaces
 (core.tire: ice, snow, wet, dry), their B, C, E interpolated along the peak D between them, on a
-grid of peaks from ``d_min`` to ``d_max``. Every VALID sample (|slip|, |mu_used|) scores each
-candidate curve by its squared residual over the sample's variance,
+grid of peaks from ``d_min`` to ``d_max``. Each measured sample whose force is VALID gives a
+pair (|slip|, |mu_used|), the slip from the measured wheel speed and the car's speed. The pair
+scores every candidate curve by its residual over the sample's variance: the force's and the
+speed's noise, the slope, and what moved since the last sample (a lag puts a moving pair off
+the static curve). The score takes each curve at its best slip offset and force offset, both
+with priors (the speed's and the force's biases over a fit), and forgets over ``fit_time``.
 
-    r_k^2 = (|mu| - f_k(|s|))^2 / (sigma_mu^2 + (f_k'(|s|) sigma_s)^2),  sigma_s = sigma_v / v,
+The candidates within ``chi2`` of the best form the interval. The friction reached (a
+peak-hold that sinks at ``hold_decay``) less its noise bounds it from below, since a road gives
+at least what it gave. The states:
+- ESTIMATED where the interval is narrower than ``width_max`` over enough samples; mu_max is
+  the best candidate.
+- MEASURED where every curve that fits has its peak within ``peak_tol`` of the friction
+  reached, and that friction came near the best curve's peak slip: the peak has been seen (an
+  ABS cycle, a spin).
+- UNKNOWN otherwise: no excitation, standstill, a stale or reset wheel, a lock without a peak
+  seen, ``stale_time`` without a sample. mu_max and its interval are then NaN, never a guess.
 
-summed with a forgetting time ``fit_time``, each tick weighted dt / ``sample_time`` (the
-estimate's errors are correlated over that long, so a tick is not an independent sample). The
-candidates within ``chi2`` of the best form the interval; the friction used since (a peak-hold
-that sinks at ``hold_decay``) less its noise bounds it from below, since a road gives at least
-what it gave. Where the interval is narrower than ``width_max`` over enough samples the state is
-ESTIMATED (mu_max the best candidate); where every curve that fits has its peak within
-``peak_tol`` of the friction reached, the peak has been seen (an ABS cycle, a spin): MEASURED.
-Otherwise UNKNOWN (no excitation, standstill, a stale or reset wheel, a lock without a peak
-seen): mu_max and its interval are NaN, never a guess. A fit no curve explains (a road change)
-is forgotten and starts over.
+A fit no curve explains, or whose best curve misses the recent samples (a road change), is
+forgotten and starts over.
 
 **Class**: dry, wet, snow or ice where the whole interval lies in one class's band; the car's
 is the lowest of its wheels' (select-low, an ABS's convention).
