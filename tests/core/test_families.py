@@ -17,6 +17,7 @@ from firmware_sim.family import family
 from tireobs_can.tools.bench.families import (
     FALSE_VALID_LIMIT,
     MemberScore,
+    pool_grip,
     score_family,
     worst,
 )
@@ -60,16 +61,11 @@ def test_the_roads_grip_over_the_family_holds_the_peak_where_it_says_it_knows(sc
     plant's peak inside the interval on >= 95 % of the ESTIMATED samples, a MEASURED mu_max
     within 0.05 of it on all but a few road changes (measured 0.3 %), the surface class right
     on >= 95 % of the classified samples (measured 100.0 %)."""
-    g = [sc.grip for sc in scores]
-    est = sum(x.estimated * x.samples for x in g)
-    inside = sum(x.inside * x.estimated * x.samples for x in g if x.estimated) / est
-    measured = sum(x.measured * x.samples for x in g)
-    classified = sum(x.classified for x in g)
-    wrong = sum(x.misclassified * x.classified for x in g if x.classified)
-    assert est > 0.05 * sum(x.samples for x in g) and measured > 0 and classified > 0
-    assert inside >= 0.95
-    assert sum(x.measured_wrong for x in g) <= 0.02 * measured
-    assert wrong <= 0.05 * classified
+    p = pool_grip(scores)
+    assert p.known - p.measured > 0.05 and p.measured > 0 and p.classified > 0
+    assert p.inside >= 0.95
+    assert p.measured_wrong <= 0.02
+    assert p.misclassified <= 0.05
 
 
 @pytest.mark.xfail(strict=True, reason="16 members of 300 over 0.2 % VALID and wrong: the "

@@ -251,13 +251,30 @@ static int friction_surface(const host_friction_params *p, double lo, double hi)
     return 0;
 }
 
+/* friction.grip_of: wheel i's class (0 where UNKNOWN), and the car's, the highest of them */
+static int friction_wheel_surface(const host_friction_params *p, const host_friction_state *s,
+                                  int i)
+{
+    return s->state[i] != MU_UNKNOWN ? friction_surface(p, s->mu_lo[i], s->mu_hi[i]) : 0;
+}
+
+static int friction_car_surface(const host_friction_params *p, const host_friction_state *s)
+{
+    int car = 0;
+    for (int i = 0; i < p->wheels; i++) {
+        int c = friction_wheel_surface(p, s, i);
+        car = c > car ? c : car;
+    }
+    return car;
+}
+
 /* FrictionEstimator.run_columns: a run's rows in one call; every output (wheels, n) but the
  * car's surface (n); the accelerometer's reading held from its last finite row. */
 void host_friction_run(const host_friction_params *p, host_friction_state *s, int64_t n,
                        double t_prev, const double *t, const double *force,
                        const double *wheel_speed, const double *health, const double *v,
-                       const double *accel, double *mu_used, double *mu_max, double *mu_lo, double *mu_hi,
-                       double *state, double *surface, double *car_surface)
+                       const double *accel, double *mu_used, double *mu_max, double *mu_lo,
+                       double *mu_hi, double *state, double *surface, double *car_surface)
 {
     double held = NAN, f[FXP_WHEELS], ws[FXP_WHEELS], h[FXP_WHEELS];
     for (int64_t k = 0; k < n; k++) {
@@ -270,17 +287,14 @@ void host_friction_run(const host_friction_params *p, host_friction_state *s, in
         double dt = isnan(t_prev) ? 0.0 : t[k] - t_prev;
         t_prev = t[k];
         host_friction_step(p, s, dt, f, ws, h, v[k], held);
-        int car = 0;
         for (int i = 0; i < p->wheels; i++) {
             mu_used[i * n + k] = s->mu_used[i];
             mu_max[i * n + k] = s->mu_max[i];
             mu_lo[i * n + k] = s->mu_lo[i];
             mu_hi[i * n + k] = s->mu_hi[i];
             state[i * n + k] = (double)s->state[i];
-            int c = s->state[i] != MU_UNKNOWN ? friction_surface(p, s->mu_lo[i], s->mu_hi[i]) : 0;
-            surface[i * n + k] = (double)c;
-            car = c > car ? c : car;
+            surface[i * n + k] = (double)friction_wheel_surface(p, s, i);
         }
-        car_surface[k] = (double)car;
+        car_surface[k] = (double)friction_car_surface(p, s);
     }
 }

@@ -67,7 +67,8 @@ class Surface(IntEnum):
 SURFACE_EDGES = (0.0, 0.2, 0.55, 0.9, math.inf)
 SURFACE_CLASSES = (Surface.ICE, Surface.SNOW, Surface.WET, Surface.DRY)
 
-GRIP_COLUMNS = ("mu_used", "mu_max", "mu_lo", "mu_hi", "mu_state", "surface")  # a wheel's
+# a wheel's columns in a replay's output (suffixed by the wheel), and run_columns' keys
+GRIP_COLUMNS = ("mu_used", "mu_max", "mu_max_lo", "mu_max_hi", "mu_state", "surface")
 _NO_USE = int(Health.STALE | Health.STANDSTILL | Health.RESET)  # nothing known of the road
 _NO_FIT = int(Health.LOCKED | Health.DEAD_RECKONED)  # no new samples; a measured peak holds
 
@@ -167,6 +168,17 @@ def surface_of(lo: float, hi: float) -> Surface:
         if SURFACE_EDGES[b] <= lo and hi < SURFACE_EDGES[b + 1]:
             return surface
     return Surface.UNKNOWN
+
+
+def grip_of(mu_used: Sequence[float], mu_max: Sequence[float], mu_lo: Sequence[float],
+            mu_hi: Sequence[float], state: Sequence[int]) -> Grip:
+    """The wheels' grip with their classes and the car's (either backend's state, read out)."""
+    surface = tuple(int(surface_of(lo, hi)) if st != MuState.UNKNOWN else 0
+                    for lo, hi, st in zip(mu_lo, mu_hi, state))
+    known = [c for c in surface if c]
+    return Grip(tuple(mu_used), tuple(mu_max), tuple(mu_lo), tuple(mu_hi),
+                tuple(int(x) for x in state), surface,
+                max(known) if known else 0)  # (the classes count up as grip falls)
 
 
 @dataclass(frozen=True, slots=True)
@@ -396,10 +408,5 @@ class FrictionEstimator:
         return out
 
     def _grip(self) -> Grip:
-        surface = tuple(int(surface_of(self.out[1, i], self.out[2, i]))
-                        if self.state[i] != MuState.UNKNOWN else 0 for i in range(self.wheels))
-        known = [s for s in surface if s]
-        return Grip(tuple(self.out[3].tolist()), tuple(self.out[0].tolist()),
-                    tuple(self.out[1].tolist()), tuple(self.out[2].tolist()),
-                    tuple(int(s) for s in self.state), surface,
-                    max(known) if known else 0)  # (the classes count up as grip falls)
+        return grip_of(self.out[3].tolist(), self.out[0].tolist(), self.out[1].tolist(),
+                       self.out[2].tolist(), [int(x) for x in self.state])

@@ -36,7 +36,7 @@ from tireobs_can.core.friction import (
     FrictionParams,
     Grip,
     curve_family,
-    surface_of,
+    grip_of,
 )
 from tireobs_can.core.params import DEFAULT_BRAKE_GAIN, FusionParams, ObserverParams
 from tireobs_can.core.types import Health, VehicleEstimate, WheelEstimate
@@ -358,12 +358,7 @@ class CompiledFriction:
         h[:w] = [float(x) for x in health[:w]]
         self.lib.host_friction_step(*self._args, dt, f, ws, h, v, accel)
         s = self.state
-        state = tuple(s.state[:w])
-        surface = tuple(int(surface_of(s.mu_lo[i], s.mu_hi[i])) if state[i] else 0
-                        for i in range(w))
-        known = [c for c in surface if c]
-        return Grip(tuple(s.mu_used[:w]), tuple(s.mu_max[:w]), tuple(s.mu_lo[:w]),
-                    tuple(s.mu_hi[:w]), state, surface, max(known) if known else 0)
+        return grip_of(s.mu_used[:w], s.mu_max[:w], s.mu_lo[:w], s.mu_hi[:w], s.state[:w])
 
     def run_columns(self, t: np.ndarray, force: np.ndarray, wheel_speed: np.ndarray,
                     health: np.ndarray, v: np.ndarray, accel: np.ndarray | None = None,

@@ -312,12 +312,7 @@ static void values(const tick_params *p, const tick_state *s, int k, int64_t mis
     case OUT_GRIP: /* payloads.road_grip */
         for (int w = 0; w < FXP_WHEELS; w++)
             x[w] = s->health[w] & FXP_VALID ? s->grip.mu_used[w] : NAN;
-        x[4] = 0.0;
-        for (int w = 0; w < FXP_WHEELS; w++) { /* friction.Grip.car_surface */
-            double c = s->grip.state[w] ? (double)friction_surface(&p->grip, s->grip.mu_lo[w],
-                                                                    s->grip.mu_hi[w]) : 0.0;
-            x[4] = c > x[4] ? c : x[4];
-        }
+        x[4] = (double)friction_car_surface(&p->grip, &s->grip);
         break;
     case OUT_GRIP_FRONT: /* payloads.grip_axle */
     case OUT_GRIP_REAR:

@@ -21,7 +21,7 @@ from tireobs_can.core import kernel
 from tireobs_can.core.abi import CONSTANTS, ctypes_struct
 from tireobs_can.core.abi import load as abi_load
 from tireobs_can.core.calibration import UNUSABLE, OnlineCalibration
-from tireobs_can.core.friction import Grip, surface_of
+from tireobs_can.core.friction import Grip, grip_of
 from tireobs_can.core.types import VehicleEstimate, WheelEstimate
 from tireobs_can.errors import Reject
 from tireobs_can.protocol.network import (
@@ -305,12 +305,7 @@ class CTick:
     def grip(self) -> Grip:
         """The last tick's road grip."""
         g = self.s.grip
-        state = tuple(int(x) for x in g.state)
-        surface = tuple(int(surface_of(g.mu_lo[i], g.mu_hi[i])) if state[i] else 0
-                        for i in range(4))
-        known = [c for c in surface if c]
-        return Grip(tuple(g.mu_used), tuple(g.mu_max), tuple(g.mu_lo), tuple(g.mu_hi), state,
-                    surface, max(known) if known else 0)
+        return grip_of(g.mu_used, g.mu_max, g.mu_lo, g.mu_hi, g.state)
 
     def sync(self) -> None:
         """The service's counters and mirrors from the C state (for its reports)."""

@@ -252,8 +252,10 @@ class EstimatorService:
         if self.reference is not None:
             self.ref_estimate = self.reference.step(dt, speeds if speeds is not None
                                                     else (None,) * 4)
+        # the accelerometer's reading, where the bus has one: the aid's, the calibration's and
+        # the grip's load transfer (NaN: none, or not fresh)
+        accel = inp.fresh_acceleration(now) if self.aid is not None else math.nan
         if self.aid is not None:
-            accel = inp.fresh_acceleration(now)
             self.aid.reading(accel)
             if self.ref_estimate is None or torque_ok:
                 torques = None
@@ -277,7 +279,6 @@ class EstimatorService:
         self.health = health  # as sent (the estimator's, with the inputs' verdict)
         valid = [h & VALID != 0 for h in health]
         if self.grip is not None:  # on what is sent: no grip from a force not stood behind
-            accel = inp.fresh_acceleration(now) if self.aid is not None else math.nan
             self.grip_estimate = self.grip.step(
                 dt, [e.force for e in est.wheels],
                 speeds if speeds is not None else self._no_speeds, health, est.v, accel)

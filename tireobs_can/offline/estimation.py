@@ -33,10 +33,6 @@ from tireobs_can.core.types import Health
 from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.errors import ColumnsError
 
-# the grip's columns in a replay's output (a wheel's suffixed, the car's ``surface``)
-GRIP_NAMES = {"mu_used": "mu_used", "mu_max": "mu_max", "mu_lo": "mu_max_lo",
-              "mu_hi": "mu_max_hi", "mu_state": "mu_state", "surface": "surface"}
-
 
 def held(col: np.ndarray, last: float = 0.0) -> np.ndarray:
     """Each missing (NaN) value replaced by the last one before it (zero-order hold, as the
@@ -243,7 +239,7 @@ class StreamEstimator:
             out[f"slip_hat{s}"] = res["slip_hat"][i]
             out[f"health{s}"] = res["health"][i]
             for name in GRIP_COLUMNS:
-                out[f"{GRIP_NAMES[name]}{s}"] = grip[name][i]
+                out[f"{name}{s}"] = grip[name][i]
         out["surface"] = grip["car_surface"]
         return out
 

@@ -58,14 +58,11 @@ def status(health: Sequence[int], speed_valid: bool, mode: Mode, deadline_misses
     return out
 
 
-def _known(x: float) -> float | None:
-    return x if math.isfinite(x) else None
-
-
 def road_grip(grip: Grip, valid: Sequence[bool]) -> Values:
-    """The friction used where the wheel's force is VALID, and the car's surface class."""
+    """The friction used where the wheel's force is VALID, and the car's surface class (a NaN,
+    like None, goes out as the signal's invalid value)."""
     names = grip_signals("RoadGrip")
-    out: Values = {sig: (_known(u) if ok else None)
+    out: Values = {sig: (u if ok else None)
                    for sig, u, ok in zip(names, grip.mu_used, valid)}
     out[names[4]] = float(grip.car_surface)
     return out
@@ -78,8 +75,7 @@ def grip_axle(grip: Grip, message: str) -> Values:
     out: Values = {}
     for j, w in enumerate((first, first + 1)):
         mu, lo, hi, state = names[4 * j:4 * j + 4]
-        out[mu], out[lo], out[hi] = (_known(grip.mu_max[w]), _known(grip.mu_lo[w]),
-                                     _known(grip.mu_hi[w]))
+        out[mu], out[lo], out[hi] = grip.mu_max[w], grip.mu_lo[w], grip.mu_hi[w]
         out[state] = float(grip.state[w])
     return out
 

@@ -192,26 +192,48 @@ def plot_member(m: Member, path: str) -> None:
     plot_run(_estimated(m, cols)[1], cols, path, f"seed {m.seed} member {m.index}: {m.label}")
 
 
-def grip_line(scores: list[MemberScore]) -> str:
+@dataclass(frozen=True)
+class GripPool:
     """The family's grip, pooled over its members' wheel samples."""
+
+    known: float  # share of the wheel samples ESTIMATED or MEASURED
+    measured: float  # share MEASURED
+    inside: float  # of the ESTIMATED samples, the truth within the interval (NaN: none)
+    members_below: int  # members whose ESTIMATED samples hold the truth on < 95 %
+    measured_err: float  # the largest MEASURED error (NaN: none)
+    measured_wrong: float  # of the MEASURED samples, off by more than 0.05 (NaN: none)
+    classified: int  # samples with a surface class
+    misclassified: float  # of them, not the truth's (NaN: none)
+
+
+def pool_grip(scores: list[MemberScore]) -> GripPool:
     g = [s.grip for s in scores]
     n = sum(x.samples for x in g)
     est = sum(x.estimated * x.samples for x in g)
-    inside = sum(x.inside * x.estimated * x.samples for x in g if x.estimated) / est \
-        if est else math.nan
-    errs = [x.measured_err for x in g if x.measured]
     measured = sum(x.measured * x.samples for x in g)
-    wrong_m = sum(x.measured_wrong for x in g)
     classified = sum(x.classified for x in g)
-    wrong = sum(x.misclassified * x.classified for x in g if x.classified)
-    low = [s for s in scores if s.grip.estimated and s.grip.inside < 0.95]
-    return (f"grip: known on {100 * sum((1 - x.unknown) * x.samples for x in g) / n:.0f} % of "
-            f"the wheel samples (MEASURED {100 * sum(x.measured * x.samples for x in g) / n:.1f}"
-            f" %); ESTIMATED holds the peak on {100 * inside:.1f} % ({len(low)} members below "
-            f"95 %); MEASURED error at most {max(errs) if errs else math.nan:.3f}, above 0.05 on "
-            f"{100 * wrong_m / measured if measured else math.nan:.1f} % of them; class wrong "
-            f"on {100 * wrong / classified if classified else math.nan:.1f} % of "
-            f"{classified} classified samples")
+    errs = [x.measured_err for x in g if x.measured]
+    return GripPool(
+        known=sum((1 - x.unknown) * x.samples for x in g) / n,
+        measured=measured / n,
+        inside=sum(x.inside * x.estimated * x.samples for x in g if x.estimated) / est
+        if est else math.nan,
+        members_below=sum(1 for x in g if x.estimated and x.inside < 0.95),
+        measured_err=max(errs) if errs else math.nan,
+        measured_wrong=sum(x.measured_wrong for x in g) / measured if measured else math.nan,
+        classified=classified,
+        misclassified=sum(x.misclassified * x.classified for x in g if x.classified) / classified
+        if classified else math.nan)
+
+
+def grip_line(scores: list[MemberScore]) -> str:
+    """The family's grip, pooled over its members' wheel samples, on one line."""
+    p = pool_grip(scores)
+    return (f"grip: known on {100 * p.known:.0f} % of the wheel samples (MEASURED "
+            f"{100 * p.measured:.1f} %); ESTIMATED holds the peak on {100 * p.inside:.1f} % "
+            f"({p.members_below} members below 95 %); MEASURED error at most "
+            f"{p.measured_err:.3f}, above 0.05 on {100 * p.measured_wrong:.1f} % of them; class "
+            f"wrong on {100 * p.misclassified:.1f} % of {p.classified} classified samples")
 
 
 def worst(scores: Iterable[MemberScore], n: int) -> list[MemberScore]:
@@ -219,8 +241,19 @@ def worst(scores: Iterable[MemberScore], n: int) -> list[MemberScore]:
     return sorted(scores, key=lambda s: -s.false_valid)[:n]
 
 
-__all__ = ["WRONG_CLASSES", "MemberScore", "observable", "observer_params", "plot_member",
-           "score_family", "score_member", "worst", "wrong_by_class"]
+__all__ = [
+    "WRONG_CLASSES",
+    "GripPool",
+    "MemberScore",
+    "observable",
+    "observer_params",
+    "plot_member",
+    "pool_grip",
+    "score_family",
+    "score_member",
+    "worst",
+    "wrong_by_class",
+]
 
 
 def main(argv: list[str] | None = None) -> int:
