@@ -1,6 +1,7 @@
 """Driving scenarios: a frozen description of a run, parsed and validated from a YAML file.
 
-A scenario names the car (``vehicle``), the road (surface changes in time, per wheel or all),
+A scenario names the car (``vehicle``), the road (surface changes in time, per wheel or all,
+at once or over a ``ramp``: a road drying),
 the driver's inputs (brake pressure and drive torque as piecewise-linear profiles), an optional
 ABS pressure modulator, and the sensors. Shipped scenarios live in ``firmware_sim/scenarios/``.
 """
@@ -41,9 +42,14 @@ class Profile:
 
 @dataclass(frozen=True)
 class RoadChange:
+    """From ``t`` on, ``wheels`` run on ``surface``. With a ``ramp`` (s) the road turns into it
+    over that time (a road drying, a film of water building): the tire's coefficients move
+    linearly from the road's before to the surface's. Later changes in the list override."""
+
     t: float
     surface: str
     wheels: tuple[str, ...] = WHEELS
+    ramp: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -85,13 +91,25 @@ class Scenario:
         return replace(self, sample_period=sample_period,
                        substeps=max(1, round(sample_period / h)))
 
-    def surfaces_at(self, t: float) -> list[str]:
-        current = ["dry"] * len(WHEELS)
+    def tires_at(self, t: np.ndarray) -> np.ndarray:
+        """The road's Magic Formula coefficients under each wheel at the sample times ``t``:
+        (len(t), wheels, 4) as B, C, D, E. A change lands on the first sample at or after its
+        time (to 1 ns)."""
+        t = np.asarray(t, dtype=float)
+        dry = SURFACES["dry"]
+        out = np.tile(np.array([dry.B, dry.C, dry.D, dry.E]), (len(t), len(WHEELS), 1))
         for change in self.road:
-            if change.t <= t:
-                for w in change.wheels:
-                    current[WHEELS.index(w)] = change.surface
-        return current
+            m = SURFACES[change.surface]
+            new = np.array([m.B, m.C, m.D, m.E])
+            since = t - change.t
+            u = (np.clip(since / change.ramp, 0.0, 1.0) if change.ramp > 0.0
+                 else np.ones_like(t))
+            u[since < -1e-9] = 0.0
+            idx = [WHEELS.index(w) for w in change.wheels]
+            before = out[:, idx]
+            u = u[:, None, None]
+            out[:, idx] = np.where(u >= 1.0, new, before + u * (new - before))  # (exact: landed)
+        return out
 
 
 def _number(value: Any, key: str, lo: float | None = None, hi: float | None = None) -> float:
@@ -165,14 +183,15 @@ def parse_scenario(raw: Any, name: str = "scenario") -> Scenario:
             omega0 = (_number(omega0, "initial.omega", 0.0),) * len(WHEELS)
     road = []
     for i, ch in enumerate(raw.get("road", [{"t": 0.0, "surface": "dry"}])):
-        ch = _mapping(ch, f"road[{i}]", {"t", "surface", "wheels"})
+        ch = _mapping(ch, f"road[{i}]", {"t", "surface", "wheels", "ramp"})
         surface = ch.get("surface")
         if surface not in SURFACES:
             raise ScenarioError(f"road[{i}].surface: {surface!r} is not one of {sorted(SURFACES)}")
         wheels = tuple(ch.get("wheels", WHEELS))
         if not set(wheels) <= set(WHEELS):
             raise ScenarioError(f"road[{i}].wheels: expected names from {WHEELS}")
-        road.append(RoadChange(_number(ch.get("t", 0.0), f"road[{i}].t", 0.0), surface, wheels))
+        road.append(RoadChange(_number(ch.get("t", 0.0), f"road[{i}].t", 0.0), surface, wheels,
+                               _number(ch.get("ramp", 0.0), f"road[{i}].ramp", 0.0, 3600.0)))
     sensors = _mapping(raw.get("sensors", {}), "sensors",
                        {"wheel_speed", "pressure_noise", "drive_torque", "accelerometer"})
     accel = _dataclass(AccelerometerConfig, sensors.get("accelerometer"), "sensors.accelerometer")

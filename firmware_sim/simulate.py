@@ -17,7 +17,7 @@ from firmware_sim.abs import AbsModulator
 from firmware_sim.plant import N_WHEELS, G, Plant, PlantState
 from firmware_sim.scenario import WHEELS, Scenario
 from firmware_sim.sensors import SensorSuite
-from tireobs_can.core.tire import SURFACES, MagicFormula, mu_arrays
+from tireobs_can.core.tire import MagicFormula
 from tireobs_can.errors import ScenarioError
 
 
@@ -63,7 +63,7 @@ class Sample:
     grade: float | np.ndarray = 0.0
 
 
-Tire = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # mu_arrays(): B, C, D, E
+Tire = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # B, C, D, E per [car,] wheel
 
 
 class Simulation:
@@ -82,8 +82,12 @@ class Simulation:
         p = self.sc.vehicle
         omega0 = np.array([np.array(s.initial_omega, dtype=float) if s.initial_omega is not None
                            else np.full(N_WHEELS, s.initial_speed / p.radius) for s in scs])
-        slip0 = np.array([[slip_for_force(SURFACES[name], s.initial_force / p.normal_load)
-                           for name in s.surfaces_at(0.0)] for s in scs])
+        t = self.sc.sample_period * np.arange(self.sc.n_samples)
+        # the road's coefficients on the sample grid, (samples, [cars,] wheels, B C D E)
+        road = np.stack([s.tires_at(t) for s in scs], axis=1)
+        self.road = road if self.batch else road[:, 0]
+        slip0 = np.array([[slip_for_force(MagicFormula(*coef), s.initial_force / p.normal_load)
+                           for coef in tires[0]] for s, tires in zip(scs, road.swapaxes(0, 1))])
         v0 = np.array([s.initial_speed for s in scs])
         state = (PlantState(0.0, v0, omega0, slip0, np.zeros_like(omega0)) if self.batch else
                  PlantState(0.0, float(v0[0]), omega0[0], slip0[0]))
@@ -97,7 +101,6 @@ class Simulation:
         self.abs = AbsModulator(cfg, shape) if cfg is not None else None
         self.k = 0
         self.n_samples = self.sc.n_samples
-        t = self.sc.sample_period * np.arange(self.n_samples)
         # the driver's inputs on the sample grid, (samples, [cars,] wheels)
         self.demand = np.maximum(_on_grid(scs, "brake_pressure", t, self.batch), 0.0)
         self.esc = (np.maximum(_on_grid(scs, "esc_brake", t, self.batch), 0.0)
@@ -106,9 +109,6 @@ class Simulation:
         grade = np.array([np.interp(t, s.grade.t, s.grade.value) for s in scs]).T  # t, cars
         self.grade = grade if self.batch else grade[:, 0]
         self.slope = G * np.sin(np.arctan(self.grade / 100.0))  # g sin(grade), m/s^2
-        # the samples at which some car's road changes (a change lands on the first at or after)
-        dt = self.sc.sample_period
-        self.road_changes = {int(np.ceil(c.t / dt - 1e-9)) for s in scs for c in s.road}
 
     def _inputs(self, slip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         demand, drive = self.demand[self.k], self.drive[self.k]
@@ -119,21 +119,13 @@ class Simulation:
         modulated = self.abs.step(demand, slip, rw, st.v, self.sc.sample_period)
         return np.where(self.has_abs, modulated, demand), drive
 
-    def _tire(self, t: float) -> Tire:
-        if not self.batch:
-            return mu_arrays(self.sc.surfaces_at(t))
-        if self.k == 0 or self.k in self.road_changes:  # (the batch's: only where one changes)
-            rows = [mu_arrays(s.surfaces_at(t)) for s in self.scs]
-            b, c, d, e = (np.array([r[i] for r in rows]) for i in range(4))
-            self.tire = (b, c, d, e)
-        return self.tire
-
     def step(self) -> Sample:
         """Read the sensors at the current time, then advance the plant one sample period."""
         sc, plant = self.sc, self.plant
         st = plant.state
         t = self.k * sc.sample_period
-        tire = self._tire(t)
+        road = self.road[self.k]
+        tire: Tire = (road[..., 0], road[..., 1], road[..., 2], road[..., 3])
         plant.update_force(tire)
         slip = plant.kinematic_slip()
         pressure, drive = self._inputs(slip)

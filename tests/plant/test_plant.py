@@ -118,3 +118,30 @@ def test_a_batch_of_cars_runs_as_each_car_alone():
             np.testing.assert_array_equal(alone[k], together[k], err_msg=k)
     with pytest.raises(ScenarioError, match="sample_period"):
         run_batch([scs[0], parse_scenario({**base, "sample_period": 0.002})])
+
+
+def test_a_road_drying_raises_the_peak_over_its_ramp_and_the_force_follows_it():
+    """road[].ramp: wet turning dry over 1 s from 0.5 s under a steady brake. The peak under
+    each wheel moves linearly from wet's 0.82 to dry's 1.0 (the tire's coefficients blended),
+    and the force moves with it in steps far below the same change made at once. A batch runs
+    the ramp as each car alone; a negative ramp is refused by its key."""
+    base = {"duration": 2.0, "initial": {"speed": 20.0},
+            "brake_pressure": {"all": [[0, 0], [0.2, 30]]}}
+    dry = {"t": 0.5, "surface": "dry"}
+    ramp = parse_scenario({**base, "road": [{"surface": "wet"}, {**dry, "ramp": 1.0}]})
+    jump = parse_scenario({**base, "road": [{"surface": "wet"}, dry]})
+    slow, fast = run(ramp), run(jump)
+    t, mu = slow["t"], slow["mu_true_fl"]
+    wet, top = SURFACES["wet"].D, SURFACES["dry"].D
+    assert np.all(mu[t < 0.5 - 1e-9] == wet) and np.all(mu[t >= 1.5 - 1e-9] == top)
+    mid = (t >= 0.5) & (t <= 1.5)
+    np.testing.assert_allclose(mu[mid], wet + (top - wet) * (t[mid] - 0.5), atol=1e-12)
+    step = {name: float(np.max(np.abs(np.diff(c["F_true_fl"][(t > 0.45) & (t < 0.7)]))))
+            for name, c in (("ramp", slow), ("jump", fast))}
+    assert step["ramp"] < 0.1 * step["jump"], step
+    other = parse_scenario({**base, "seed": 2, "road": [{"surface": "snow"}]})
+    for alone, together in zip((slow, run(other)), run_batch([ramp, other]), strict=True):
+        for k in alone:
+            np.testing.assert_array_equal(alone[k], together[k], err_msg=k)
+    with pytest.raises(ScenarioError, match=r"road\[1\]\.ramp"):
+        parse_scenario({**base, "road": [{"surface": "wet"}, {**dry, "ramp": -1.0}]})

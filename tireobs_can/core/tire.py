@@ -44,12 +44,6 @@ SURFACES: dict[str, MagicFormula] = {
 }
 
 
-def mu_arrays(surfaces: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Coefficient arrays (B, C, D, E), one entry per wheel, for vectorised evaluation."""
-    coeffs = [SURFACES[name] for name in surfaces]
-    return tuple(np.array([getattr(c, k) for c in coeffs]) for k in "BCDE")  # type: ignore[return-value]
-
-
 def magic_formula(
     slip: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, E: np.ndarray
 ) -> np.ndarray:
