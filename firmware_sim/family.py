@@ -28,6 +28,10 @@ SENSORS = {  # the shipped scenarios' wheel-speed sensor models
     "noisy": WheelSpeedSensorConfig(noise_std=0.2, dropout=0.02),
 }
 ROADS = ("dry", "wet", "snow", "ice")
+BY_GRIP = ("ice", "snow", "wet", "dry")
+SLOW_SHARE = 0.2  # of the members with one road: it changes slowly
+SLOW_STREAM = 1  # the slow change's random stream, [seed, index, SLOW_STREAM]
+RAMP = (0.3, 1.5)  # s, the slow change's duration
 DURATION = 2.0  # s
 START = 0.3  # s: the excitation starts here (the observer converges before)
 PROFILE_STEP = 0.002  # s between the points of a sine or chirp profile
@@ -86,6 +90,20 @@ def _profile(rng: np.random.Generator, shape: str, base: float, top: float) -> P
     return Profile((0.0, *grid.tolist()), (0.0, *v.tolist()))
 
 
+def _slow_change(rng: np.random.Generator, road0: str, notes: list[str]) -> list[RoadChange]:
+    """With SLOW_SHARE, the road turns into the next surface up or down (a road drying, a
+    film of water, a snow patch thinning) over RAMP s, every wheel."""
+    if rng.random() >= SLOW_SHARE:
+        return []
+    k = BY_GRIP.index(road0)
+    nxt = [j for j in (k - 1, k + 1) if 0 <= j < len(BY_GRIP)]
+    other = BY_GRIP[nxt[int(rng.integers(len(nxt)))]]
+    t0 = round(float(rng.uniform(0.4, 1.2)), 3)
+    ramp = round(float(rng.uniform(*RAMP)), 3)
+    notes.append(f"~>{other}@{t0:g}s over {ramp:g}s")
+    return [RoadChange(t0, other, ramp=ramp)]
+
+
 def member(seed: int, index: int) -> Member:
     """Member ``index`` of family ``seed``."""
     rng = np.random.default_rng([seed, index])
@@ -102,6 +120,8 @@ def member(seed: int, index: int) -> Member:
         other = ROADS[int(rng.integers(4))]
         road.append(RoadChange(0.0, other, ("fl", "rl")))
         notes.append(f"left {other}")
+    if len(road) == 1:  # perhaps a slow change (drawn aside: the other members stay as drawn)
+        road += _slow_change(np.random.default_rng([seed, index, SLOW_STREAM]), road0, notes)
     mu = min(SURFACES[c.surface].D for c in road)
     peak = mu * car.normal_load * car.radius  # N m: the road's peak at the wheel
     shape = SHAPES[int(rng.integers(len(SHAPES)))]

@@ -13,7 +13,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from firmware_sim.family import family
+import firmware_sim.family as generator
+from firmware_sim.family import BY_GRIP, RAMP, family
 from tireobs_can.tools.bench.families import (
     FALSE_VALID_LIMIT,
     MemberScore,
@@ -23,8 +24,8 @@ from tireobs_can.tools.bench.families import (
 )
 
 SEED, MEMBERS = 1, 300
-# measured on this family (kernel; the float reference within a member): 16 members over the
-# limit, a mean share VALID and wrong of 0.035 %, VALID on a median 80.3 % of the observable
+# measured on this family (kernel; the float reference within a member): 14 members over the
+# limit, a mean share VALID and wrong of 0.032 %, VALID on a median 80.2 % of the observable
 # samples; the bounds leave a little room for a change that trades one member for another
 MEMBERS_OVER = 18
 MEAN_FALSE_VALID = 0.0005
@@ -38,6 +39,21 @@ def scores() -> list[MemberScore]:
 
 def _report(scores: list[MemberScore], n: int = 10) -> str:
     return "\n".join(f"{s.line()}\n    {s.command}" for s in worst(scores, n))
+
+
+def test_the_family_draws_slow_road_changes_aside_from_the_rest(monkeypatch):
+    """Some members' one road turns into the next surface up or down over 0.3-1.5 s (a road
+    drying, a film of water); their draws come from a stream of their own, so every other
+    member is the one drawn without them."""
+    members = family(SEED, MEMBERS)
+    slow = [m for m in members if any(c.ramp > 0.0 for c in m.scenario.road)]
+    assert 0.05 * MEMBERS <= len(slow) <= 0.2 * MEMBERS
+    for m in slow:
+        first, change = m.scenario.road[0], m.scenario.road[-1]
+        assert abs(BY_GRIP.index(first.surface) - BY_GRIP.index(change.surface)) == 1
+        assert RAMP[0] <= change.ramp <= RAMP[1] and "~>" in m.label
+    monkeypatch.setattr(generator, "SLOW_SHARE", 0.0)
+    assert all(generator.member(SEED, m.index) == m for m in members if m not in slow)
 
 
 def test_every_member_scored_and_every_estimate_finite(scores):
@@ -58,17 +74,23 @@ def test_the_family_is_no_less_honest_than_measured(scores):
 
 def test_the_roads_grip_over_the_family_holds_the_peak_where_it_says_it_knows(scores):
     """The grip's promises pooled over the members (docs/accuracy.md#the-roads-grip): the
-    plant's peak inside the interval on >= 95 % of the ESTIMATED samples, a MEASURED mu_max
-    within 0.05 of it on all but a few road changes (measured 0.3 %), the surface class right
-    on >= 95 % of the classified samples (measured 100.0 %)."""
+    plant's peak inside the interval on >= 95 % of the ESTIMATED samples (measured 95.2 %:
+    the slow road changes' are the hardest), a MEASURED mu_max within 0.05 of it on all but a
+    few road changes (measured 1.5 %), the surface class right on >= 95 % of the classified
+    samples (measured 98.5 %), and on the mild braking or traction samples (to 0.4 Fz, where
+    Mueller et al. classify with 20 % wrong) classified on a few (measured 9.2 %) and wrong on
+    <= 5 % of those (2.0 %); the old road's estimate known and wrong no longer than the
+    recent-misfit test takes after a jump (measured 0.20 s)."""
     p = pool_grip(scores)
     assert p.known - p.measured > 0.05 and p.measured > 0 and p.classified > 0
     assert p.inside >= 0.95
     assert p.measured_wrong <= 0.02
     assert p.misclassified <= 0.05
+    assert p.mild_classified > 0.02 and p.mild_wrong <= 0.05
+    assert p.jumps > 50 and p.wrong_after_jump <= 0.3
 
 
-@pytest.mark.xfail(strict=True, reason="16 members of 300 over 0.2 % VALID and wrong: the "
+@pytest.mark.xfail(strict=True, reason="14 members of 300 over 0.2 % VALID and wrong: the "
                    "speed with no free wheel (a mass or radius off), road changes, the peak, "
                    "a torque frame's first flank unseen (docs/accuracy.md#generated-families)")
 def test_no_member_is_valid_and_wrong_on_more_than_0_2_percent_of_its_samples(scores):

@@ -148,3 +148,32 @@ def test_one_wheel_columns_are_unsuffixed() -> None:
     for name in ("mu_used", "mu_max", "mu_max_lo", "mu_max_hi", "mu_state", "surface"):
         assert out[name].shape == t.shape, name
     assert np.all(out["mu_state"] == MuState.UNKNOWN)  # free rolling: nothing known
+
+
+def test_a_road_jump_is_scored_from_its_excitation_and_a_ramp_by_its_interval():
+    """grip_score on made-up columns: every wheel's road jumps from 0.3 to 1.0 at 1.0 s, the
+    wheel excited from 1.2 s; the estimate holds the old road's interval until 1.3 s, is
+    UNKNOWN until 1.5 s, then holds the new road's. The jump is corrected 0.3 s after its
+    excitation and the old road was known and wrong for 0.3 s. The same change as a ramp
+    over 1 s is no jump: its samples count in the interval's share alone."""
+    t = np.round(np.arange(0.0, 2.0005, 0.001), 6)
+    state = np.where(t < 1.3, MuState.ESTIMATED, np.where(t < 1.5, MuState.UNKNOWN,
+                                                         MuState.ESTIMATED)).astype(float)
+    lo = np.where(state == MuState.UNKNOWN, np.nan, np.where(t < 1.3, 0.2, 0.8))
+    hi = np.where(state == MuState.UNKNOWN, np.nan, np.where(t < 1.3, 0.4, 1.1))
+    est: dict[str, np.ndarray] = {"t": t}
+    for w in WHEELS:
+        est.update({f"mu_state_{w}": state, f"mu_max_{w}": 0.5 * (lo + hi),
+                    f"mu_max_lo_{w}": lo, f"mu_max_hi_{w}": hi,
+                    f"surface_{w}": np.zeros_like(t)})
+    for peak, jumps in ((np.where(t < 1.0, 0.3, 1.0), 4),
+                        (np.clip(0.3 + 0.7 * (t - 1.0), 0.3, 1.0), 0)):
+        truth = {"t": t}
+        for w in WHEELS:
+            truth[f"mu_true_{w}"] = peak
+            truth[f"F_true_{w}"] = np.where(t >= 1.2, -1000.0, 0.0)
+        g = grip_score(est, truth, 4000.0)
+        assert g.jumps == jumps
+        assert g.jump_delays == pytest.approx((0.3,) * jumps)
+        assert g.jump_wrong == pytest.approx((0.3,) * jumps)
+    assert 0.0 < g.inside < 1.0  # the ramp's truth leaves the interval along the way

@@ -23,7 +23,7 @@ from tireobs_can.core.tire import SURFACES, peak_slip
 from tireobs_can.core.types import Health
 from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.offline.estimation import estimate_columns
-from tireobs_can.tools.bench.grip import GripScore, grip_score
+from tireobs_can.tools.bench.grip import CORRECTED_IN, GripScore, grip_score
 from tireobs_can.tools.bench.rates import FORCE_BOUND, SPEED_BOUND, as_on_the_bus
 
 SETTLE = 0.5  # s: samples before are not scored
@@ -204,6 +204,11 @@ class GripPool:
     measured_wrong: float  # of the MEASURED samples, off by more than 0.05 (NaN: none)
     classified: int  # samples with a surface class
     misclassified: float  # of them, not the truth's (NaN: none)
+    mild_classified: float  # of the mild braking or traction samples, classified (NaN: none)
+    mild_wrong: float  # of those, not the truth's class (NaN: none)
+    jumps: int  # road jumps under a wheel excited on the new road
+    corrected: float  # of them, a right estimate within CORRECTED_IN of that (NaN: none)
+    wrong_after_jump: float  # s, the longest an old road's estimate stayed known and wrong
 
 
 def pool_grip(scores: list[MemberScore]) -> GripPool:
@@ -213,6 +218,9 @@ def pool_grip(scores: list[MemberScore]) -> GripPool:
     measured = sum(x.measured * x.samples for x in g)
     classified = sum(x.classified for x in g)
     errs = [x.measured_err for x in g if x.measured]
+    mild, mild_cls = sum(x.mild for x in g), sum(x.mild_classified for x in g)
+    delays = [d for x in g for d in x.jump_delays]
+    lingers = [d for x in g for d in x.jump_wrong]
     return GripPool(
         known=sum((1 - x.unknown) * x.samples for x in g) / n,
         measured=measured / n,
@@ -223,7 +231,12 @@ def pool_grip(scores: list[MemberScore]) -> GripPool:
         measured_wrong=sum(x.measured_wrong for x in g) / measured if measured else math.nan,
         classified=classified,
         misclassified=sum(x.misclassified * x.classified for x in g if x.classified) / classified
-        if classified else math.nan)
+        if classified else math.nan,
+        mild_classified=sum(x.mild_classified for x in g) / mild if mild else math.nan,
+        mild_wrong=sum(x.mild_wrong for x in g) / mild_cls if mild_cls else math.nan,
+        jumps=len(delays),
+        corrected=float(np.mean(np.array(delays) <= CORRECTED_IN)) if delays else math.nan,
+        wrong_after_jump=max(lingers, default=0.0))
 
 
 def grip_line(scores: list[MemberScore]) -> str:
@@ -233,7 +246,12 @@ def grip_line(scores: list[MemberScore]) -> str:
             f"{100 * p.measured:.1f} %); ESTIMATED holds the peak on {100 * p.inside:.1f} % "
             f"({p.members_below} members below 95 %); MEASURED error at most "
             f"{p.measured_err:.3f}, above 0.05 on {100 * p.measured_wrong:.1f} % of them; class "
-            f"wrong on {100 * p.misclassified:.1f} % of {p.classified} classified samples")
+            f"wrong on {100 * p.misclassified:.1f} % of {p.classified} classified samples (mild "
+            f"braking or traction: classified on {100 * p.mild_classified:.1f} %, wrong on "
+            f"{100 * p.mild_wrong:.1f} % of those); "
+            f"{p.jumps} road jumps: corrected within {CORRECTED_IN:g} s on "
+            f"{100 * p.corrected:.0f} %, an old road's estimate known and wrong at most "
+            f"{p.wrong_after_jump:.2f} s")
 
 
 def worst(scores: Iterable[MemberScore], n: int) -> list[MemberScore]:
