@@ -64,6 +64,7 @@ class Sample:
 
 
 Tire = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # B, C, D, E per [car,] wheel
+ROAD_CHUNK = 4096  # samples of the road's coefficients laid out at a time
 
 
 class Simulation:
@@ -83,11 +84,10 @@ class Simulation:
         omega0 = np.array([np.array(s.initial_omega, dtype=float) if s.initial_omega is not None
                            else np.full(N_WHEELS, s.initial_speed / p.radius) for s in scs])
         t = self.sc.sample_period * np.arange(self.sc.n_samples)
-        # the road's coefficients on the sample grid, (samples, [cars,] wheels, B C D E)
-        road = np.stack([s.tires_at(t) for s in scs], axis=1)
-        self.road = road if self.batch else road[:, 0]
+        self._load_road(0)
+        first = self.road[0] if self.batch else self.road[0][None]
         slip0 = np.array([[slip_for_force(MagicFormula(*coef), s.initial_force / p.normal_load)
-                           for coef in tires[0]] for s, tires in zip(scs, road.swapaxes(0, 1))])
+                           for coef in tires] for s, tires in zip(scs, first)])
         v0 = np.array([s.initial_speed for s in scs])
         state = (PlantState(0.0, v0, omega0, slip0, np.zeros_like(omega0)) if self.batch else
                  PlantState(0.0, float(v0[0]), omega0[0], slip0[0]))
@@ -110,6 +110,14 @@ class Simulation:
         self.grade = grade if self.batch else grade[:, 0]
         self.slope = G * np.sin(np.arctan(self.grade / 100.0))  # g sin(grade), m/s^2
 
+    def _load_road(self, k: int) -> None:
+        """The road's coefficients on the sample grid from sample ``k``, ROAD_CHUNK samples
+        of them ((samples, [cars,] wheels, B C D E): an hour's run holds no hour of them)."""
+        t = self.sc.sample_period * np.arange(k, min(k + ROAD_CHUNK, self.sc.n_samples))
+        road = np.stack([s.tires_at(t) for s in self.scs], axis=1)
+        self.road = road if self.batch else road[:, 0]
+        self._road_from = k
+
     def _inputs(self, slip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         demand, drive = self.demand[self.k], self.drive[self.k]
         if self.abs is None:
@@ -124,7 +132,9 @@ class Simulation:
         sc, plant = self.sc, self.plant
         st = plant.state
         t = self.k * sc.sample_period
-        road = self.road[self.k]
+        if self.k - self._road_from >= len(self.road):
+            self._load_road(self.k)
+        road = self.road[self.k - self._road_from]
         tire: Tire = (road[..., 0], road[..., 1], road[..., 2], road[..., 3])
         plant.update_force(tire)
         slip = plant.kinematic_slip()
