@@ -28,7 +28,7 @@ SENSORS = {  # the shipped scenarios' wheel-speed sensor models
     "noisy": WheelSpeedSensorConfig(noise_std=0.2, dropout=0.02),
 }
 ROADS = ("dry", "wet", "snow", "ice")
-BY_GRIP = ("ice", "snow", "wet", "dry")
+BY_GRIP = tuple(sorted(ROADS, key=lambda name: SURFACES[name].D))  # ice, snow, wet, dry
 SLOW_SHARE = 0.2  # of the members with one road: it changes slowly
 SLOW_STREAM = 1  # the slow change's random stream, [seed, index, SLOW_STREAM]
 RAMP = (0.3, 1.5)  # s, the slow change's duration

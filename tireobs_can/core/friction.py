@@ -133,6 +133,7 @@ class CurveFamily:
     slope: np.ndarray  # of the segment from each grid point to the next (the last repeats)
     peak_slip: np.ndarray  # each curve's slip at its peak (K,), on the grid
 
+
 def _shape(d: float) -> tuple[float, float, float]:
     """B, C, E along the peak D: the tabulated surfaces', linearly between them, the nearest's
     beyond them."""
@@ -388,8 +389,7 @@ class FrictionEstimator:
                     t_prev: float | None = None) -> dict[str, np.ndarray]:
         """A run's rows (per wheel (wheels, rows); the wheel speed NaN between its samples),
         ``step`` row by row, the accelerometer's reading held from its last finite row:
-        ``mu_used, mu_max, mu_lo, mu_hi, mu_state, surface`` (wheels, rows) and
-        ``car_surface`` (rows)."""
+        GRIP_COLUMNS (wheels, rows) and ``car_surface`` (rows)."""
         n = len(t)
         out: dict[str, np.ndarray] = {k: np.empty((self.wheels, n)) for k in GRIP_COLUMNS}
         out["car_surface"] = np.empty(n)

@@ -23,7 +23,7 @@ from tireobs_can.core.tire import SURFACES, peak_slip
 from tireobs_can.core.types import Health
 from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.offline.estimation import estimate_columns
-from tireobs_can.tools.bench.grip import CORRECTED_IN, GripScore, grip_score
+from tireobs_can.tools.bench.grip import CORRECTED_IN, MEASURED_TOL, GripScore, grip_score
 from tireobs_can.tools.bench.rates import FORCE_BOUND, SPEED_BOUND, as_on_the_bus
 
 SETTLE = 0.5  # s: samples before are not scored
@@ -201,7 +201,7 @@ class GripPool:
     inside: float  # of the ESTIMATED samples, the truth within the interval (NaN: none)
     members_below: int  # members whose ESTIMATED samples hold the truth on < 95 %
     measured_err: float  # the largest MEASURED error (NaN: none)
-    measured_wrong: float  # of the MEASURED samples, off by more than 0.05 (NaN: none)
+    measured_wrong: float  # of the MEASURED samples, off by more than MEASURED_TOL (NaN: none)
     classified: int  # samples with a surface class
     misclassified: float  # of them, not the truth's (NaN: none)
     mild_classified: float  # of the mild braking or traction samples, classified (NaN: none)
@@ -232,7 +232,7 @@ def pool_grip(scores: list[MemberScore]) -> GripPool:
         classified=classified,
         misclassified=sum(x.misclassified * x.classified for x in g if x.classified) / classified
         if classified else math.nan,
-        mild_classified=sum(x.mild_classified for x in g) / mild if mild else math.nan,
+        mild_classified=mild_cls / mild if mild else math.nan,
         mild_wrong=sum(x.mild_wrong for x in g) / mild_cls if mild_cls else math.nan,
         jumps=len(delays),
         corrected=float(np.mean(np.array(delays) <= CORRECTED_IN)) if delays else math.nan,
@@ -245,8 +245,9 @@ def grip_line(scores: list[MemberScore]) -> str:
     return (f"grip: known on {100 * p.known:.0f} % of the wheel samples (MEASURED "
             f"{100 * p.measured:.1f} %); ESTIMATED holds the peak on {100 * p.inside:.1f} % "
             f"({p.members_below} members below 95 %); MEASURED error at most "
-            f"{p.measured_err:.3f}, above 0.05 on {100 * p.measured_wrong:.1f} % of them; class "
-            f"wrong on {100 * p.misclassified:.1f} % of {p.classified} classified samples (mild "
+            f"{p.measured_err:.3f}, above {MEASURED_TOL:g} on {100 * p.measured_wrong:.1f} % of "
+            f"them; class wrong on {100 * p.misclassified:.1f} % of {p.classified} classified "
+            f"samples (mild "
             f"braking or traction: classified on {100 * p.mild_classified:.1f} %, wrong on "
             f"{100 * p.mild_wrong:.1f} % of those); "
             f"{p.jumps} road jumps: corrected within {CORRECTED_IN:g} s on "

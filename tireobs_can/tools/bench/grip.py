@@ -70,7 +70,9 @@ def grip_score(est: dict[str, np.ndarray], truth: dict[str, np.ndarray], normal_
         state = est[f"mu_state_{w}"].astype(int)
         mu_max, lo, hi = est[f"mu_max_{w}"], est[f"mu_max_lo_{w}"], est[f"mu_max_hi_{w}"]
         peak = truth[f"mu_true_{w}"]
-        exc = np.abs(truth[f"F_true_{w}"]) > EXCITED * normal_load
+        force = np.abs(truth[f"F_true_{w}"])
+        exc = force > EXCITED * normal_load
+        mild_w = after & exc & (force <= MILD * normal_load)
         known = state != MuState.UNKNOWN
         holds = known & (lo <= peak) & (peak <= hi)
         st.append(state[after])
@@ -83,14 +85,12 @@ def grip_score(est: dict[str, np.ndarray], truth: dict[str, np.ndarray], normal_
         surface = est[f"surface_{w}"].astype(int)
         c = after & (surface != 0)
         cls.append(surface[c])
-        ok = np.array([surface_of(p, p) for p in peak[c]], dtype=int) == surface[c]
-        cls_ok.append(ok)
-        f = np.abs(truth[f"F_true_{w}"][c])
-        m = after & exc & (np.abs(truth[f"F_true_{w}"]) <= MILD * normal_load)
-        mild += int(m.sum())
-        on = (f > EXCITED * normal_load) & (f <= MILD * normal_load)  # (classified and mild)
+        right_class = np.array([surface_of(p, p) for p in peak[c]], dtype=int) == surface[c]
+        cls_ok.append(right_class)
+        mild += int(mild_w.sum())
+        on = mild_w[c]  # (classified and mild)
         mild_classified += int(on.sum())
-        mild_wrong += int(np.sum(on & ~ok))
+        mild_wrong += int(np.sum(on & ~right_class))
         jumps = np.nonzero(np.abs(np.diff(peak)) > JUMP)[0] + 1
         for n, j in enumerate(jumps):
             if t[j] < settle:
