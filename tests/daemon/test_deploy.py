@@ -160,13 +160,20 @@ def test_service_readies_pings_from_the_loop_and_not_while_stalled(tmp_path):
         if ticks >= 1500:
             stop.set()
 
-    started = time.monotonic()
+    ready_at = []  # the loop's ticks when READY=1 went out
+    send_ready = n.ready
+
+    def ready(status: str) -> None:
+        ready_at.append(svc.pacer.ticks if svc.pacer else 0)
+        send_ready(status)
+
+    n.ready = ready  # (spies on the notifier)
     svc.run(stop, on_tick=on_tick, notifier=n, status_interval=0.5)
     bus.shutdown()
     msgs = listener.close()
     kinds = [m.split("\n")[0].split("=")[0] for _, m in msgs]
     assert kinds[0] == "READY" and kinds[-1] == "STOPPING"
-    assert msgs[0][0] - started < 0.5  # ready as soon as the first tick ran
+    assert ready_at == [1]  # ready as soon as the first tick ran, once
     assert "STATUS=" in msgs[0][1] and any(k == "STATUS" for k in kinds[1:])
     pings = [t for t, m in msgs if m == "WATCHDOG=1"]
     gaps = [b - a for a, b in itertools.pairwise(pings)]
