@@ -12,6 +12,7 @@ from firmware_sim.scenario import load_scenario, shipped_scenarios
 from firmware_sim.simulate import run
 from tireobs_can.core import kernel
 from tireobs_can.core.friction import FrictionEstimator, FrictionParams, MuState, Surface
+from tireobs_can.core.tire import SURFACES
 from tireobs_can.core.types import Health
 from tireobs_can.core.vehicle import WHEELS
 from tireobs_can.offline.estimation import estimate_columns
@@ -177,3 +178,32 @@ def test_a_road_jump_is_scored_from_its_excitation_and_a_ramp_by_its_interval():
         assert g.jump_delays == pytest.approx((0.3,) * jumps)
         assert g.jump_wrong == pytest.approx((0.3,) * jumps)
     assert 0.0 < g.inside < 1.0  # the ramp's truth leaves the interval along the way
+
+
+def _cycled_then_eased(p: FrictionParams) -> list[tuple[float, int, float]]:
+    """A wet road's ABS-like slip through its peak at 3 Hz for 2 s, then a mild 2 % for 1 s:
+    (t, state, mu_max) a tick."""
+    wet = SURFACES["wet"]
+    est = FrictionEstimator(p, wheels=1)
+    out = []
+    for k in range(3000):
+        s = -0.088 * (1.0 + 0.6 * math.sin(2.0 * math.pi * 3.0 * k / 1000)) if k < 2000 else -0.02
+        g = est.step(0.001, [4000.0 * float(wet.mu(s))], [_omega(s)], [int(Health.VALID)], 20.0)
+        out.append(((k + 1) / 1000, int(g.state[0]), float(g.mu_max[0])))
+    return out
+
+
+def test_a_measured_peak_lapses_once_the_wheel_no_longer_reaches_it() -> None:
+    # with the friction reached held (no decay), only measured_time ends MEASURED once the
+    # brake eases: the peak seen holds that long, then the estimate is the fit's (the road
+    # may have changed since)
+    p = FrictionParams(normal_load=4000.0, hold_decay=0.0)
+    run = _cycled_then_eased(p)
+    cycling = [st for t, st, _ in run if 0.5 <= t < 2.0]
+    assert cycling.count(MuState.MEASURED) > 0.3 * len(cycling)
+    late = [(st, mu) for t, st, mu in run if t > 2.0 + p.measured_time + 2 * p.judge_every]
+    assert all(st == MuState.ESTIMATED for st, _ in late)
+    assert abs(late[-1][1] - SURFACES["wet"].D) <= 0.1  # the same road, from the fit
+    held = _cycled_then_eased(FrictionParams(normal_load=4000.0, hold_decay=0.0,
+                                             measured_time=math.inf))
+    assert held[-1][1] == MuState.MEASURED  # (without it, held as long as the fit lasts)

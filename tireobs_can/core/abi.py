@@ -112,7 +112,7 @@ STRUCTS: dict[str, list[Field]] = {
         *((n, "f64", WHEELS) for n in (
             "weight", "reached", "since", "reached_slip", "pending", "since_judged",
             "since_fitted", "last_slip", "last_mu", "mu_used", "mu_max", "mu_lo", "mu_hi",
-            "recent_z", "recent_w")),
+            "recent_z", "recent_w", "since_peak")),
         ("state", "i32", WHEELS), ("best", "i32", WHEELS),
         *((n, "f64", 0) for n in ("v_prev", "a_est"))],
     # D30's torque frames (torque_frames.c, TorqueFrames' twin): two sources a wheel (brake,

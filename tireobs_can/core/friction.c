@@ -19,7 +19,7 @@ void host_friction_init(const host_friction_params *p, host_friction_state *s)
     for (int i = 0; i < FRICTION_SUMS; i++) s->sums[i] = 0.0;
     for (int i = 0; i < FXP_WHEELS; i++) {
         s->weight[i] = s->reached[i] = s->reached_slip[i] = s->since[i] = s->pending[i] = 0.0;
-        s->since_judged[i] = s->since_fitted[i] = INFINITY;
+        s->since_judged[i] = s->since_fitted[i] = s->since_peak[i] = INFINITY;
         s->last_slip[i] = s->last_mu[i] = NAN;
         s->mu_used[i] = s->mu_max[i] = s->mu_lo[i] = s->mu_hi[i] = NAN;
         s->state[i] = MU_UNKNOWN;
@@ -132,6 +132,7 @@ static void friction_sample(const host_friction_params *p, host_friction_state *
         s->reached[i] = m;
         s->reached_slip[i] = sl;
     }
+    if (m >= s->reached[i] - p->peak_tol) s->since_peak[i] = 0.0; /* the peak seen again */
 }
 
 static void friction_judge(const host_friction_params *p, host_friction_state *s, int i)
@@ -176,7 +177,7 @@ static void friction_judge(const host_friction_params *p, host_friction_state *s
     }
     s->best[i] = best;
     double d_best = py_min(py_max(p->d[best], lo), hi);
-    s->state[i] = hi - s->reached[i] <= p->peak_tol
+    s->state[i] = hi - s->reached[i] <= p->peak_tol && s->since_peak[i] <= p->measured_time
                   && s->reached_slip[i] >= p->peak_fraction * p->peak_slip[best]
                   ? MU_MEASURED : MU_ESTIMATED;
     s->mu_max[i] = d_best;
@@ -214,6 +215,7 @@ void host_friction_step(const host_friction_params *p, host_friction_state *s, d
         s->pending[i] += dt; /* the forgetting, applied when the sums are next used */
         s->since_judged[i] += dt;
         s->since_fitted[i] += dt;
+        s->since_peak[i] += dt;
         s->reached[i] = py_max(0.0, s->reached[i] - p->hold_decay * dt);
         int usable = !(h & F_NO_USE) && v >= p->min_speed && isfinite(mu);
         s->since[i] += dt;

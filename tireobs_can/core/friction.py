@@ -23,7 +23,7 @@ at least what it gave. The states:
   the best candidate.
 - MEASURED where every curve that fits has its peak within ``peak_tol`` of the friction
   reached, and that friction came near the best curve's peak slip: the peak has been seen (an
-  ABS cycle, a spin).
+  ABS cycle, a spin), within ``measured_time`` (a road that changed since is another's).
 - UNKNOWN otherwise: no excitation, standstill, a stale or reset wheel, a lock without a peak
   seen, ``stale_time`` without a sample. mu_max and its interval are then NaN, never a guess.
 
@@ -115,6 +115,9 @@ class FrictionParams:
     peak_tol: float = 0.05  # MEASURED: every fitting curve's peak within this of the reached
     peak_fraction: float = 0.4  # ... reached at a slip of at least this of the best's peak's
     hold_decay: float = 0.1  # /s: the friction reached sinks this fast as a lower bound
+    # s: MEASURED lapses to ESTIMATED this long after a sample last came within peak_tol of
+    # the friction reached (the peak seen then; a road that changes since is another's)
+    measured_time: float = 0.2
     accel_time: float = 0.05  # s: low-pass of the speed's derivative (no accelerometer)
 
 
@@ -217,6 +220,7 @@ class FrictionEstimator:
         self.pending = np.zeros(self.wheels)  # s of forgetting not yet applied to the sums
         self.since_judged = np.full(self.wheels, math.inf)  # s since the interval was judged
         self.since_fitted = np.full(self.wheels, math.inf)  # s since a sample entered the fit
+        self.since_peak = np.full(self.wheels, math.inf)  # s since a sample at the reached
         self.best = np.full(self.wheels, -1, dtype=np.int64)  # the last judgement's curve
         self.recent = np.zeros((2, self.wheels))  # its recent z sum and weight
         self.last = np.full((2, self.wheels), math.nan)  # |slip| and |mu| at that sample
@@ -257,6 +261,7 @@ class FrictionEstimator:
             self.pending[i] += dt
             self.since_judged[i] += dt
             self.since_fitted[i] += dt
+            self.since_peak[i] += dt
             self.reached[i] = max(0.0, self.reached[i] - p.hold_decay * dt)
             usable = not (h & _NO_USE) and v >= p.min_speed and math.isfinite(mu)
             self.since[i] += dt
@@ -323,6 +328,8 @@ class FrictionEstimator:
                 self.reached[i] = 0.0
         if m > self.reached[i]:
             self.reached[i], self.reached_slip[i] = m, s
+        if m >= self.reached[i] - p.peak_tol:
+            self.since_peak[i] = 0.0  # (at the friction reached: the peak seen again)
 
     def _judge(self, i: int) -> None:
         p, fam = self.p, self.family
@@ -349,7 +356,7 @@ class FrictionEstimator:
             return
         self.best[i] = best
         d_best = min(max(float(fam.d[best]), lo), hi)
-        if hi - self.reached[i] <= p.peak_tol and \
+        if hi - self.reached[i] <= p.peak_tol and self.since_peak[i] <= p.measured_time and \
                 self.reached_slip[i] >= p.peak_fraction * float(fam.peak_slip[best]):
             self.state[i] = MuState.MEASURED
         else:

@@ -153,6 +153,7 @@ typedef struct {
     double peak_tol;
     double peak_fraction;
     double hold_decay;
+    double measured_time;
     double accel_time;
     double d[FRICTION_CURVES];
     double peak_slip[FRICTION_CURVES];
@@ -181,6 +182,7 @@ typedef struct {
     double mu_hi[FXP_WHEELS];
     double recent_z[FXP_WHEELS];
     double recent_w[FXP_WHEELS];
+    double since_peak[FXP_WHEELS];
     int32_t state[FXP_WHEELS];
     int32_t best[FXP_WHEELS];
     double v_prev;
