@@ -258,9 +258,10 @@ class AccelerationAid:
                 self.tracking = False
         self.prev_valid = est.v_valid
         est = self._balance(dt, a, est)
-        if slipped:  # (D33: with a learnt offset the reading's speed is the better one)
+        if slipped:  # (D33: with a learnt offset the reading's speed is the better one; without
+            # one the wheels' speed stays, not VALID either where the gap passes speed_bound)
             est = self._speed(est, wheel_speed, v=self.v_free) if self.offset_known \
-                else _withdraw(est)
+                else _withdraw(est, speed=slipped == 2)
         return est
 
     def run_columns(self, t: np.ndarray, accel: np.ndarray, omega: np.ndarray,
@@ -292,7 +293,7 @@ class AccelerationAid:
             return math.nan
         return p.radius * total / n
 
-    def _slipped(self, dt: float, a: float, est: VehicleEstimate, free_speed: float) -> bool:
+    def _slipped(self, dt: float, a: float, est: VehicleEstimate, free_speed: float) -> int:
         """D33: the wheels' valid speed moved other than the reading says since a wheel last
         rolled free (``free_speed``, NaN: none does now), by more than agree, agree_rate and the
         offset's error (the learnt one's standard error, else offset_prior) allow for the time
@@ -301,13 +302,14 @@ class AccelerationAid:
         a speed valid. A free wheel's r w is the car's speed, whatever the observers
         (converging still, dead-reckoned) make of it. Nor is a speed VALID that v_f sees a gap
         to (beyond free_agree) and can no longer vouch for within speed_bound: the gap plus
-        v_f's own doubt beyond it. (No gap: the reading neither confirms nor denies.)"""
+        v_f's own doubt beyond it. (No gap: the reading neither confirms nor denies.) 0: no
+        slip seen, 1: the forces not VALID, 2: nor the speed."""
         p = self.p
         if math.isfinite(free_speed):
             self.v_free, self.since_free = free_speed, 0.0
-            return False
+            return 0
         if not math.isfinite(self.since_free):
-            return False
+            return 0
         sigma = max(self.offset_sigma, 2.0 * p.learn_speed_error / self.learnt) \
             if self.offset_known else math.inf
         b = self.offset if self.offset_known else 0.0
@@ -315,8 +317,11 @@ class AccelerationAid:
         self.since_free += dt
         doubt = (p.agree_rate + min(sigma, p.offset_prior)) * self.since_free
         d = abs(est.v - self.v_free)
-        return est.v_valid and d > p.free_agree and (
-            d > p.free_agree + doubt or d + doubt > p.speed_bound)
+        if not (est.v_valid and d > p.free_agree):
+            return 0
+        if d + doubt > p.speed_bound:
+            return 2  # (the speed itself not vouched for)
+        return int(d > p.free_agree + doubt)
 
     def _speed(self, est: VehicleEstimate, wheel_speed: Sequence[float],
                dead_reckoned: bool = True, v: float | None = None) -> VehicleEstimate:
@@ -371,13 +376,15 @@ class AccelerationAid:
         return est if self.balance_ok else _withdraw(est)
 
 
-def _withdraw(est: VehicleEstimate) -> VehicleEstimate:
-    """Every force's VALID withdrawn (UNCONVERGED: not known to be right)."""
+def _withdraw(est: VehicleEstimate, speed: bool = False) -> VehicleEstimate:
+    """Every force's VALID withdrawn (UNCONVERGED: not known to be right); the speed's too
+    with ``speed``."""
+    v_valid = est.v_valid and not speed
     if not any(e.health & Health.VALID for e in est.wheels):
-        return est
+        return est if v_valid == est.v_valid else replace(est, v_valid=v_valid)
     wheels = tuple(replace(e, health=(e.health & ~Health.VALID) | Health.UNCONVERGED)
                    for e in est.wheels)
-    return VehicleEstimate(est.v, est.v_valid, est.wheels_used, wheels)
+    return VehicleEstimate(est.v, v_valid, est.wheels_used, wheels)
 
 
 def aid_columns(aid: AccelerationAid, t: np.ndarray, accel: np.ndarray, omega: np.ndarray,

@@ -124,8 +124,9 @@ static int slipped(const host_aid_params *p, host_aid_state *s, double dt, doubl
     s->since_free += dt;
     double doubt = (p->agree_rate + py_min(sigma, p->offset_prior)) * s->since_free;
     double d = fabs(est->v - s->v_free);
-    return est->v_valid != 0.0 && d > p->free_agree
-        && (d > p->free_agree + doubt || d + doubt > p->speed_bound);
+    if (!(est->v_valid != 0.0 && d > p->free_agree)) return 0;
+    if (d + doubt > p->speed_bound) return 2; /* (the speed itself not vouched for) */
+    return d > p->free_agree + doubt;
 }
 
 static void set_speed(const host_aid_params *p, host_vehicle_out *est, const double *wheel_speed,
@@ -280,8 +281,10 @@ void host_aid_step(const host_aid_params *p, host_aid_state *s, double dt, doubl
     if (slip) {
         if (offset_known(p, s))
             set_speed(p, est, wheel_speed, 1, s->v_free);
-        else
+        else { /* the wheels' speed stays; past speed_bound it is not VALID either */
             withdraw(est);
+            if (slip == 2) est->v_valid = 0.0;
+        }
     }
 }
 
