@@ -445,7 +445,7 @@ class FixedPointObserver(IntervalLearner):
         swing_f = sf2 * n - sf * sf
         swing_d = sd2 * n - sd * sd
         if (abs(mean_err) + mul(abs(dy), g.k_ju, 28) <= allowed
-                and swing_f <= 2 * (allowed * allowed + swing_d)):
+                and swing_f <= allowed * allowed + swing_d):
             self.converged = True
             self.failed = self.failed and not alone
         else:

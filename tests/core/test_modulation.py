@@ -1,6 +1,7 @@
 """A brake torque that modulates (tireobs_can.tools.bench.square, bench/torque_square.py): the
 torque a sample brings ramps the interval it ends (D22), and VALID sits on the right samples
-(D20); and generated members whose speed no wheel measures (D24; docs/observer.md)."""
+(D20); generated members whose speed no wheel measures (D24), and whose estimate swings past
+the tolerance within a window (D35; docs/observer.md)."""
 
 from __future__ import annotations
 
@@ -91,3 +92,19 @@ def test_the_wrong_samples_are_sorted_once_each_by_where_they_fall():
     assert set(counts) == set(WRONG_CLASSES)
     assert sum(counts.values()) == round(s.false_valid * s.samples) > 0
     assert max(counts, key=lambda k: counts[k]) == "speed"
+
+
+@pytest.mark.parametrize(("seed", "index", "before"),
+                         [(1, 294, 0.60), (1, 159, 0.77), (2, 150, 0.47)])
+@pytest.mark.parametrize("backend", ["c", "python"])
+def test_a_force_estimate_that_swings_past_the_tolerance_fails_its_window(seed, index, before,
+                                                                          backend):
+    """Generated members at 3-5 ms on wheels below 10 m/s, a square's release or a noisy
+    sensor ringing the lightly damped wheel-tire mode: the estimate swung +-400-600 N about
+    the force within a 20 ms window that D15 passed (its swing allowed up to sqrt 2 x 5 % of
+    Fz, the deviation of a sine whose peaks reach the false-valid bound), and was VALID and
+    wrong on ``before`` % of the samples (the kernel's before D35). Now none is."""
+    m = member(seed, index)
+    s = score_member(m, run(m.scenario), backend)
+    assert s.false_valid == 0.0, before
+    assert np.isfinite(s.coverage) and s.coverage > 0.1

@@ -86,9 +86,11 @@ class ConsistencyMonitor:
         mean_err = sf - (sd - g.j_over_r * dy)
         swing_f = sf2 * t - sf * sf  # t^2 var(F^)
         swing_d = sd2 * t - sd * sd  # t^2 var((T - fw w) / r)
-        # (with the inertia as uncertain as configured: J dy/r is in the wheel equation's mean)
+        # (with the inertia as uncertain as configured: J dy/r is in the wheel equation's mean;
+        # the swing's deviation within f_tol beyond the torque's: a sine's peaks at 1.4 f_tol
+        # stay under the false-valid bound, twice it (D35)
         if (abs(mean_err) + g.j_unc * abs(dy) <= allowed
-                and swing_f <= 2.0 * (allowed * allowed + swing_d)):
+                and swing_f <= allowed * allowed + swing_d):
             self.converged = True
             self.failed = self.failed and not alone
         else:

@@ -130,7 +130,7 @@ RARE static void judge(const fxp_gains *g, fxp_state *o, int64_t dy, int64_t n, 
     int64_t swing_f = sf2 * n - sf * sf;
     int64_t swing_d = sd2 * n - sd * sd;
     if (abs64(mean_err) + mul((int32_t)abs64(dy), g->k_ju, 28) <= allowed
-        && swing_f <= 2 * (allowed * allowed + swing_d)) {
+        && swing_f <= allowed * allowed + swing_d) {
         o->converged = 1;
         o->failed = o->failed && !alone;
     } else {
