@@ -136,7 +136,6 @@ def test_replay_in_a_cars_format_valid_is_right_and_only_where_the_torque_is_kno
             assert np.sqrt(np.mean(err[valid] ** 2)) <= 60.0, w
 
 
-
 def test_a_speed_the_accelerometer_cannot_bound_is_not_valid() -> None:
     """VW's mu_jump: a four-wheel stop from the first instant, so no offset is learnt and
     the reading's doubt grows 0.45 m/s a second; past 1.6 s it can no longer bound the gap to
@@ -149,6 +148,7 @@ def test_a_speed_the_accelerometer_cannot_bound_is_not_valid() -> None:
     valid = est["v_valid"] == 1.0
     assert valid.mean() > 0.3
     assert np.max(np.abs(est["v_hat"] - v_true)[valid]) <= 1.0
+
 
 def test_the_esc_braking_unseen_makes_no_force_valid_and_the_drive_is_scored() -> None:
     """cruise_brake: the ESC brakes 2.0-3.5 s for the cruise control; a car's master cylinder

@@ -258,10 +258,12 @@ class AccelerationAid:
                 self.tracking = False
         self.prev_valid = est.v_valid
         est = self._balance(dt, a, est)
-        if slipped:  # (D33: with a learnt offset the reading's speed is the better one; without
-            # one the wheels' speed stays, not VALID either where the gap passes speed_bound)
-            est = self._speed(est, wheel_speed, v=self.v_free) if self.offset_known \
-                else _withdraw(est, speed=slipped == 2)
+        if slipped and self.offset_known:  # (D33: the reading's speed is the better one)
+            est = self._speed(est, wheel_speed, v=self.v_free)
+        elif slipped:  # the wheels' speed stays, not VALID either past speed_bound
+            est = _withdraw(est)
+            if slipped == 2:
+                est = replace(est, v_valid=False)
         return est
 
     def run_columns(self, t: np.ndarray, accel: np.ndarray, omega: np.ndarray,
@@ -376,15 +378,13 @@ class AccelerationAid:
         return est if self.balance_ok else _withdraw(est)
 
 
-def _withdraw(est: VehicleEstimate, speed: bool = False) -> VehicleEstimate:
-    """Every force's VALID withdrawn (UNCONVERGED: not known to be right); the speed's too
-    with ``speed``."""
-    v_valid = est.v_valid and not speed
+def _withdraw(est: VehicleEstimate) -> VehicleEstimate:
+    """Every force's VALID withdrawn (UNCONVERGED: not known to be right)."""
     if not any(e.health & Health.VALID for e in est.wheels):
-        return est if v_valid == est.v_valid else replace(est, v_valid=v_valid)
+        return est
     wheels = tuple(replace(e, health=(e.health & ~Health.VALID) | Health.UNCONVERGED)
                    for e in est.wheels)
-    return VehicleEstimate(est.v, v_valid, est.wheels_used, wheels)
+    return VehicleEstimate(est.v, est.v_valid, est.wheels_used, wheels)
 
 
 def aid_columns(aid: AccelerationAid, t: np.ndarray, accel: np.ndarray, omega: np.ndarray,

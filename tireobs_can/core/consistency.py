@@ -87,8 +87,8 @@ class ConsistencyMonitor:
         swing_f = sf2 * t - sf * sf  # t^2 var(F^)
         swing_d = sd2 * t - sd * sd  # t^2 var((T - fw w) / r)
         # (with the inertia as uncertain as configured: J dy/r is in the wheel equation's mean;
-        # the swing's deviation within f_tol beyond the torque's: a sine's peaks at 1.4 f_tol
-        # stay under the false-valid bound, twice it (D35)
+        # the swing's deviation at most f_tol beyond the torque's, so a sine's peaks, 1.4 f_tol,
+        # stay under the false-valid bound of 2 f_tol: D35)
         if (abs(mean_err) + g.j_unc * abs(dy) <= allowed
                 and swing_f <= allowed * allowed + swing_d):
             self.converged = True

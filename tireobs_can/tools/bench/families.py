@@ -247,10 +247,9 @@ def grip_line(scores: list[MemberScore]) -> str:
             f"({p.members_below} members below 95 %); MEASURED error at most "
             f"{p.measured_err:.3f}, above {MEASURED_TOL:g} on {100 * p.measured_wrong:.1f} % of "
             f"them; class wrong on {100 * p.misclassified:.1f} % of {p.classified} classified "
-            f"samples (mild "
-            f"braking or traction: classified on {100 * p.mild_classified:.1f} %, wrong on "
-            f"{100 * p.mild_wrong:.1f} % of those); "
-            f"{p.jumps} road jumps: corrected within {CORRECTED_IN:g} s on "
+            f"samples (mild braking or traction: classified on {100 * p.mild_classified:.1f} %, "
+            f"wrong on {100 * p.mild_wrong:.1f} % of those); {p.jumps} road jumps: corrected "
+            f"within {CORRECTED_IN:g} s on "
             f"{100 * p.corrected:.0f} %, an old road's estimate known and wrong at most "
             f"{p.wrong_after_jump:.2f} s")
 
