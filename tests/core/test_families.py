@@ -76,7 +76,7 @@ def test_the_roads_grip_over_the_family_holds_the_peak_where_it_says_it_knows(sc
     """The grip's promises pooled over the members (docs/accuracy.md#the-roads-grip): the
     plant's peak inside the interval on >= 95 % of the ESTIMATED samples (measured 95.1 %:
     the slow road changes' are the hardest), a MEASURED mu_max within 0.05 of it on all but a
-    few road changes (measured 0.6 %), the surface class right on >= 95 % of the classified
+    few road changes (measured 0.9 %), the surface class right on >= 95 % of the classified
     samples (measured 98.5 %), and on the mild braking or traction samples (to 0.4 Fz, where
     Mueller et al. classify with 20 % wrong) classified on a few (measured 9.2 %) and wrong on
     <= 5 % of those (2.0 %); the old road's estimate known and wrong no longer than the
