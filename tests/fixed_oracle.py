@@ -485,7 +485,9 @@ class FixedPointObserver(IntervalLearner):
         """The health bits (types.Health) as an integer: fxp_health."""
         g = self.g
         h = 0
-        if self.v <= g.valid_v and self.w < g.valid_w:
+        slow = self.w < g.valid_w
+        standstill = self.v <= g.valid_v and slow
+        if standstill:
             h |= Health.STANDSTILL
         if self.locked:
             h |= Health.LOCKED
@@ -495,7 +497,7 @@ class FixedPointObserver(IntervalLearner):
             h |= Health.RESET
         if abs(self.f) >= g.f_max:
             h |= Health.SATURATED
-        if self.unconverged or self.disputed:
+        if self.unconverged or self.disputed or (slow and not standstill and not self.locked):
             h |= Health.UNCONVERGED
         if self.deep or self.locked or not self.anchored:
             h |= Health.DEAD_RECKONED

@@ -10,6 +10,8 @@ import pytest
 
 from firmware_sim.family import member
 from firmware_sim.simulate import run
+from tireobs_can.core.params import ObserverParams
+from tireobs_can.core.types import Health
 from tireobs_can.offline.estimation import estimate_columns
 from tireobs_can.tools.bench.families import WRONG_CLASSES, score_member, wrong_by_class
 from tireobs_can.tools.bench.square import sampled, score_square, square_run
@@ -108,3 +110,25 @@ def test_a_force_estimate_that_swings_past_the_tolerance_fails_its_window(seed, 
     s = score_member(m, run(m.scenario), backend)
     assert s.false_valid == 0.0, before
     assert np.isfinite(s.coverage) and s.coverage > 0.1
+
+
+@pytest.mark.parametrize("backend", ["c", "python"])
+def test_a_wheel_read_slower_than_the_valid_speed_while_the_car_is_faster_is_not_valid(
+        backend):
+    """Seed 1 member 204: a step brake locks the wet wheels at 8 m/s. The tone wheel's reading
+    then decays as pitch / (time since its last tooth), a wheel seemingly turning at 1 rad/s
+    and slowing gently, and the force the wheel equation gives with that deceleration was
+    VALID and 550 N (14 % of Fz) off on 0.40 % of the samples (the kernel's before D36). A
+    reading below valid_speed while the car is faster is no check of the wheel equation: none
+    of those samples is VALID now, and none of the member's is VALID and wrong."""
+    m = member(1, 204)
+    cols = run(m.scenario)
+    s = score_member(m, cols, backend)
+    assert s.false_valid == 0.0, "0.40 % before D36"
+    assert s.coverage > 0.9
+    est = estimate_columns(cols, backend=backend)
+    p = ObserverParams()
+    slow = ((p.radius * cols["omega_fr"] < p.valid_speed) & (est["v_hat"] > p.valid_speed)
+            & (cols["t"] > 1.0))
+    assert slow.sum() > 100  # (the wet wheels' tone-wheel decay after their lock)
+    assert not np.any(est["health_fr"][slow].astype(np.int64) & Health.VALID)

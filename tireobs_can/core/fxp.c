@@ -510,7 +510,8 @@ void fxp_step_n(const fxp_gains *g, fxp_state *o, int32_t n, int has_y, int32_t 
 int32_t fxp_health(const fxp_gains *g, const fxp_state *o)
 { /* SlidingModeObserver.estimate (health) */
     int32_t h = 0;
-    if (o->v <= g->valid_v && o->w < g->valid_w) h |= FXP_STANDSTILL;
+    if (o->w < g->valid_w) /* (the car that slow too: STANDSTILL; else a coarse reading, D36) */
+        h |= o->v <= g->valid_v ? FXP_STANDSTILL : o->locked ? 0 : FXP_UNCONVERGED;
     if (o->locked) h |= FXP_LOCKED;
     if (o->since_meas > g->stale_steps[o->design]) h |= FXP_STALE;
     if (o->reset_for > 0) h |= FXP_RESET;

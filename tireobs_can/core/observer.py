@@ -524,8 +524,12 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         rw = p.radius * self.w
         v = self.v
         health = Health(0)
-        # below valid_speed a tone wheel is too coarse and slip ill-defined: STANDSTILL
-        standstill = v <= self.g.valid_v and rw < self.g.valid_rw
+        # below valid_speed a tone wheel is too coarse and slip ill-defined: STANDSTILL; a
+        # wheel that slow while the car is not reads its last tooth's decay, not its motion
+        # (D36: the wheel equation there is no check)
+        slow = rw < self.g.valid_rw
+        standstill = v <= self.g.valid_v and slow
+        coarse = slow and not standstill and not self.locked
         if standstill:
             health |= Health.STANDSTILL
         if self.locked:
@@ -536,7 +540,7 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
             health |= Health.RESET
         if abs(self.f) >= self.g.f_max:
             health |= Health.SATURATED
-        if self.unconverged or self.disputed:
+        if self.unconverged or self.disputed or coarse:
             health |= Health.UNCONVERGED
         if self.deep or self.locked or not self.anchored:
             health |= Health.DEAD_RECKONED
