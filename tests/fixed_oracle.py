@@ -127,6 +127,8 @@ class FixedPointObserver(IntervalLearner):
         self.sq = self.sq_sample = 0  # saturated int32
         self.dy_sample = self.eq_last = self.eq_steps = 0
         self.moving = self.failed = False
+        self.slip_last = self.slip_dev = 0  # Q20 (D37)
+        self.has_slip = self.steady_last = False
         self._measured_speed()
         self._open_window(None)
         self._forget_ramp()
@@ -419,8 +421,8 @@ class FixedPointObserver(IntervalLearner):
     def _check_slew(self, interval: int) -> None:
         """SlidingModeObserver._check_slew in Q4 force x steps (D19, D20, D28)."""
         g = self.g
-        torque_moved = mul(sat32(abs(self.torque_in - self.t_sample) + self.unseen), g.k_ir,
-                           16) > g.f_slew
+        moved = mul(sat32(abs(self.torque_in - self.t_sample) + self.unseen), g.k_ir, 16)
+        torque_moved = moved > g.f_slew
         half = 2 * interval >= g.window_steps
         eq = self.sq_sample - mul(self.dy_sample, g.k_jr, 28)
         off = abs(self.f * interval - eq) + mul(abs(self.dy_sample), g.k_ju, 28)
@@ -432,10 +434,28 @@ class FixedPointObserver(IntervalLearner):
                        or (abs(self.f - self.f_sample) > g.f_slew and not settled))
         if settled and not torque_moved and interval >= g.window_steps:
             self.failed = False
+        self._check_slip(moved <= g.f_slew >> 2)
         self.eq_last = sat32(eq)
         self.eq_steps = interval
         self.f_sample = self.f
         self.t_sample = self.torque_in
+
+    def _check_slip(self, steady: bool) -> None:
+        """SlidingModeObserver._check_slip in Q20 slip (D37): 2^36 / d once."""
+        g = self.g
+        rw = mul(g.r_q16, self.y_last, 16)  # type: ignore[arg-type]
+        inv = ratio(1 << 16, sat32(max(self.v, rw, g.low_v)), 20)
+        slip = mul(sat32(rw - self.v), inv, 16)
+        if self.has_slip and self.v > g.valid_v and not self.deep:
+            ds = slip - self.slip_last
+            dev = sat32(self.slip_dev + mul(g.slip_floor, inv, 16))
+            if steady and self.steady_last:
+                gap = abs(g.slip_kappa * ds - self.th2 * (self.f - self.f_sample))
+                if gap > self.th2 * g.f_tol + g.slip_kk * dev:
+                    self.moving = True
+                a = min(abs(ds), (dev * 15) >> 2)
+                self.slip_dev = sat32(self.slip_dev + mul(a - self.slip_dev, g.slip_learn, 16))
+        self.slip_last, self.has_slip, self.steady_last = slip, True, steady
 
     def _judge(self, dy: int, n: int, sf: int, sf2: int, sd: int, sd2: int,
                alone: bool) -> None:

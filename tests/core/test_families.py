@@ -24,10 +24,10 @@ from tireobs_can.tools.bench.families import (
 )
 
 SEED, MEMBERS = 1, 300
-# measured on this family (kernel; the float reference within a member): 10 members over the
-# limit, a mean share VALID and wrong of 0.024 %, VALID on a median 79.8 % of the observable
+# measured on this family (kernel; the float reference within a member): 9 members over the
+# limit, a mean share VALID and wrong of 0.022 %, VALID on a median 79.8 % of the observable
 # samples; the bounds leave a little room for a change that trades one member for another
-MEMBERS_OVER = 12
+MEMBERS_OVER = 11
 MEAN_FALSE_VALID = 0.0004
 MEDIAN_COVERAGE = 0.79
 
@@ -90,7 +90,7 @@ def test_the_roads_grip_over_the_family_holds_the_peak_where_it_says_it_knows(sc
     assert p.jumps > 50 and p.wrong_after_jump <= 0.3
 
 
-@pytest.mark.xfail(strict=True, reason="10 members of 300 over 0.2 % VALID and wrong: the "
+@pytest.mark.xfail(strict=True, reason="9 members of 300 over 0.2 % VALID and wrong: the "
                    "speed with no free wheel (a mass or radius off), road changes, the peak, "
                    "a torque frame's first flank unseen (docs/accuracy.md#generated-families)")
 def test_no_member_is_valid_and_wrong_on_more_than_0_2_percent_of_its_samples(scores):

@@ -132,3 +132,20 @@ def test_a_wheel_read_slower_than_the_valid_speed_while_the_car_is_faster_is_not
             & (cols["t"] > 1.0))
     assert slow.sum() > 100  # (the wet wheels' tone-wheel decay after their lock)
     assert not np.any(est["health_fr"][slow].astype(np.int64) & Health.VALID)
+
+
+@pytest.mark.parametrize(("seed", "index", "before"),
+                         [(3, 34, 1.60), (3, 68, 1.23), (2, 41, 0.80), (2, 98, 0.30)])
+@pytest.mark.parametrize("backend", ["c", "python"])
+def test_a_slip_that_moved_further_than_the_estimate_is_not_valid(seed, index, before, backend):
+    """Generated members whose force moved under a steady torque between two samples: a road
+    that changes grip under the brake (snow to wet, wet to ice or dry), the tire ringing
+    after it, a drive step seen late on a noisy 47 ms bus. The wheel equation over the
+    interval sees only the mean of such a change, and its samples were VALID and wrong on
+    ``before`` % of each member (the kernel's before D37). The slip moved there by what,
+    through the tire's stiffness, is 1 kN or more against an estimate that moved by tens of
+    N: now none of their samples is VALID and wrong."""
+    m = member(seed, index)
+    s = score_member(m, run(m.scenario), backend)
+    assert s.false_valid == 0.0, f"{before} % before D37"
+    assert np.isfinite(s.coverage) and s.coverage > 0.3

@@ -164,15 +164,16 @@ def test_cost_within_targets(elf, scenario_run):
     assert 39.0 < mcu.instructions_per_tick < 41.0  # 25 MHz SysTick, one instruction a ns
     # per wheel step, at the 1 ms task's dt: 2 000 was the target; the monitor of D20 and D21
     # the ramp of D22 and the anchor of D24 (docs/observer.md) cost some 400 more, D32's mean
-    # torque and D34's free wheel 20 each: 2 240 at most, more where a sample was lost
-    # (docs/firmware.md)
-    assert mcu.instructions.max() / 4 <= 2240
+    # torque and D34's free wheel 20 each, D37's slip test 230 (a reciprocal and the products
+    # of the slip's change): 2 480 at most, more where a sample was lost (docs/firmware.md)
+    assert mcu.instructions.max() / 4 <= 2480
     size = fw.sizes(elf)
     # 8 KB was the target; D20 and D21 made it 9.4 KB, D22 and D24 10.8 KB, D32 and D34 11.0
-    # KB (docs/firmware.md)
-    assert sum(size[o]["text"] + size[o]["data"] for o in fw.STEP_OBJECTS) <= 11 * 1024 + 64
-    # 256 B was the target; D22's ramp takes seven words more, D32 and D34 two (docs/firmware.md)
-    assert mcu.state_bytes <= 288
+    # KB, D37 11.6 KB (docs/firmware.md)
+    assert sum(size[o]["text"] + size[o]["data"] for o in fw.STEP_OBJECTS) <= 11.7 * 1024
+    # 256 B was the target; D22's ramp takes seven words more, D32 and D34 two, D37 four
+    # (docs/firmware.md)
+    assert mcu.state_bytes <= 304
     depth, chain = fw.worst_stack(elf.parent)
     assert chain[0] == "fxp_ecu_step" and "substep" in chain and depth <= 512
     assert depth < mcu.stack_bytes < 1024  # the run's painted stack: the step and the harness

@@ -72,7 +72,10 @@ STRUCTS: dict[str, list[Field]] = {
               # ramp of 1 N m a step (cw, cf), and the known difference summed (Q4 x steps)
               "ramp_ok", "ramp_from", "ew", "ef", "cw", "cf", "ea",
               # the torque's mean for the free-rolling test (D32); rolling free this step (D34)
-              "t_free", "free")],
+              "t_free", "free",
+              # the last sample's slip and its change's mean absolute deviation (Q20), and
+              # whether the torque was steady at the last sample (D37)
+              "slip_last", "slip_dev", "has_slip", "steady_last")],
     "fxp_fusion": [(f.name, "i32", 0) for f in fields(FixedFusion)],
     "fxp_ecu_gains": [("obs", "fxp_gains", 0), ("fusion", "fxp_fusion", 0),
                       *_i32(*IO_FIELDS)],

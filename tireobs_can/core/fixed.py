@@ -109,6 +109,10 @@ class FixedGains:
     v_cap: int  # 2 MAX_SPEED, Q16: the bound of the speed's dynamics sums
     th1_init: int  # Q4
     th2_init: int  # Q16
+    slip_kappa: int  # kappa, N/m: kappa x Q20 slip is th2 (Q16) x force (Q4) (D37)
+    slip_kk: int  # kappa slip_deviations, N/m
+    slip_learn: int  # Q16
+    slip_floor: int  # r speed_resolution, Q16 m/s
 
     @classmethod
     def from_params(cls, p: ObserverParams) -> FixedGains:
@@ -174,6 +178,10 @@ class FixedGains:
             v_cap=q(2.0 * MAX_SPEED, 16),
             th1_init=q(p.theta1_init, 4),
             th2_init=q(p.theta2_init, 16),
+            slip_kappa=round(k),
+            slip_kk=round(k * p.slip_deviations),
+            slip_learn=q(p.slip_learn, 16),
+            slip_floor=q(fg.slip_floor, 16),
         )
 
 

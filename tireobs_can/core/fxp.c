@@ -82,6 +82,7 @@ RARE static void reset_q(const fxp_gains *g, fxp_state *o, int32_t w, int32_t v,
     o->t_sample = 0;
     o->sq = o->sq_sample = 0;
     o->dy_sample = o->eq_last = o->eq_steps = o->moving = o->failed = 0;
+    o->slip_last = o->slip_dev = o->has_slip = o->steady_last = 0;
     o->v_anchor = o->v; o->v_dyn = o->v_abs = 0;
     open_window(o, 0, 0, 0);
     forget_ramp(o);
@@ -225,12 +226,36 @@ INLINE static int lock_or_standstill(const fxp_gains *g, fxp_state *o)
     return 1;
 }
 
+OUTLINE static void check_slip(const fxp_gains *g, fxp_state *o, int steady)
+{ /* _check_slip: the slip's change since the last sample against the estimate's (D37), in
+   * Q20 slip; |kappa ds - th2 dF| against th2 f_tol + kappa k dev, as the reference (every
+   * product int32 x int32: one SMULL) */
+    int32_t rw = mul(g->r_q16, o->y_last, 16);
+    int32_t inv = fxp_ratio(1 << 16, sat32(max64(max64(o->v, rw), g->low_v)), 20); /* 2^36 / d */
+    int32_t slip = mul(sat32((int64_t)rw - o->v), inv, 16);
+    if (o->has_slip && o->v > g->valid_v && !o->deep) {
+        int32_t ds = slip - o->slip_last;
+        int32_t dev = sat32((int64_t)o->slip_dev + mul(g->slip_floor, inv, 16));
+        if (steady && o->steady_last) {
+            int64_t gap = abs64((int64_t)g->slip_kappa * ds
+                                - (int64_t)o->th2 * (o->f - o->f_sample));
+            if (gap > (int64_t)o->th2 * g->f_tol + (int64_t)g->slip_kk * dev) o->moving = 1;
+            /* (a tail clipped at 3.75 dev) */
+            int32_t a = (int32_t)min64(abs64(ds), ((int64_t)dev * 15) >> 2);
+            o->slip_dev = sat32((int64_t)o->slip_dev + mul(a - o->slip_dev, g->slip_learn, 16));
+        }
+    }
+    o->slip_last = slip;
+    o->has_slip = 1;
+    o->steady_last = steady;
+}
+
 INLINE static void check_slew(const fxp_gains *g, fxp_state *o, int64_t interval,
                               int32_t torque_in, int32_t unseen)
 { /* _check_slew: the slew tests on the corrected estimate (D19, D20); torque_in, the
    * sample's own torque, and unseen, how far it may have moved since its frames (D30) */
-    int torque_moved = mul(sat32(abs64((int64_t)torque_in - o->t_sample) + unseen), g->k_ir, 16)
-                       > g->f_slew;
+    int32_t moved = mul(sat32(abs64((int64_t)torque_in - o->t_sample) + unseen), g->k_ir, 16);
+    int torque_moved = moved > g->f_slew;
     int half = 2 * interval >= g->window_steps;
     int64_t eq = o->sq_sample - mul(o->dy_sample, g->k_jr, 28); /* mean force x interval */
     /* (the last interval's mean force, eq_last over eq_steps, only where it is used) */
@@ -245,6 +270,7 @@ INLINE static void check_slew(const fxp_gains *g, fxp_state *o, int64_t interval
     o->moving = torque_moved || (informative && off > g->f_tol * interval)
                 || (abs64((int64_t)o->f - o->f_sample) > g->f_slew && !settled);
     if (settled && !torque_moved && interval >= g->window_steps) o->failed = 0;
+    check_slip(g, o, moved <= g->f_slew >> 2);
     o->eq_last = sat32(eq);
     o->eq_steps = (int32_t)interval;
     o->f_sample = o->f;

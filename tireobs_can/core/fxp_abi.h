@@ -100,6 +100,10 @@ typedef struct {
     int32_t v_cap;
     int32_t th1_init;
     int32_t th2_init;
+    int32_t slip_kappa;
+    int32_t slip_kk;
+    int32_t slip_learn;
+    int32_t slip_floor;
 } fxp_gains;
 
 typedef struct {
@@ -166,6 +170,10 @@ typedef struct {
     int32_t ea;
     int32_t t_free;
     int32_t free;
+    int32_t slip_last;
+    int32_t slip_dev;
+    int32_t has_slip;
+    int32_t steady_last;
 } fxp_state;
 
 typedef struct {

@@ -96,6 +96,10 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         # dynamics moved it by, and their magnitude (D21)
         self.v_anchor, self.v_dyn, self.v_abs = self.v, 0.0, 0.0
         self.eq_last, self.eq_known = 0.0, False  # the last interval's mean force (D20)
+        # the last sample's slip, the mean absolute deviation of its change between samples,
+        # and whether the torque was steady at the last sample (D37)
+        self.slip_last, self.has_slip, self.steady_last = 0.0, False, False
+        self.slip_dev = 0.0
         self._forget_ramp()
         self.moving = False  # the force moved further than the estimate can follow (D19, D20)
         self.failed = False  # the last window judged alone failed (D15)
@@ -313,7 +317,33 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
                        or (abs(self.f - self.f_sample) > g.f_slew and not settled))
         if settled and not torque_moved and interval >= g.window:
             self.failed = False  # (as informative as a window passed alone)
+        self._check_slip()
         self.f_sample, self.t_sample = self.f, self.torque_in
+
+    def _check_slip(self) -> None:
+        """The slip's change since the last sample against the estimate's (D37): through the
+        tire's stiffness C = kappa / th2 a slip that moved by ds moves the force by C ds
+        within a relaxation length, where the wheel equation over the interval (its mean) sees
+        only a ringing's or a road change's average. Further than the estimate moved, by
+        more than the tolerance and slip_deviations of the change's mean absolute deviation
+        (learnt where the torque is steady, the wheel speed's resolution on top): MOVING."""
+        g = self.g
+        v, rw = self.v, g.r * self.y_last  # type: ignore[operator]  # (a sample: y_last set)
+        d = max(v, rw, self.p.low_speed)
+        slip = (rw - v) / d
+        steady = (abs(self.torque_in - self.t_sample) + self.unseen) * g.inv_r \
+            <= 0.25 * g.f_slew
+        if self.has_slip and v > g.valid_v and not self.deep:
+            ds = slip - self.slip_last
+            dev = self.slip_dev + g.slip_floor / d  # (the resolution as slip)
+            if steady and self.steady_last:
+                # |C ds - dF| > f_tol + C k dev, through by th2 (th2 > 0)
+                gap = abs(g.kappa * ds - self.th2 * (self.f - self.f_sample))
+                if gap > self.th2 * g.f_tol + g.kappa * g.slip_k * dev:
+                    self.moving = True
+                # (a tail clipped: an outlier moves it little)
+                self.slip_dev += g.slip_learn * (min(abs(ds), 3.75 * dev) - self.slip_dev)
+        self.slip_last, self.has_slip, self.steady_last = slip, True, steady
 
     def _inject(self, h: float, y: float | None, T: float, held: bool, d: int) -> float:
         """x1^' = -fw/J y - r/J x3^ + T/J + lambda1 s                      (eq. 19, row 1)

@@ -90,6 +90,13 @@ class ObserverParams:
     mass_uncertainty: float = 0.1
     speed_dispute: float = 0.5  # m/s
     speed_dispute_max: float = 0.8  # m/s: the allowance never more (the false-valid bound 1)
+    # the slip's change between two samples against the estimate's: the tire's stiffness
+    # (kappa / th2) turns it into force, which may pass the estimate's change by the tolerance
+    # and this many of the change's mean absolute deviations, learnt on the samples of a
+    # steady torque with this weight, with the wheel speed's resolution (rad/s) on top (D37)
+    slip_deviations: float = 5.0
+    slip_learn: float = 0.05
+    speed_resolution: float = 0.02  # rad/s
     # A wheel speed that moved more than twice what the torque and the road can explain since
     # the last sample, or an undriven wheel faster than the car by more than deep_slip, by more
     # than this, is a jump (a restarted sensor or plant): the observer starts over from it (D18)
@@ -157,6 +164,9 @@ class Gains:
     m_unc: float  # mass_uncertainty
     v_dispute: float  # speed_dispute, m/s
     v_dispute_max: float  # speed_dispute_max, m/s
+    slip_k: float  # slip_deviations
+    slip_learn: float  # slip_learn
+    slip_floor: float  # r speed_resolution, m/s: the slip's floor times its denominator
 
     @classmethod
     def from_params(cls, p: ObserverParams) -> Gains:
@@ -210,6 +220,9 @@ class Gains:
             m_unc=p.mass_uncertainty,
             v_dispute=p.speed_dispute,
             v_dispute_max=p.speed_dispute_max,
+            slip_k=p.slip_deviations,
+            slip_learn=p.slip_learn,
+            slip_floor=p.radius * p.speed_resolution,
         )
 
 
