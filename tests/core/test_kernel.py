@@ -172,3 +172,21 @@ def test_a_non_editable_install_runs_the_kernel(tmp_path):
     version = subprocess.run([cli, "--version"], check=True, capture_output=True, text=True,
                              cwd=tmp_path).stdout
     assert "compiled fixed-point kernel" in version, version
+
+
+def test_a_slip_allowance_past_the_integers_saturates_and_never_fires(scenario_run):
+    """D37's allowance kappa x slip_deviations is an int32 gain: a huge one saturates (the
+    test never fires, as in the float reference) rather than wrapping round to a negative
+    allowance that fires at every sample (the forces' VALID 9 % instead of 57 % on a noisy
+    run before it was saturated)."""
+    import dataclasses
+
+    from tireobs_can.core.fixed import I32_MAX, FixedGains
+    from tireobs_can.core.params import ObserverParams
+
+    p = dataclasses.replace(ObserverParams(), slip_deviations=1e6)
+    assert FixedGains.from_params(p).slip_kk == I32_MAX
+    cols = scenario_run("noisy_dropouts")
+    valid = [np.mean((estimate_columns(cols, p, backend=b)["health_fl"].astype(np.int64)
+                      & Health.VALID) != 0) for b in ("c", "python")]
+    assert valid[0] > 0.8 and abs(valid[0] - valid[1]) < 0.02, valid

@@ -178,8 +178,8 @@ class FixedGains:
             v_cap=q(2.0 * MAX_SPEED, 16),
             th1_init=q(p.theta1_init, 4),
             th2_init=q(p.theta2_init, 16),
-            slip_kappa=round(k),
-            slip_kk=round(k * p.slip_deviations),
+            slip_kappa=q(k, 0),
+            slip_kk=q(k * p.slip_deviations, 0),  # (saturated: a huge allowance, never fired)
             slip_learn=q(p.slip_learn, 16),
             slip_floor=q(fg.slip_floor, 16),
         )
