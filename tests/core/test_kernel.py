@@ -3,6 +3,7 @@ its estimates track the float reference, and it loads in every install that buil
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import shutil
 import subprocess
@@ -18,6 +19,8 @@ from hypothesis import strategies as st
 from tireobs_can import build_id
 from tireobs_can.core import kernel
 from tireobs_can.core.estimator import make_estimator
+from tireobs_can.core.fixed import I32_MAX, FixedGains
+from tireobs_can.core.params import ObserverParams
 from tireobs_can.core.types import NOT_VALID, Health
 from tireobs_can.core.vehicle import VehicleEstimator
 from tireobs_can.errors import ConfigError
@@ -179,11 +182,6 @@ def test_a_slip_allowance_past_the_integers_saturates_and_never_fires(scenario_r
     test never fires, as in the float reference) rather than wrapping round to a negative
     allowance that fires at every sample (the forces' VALID 9 % instead of 57 % on a noisy
     run before it was saturated)."""
-    import dataclasses
-
-    from tireobs_can.core.fixed import I32_MAX, FixedGains
-    from tireobs_can.core.params import ObserverParams
-
     p = dataclasses.replace(ObserverParams(), slip_deviations=1e6)
     assert FixedGains.from_params(p).slip_kk == I32_MAX
     cols = scenario_run("noisy_dropouts")

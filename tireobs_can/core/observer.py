@@ -303,7 +303,8 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
         it moved or not: a torque that moved unseen since its frame shows only there (D28)."""
         g = self.g
         # (and, D30, as far as it may have moved unseen since its frames)
-        torque_moved = (abs(self.torque_in - self.t_sample) + self.unseen) * g.inv_r > g.f_slew
+        moved = (abs(self.torque_in - self.t_sample) + self.unseen) * g.inv_r  # N of force
+        torque_moved = moved > g.f_slew
         half = 2.0 * interval >= g.window
         eq = self.sq_sample - g.j_over_r * self.dy_sample  # the mean force, times interval
         off = abs(self.f * interval - eq) + g.j_unc * abs(self.dy_sample)
@@ -317,22 +318,21 @@ class SlidingModeObserver(IntervalLearner, ConsistencyMonitor):
                        or (abs(self.f - self.f_sample) > g.f_slew and not settled))
         if settled and not torque_moved and interval >= g.window:
             self.failed = False  # (as informative as a window passed alone)
-        self._check_slip()
+        self._check_slip(moved <= 0.25 * g.f_slew)
         self.f_sample, self.t_sample = self.f, self.torque_in
 
-    def _check_slip(self) -> None:
+    def _check_slip(self, steady: bool) -> None:
         """The slip's change since the last sample against the estimate's (D37): through the
         tire's stiffness C = kappa / th2 a slip that moved by ds moves the force by C ds
         within a relaxation length, where the wheel equation over the interval (its mean) sees
         only a ringing's or a road change's average. Further than the estimate moved, by
         more than the tolerance and slip_deviations of the change's mean absolute deviation
-        (learnt where the torque is steady, the wheel speed's resolution on top): MOVING."""
+        (learnt where the torque is ``steady``, at this sample and the last, the wheel
+        speed's resolution on top): MOVING."""
         g = self.g
         v, rw = self.v, g.r * self.y_last  # type: ignore[operator]  # (a sample: y_last set)
         d = max(v, rw, self.p.low_speed)
         slip = (rw - v) / d
-        steady = (abs(self.torque_in - self.t_sample) + self.unseen) * g.inv_r \
-            <= 0.25 * g.f_slew
         if self.has_slip and v > g.valid_v and not self.deep:
             ds = slip - self.slip_last
             dev = self.slip_dev + g.slip_floor / d  # (the resolution as slip)
